@@ -1,11 +1,187 @@
-"""The ``tflex`` command: ``serve | run | sweep | target``."""
+"""The ``tflex`` command: ``serve | run | sweep | target``.
+
+Bad input (unknown scenario, unknown or out-of-range parameter, malformed TOML, a busy
+port) ends with one line on stderr naming what is wrong and exit status 2, never a
+traceback.
+"""
 
 from __future__ import annotations
 
+import argparse
+import json
 import sys
+from pathlib import Path
+from typing import Any
+
+EXIT_USAGE = 2
+
+
+class CliError(Exception):
+    """A one-line error for the operator or engineer at the command line."""
+
+
+def _parse_sets(items: list[str]) -> dict[str, Any]:
+    from app.headless.scenarios import parse_value
+
+    out: dict[str, Any] = {}
+    for item in items:
+        name, sep, value = item.partition("=")
+        if not sep or not name.strip():
+            raise CliError(f"--set expects NAME=VALUE, got {item!r}")
+        out[name.strip()] = parse_value(value.strip())
+    return out
+
+
+def _write_json(path: str | None, data: dict[str, Any]) -> None:
+    if path is None:
+        return
+    public = {k: v for k, v in data.items() if not k.startswith("_")}
+    try:
+        Path(path).write_text(json.dumps(public, indent=2) + "\n")
+    except OSError as exc:
+        raise CliError(f"cannot write {path}: {exc.strerror}") from None
+
+
+def _print_run(summary: dict[str, Any]) -> None:
+    from rich.console import Console
+    from rich.table import Table
+
+    table = Table(title=f"run {summary.get('scenario')}", show_header=False)
+    skip = {"apexes", "apex_times", "parameters"}
+    for key, value in summary.items():
+        if key in skip:
+            continue
+        if isinstance(value, float):
+            value = f"{value:.4g}"
+        elif isinstance(value, dict):
+            value = ", ".join(
+                f"{k}={v:.4g}" if isinstance(v, float) else f"{k}={v}" for k, v in value.items()
+            )
+        table.add_row(key, str(value))
+    if summary.get("apexes"):
+        table.add_row("last apexes", ", ".join(f"{a:.3f}" for a in summary["apexes"][-5:]))
+    Console(stderr=False).print(table)
+
+
+def cmd_run(args: argparse.Namespace) -> int:
+    from rich.progress import Progress
+
+    from app.headless.scenarios import load_scenario
+
+    scenario = load_scenario(args.scenario, _parse_sets(args.set))
+    if scenario.kind == "weights":
+        from app.headless.weights import run_weights
+
+        summary = run_weights(scenario.plant_params)
+        _print_run({"scenario": scenario.name, **summary})
+        _write_json(args.json, {"scenario": scenario.name, **summary})
+        return 0
+    from app.headless.report import plot_run
+    from app.headless.run import run_scenario
+
+    with Progress(transient=True) as bar:
+        task = bar.add_task(f"run {scenario.name}", total=scenario.run.duration)
+        result = run_scenario(scenario, lambda t, _d: bar.update(task, completed=min(t, _d)))
+    _print_run(result.summary)
+    _write_json(args.json, result.summary)
+    if args.plot:
+        plot_run(result, Path(args.plot))
+        print(f"plot: {args.plot}")
+    return 0
+
+
+def cmd_sweep(args: argparse.Namespace) -> int:
+    from app.headless.report import plot_sweep
+    from app.headless.scenarios import load_sweep
+    from app.headless.sweep import run_sweep
+
+    sweep = load_sweep(args.sweep)
+    result = run_sweep(sweep, workers=args.workers)
+    shown = {k: v for k, v in result.items() if not k.startswith("_") and k != "failed"}
+    shown["failed"] = len(result["failed"])
+    _print_run({"scenario": f"sweep {sweep.name}", **shown})
+    _write_json(args.json, result)
+    if args.plot:
+        plot_sweep(result, Path(args.plot))
+        print(f"plot: {args.plot}")
+    return 0
+
+
+def cmd_serve(args: argparse.Namespace) -> int:
+    from app.station.serve import serve
+
+    serve(
+        plant=args.plant,
+        host=args.host,
+        port=args.port,
+        viser_port=args.viser_port,
+        target=args.target,
+    )
+    return 0
+
+
+def cmd_target(args: argparse.Namespace) -> int:
+    from app.bridge.target import serve_target
+
+    serve_target(args.plant, args.host, args.port)
+    return 0
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(
+        prog="tflex", description="T-Flex ball-bouncing demo station and its headless tools"
+    )
+    sub = p.add_subparsers(dest="command", required=True)
+
+    s = sub.add_parser("serve", help="the demo station: API, kiosk and operator pages, 3D scene")
+    s.add_argument("--plant", default="hexapod", choices=["hexapod", "lumped", "bridge"])
+    s.add_argument("--host", default="127.0.0.1")
+    s.add_argument("--port", type=int, default=8000)
+    s.add_argument("--viser-port", type=int, default=8080)
+    s.add_argument("--target", default=None, help="HOST:PORT of the robot's target (bridge)")
+    s.set_defaults(func=cmd_serve)
+
+    r = sub.add_parser("run", help="one scenario headless: summary, JSON, plot")
+    r.add_argument("scenario", help="built-in name (thesis-1d, hexapod-1d, weights) or a .toml")
+    r.add_argument("--json", metavar="FILE")
+    r.add_argument("--plot", metavar="FILE.png")
+    r.add_argument("--set", action="append", default=[], metavar="NAME=VALUE")
+    r.set_defaults(func=cmd_run)
+
+    w = sub.add_parser("sweep", help="a grid of scenarios on all cores")
+    w.add_argument("sweep", help="built-in name (thesis-1d) or a .toml file")
+    w.add_argument("--json", metavar="FILE")
+    w.add_argument("--plot", metavar="FILE.png")
+    w.add_argument("--workers", type=int, default=None)
+    w.set_defaults(func=cmd_sweep)
+
+    t = sub.add_parser("target", help="a virtual T-Flex real-time target over UDP (simulator)")
+    t.add_argument("--plant", default="hexapod", choices=["hexapod", "lumped"])
+    t.add_argument("--host", default="127.0.0.1")
+    t.add_argument("--port", type=int, default=9870)
+    t.set_defaults(func=cmd_target)
+    return p
 
 
 def main(argv: list[str] | None = None) -> int:
-    args = sys.argv[1:] if argv is None else argv
-    print(f"tflex: not yet wired ({args})", file=sys.stderr)
-    return 2
+    from pydantic import ValidationError
+
+    from app.headless.scenarios import ScenarioError
+
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    try:
+        return int(args.func(args))
+    except (CliError, ScenarioError) as exc:
+        print(f"tflex {args.command}: {exc}", file=sys.stderr)
+        return EXIT_USAGE
+    except ValidationError as exc:
+        first = exc.errors()[0]
+        loc = ".".join(str(x) for x in first["loc"])
+        print(f"tflex {args.command}: {loc}: {first['msg']}", file=sys.stderr)
+        return EXIT_USAGE
+    except OSError as exc:
+        print(f"tflex {args.command}: {exc}", file=sys.stderr)
+        return EXIT_USAGE
+    except KeyboardInterrupt:
+        return 130

@@ -1,0 +1,230 @@
+"""Headless runs: one scenario through the station loop, scored against simulated truth.
+
+Scoring follows the thesis (section 3.8.2, eqs. 3.16-3.17): relative error = (ground truth
+- estimate) / ground truth x 100 %, for the incoming velocity ``v_in`` (backward estimate),
+the outgoing velocity ``v_out`` (forward estimate), the predicted incoming velocity
+``v_in_pred`` and the predicted flight time ``dt_pred`` of the next bounce. The first
+bounce's estimates (no trajectory was prescribed) and each run's last prediction (no next
+bounce to compare with) are discarded, as in the thesis.
+
+Ground truth at a 1 ms sample rate is taken at free-flight samples: the incoming velocity
+is the ball's at the last sample before contact, the outgoing velocity the ball's at the
+first sample after it (at or after the estimator's own ``t_o``), the flight time the time
+between those two free samples of consecutive bounces.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from app.bounce.bouncer import BounceEstimate
+from app.headless.scenarios import Scenario
+from app.plant import FloatArray, SampleBatch
+from app.station.loop import build_loop
+
+G = 9.81
+
+
+@dataclass(frozen=True, slots=True)
+class Contact:
+    """One true contact, from the simulator's contact force (samples k0..k1 inclusive)."""
+
+    k0: int
+    k1: int
+
+
+@dataclass(slots=True)
+class Record:
+    """What a run keeps: per-sample truth and the controller's estimates."""
+
+    t: FloatArray
+    ball_z: FloatArray
+    ball_x: FloatArray
+    ball_vz: FloatArray
+    force_true: FloatArray
+    force_measured: FloatArray
+    platform_z: FloatArray
+    platform_x: FloatArray
+    estimates: list[BounceEstimate] = field(default_factory=list)
+    fault_counts: dict[str, int] = field(default_factory=dict)
+
+
+@dataclass(slots=True)
+class RunResult:
+    summary: dict[str, Any]
+    record: Record
+    errors: dict[str, FloatArray]
+    """Per-bounce relative errors (percent) after the thesis's discards."""
+
+
+def true_contacts(force: FloatArray) -> list[Contact]:
+    """Runs of samples with a positive true contact force."""
+    on = force > 0.0
+    if not on.any():
+        return []
+    edges = np.diff(on.astype(np.int8), prepend=0, append=0)
+    starts = np.flatnonzero(edges == 1)
+    ends = np.flatnonzero(edges == -1) - 1
+    return [Contact(int(a), int(b)) for a, b in zip(starts, ends, strict=True)]
+
+
+def apexes(rec: Record, contacts: list[Contact]) -> tuple[FloatArray, FloatArray]:
+    """Apex times and heights of every complete flight after the first contact."""
+    ts, hs = [], []
+    for a, b in zip(contacts[:-1], contacts[1:], strict=True):
+        seg = slice(a.k1 + 1, b.k0)
+        if seg.stop - seg.start < 3:
+            continue
+        k = seg.start + int(np.argmax(rec.ball_z[seg]))
+        ts.append(rec.t[k])
+        hs.append(rec.ball_z[k])
+    if contacts:  # the flight in progress at the end counts once its apex has passed
+        tail = slice(contacts[-1].k1 + 1, len(rec.t))
+        if tail.stop - tail.start > 3:
+            k = tail.start + int(np.argmax(rec.ball_z[tail]))
+            if k < tail.stop - 2:
+                ts.append(rec.t[k])
+                hs.append(rec.ball_z[k])
+    return np.asarray(ts), np.asarray(hs)
+
+
+def settle_index(heights: FloatArray, reference: float, band_pct: float) -> int | None:
+    """First apex index from which every later apex is within +-band of the reference."""
+    inside = np.abs(heights - reference) <= band_pct / 100.0 * reference
+    if len(inside) == 0 or not inside[-1]:
+        return None
+    outside = np.flatnonzero(~inside)
+    return 0 if len(outside) == 0 else int(outside[-1] + 1)
+
+
+def estimate_errors(rec: Record, contacts: list[Contact]) -> dict[str, FloatArray]:
+    """Relative errors (percent) of each estimate against the truth, thesis discards applied."""
+    out: dict[str, list[float]] = {"v_in": [], "v_out": [], "v_in_pred": [], "dt_pred": []}
+    if not contacts:
+        return {k: np.zeros(0) for k in out}
+    starts = np.array([rec.t[c.k0] for c in contacts])
+    t = rec.t
+    for est in rec.estimates:
+        if est.index == 0:
+            continue  # first bounce: altered backward estimate, no trajectory (thesis 3.8.2)
+        j = int(np.argmin(np.abs(starts - est.t_i)))
+        c = contacts[j]
+        if abs(starts[j] - est.t_i) > 0.02 or c.k0 == 0 or c.k1 + 1 >= len(t):
+            continue
+        v_in_gt = rec.ball_vz[c.k0 - 1]
+        k_o = max(c.k1 + 1, int(np.searchsorted(t, est.t_o - 1e-9)))
+        if k_o >= len(t):
+            continue
+        v_out_gt = rec.ball_vz[k_o]
+        out["v_in"].append(100.0 * (v_in_gt - est.v_i) / v_in_gt)
+        out["v_out"].append(100.0 * (v_out_gt - est.v_o) / v_out_gt)
+        if j + 1 < len(contacts):  # the last prediction of a run has nothing to meet
+            nxt = contacts[j + 1]
+            v_pred_gt = rec.ball_vz[nxt.k0 - 1]
+            dt_gt = t[nxt.k0 - 1] - t[k_o]
+            out["v_in_pred"].append(100.0 * (v_pred_gt - est.v_i_pred) / v_pred_gt)
+            out["dt_pred"].append(100.0 * (dt_gt - est.dt_pred) / dt_gt)
+    return {k: np.asarray(v) for k, v in out.items()}
+
+
+def _median(x: FloatArray) -> float | None:
+    return float(np.median(x)) if len(x) else None
+
+
+def _append(parts: dict[str, list[FloatArray]], batch: SampleBatch) -> None:
+    tr = batch.truth
+    parts["t"].append(batch.t)
+    parts["force_measured"].append(-batch.tau[:, 2] if batch.tau.shape[1] > 2 else batch.tau[:, 0])
+    if tr is not None:
+        parts["ball_z"].append(tr.ball_pos[:, 2])
+        parts["ball_x"].append(tr.ball_pos[:, 0])
+        parts["ball_vz"].append(tr.ball_vel[:, 2])
+        parts["force_true"].append(tr.contact_force)
+        parts["platform_z"].append(tr.platform_pose[:, 2])
+        parts["platform_x"].append(tr.platform_pose[:, 0])
+
+
+def run_scenario(scenario: Scenario, progress: Any = None) -> RunResult:
+    """Run one bouncing scenario headless (lookahead plant) and score it.
+
+    ``progress``: optional callable ``progress(sim_time, duration)``.
+    """
+    if scenario.kind == "weights":
+        raise ValueError("the weights scenario is run by run_weights, not run_scenario")
+    rs = scenario.run
+    loop = build_loop(scenario.plant, scenario.plant_params, scenario.controller, lookahead=True)
+    loop.set_reference(rs.reference_height)
+    loop.arm(rs.drop_height)
+    if not loop.plant.drop_ball(rs.drop_height, rs.drop_x, rs.drop_y):
+        raise RuntimeError(f"plant {scenario.plant} cannot drop a ball")
+    keys = ("t", "ball_z", "ball_x", "ball_vz", "force_true", "force_measured")
+    parts: dict[str, list[FloatArray]] = {k: [] for k in (*keys, "platform_z", "platform_x")}
+    estimates: list[BounceEstimate] = []
+    fault_counts: dict[str, int] = {}
+    wall0 = time.perf_counter()
+    empty_reads = 0
+    while loop.t < rs.duration:
+        tick = loop.step()
+        if len(tick.batch) == 0:
+            empty_reads += 1
+            if empty_reads > 100:
+                raise RuntimeError(f"plant {scenario.plant} returned no samples")
+            continue
+        _append(parts, tick.batch)
+        for ev in tick.events:
+            if isinstance(ev, BounceEstimate):
+                estimates.append(ev)
+        for f in tick.faults:
+            fault_counts[f.code] = fault_counts.get(f.code, 0) + 1
+        if progress is not None:
+            progress(loop.t, rs.duration)
+    wall = time.perf_counter() - wall0
+    loop.plant.close()
+
+    cat = {k: np.concatenate(v) if v else np.zeros(0) for k, v in parts.items()}
+    keep = cat["t"] <= rs.duration + 1e-9
+    cat = {k: v[keep] if len(v) == len(keep) else v for k, v in cat.items()}
+    rec = Record(**cat, estimates=estimates, fault_counts=fault_counts)
+    contacts = true_contacts(rec.force_true)
+    apex_t, apex_h = apexes(rec, contacts)
+    ref = rs.reference_height
+    settle = settle_index(apex_h, ref, rs.settle_band)
+    rel = 100.0 * (apex_h - ref) / ref
+    after = rel[settle:] if settle is not None else rel[min(3, len(rel)) :]
+    errors = estimate_errors(rec, contacts)
+    last_contact_t = rec.t[contacts[-1].k1] if contacts else 0.0
+    sustained = bool(
+        len(contacts) >= 10
+        and rs.duration - last_contact_t < 2.0
+        and len(apex_h) >= 3
+        and np.all(apex_h[-3:] >= 0.25 * ref)
+    )
+    steps = len(rec.t)
+    summary: dict[str, Any] = {
+        "scenario": scenario.name,
+        "plant": scenario.plant,
+        "parameters": {**rs.model_dump(), **scenario.plant_params, **scenario.controller},
+        "bounces": len(contacts),
+        "sustained": sustained,
+        "reference_height": ref,
+        "apexes": [round(float(h), 5) for h in apex_h],
+        "apex_times": [round(float(x), 4) for x in apex_t],
+        "apex_rel_error_median": _median(after),
+        "settled": settle is not None,
+        "settle_bounces": settle,
+        "last5_within_5pct": bool(len(rel) >= 5 and np.all(np.abs(rel[-5:]) <= 5.0)),
+        "rel_error_median": {k: _median(v) for k, v in errors.items()},
+        "evaluated_bounces": {k: len(v) for k, v in errors.items()},
+        "saturated_bounces": sum(1 for e in estimates if e.saturated),
+        "faults": fault_counts,
+        "sim_seconds": float(rec.t[-1]) if steps else 0.0,
+        "steps": steps,
+        "wall_seconds": wall,
+        "steps_per_second": steps / wall if wall > 0 else None,
+        "realtime_factor": (float(rec.t[-1]) / wall) if wall > 0 and steps else None,
+    }
+    return RunResult(summary, rec, errors)

@@ -1,0 +1,254 @@
+"""Scenarios and sweeps: built-in names or TOML files, parameters set by their thesis names.
+
+A scenario is a plant, its parameters, the controller's parameters and the run's own
+(``duration``, ``drop_height``, ``reference_height``, ...). Every parameter is addressed by
+one flat name (``k_c``, ``d_s``, ``a_max``, ``sigma``, ``drop_height``); a name is looked up
+in the run's fields, then the plant's, then the controller's, and a name found nowhere, or a
+value out of its range, is an error naming it.
+
+Scenario file (TOML)::
+
+    scenario = "thesis-1d"     # the base (optional; default thesis-1d)
+    name = "soft contact"      # optional
+    k_c = 2000
+    reference_height = 1.0
+
+Sweep file (TOML)::
+
+    scenario = "thesis-1d"
+    [grid]
+    k_c = [2000, 3000]
+    drop_height = [0.25, 1.0]
+"""
+
+from __future__ import annotations
+
+import itertools
+import tomllib
+from pathlib import Path
+from typing import Any, Literal
+
+from pydantic import BaseModel, ConfigDict, Field, ValidationError
+
+from app.headless import plants
+
+
+class ScenarioError(ValueError):
+    """A scenario or sweep that cannot be built; the message names what is wrong."""
+
+
+class RunSettings(BaseModel):
+    """The run's own parameters (not the plant's, not the controller's)."""
+
+    model_config = ConfigDict(frozen=True, extra="forbid")
+
+    duration: float = Field(15.0, gt=0, le=3600, description="simulated time, s")
+    drop_height: float = Field(1.0, gt=0, le=3, description="ball's release height, m")
+    reference_height: float = Field(0.75, gt=0, le=3, description="wanted apex, m")
+    drop_x: float = Field(0.0, ge=-0.1, le=0.1, description="release point x, m")
+    drop_y: float = Field(0.0, ge=-0.1, le=0.1, description="release point y, m")
+    settle_band: float = Field(5.0, gt=0, le=50, description="apex band for settling, %")
+
+
+class Scenario(BaseModel):
+    model_config = ConfigDict(frozen=True, extra="forbid")
+
+    name: str
+    kind: Literal["bounce", "weights"] = "bounce"
+    plant: str = "lumped-1d"
+    run: RunSettings = RunSettings()
+    plant_params: dict[str, Any] = {}
+    controller: dict[str, Any] = {}
+    description: str = ""
+
+
+def _bounce_params_fields() -> set[str]:
+    from app.bounce.bouncer import BounceParams
+
+    return set(BounceParams.model_fields)
+
+
+BUILTIN_SCENARIOS: dict[str, Scenario] = {
+    "thesis-1d": Scenario(
+        name="thesis-1d",
+        plant="lumped-1d",
+        run=RunSettings(duration=15.0, drop_height=1.0, reference_height=0.75),
+        plant_params={"k_c": 3000.0, "d_c": 3.0, "k_s": 2000.0, "d_s": 20.0},
+        description="thesis table 3.1's lumped 1D plant, one case",
+    ),
+    "hexapod-1d": Scenario(
+        name="hexapod-1d",
+        plant="hexapod",
+        run=RunSettings(duration=60.0, drop_height=0.5, reference_height=0.5),
+        plant_params={"ball": "tube"},
+        description="tennis ball in the tube on the simulated T-Flex, sensed through the motors",
+    ),
+    "weights": Scenario(
+        name="weights",
+        kind="weights",
+        plant="hexapod",
+        run=RunSettings(duration=10.0),
+        description="thesis 5.2: 100 g and 200 g weights at the corners and the centre",
+    ),
+}
+
+THESIS_1D_GRID: dict[str, list[Any]] = {
+    "k_c": [2000.0, 3000.0, 4000.0, 5000.0],
+    "d_c": [2.0, 3.0, 4.0],
+    "k_s": [1500.0, 2000.0, 2500.0, 3000.0],
+    "d_s": [10.0, 20.0, 30.0],
+    "drop_height": [0.25, 0.5, 0.75, 1.0],
+    "reference_height": [0.5, 0.75, 1.0],
+}
+
+BUILTIN_SWEEPS: dict[str, tuple[str, dict[str, list[Any]]]] = {
+    "thesis-1d": ("thesis-1d", THESIS_1D_GRID),
+}
+
+
+def parse_value(text: str) -> Any:
+    """A command-line value as TOML would read it (number, bool, string), else the text."""
+    try:
+        return tomllib.loads(f"v = {text}")["v"]
+    except tomllib.TOMLDecodeError:
+        return text
+
+
+def _where(scenario: Scenario, name: str) -> str:
+    if name in RunSettings.model_fields:
+        return "run"
+    if name in plants.params_model(scenario.plant).model_fields:
+        return "plant"
+    if name in _bounce_params_fields():
+        return "controller"
+    raise ScenarioError(
+        f"unknown parameter {name!r} for scenario {scenario.name!r}; known: "
+        + ", ".join(
+            sorted(
+                set(RunSettings.model_fields)
+                | set(plants.params_model(scenario.plant).model_fields)
+                | _bounce_params_fields()
+            )
+        )
+    )
+
+
+def with_params(scenario: Scenario, values: dict[str, Any]) -> Scenario:
+    """A copy of ``scenario`` with parameters set by name, validated (ScenarioError)."""
+    run = scenario.run.model_dump()
+    plant = dict(scenario.plant_params)
+    ctrl = dict(scenario.controller)
+    name = scenario.name
+    for key, value in values.items():
+        if key == "name":
+            name = str(value)
+            continue
+        where = _where(scenario, key)
+        {"run": run, "plant": plant, "controller": ctrl}[where][key] = value
+    out = scenario.model_copy(update={"name": name})
+    try:
+        out = Scenario(
+            name=name,
+            kind=scenario.kind,
+            plant=scenario.plant,
+            run=RunSettings(**run),
+            plant_params=plant,
+            controller=ctrl,
+            description=scenario.description,
+        )
+        validate(out)
+    except ValidationError as exc:
+        raise ScenarioError(_one_line(exc)) from None
+    return out
+
+
+def validate(scenario: Scenario) -> None:
+    """Validate plant and controller parameters against their models (ValidationError)."""
+    from app.bounce.bouncer import BounceParams
+
+    plants.params_model(scenario.plant)(**scenario.plant_params)
+    BounceParams(**scenario.controller)
+
+
+def _one_line(exc: ValidationError) -> str:
+    parts = []
+    for err in exc.errors():
+        loc = ".".join(str(p) for p in err["loc"]) or "value"
+        parts.append(f"{loc}: {err['msg']} (got {err.get('input')!r})")
+    return "; ".join(parts)
+
+
+def _read_toml(path: Path) -> dict[str, Any]:
+    try:
+        return tomllib.loads(path.read_text())
+    except OSError as exc:
+        raise ScenarioError(f"cannot read {path}: {exc.strerror}") from None
+    except tomllib.TOMLDecodeError as exc:
+        raise ScenarioError(f"{path}: malformed TOML: {exc}") from None
+
+
+def _builtin(name: str) -> Scenario:
+    if name not in BUILTIN_SCENARIOS:
+        raise ScenarioError(
+            f"unknown scenario {name!r}; built-in: {', '.join(BUILTIN_SCENARIOS)} "
+            "(or a .toml file)"
+        )
+    return BUILTIN_SCENARIOS[name]
+
+
+def load_scenario(ref: str, overrides: dict[str, Any] | None = None) -> Scenario:
+    """A built-in name or a TOML file, then ``overrides`` (``--set``)."""
+    path = Path(ref)
+    if ref.endswith(".toml") or path.is_file():
+        data = _read_toml(path)
+        base = data.pop("scenario", "thesis-1d")
+        if not isinstance(base, str):
+            raise ScenarioError(f"{path}: 'scenario' must be a name, got {base!r}")
+        for key, value in data.items():
+            if isinstance(value, dict | list):
+                raise ScenarioError(f"{path}: parameter {key!r} must be a single value")
+        data.setdefault("name", path.stem)
+        scenario = with_params(_builtin(base), data)
+    else:
+        scenario = _builtin(ref)
+    return with_params(scenario, overrides or {}) if overrides else scenario
+
+
+class Sweep(BaseModel):
+    model_config = ConfigDict(frozen=True)
+
+    name: str
+    base: Scenario
+    grid: dict[str, list[Any]]
+
+    def cases(self) -> list[dict[str, Any]]:
+        keys = list(self.grid)
+        return [dict(zip(keys, combo, strict=True)) for combo in itertools.product(*self.grid.values())]
+
+
+def load_sweep(ref: str) -> Sweep:
+    """A built-in sweep name or a TOML file with ``scenario`` and a ``[grid]`` table."""
+    path = Path(ref)
+    if ref.endswith(".toml") or path.is_file():
+        data = _read_toml(path)
+        base_name = data.get("scenario", "thesis-1d")
+        grid = data.get("grid")
+        if not isinstance(grid, dict) or not grid:
+            raise ScenarioError(f"{path}: needs a non-empty [grid] table of parameter lists")
+        name = str(data.get("name", path.stem))
+        base = load_scenario(str(base_name)) if isinstance(base_name, str) else None
+        if base is None:
+            raise ScenarioError(f"{path}: 'scenario' must be a name, got {base_name!r}")
+    elif ref in BUILTIN_SWEEPS:
+        base_name, grid = BUILTIN_SWEEPS[ref]
+        base, name = _builtin(base_name), ref
+    else:
+        raise ScenarioError(
+            f"unknown sweep {ref!r}; built-in: {', '.join(BUILTIN_SWEEPS)} (or a .toml file)"
+        )
+    for key, values in grid.items():
+        if not isinstance(values, list) or not values:
+            raise ScenarioError(f"sweep {name!r}: grid.{key} must be a non-empty list")
+        for v in values:  # every value valid on its own: fail before running anything
+            with_params(base, {key: v})
+    return Sweep(name=name, base=base, grid=grid)

@@ -1,0 +1,92 @@
+"""Sweeps: every case of a parameter grid through the headless runner, on all cores.
+
+Aggregates as the thesis's table 3.1 study (section 3.8.2): sustained cases, the median
+relative estimation errors over every evaluated bounce of the sustained cases, and how many
+sustained cases end with their last five apexes within +-5 % of the reference. The speed
+figure is set beside a bare C-loop rollout of the same model, measured in the same run
+with the same number of workers.
+"""
+
+from __future__ import annotations
+
+import os
+import time
+from concurrent.futures import ProcessPoolExecutor, as_completed
+from typing import Any
+
+import numpy as np
+from rich.progress import BarColumn, MofNCompleteColumn, Progress, TimeElapsedColumn, TextColumn
+
+from app.headless.run import run_scenario
+from app.headless.scenarios import Scenario, Sweep, with_params
+
+
+def _run_case(base: Scenario, case: dict[str, Any]) -> tuple[dict[str, Any], dict[str, Any]]:
+    result = run_scenario(with_params(base, case))
+    return case, {"summary": result.summary, "errors": result.errors}
+
+
+def bare_rate(base: Scenario, workers: int, seconds: float = 3.0) -> float | None:
+    """Steps per second of a bare C rollout of the sweep's model (all workers together)."""
+    if base.plant != "lumped-1d":
+        return None
+    from sim.lumped import LumpedParams, bare_steps_per_second
+
+    return float(bare_steps_per_second(LumpedParams(**base.plant_params), seconds, workers))
+
+
+def run_sweep(sweep: Sweep, workers: int | None = None, show_progress: bool = True) -> dict[str, Any]:
+    cases = sweep.cases()
+    workers = max(1, workers or os.cpu_count() or 1)
+    done: list[tuple[dict[str, Any], dict[str, Any]]] = []
+    failed_to_run: list[dict[str, Any]] = []
+    wall0 = time.perf_counter()
+    columns = (
+        TextColumn(f"sweep {sweep.name}"),
+        BarColumn(),
+        MofNCompleteColumn(),
+        TimeElapsedColumn(),
+    )
+    with Progress(*columns, disable=not show_progress) as bar:
+        task = bar.add_task("cases", total=len(cases))
+        with ProcessPoolExecutor(max_workers=workers) as pool:
+            futures = {pool.submit(_run_case, sweep.base, c): c for c in cases}
+            for fut in as_completed(futures):
+                try:
+                    done.append(fut.result())
+                except Exception as exc:  # a case that crashed is a result, not the end
+                    failed_to_run.append({**futures[fut], "error": f"{type(exc).__name__}: {exc}"})
+                bar.advance(task)
+    wall = time.perf_counter() - wall0
+    steps = sum(r["summary"]["steps"] for _, r in done)
+    sustained = [(c, r) for c, r in done if r["summary"]["sustained"]]
+    failed = [c for c, r in done if not r["summary"]["sustained"]] + failed_to_run
+    errs = {
+        k: np.concatenate([r["errors"][k] for _, r in sustained]) if sustained else np.zeros(0)
+        for k in ("v_in", "v_out", "v_in_pred", "dt_pred")
+    }
+    within = [r["summary"]["last5_within_5pct"] for _, r in sustained]
+    apex_err = [
+        r["summary"]["apex_rel_error_median"]
+        for _, r in sustained
+        if r["summary"]["apex_rel_error_median"] is not None
+    ]
+    bare = bare_rate(sweep.base, workers)
+    return {
+        "sweep": sweep.name,
+        "cases": len(cases),
+        "sustained": len(sustained),
+        "failed": failed,
+        "rel_error_median": {k: float(np.median(v)) if len(v) else None for k, v in errs.items()},
+        "evaluated_bounces": {k: len(v) for k, v in errs.items()},
+        "apex_within_5pct": (sum(within) / len(within)) if within else 0.0,
+        "apex_rel_error_median": float(np.median(apex_err)) if apex_err else None,
+        "saturated_bounces": sum(r["summary"]["saturated_bounces"] for _, r in done),
+        "workers": workers,
+        "wall_seconds": wall,
+        "steps": steps,
+        "steps_per_second": steps / wall if wall > 0 else None,
+        "bare_steps_per_second": bare,
+        "_errors": errs,
+        "_cases": done,
+    }

@@ -1,0 +1,204 @@
+"""The setpoint guard: every limit of the robot, enforced where a setpoint leaves the station.
+
+Whatever the controller asked, a horizon that reaches the plant satisfies, sample by sample:
+
+- stroke: ``|x| <= sx, |y| <= sy, |z| <= sz`` together; on a robot with a larger
+  single-axis range (``stroke_single``), one axis may go that far while the other two stay
+  within a tenth of their stroke (the T-Flex: 100 mm along one axis, 50 mm together);
+- tilt: the rotation vector's norm ``<= tilt``;
+- velocity: ``|p[k] - p[k-1]| / h <= v_max`` per translational axis;
+- acceleration: ``|v[k] - v[k-1]| / h <= a_max`` per translational axis,
+
+with ``h`` the setpoint spacing, starting from the last setpoint that left (its pose and
+velocity: continuity across horizons is checked too). A violating horizon is not dropped:
+it is clipped to the stroke and tilt, then rate-limited (velocity, then acceleration), and
+each kind of violation is reported once as a :class:`~app.plant.Fault` of severity
+``warning``: the platform keeps moving safely and the operator sees why.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from app.plant import Fault, FloatArray, PlatformLimits, SetpointHorizon
+
+_SINGLE_AXIS_OTHERS = 0.1  # others within 10 % of their stroke when one uses stroke_single
+_TOL = 1e-9  # numerical slack on every limit (m, rad, m/s, m/s^2 scaled by h)
+
+
+@dataclass(frozen=True, slots=True)
+class GuardState:
+    """The last setpoint that left the station: its time, pose and translational velocity."""
+
+    t: float
+    pose: FloatArray
+    velocity: FloatArray
+
+    @staticmethod
+    def at_rest(t: float = 0.0, pose: FloatArray | None = None) -> GuardState:
+        return GuardState(t, np.zeros(6) if pose is None else pose.copy(), np.zeros(3))
+
+
+@dataclass(frozen=True, slots=True)
+class GuardResult:
+    horizon: SetpointHorizon
+    state: GuardState
+    faults: tuple[Fault, ...]
+
+
+def _clip_stroke(p: FloatArray, limits: PlatformLimits) -> FloatArray:
+    """Clip translations (n, 3) into the reachable set described in the module docstring."""
+    box = np.asarray(limits.stroke, dtype=float)
+    out = p.copy()
+    if limits.stroke_single is None:
+        return np.clip(out, -box, box)
+    over = np.abs(p) > box + _TOL
+    single = over.sum(axis=1) == 1
+    for k in np.flatnonzero(single):
+        axis = int(np.flatnonzero(over[k])[0])
+        others = [a for a in range(3) if a != axis]
+        if np.all(np.abs(p[k, others]) <= _SINGLE_AXIS_OTHERS * box[others] + _TOL):
+            out[k, axis] = np.clip(p[k, axis], -limits.stroke_single, limits.stroke_single)
+            continue
+        out[k] = np.clip(p[k], -box, box)
+    multi = ~single
+    out[multi] = np.clip(p[multi], -box, box)
+    return out
+
+
+def _clip_tilt(r: FloatArray, tilt: float) -> FloatArray:
+    norm = np.linalg.norm(r, axis=1)
+    scale = np.where(norm > tilt, tilt / np.maximum(norm, 1e-300), 1.0)
+    return r * scale[:, None]
+
+
+class SetpointGuard:
+    """Clips and rate-limits setpoint horizons to the robot's :class:`PlatformLimits`."""
+
+    def __init__(self, limits: PlatformLimits, tick: float) -> None:
+        if tick <= 0:
+            raise ValueError(f"guard: tick must be positive, got {tick}")
+        self.limits = limits
+        self.tick = tick
+
+    def apply(self, horizon: SetpointHorizon, state: GuardState) -> GuardResult:
+        """Enforce the limits on ``horizon``, continuing from ``state``."""
+        n = len(horizon)
+        if n == 0:
+            return GuardResult(horizon, state, ())
+        lim = self.limits
+        faults: list[Fault] = []
+        pose = horizon.pose.copy()
+
+        trans = _clip_stroke(pose[:, :3], lim)
+        if np.any(np.abs(trans - pose[:, :3]) > _TOL):
+            worst = float(np.max(np.abs(pose[:, :3])))
+            faults.append(
+                Fault(
+                    "limit.stroke",
+                    f"setpoint reached {worst * 1e3:.1f} mm; stroke is "
+                    f"{', '.join(f'{s * 1e3:.0f}' for s in lim.stroke)} mm (x, y, z)",
+                    "warning",
+                )
+            )
+        rot = _clip_tilt(pose[:, 3:], lim.tilt)
+        if np.any(np.abs(rot - pose[:, 3:]) > _TOL):
+            worst = float(np.max(np.linalg.norm(pose[:, 3:], axis=1)))
+            faults.append(
+                Fault(
+                    "limit.tilt",
+                    f"setpoint tilted {np.degrees(worst):.2f} deg; "
+                    f"limit {np.degrees(lim.tilt):.2f} deg",
+                    "warning",
+                )
+            )
+
+        times = np.concatenate(([state.t], horizon.t))
+        h = np.diff(times)
+        if np.any(h <= 0):
+            h = np.maximum(h, self.tick)  # a horizon that starts in the past: spacing >= tick
+        reach = np.full(3, lim.stroke_single) if lim.stroke_single else np.asarray(lim.stroke)
+        limited, v_last, v_hit, a_hit = _rate_limit(
+            trans, state.pose[:3], state.velocity, h, lim.velocity, lim.acceleration, reach
+        )
+        limited = _clip_stroke(limited, lim)
+        if v_hit:
+            faults.append(
+                Fault(
+                    "limit.velocity",
+                    f"setpoint speed limited to {lim.velocity:.2f} m/s",
+                    "warning",
+                )
+            )
+        if a_hit:
+            faults.append(
+                Fault(
+                    "limit.acceleration",
+                    f"setpoint acceleration limited to {lim.acceleration:.1f} m/s^2",
+                    "warning",
+                )
+            )
+        pose[:, :3] = limited
+        pose[:, 3:] = rot
+        twist = np.zeros((n, 6))
+        twist[:, :3] = np.diff(np.vstack([state.pose[:3], limited]), axis=0) / h[:, None]
+        if len(horizon.twist):
+            twist[:, 3:] = horizon.twist[:, 3:]
+        out = SetpointHorizon(horizon.t.copy(), pose, twist)
+        new_state = GuardState(float(horizon.t[-1]), pose[-1].copy(), v_last)
+        return GuardResult(out, new_state, tuple(faults))
+
+    def ramp_to_neutral(self, state: GuardState, speed: float = 0.05) -> SetpointHorizon:
+        """A slow straight ramp from the last setpoint to neutral (stop, lost ball, fault)."""
+        dist = float(np.linalg.norm(state.pose))
+        steps = max(1, int(np.ceil(dist / (min(speed, self.limits.velocity) * self.tick))))
+        s = np.linspace(0.0, 1.0, steps + 1)[1:]
+        smooth = s * s * (3.0 - 2.0 * s)  # zero velocity at both ends
+        pose = state.pose[None, :] * (1.0 - smooth[:, None])
+        t = state.t + self.tick * np.arange(1, steps + 1)
+        return SetpointHorizon(t, pose)
+
+
+def _rate_limit(
+    p: FloatArray,
+    p0: FloatArray,
+    v0: FloatArray,
+    h: FloatArray,
+    v_max: float,
+    a_max: float,
+    reach: FloatArray,
+) -> tuple[FloatArray, FloatArray, bool, bool]:
+    """Sequential velocity and acceleration limiter; returns the limited positions.
+
+    Besides ``|v| <= v_max`` and ``|dv| <= a_max h``, the speed towards a stroke end is
+    bounded by ``sqrt(2 a_max d)`` (``d`` the distance left), so braking in time keeps the
+    limited path inside the stroke.
+    """
+    v_want = np.diff(np.vstack([p0, p]), axis=0) / h[:, None]
+    if np.all(np.abs(v_want) <= v_max + _TOL):
+        dv = np.diff(np.vstack([v0, v_want]), axis=0)
+        if np.all(np.abs(dv) <= a_max * h[:, None] + _TOL):
+            return p, v_want[-1].copy(), False, False
+    out = np.empty_like(p)
+    pos = p0.astype(float).copy()
+    vel = v0.astype(float).copy()
+    v_hit = a_hit = False
+    for k in range(p.shape[0]):
+        hk = h[k]
+        v = (p[k] - pos) / hk
+        if np.any(np.abs(v) > v_max + _TOL):
+            v_hit = True
+            v = np.clip(v, -v_max, v_max)
+        v_up = np.sqrt(2.0 * a_max * np.maximum(reach - pos, 0.0))
+        v_dn = -np.sqrt(2.0 * a_max * np.maximum(reach + pos, 0.0))
+        v = np.clip(v, v_dn, v_up)
+        dv = v - vel
+        if np.any(np.abs(dv) > a_max * hk + _TOL):
+            a_hit = True
+            v = vel + np.clip(dv, -a_max * hk, a_max * hk)
+        pos = pos + v * hk
+        vel = v
+        out[k] = pos
+    return out, vel, v_hit, a_hit

@@ -1,0 +1,175 @@
+"""The station loop: one code path for the booth and for headless runs.
+
+::
+
+    plant.read() ──> SampleBatch ──> sensing ──> PlatformStates ──> bouncer.step()
+         ^                                                               │
+         │                        plan (SetpointHorizon) <───────────────┘
+         └── plant.command() <── guard (stroke, tilt, velocity, acceleration)
+
+One :meth:`ControlLoop.step` is one iteration. Paced (the booth, the bridge) it runs once a
+tick on the plant's clock; unpaced (headless) a lookahead simulator hands over many ticks at
+once and the loop keeps only the samples the bouncer consumed before it issued a new plan:
+the plant recomputes the rest under that plan, so both paths see the same samples.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from app.bounce.bouncer import BounceParams, Bouncer
+from app.plant import Fault, Plant, PlatformStates, SampleBatch, SetpointHorizon
+from app.sensing import SensingBlock, sensing_for
+from app.station.guard import GuardState, SetpointGuard
+
+
+@dataclass(frozen=True, slots=True)
+class LoopTick:
+    """What one loop iteration saw and did."""
+
+    batch: SampleBatch
+    states: PlatformStates
+    events: tuple[Any, ...]
+    faults: tuple[Fault, ...]
+    plan: SetpointHorizon | None = None
+    """The guarded plan issued in this iteration, if any."""
+
+
+class ControlLoop:
+    """Wires plant, sensing, bouncer and guard; owns all controller state."""
+
+    def __init__(
+        self,
+        plant: Plant,
+        bouncer: Bouncer,
+        sensing: SensingBlock | None = None,
+        guard: SetpointGuard | None = None,
+    ) -> None:
+        spec = plant.spec
+        self.plant = plant
+        self.bouncer = bouncer
+        self.sensing = sensing if sensing is not None else sensing_for(spec)
+        self.guard = guard if guard is not None else SetpointGuard(spec.limits, spec.tick)
+        self._guard_state = GuardState.at_rest()
+        self._plan: SetpointHorizon | None = None
+        self._hint: float | None = None
+        self._t = 0.0
+        self._drop_height: float | None = None
+
+    @property
+    def t(self) -> float:
+        """Plant time of the last consumed sample."""
+        return self._t
+
+    @property
+    def plan(self) -> SetpointHorizon | None:
+        return self._plan
+
+    # --- operator actions, applied between iterations -------------------------------
+    def arm(self, drop_height: float) -> None:
+        """Get ready for a ball released from ``drop_height`` above the neutral platform."""
+        self._drop_height = drop_height
+        self.bouncer.arm(drop_height)
+
+    def drop(self) -> bool:
+        """Release the ball (simulators). False where the operator releases it by hand."""
+        if self._drop_height is None:
+            raise RuntimeError("drop before arm: no drop height")
+        return self.plant.drop_ball(self._drop_height)
+
+    def set_reference(self, reference_height: float) -> None:
+        self.bouncer.set_reference(reference_height)
+
+    def stop(self) -> None:
+        """Controller idle, platform ramped back to neutral."""
+        self.bouncer.disarm()
+        self._drop_height = None
+        tick = self.plant.spec.tick
+        self._send(self.guard.ramp_to_neutral(self._guard_state_at(self._t + tick)))
+
+    def reset(self) -> None:
+        """Plant and controller back to the start."""
+        self.bouncer.disarm()
+        self.plant.reset()
+        self._guard_state = GuardState.at_rest()
+        self._plan = None
+        self._hint = None
+        self._t = 0.0
+        self._drop_height = None
+
+    # --- the iteration ----------------------------------------------------------------
+    def step(self) -> LoopTick:
+        spec = self.plant.spec
+        batch = self.plant.read(until=self._hint if spec.lookahead else None)
+        if len(batch) == 0:
+            empty = PlatformStates(batch.t, batch.q, batch.qd, batch.tau)
+            return LoopTick(batch, empty, (), batch.faults)
+        states = self.sensing(batch)
+        out = self.bouncer.step(states)
+        if out.consumed < len(batch):
+            batch = batch.head(out.consumed)
+            states = PlatformStates(
+                states.t[: out.consumed],
+                states.pose[: out.consumed],
+                states.twist[: out.consumed],
+                states.wrench[: out.consumed],
+            )
+        self._t = float(batch.t[-1])
+        self._hint = out.hint_until
+        faults = batch.faults
+        sent: SetpointHorizon | None = None
+        if out.plan is not None and len(out.plan):
+            faults = faults + self._send(out.plan)
+            sent = self._plan
+        elif spec.horizon is not None and self._plan is not None:
+            self._send_window()
+        return LoopTick(batch, states, tuple(out.events), faults, sent)
+
+    def _send(self, plan: SetpointHorizon) -> tuple[Fault, ...]:
+        """Guard a new plan, keep it, and send it (whole, or its first window)."""
+        result = self.guard.apply(plan, self._guard_state_at(float(plan.t[0])))
+        self._plan = result.horizon
+        if self.plant.spec.horizon is None:
+            self.plant.command(result.horizon)
+            self._guard_state = result.state
+        else:
+            self._send_window()
+        return result.faults
+
+    def _guard_state_at(self, t0: float) -> GuardState:
+        """The commanded pose and velocity one tick before ``t0``: where a new plan starts."""
+        tick = self.plant.spec.tick
+        plan = self._plan
+        if plan is None:
+            return GuardState(t0 - tick, self._guard_state.pose.copy(), np.zeros(3))
+        k = int(np.clip(np.searchsorted(plan.t, t0) - 1, 0, len(plan) - 1))
+        moving = plan.t[0] < t0 <= plan.t[-1] and len(plan.twist) > 0
+        vel = plan.twist[k, :3].copy() if moving else np.zeros(3)
+        return GuardState(t0 - tick, plan.pose[k].copy(), vel)
+
+    def _send_window(self) -> None:
+        plan = self._plan
+        spec = self.plant.spec
+        if plan is None or spec.horizon is None:
+            return
+        window = plan.slice(self._t + 0.5 * spec.tick, self._t + spec.horizon)
+        if len(window):
+            self.plant.command(window)
+
+
+def build_loop(
+    plant_name: str,
+    plant_params: dict[str, Any] | None = None,
+    controller_params: dict[str, Any] | None = None,
+    lookahead: bool = False,
+) -> ControlLoop:
+    """A loop on a named simulator: ``lumped`` (the thesis's 1D plant) or ``hexapod``."""
+    from app.headless.plants import make_plant
+
+    plant = make_plant(plant_name, plant_params or {}, lookahead=lookahead)
+    spec = plant.spec
+    bouncer = Bouncer(BounceParams(**(controller_params or {})), spec.limits, spec.tick)
+    return ControlLoop(plant, bouncer)
