@@ -1,0 +1,648 @@
+"""The live station: the control loop in its own thread at 1 kHz, the operator state
+machine, and the telemetry that the API, the WebSocket and the scene read.
+
+Threads (design.md "Blocks, contracts, threads"): the loop thread owns the control loop
+and every piece of controller state. Everything else only *asks*: :meth:`StationRuntime.submit`
+puts a request on a queue, the loop applies it at the next tick boundary and resolves
+the returned future with an :class:`Outcome`. Readers take the latest
+:class:`Snapshot` (one attribute read) and copy ring buffers under a short lock.
+
+States::
+
+    idle --arm--> armed --drop--> bouncing --lost--> lost  --reset--> idle
+                    |  (robot: first impact)   \\--stop--> stopped --reset--> idle
+                    \\--stop--> stopped
+    any --fault(error)--> fault --reset--> idle
+    any --estop (operator or fault severity "estop")--> estop --reset--> idle
+"""
+
+from __future__ import annotations
+
+import contextlib
+import dataclasses
+import enum
+import math
+import os
+import queue
+import threading
+import time
+from collections import deque
+from collections.abc import Callable, Sequence
+from concurrent.futures import Future
+from dataclasses import dataclass, field
+from typing import Any, Literal, Protocol
+
+import numpy as np
+
+from app.plant import Fault, PlantSpec
+from app.station.limits import OperatorLimits
+
+Mode = Literal["1d", "2d"]
+
+
+class StationState(enum.StrEnum):
+    IDLE = "idle"
+    ARMED = "armed"
+    BOUNCING = "bouncing"
+    LOST = "lost"
+    STOPPED = "stopped"
+    FAULT = "fault"
+    ESTOP = "estop"
+
+
+class Action(enum.StrEnum):
+    ARM = "arm"
+    DROP = "drop"
+    STOP = "stop"
+    ESTOP = "estop"
+    RESET = "reset"
+    SETTINGS = "settings"
+
+
+ALLOWED: dict[StationState, frozenset[Action]] = {
+    StationState.IDLE: frozenset({Action.ARM, Action.ESTOP, Action.SETTINGS}),
+    StationState.ARMED: frozenset({Action.DROP, Action.STOP, Action.ESTOP, Action.SETTINGS}),
+    StationState.BOUNCING: frozenset({Action.STOP, Action.ESTOP, Action.SETTINGS}),
+    StationState.LOST: frozenset({Action.RESET, Action.ESTOP, Action.SETTINGS}),
+    StationState.STOPPED: frozenset({Action.RESET, Action.ESTOP, Action.SETTINGS}),
+    StationState.FAULT: frozenset({Action.RESET, Action.ESTOP, Action.SETTINGS}),
+    StationState.ESTOP: frozenset({Action.RESET, Action.ESTOP, Action.SETTINGS}),
+}
+"""Which operator action each state accepts. ``settings`` is further restricted:
+mode and drop height change only in ``idle`` (the reference height at any time)."""
+
+
+class StationLoop(Protocol):
+    """What the runtime needs of :class:`app.station.loop.ControlLoop`."""
+
+    def step(self) -> Any: ...
+    def arm(self, drop_height: float) -> None: ...
+    def drop(self) -> bool: ...
+    def set_reference(self, h: float) -> None: ...
+    def stop(self) -> None: ...
+
+
+@dataclass(frozen=True, slots=True)
+class OperatorSettings:
+    mode: Mode = "1d"
+    drop_height: float = 0.5
+    reference_height: float = 0.5
+    x_target: float = 0.0
+
+
+@dataclass(frozen=True, slots=True)
+class Request:
+    action: Action
+    settings: OperatorSettings | None = None
+    operator: bool = True
+    """False for the station's own attract mode."""
+
+
+@dataclass(frozen=True, slots=True)
+class Outcome:
+    accepted: bool
+    state: StationState
+    reason: str = ""
+
+
+@dataclass(frozen=True, slots=True)
+class PeriodStats:
+    """Loop period statistics over the recorded window (ms)."""
+
+    count: int
+    mean_ms: float
+    p50_ms: float
+    p99_ms: float
+    max_ms: float
+    overruns: int
+    """Ticks that started more than one period late."""
+    compute_p99_ms: float
+    scheduling: str
+
+
+@dataclass(frozen=True, slots=True)
+class Snapshot:
+    """The latest state, published by the loop once a tick."""
+
+    seq: int
+    wall_time: float  # time.time() when published (latency measurement)
+    plant_time: float
+    state: StationState
+    settings: OperatorSettings
+    bounces: int
+    last_apexes: tuple[float, ...]
+    platform_pose: tuple[float, ...]
+    ball_position: tuple[float, float, float] | None
+    contact_force: float
+    faults: tuple[Fault, ...]
+    attract: bool
+    allowed: tuple[str, ...]
+    awaiting_pin: bool
+
+
+class ForceTrace:
+    """Ring buffer of (plant time, contact force F_z) samples, one row a sample."""
+
+    def __init__(self, capacity: int) -> None:
+        self._t = np.zeros(capacity)
+        self._f = np.zeros(capacity)
+        self._n = 0  # total written
+        self._cap = capacity
+        self._lock = threading.Lock()
+
+    def extend(self, t: np.ndarray, f: np.ndarray) -> None:
+        k = int(t.shape[0])
+        if k == 0:
+            return
+        with self._lock:
+            idx = (self._n + np.arange(k)) % self._cap
+            self._t[idx] = t
+            self._f[idx] = f
+            self._n += k
+
+    @property
+    def cursor(self) -> int:
+        return self._n
+
+    def since(self, cursor: int) -> tuple[np.ndarray, np.ndarray, int]:
+        """Samples written after ``cursor`` (at most the capacity), and the new cursor."""
+        with self._lock:
+            n = self._n
+            start = max(cursor, n - self._cap, 0)
+            idx = np.arange(start, n) % self._cap
+            return self._t[idx].copy(), self._f[idx].copy(), n
+
+
+def event_record(ev: object) -> dict[str, Any]:
+    """A loop event as a JSON-ready dict with a ``kind`` (``impact``, ``apex``, ``lost``,
+    ...): the event's ``kind`` attribute, else its class name without ``Event``."""
+    kind = getattr(ev, "kind", None)
+    if not isinstance(kind, str):
+        kind = type(ev).__name__.removesuffix("Event").lower()
+    out: dict[str, Any] = {"kind": kind}
+    if dataclasses.is_dataclass(ev) and not isinstance(ev, type):
+        for f in dataclasses.fields(ev):
+            if f.name != "kind":
+                out[f.name] = _jsonable(getattr(ev, f.name))
+    return out
+
+
+def _jsonable(v: object) -> Any:
+    if isinstance(v, bool | int | str) or v is None:
+        return v
+    if isinstance(v, float | np.floating):
+        x = float(v)
+        return x if math.isfinite(x) else None
+    if isinstance(v, np.integer):
+        return int(v)
+    if isinstance(v, np.ndarray):
+        return [_jsonable(x) for x in v.tolist()]
+    if isinstance(v, list | tuple):
+        return [_jsonable(x) for x in v]
+    if isinstance(v, enum.Enum):
+        return _jsonable(v.value)
+    if dataclasses.is_dataclass(v) and not isinstance(v, type):
+        return {f.name: _jsonable(getattr(v, f.name)) for f in dataclasses.fields(v)}
+    return str(v)
+
+
+def _apex_of(rec: dict[str, Any]) -> float | None:
+    for key in ("apex", "height", "z_apex", "h"):
+        v = rec.get(key)
+        if isinstance(v, float | int):
+            return float(v)
+    return None
+
+
+@dataclass
+class AttractPlan:
+    """The kiosk's attract mode on a simulator: after ``idle_ticks`` idle, drop and bounce
+    for ``run_ticks``, cycling the reference through ``references``."""
+
+    idle_ticks: int
+    run_ticks: int
+    references: tuple[float, ...] = (0.5, 0.75, 0.35, 1.0)
+    drop_height: float = 0.75
+    quiet_ticks: int = 0
+    """Ticks after an operator request during which attract mode stays off."""
+    index: int = field(default=0)
+
+
+class StationRuntime:
+    """The loop thread and state machine around one control loop.
+
+    ``tick_once`` runs one tick (requests, step, events, snapshot): the paced thread
+    started by :meth:`start` calls it every ``period_s`` on absolute deadlines; tests
+    may call it directly.
+    """
+
+    def __init__(
+        self,
+        loop: StationLoop,
+        spec: PlantSpec,
+        *,
+        period_s: float = 0.001,
+        realtime: bool = True,
+        realtime_priority: int = 50,
+        attract: AttractPlan | None = None,
+        initial: OperatorSettings | None = None,
+        history_s: float = 600.0,
+        force_trace_s: float = 4.0,
+        on_close: Callable[[], None] | None = None,
+    ) -> None:
+        self.loop = loop
+        self.spec = spec
+        self.limits = OperatorLimits.from_spec(spec)
+        self.period_s = period_s
+        self._realtime = realtime
+        self._priority = realtime_priority
+        self._attract_plan = attract if spec.can_drop_ball else None
+        self._on_close = on_close
+
+        self._requests: queue.SimpleQueue[tuple[Request, Future[Outcome]]] = queue.SimpleQueue()
+        self._state = StationState.IDLE
+        self._settings = initial or OperatorSettings()
+        self._bounces = 0
+        self._apexes: deque[tuple[float, float, float]] = deque(maxlen=50)  # t, apex, ref
+        self._latched: dict[str, Fault] = {}
+        self._current_faults: tuple[Fault, ...] = ()
+        self._awaiting_pin = False
+        self._attract_active = False
+        self._ticks = 0
+        self._idle_since = 0
+        self._run_since = 0
+        self._quiet_until = 0
+        self._plant_time = 0.0
+        self._pose: tuple[float, ...] = (0.0,) * 6
+        self._ball: tuple[float, float, float] | None = None
+        self._force = 0.0
+        self._events: deque[tuple[int, dict[str, Any]]] = deque(maxlen=512)
+        self._event_seq = 0
+        self._events_lock = threading.Lock()
+        self.force_trace = ForceTrace(max(16, int(force_trace_s / period_s)))
+
+        cap = max(16, int(history_s / period_s))
+        self._periods = np.zeros(cap, dtype=np.int64)
+        self._compute = np.zeros(cap, dtype=np.int64)
+        self._n_periods = 0
+        self._overruns = 0
+        self.scheduling = "not started"
+
+        self._thread: threading.Thread | None = None
+        self._running = threading.Event()
+        self._snapshot = self._make_snapshot()
+
+    # ---- what other threads call -------------------------------------------------
+    def submit(self, request: Request) -> Future[Outcome]:
+        """Queue a request; the loop resolves the future at the next tick boundary."""
+        fut: Future[Outcome] = Future()
+        self._requests.put((request, fut))
+        return fut
+
+    def snapshot(self) -> Snapshot:
+        return self._snapshot
+
+    @property
+    def running(self) -> bool:
+        return self._running.is_set()
+
+    def events_since(self, seq: int) -> tuple[list[dict[str, Any]], int]:
+        """Events with a sequence number above ``seq`` (oldest first), and the newest."""
+        with self._events_lock:
+            out = [rec for s, rec in self._events if s > seq]
+            return out, self._event_seq
+
+    @property
+    def event_seq(self) -> int:
+        return self._event_seq
+
+    def apex_history(self) -> list[tuple[float, float, float]]:
+        """(plant time, apex, reference) of the recent bounces."""
+        return list(self._apexes)
+
+    def period_stats(self) -> PeriodStats:
+        n = min(self._n_periods, self._periods.shape[0])
+        if n == 0:
+            return PeriodStats(0, 0.0, 0.0, 0.0, 0.0, self._overruns, 0.0, self.scheduling)
+        p = self._periods[:n] / 1e6
+        c = self._compute[:n] / 1e6
+        p50, p99 = np.percentile(p, [50, 99])
+        return PeriodStats(
+            n,
+            float(p.mean()),
+            float(p50),
+            float(p99),
+            float(p.max()),
+            self._overruns,
+            float(np.percentile(c, 99)),
+            self.scheduling,
+        )
+
+    def reset_stats(self) -> None:
+        """Forget the recorded periods (a benchmark starts its window here)."""
+        self._n_periods = 0
+        self._overruns = 0
+
+    def start(self) -> None:
+        if self._thread is not None:
+            return
+        self._running.set()
+        self._thread = threading.Thread(target=self._run, name="station-loop", daemon=True)
+        self._thread.start()
+
+    def close(self) -> None:
+        """Stop the thread, send the platform to neutral, release the plant."""
+        self._running.clear()
+        if self._thread is not None:
+            self._thread.join(timeout=2.0)
+            self._thread = None
+        with contextlib.suppress(Exception):
+            self.loop.stop()
+        if self._on_close is not None:
+            self._on_close()
+        # Anyone still waiting gets an answer.
+        while True:
+            try:
+                _, fut = self._requests.get_nowait()
+            except queue.Empty:
+                break
+            fut.set_result(Outcome(False, self._state, "the station is shutting down"))
+
+    # ---- the loop thread ---------------------------------------------------------
+    def _set_scheduling(self) -> None:
+        if not self._realtime:
+            self.scheduling = "normal (realtime disabled in settings)"
+            return
+        try:
+            os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(self._priority))
+            self.scheduling = f"SCHED_FIFO priority {self._priority}"
+        except (PermissionError, OSError, AttributeError) as exc:
+            self.scheduling = f"normal (SCHED_FIFO not permitted: {exc})"
+
+    def _run(self) -> None:
+        """Absolute deadlines: tick k starts at t0 + k * period (perf_counter_ns); a
+        tick more than 50 periods behind resynchronises instead of bursting."""
+        self._set_scheduling()
+        period = round(self.period_s * 1e9)
+        cap = self._periods.shape[0]
+        deadline = time.perf_counter_ns()
+        last_start = 0
+        while self._running.is_set():
+            start = time.perf_counter_ns()
+            if last_start:
+                i = self._n_periods % cap
+                self._periods[i] = start - last_start
+                self._n_periods += 1
+                if start - deadline > period:
+                    self._overruns += 1
+            last_start = start
+            self.tick_once()
+            end = time.perf_counter_ns()
+            if self._n_periods:
+                self._compute[(self._n_periods - 1) % cap] = end - start
+            deadline += period
+            if end - deadline > 50 * period:
+                deadline = end
+            delay = deadline - time.perf_counter_ns()
+            if delay > 0:
+                time.sleep(delay / 1e9)
+
+    def tick_once(self) -> None:
+        """One tick: apply queued requests, step the control loop, take its events and
+        faults, run attract mode, publish the snapshot."""
+        self._apply_requests()
+        tick = self.loop.step()
+        self._ticks += 1
+        self._take_tick(tick)
+        self._attract()
+        self._snapshot = self._make_snapshot()
+
+    def _apply_requests(self) -> None:
+        while True:
+            try:
+                req, fut = self._requests.get_nowait()
+            except queue.Empty:
+                return
+            try:
+                out = self._apply(req)
+            except Exception as exc:  # a loop method failing must not kill the thread
+                self._fault(Fault("station.request", f"{req.action} failed: {exc}"))
+                out = Outcome(False, self._state, f"{req.action} failed: {exc}")
+            if not fut.done():
+                fut.set_result(out)
+
+    def _apply(self, req: Request) -> Outcome:
+        if req.operator:
+            self._quiet_until = self._ticks + (
+                self._attract_plan.quiet_ticks if self._attract_plan else 0
+            )
+            if self._attract_active and req.action not in (Action.SETTINGS,):
+                self._end_attract()
+        a = req.action
+        if a not in ALLOWED[self._state]:
+            return Outcome(False, self._state, f"{a} is not allowed in state {self._state}")
+        if a is Action.SETTINGS:
+            assert req.settings is not None
+            return self._apply_settings(req.settings)
+        if a is Action.ARM:
+            self.loop.arm(self._settings.drop_height)
+            self._bounces = 0
+            self._apexes.clear()
+            self._set_state(StationState.ARMED)
+        elif a is Action.DROP:
+            released = self.loop.drop()
+            self._awaiting_pin = not released
+            if released:
+                self._set_state(StationState.BOUNCING)
+        elif a is Action.STOP:
+            self.loop.stop()
+            self._set_state(StationState.STOPPED)
+        elif a is Action.ESTOP:
+            self.loop.stop()
+            self._set_state(StationState.ESTOP)
+        elif a is Action.RESET:
+            self._latched.clear()
+            self._awaiting_pin = False
+            self._to_idle()
+        return Outcome(True, self._state)
+
+    def _apply_settings(self, s: OperatorSettings) -> Outcome:
+        old = self._settings
+        if (s.mode != old.mode or s.drop_height != old.drop_height) and (
+            self._state is not StationState.IDLE
+        ):
+            return Outcome(
+                False,
+                self._state,
+                f"mode and drop_height change only in state idle (now {self._state})",
+            )
+        if s.reference_height != old.reference_height:
+            self.loop.set_reference(s.reference_height)
+        if s.x_target != old.x_target:
+            set_target = getattr(self.loop, "set_target", None)
+            if callable(set_target):
+                set_target(s.x_target)
+        if s.mode != old.mode:
+            set_mode = getattr(self.loop, "set_mode", None)
+            if callable(set_mode):
+                set_mode(s.mode)
+        self._settings = s
+        self._event("settings", {"settings": _jsonable(s)})
+        return Outcome(True, self._state)
+
+    def _set_state(self, new: StationState) -> None:
+        if new is self._state:
+            return
+        old = self._state
+        self._state = new
+        if new is StationState.IDLE:
+            self._idle_since = self._ticks
+        self._event("state", {"from": str(old), "to": str(new)})
+
+    def _fault(self, f: Fault) -> None:
+        first = f.code not in self._latched
+        self._latched[f.code] = f
+        if first:
+            self._event("fault", {"code": f.code, "message": f.message, "severity": f.severity})
+        if f.severity == "estop" and self._state is not StationState.ESTOP:
+            self.loop.stop()
+            self._set_state(StationState.ESTOP)
+        elif f.severity == "error" and self._state not in (
+            StationState.ESTOP,
+            StationState.FAULT,
+        ):
+            self.loop.stop()
+            self._set_state(StationState.FAULT)
+
+    def _event(self, kind: str, data: dict[str, Any]) -> None:
+        rec = {"kind": kind, "plant_time": self._plant_time, **data}
+        self._push(rec)
+
+    def _push(self, rec: dict[str, Any]) -> None:
+        with self._events_lock:
+            self._event_seq += 1
+            self._events.append((self._event_seq, rec))
+
+    def _take_tick(self, tick: Any) -> None:
+        states = tick.states
+        if len(states):
+            self._plant_time = float(states.t[-1])
+            self._pose = tuple(float(x) for x in states.pose[-1])
+            fz = states.wrench[:, 2]
+            self._force = float(fz[-1])
+            self.force_trace.extend(states.t, fz)
+        truth = getattr(tick.batch, "truth", None)
+        if truth is not None and len(truth.ball_pos):
+            b = truth.ball_pos[-1]
+            self._ball = (float(b[0]), float(b[1]), float(b[2]))
+        for ev in tick.events:
+            rec = event_record(ev)
+            rec.setdefault("plant_time", self._plant_time)
+            self._push(rec)
+            kind = rec["kind"]
+            if kind == "impact":
+                if self._state is StationState.ARMED and self._awaiting_pin:
+                    self._awaiting_pin = False
+                    self._set_state(StationState.BOUNCING)
+                if self._state is StationState.BOUNCING:
+                    self._bounces += 1
+            elif kind == "apex" and self._state is StationState.BOUNCING:
+                apex = _apex_of(rec)
+                if apex is not None:
+                    self._apexes.append((self._plant_time, apex, self._settings.reference_height))
+            elif kind == "lost" and self._state is StationState.BOUNCING:
+                self.loop.stop()
+                self._set_state(StationState.LOST)
+        faults = tuple(tick.faults)
+        self._current_faults = faults
+        for f in faults:
+            if f.severity in ("error", "estop"):
+                self._fault(f)
+            elif f.code not in self._latched:
+                self._note(f)
+
+    def _note(self, f: Fault) -> None:
+        """Info and warning faults are reported, not latched into a state change."""
+        self._latched[f.code] = f
+        self._event("fault", {"code": f.code, "message": f.message, "severity": f.severity})
+
+    # ---- attract mode ------------------------------------------------------------
+    def _attract(self) -> None:
+        plan = self._attract_plan
+        if plan is None:
+            return
+        st = self._state
+        if self._attract_active:
+            over = self._ticks - self._run_since >= plan.run_ticks
+            if st in (StationState.LOST, StationState.STOPPED) or (
+                st is StationState.BOUNCING and over
+            ):
+                self._end_attract()
+            elif st in (StationState.FAULT, StationState.ESTOP):
+                self._attract_active = False
+            return
+        if (
+            st is StationState.IDLE
+            and self._ticks - self._idle_since >= plan.idle_ticks
+            and self._ticks >= self._quiet_until
+        ):
+            ref = plan.references[plan.index % len(plan.references)]
+            plan.index += 1
+            s = dataclasses.replace(
+                self._settings, reference_height=ref, drop_height=plan.drop_height
+            )
+            if self.limits.check_reference(ref) is not None:
+                s = dataclasses.replace(s, reference_height=self.limits.reference_max)
+            self._attract_active = True
+            self._run_since = self._ticks
+            self._event("attract", {"active": True, "reference_height": s.reference_height})
+            for a in (Action.SETTINGS, Action.ARM, Action.DROP):
+                out = self._apply(Request(a, s if a is Action.SETTINGS else None, False))
+                if not out.accepted:
+                    self._end_attract()
+                    return
+
+    def _end_attract(self) -> None:
+        self._attract_active = False
+        if self._state in (StationState.ARMED, StationState.BOUNCING):
+            self.loop.stop()
+            self._set_state(StationState.STOPPED)
+        if self._state in (StationState.LOST, StationState.STOPPED):
+            self._to_idle()
+        self._event("attract", {"active": False})
+
+    def _to_idle(self) -> None:
+        """Plant and controller back to the start (the loop's ``reset`` when it has one:
+        platform at neutral, no ball), then idle."""
+        reset = getattr(self.loop, "reset", None)
+        if callable(reset):
+            reset()
+        else:
+            self.loop.stop()
+        self._set_state(StationState.IDLE)
+
+    # ---- snapshot ----------------------------------------------------------------
+    def _make_snapshot(self) -> Snapshot:
+        faults = tuple(self._latched.values()) + tuple(
+            f for f in self._current_faults if f.code not in self._latched
+        )
+        return Snapshot(
+            seq=self._ticks,
+            wall_time=time.time(),
+            plant_time=self._plant_time,
+            state=self._state,
+            settings=self._settings,
+            bounces=self._bounces,
+            last_apexes=tuple(a for _, a, _ in list(self._apexes)[-10:]),
+            platform_pose=self._pose,
+            ball_position=self._ball,
+            contact_force=self._force,
+            faults=faults,
+            attract=self._attract_active,
+            allowed=tuple(sorted(str(a) for a in ALLOWED[self._state])),
+            awaiting_pin=self._awaiting_pin,
+        )
+
+
+def allowed_actions(state: StationState) -> Sequence[str]:
+    return sorted(str(a) for a in ALLOWED[state])

@@ -1,0 +1,57 @@
+"""The station's settings: one pydantic-settings class, env prefix ``TFLEX_``, ``.env``."""
+
+from __future__ import annotations
+
+import secrets
+from typing import Literal
+
+from pydantic import Field, SecretStr
+from pydantic_settings import BaseSettings, SettingsConfigDict
+
+PlantName = Literal["hexapod", "lumped"]
+
+
+class StationSettings(BaseSettings):
+    """Everything the booth can configure. Values come from the environment
+    (``TFLEX_PORT=8000``) or a ``.env`` file; defaults are chosen for the booth PC."""
+
+    model_config = SettingsConfigDict(env_prefix="TFLEX_", env_file=".env", extra="ignore")
+
+    plant: PlantName = "hexapod"
+    host: str = "0.0.0.0"
+    port: int = Field(8000, ge=0, le=65535)
+    viser_port: int = Field(8080, ge=0, le=65535)
+    viser_host: str = "0.0.0.0"
+
+    operator_pin: SecretStr | None = None
+    """No default PIN exists: with none set, :meth:`resolved_pin` makes a random one."""
+    session_ttl_s: float = Field(8 * 3600.0, gt=0)  # one booth day
+    login_max_failures: int = Field(5, ge=1)  # wrong PINs allowed per window before 429
+    login_window_s: float = Field(60.0, gt=0)
+
+    loop_period_s: float = Field(0.001, gt=0.0001, le=0.02)
+    realtime: bool = True
+    """Ask for SCHED_FIFO for the loop thread (needs root or CAP_SYS_NICE)."""
+    realtime_priority: int = Field(50, ge=1, le=99)
+
+    telemetry_hz: float = Field(30.0, ge=20.0, le=100.0)
+    scene_hz: float = Field(30.0, ge=10.0, le=60.0)
+
+    attract: bool = True
+    """On the simulator, drop and bounce by itself after ``attract_idle_s`` idle."""
+    attract_idle_s: float = Field(20.0, gt=0)
+    attract_run_s: float = Field(45.0, gt=0)
+
+    def resolved_pin(self) -> tuple[str, bool]:
+        """The operator PIN and whether it was generated (then it must be printed)."""
+        if self.operator_pin is not None and self.operator_pin.get_secret_value():
+            return self.operator_pin.get_secret_value(), False
+        return f"{secrets.randbelow(10**6):06d}", True
+
+    def describe(self) -> str:
+        """One line a setting, the PIN masked, for the start-up print."""
+        lines = []
+        for name, value in self.model_dump().items():
+            shown = "(set)" if name == "operator_pin" and value else value
+            lines.append(f"  {name:20s} {shown}")
+        return "\n".join(lines)
