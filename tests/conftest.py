@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+import warnings
 from dataclasses import dataclass
 from typing import Any
 
@@ -10,6 +11,12 @@ import numpy as np
 import pytest
 
 from app.plant import Fault, PlantSpec, PlatformLimits, PlatformStates, SampleBatch, Truth
+
+with warnings.catch_warnings():
+    # starlette's TestClient asks for httpx2 over httpx at import; httpx (a declared test
+    # dependency) works. Import it once here so the warning does not fail the suite.
+    warnings.filterwarnings("ignore", message=".*httpx2.*")
+    import starlette.testclient  # noqa: F401
 
 G = 9.81
 

@@ -34,7 +34,7 @@ class StationSettings(BaseSettings):
     """Ask for SCHED_FIFO for the loop thread (needs root or CAP_SYS_NICE)."""
     realtime_priority: int = Field(50, ge=1, le=99)
 
-    telemetry_hz: float = Field(30.0, ge=20.0, le=100.0)
+    telemetry_hz: float = Field(50.0, ge=20.0, le=100.0)  # 20 ms: half the latency budget
     scene_hz: float = Field(30.0, ge=10.0, le=60.0)
 
     attract: bool = True

@@ -1,0 +1,70 @@
+"""create_app(settings, runtime): the station's FastAPI application.
+
+The lifespan starts the loop thread (and the scene, when given) and stops both at
+shutdown; the routers only read snapshots and queue requests.
+"""
+
+from __future__ import annotations
+
+from collections.abc import AsyncIterator
+from contextlib import asynccontextmanager
+from typing import Protocol
+
+from fastapi import FastAPI
+from fastapi.staticfiles import StaticFiles
+
+from app.api import pages, routes_auth, routes_control, routes_status, telemetry
+from app.api.auth import Sessions
+from app.api.deps import Station
+from app.station.runtime import StationRuntime
+from app.station.settings import StationSettings
+
+
+class Startable(Protocol):
+    def start(self) -> None: ...
+    def stop(self) -> None: ...
+
+
+def create_app(
+    settings: StationSettings,
+    runtime: StationRuntime,
+    *,
+    pin: str,
+    viser_port: int | None = None,
+    scene: Startable | None = None,
+) -> FastAPI:
+    """The app around a built (not yet started) runtime. ``pin`` is the operator PIN
+    (:meth:`StationSettings.resolved_pin`); ``viser_port`` is where the kiosk finds the
+    scene."""
+    if not pin:
+        raise ValueError("create_app: an operator PIN is required")
+    sessions = Sessions(
+        pin=pin,
+        ttl_s=settings.session_ttl_s,
+        max_failures=settings.login_max_failures,
+        window_s=settings.login_window_s,
+    )
+
+    @asynccontextmanager
+    async def lifespan(app: FastAPI) -> AsyncIterator[None]:
+        runtime.start()
+        if scene is not None:
+            scene.start()
+        try:
+            yield
+        finally:
+            if scene is not None:
+                scene.stop()
+            runtime.close()
+
+    app = FastAPI(
+        title="T-Flex bouncing demo station",
+        description="Operator API, telemetry and pages of the ball-bouncing booth.",
+        version="0.1.0",
+        lifespan=lifespan,
+    )
+    app.state.station = Station(settings, runtime, sessions, viser_port)
+    for r in (routes_auth, routes_status, routes_control, telemetry, pages):
+        app.include_router(r.router)
+    app.mount("/static", StaticFiles(directory=pages.STATIC), name="static")
+    return app

@@ -1,0 +1,30 @@
+"""Shared dependencies as ``Annotated`` aliases (style.md 7)."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Annotated
+
+from fastapi import Depends, Request
+
+from app.api.auth import Sessions
+from app.station.runtime import StationRuntime
+from app.station.settings import StationSettings
+
+
+@dataclass
+class Station:
+    """What the routers share, kept on ``app.state.station``."""
+
+    settings: StationSettings
+    runtime: StationRuntime
+    sessions: Sessions
+    viser_port: int | None
+
+
+def get_station(request: Request) -> Station:
+    station: Station = request.app.state.station
+    return station
+
+
+StationDep = Annotated[Station, Depends(get_station)]

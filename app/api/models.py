@@ -1,0 +1,128 @@
+"""The API's request and response models."""
+
+from __future__ import annotations
+
+from typing import Literal
+
+from pydantic import BaseModel, ConfigDict, Field
+
+from app.station.runtime import PeriodStats, Snapshot
+
+
+class LoginIn(BaseModel):
+    model_config = ConfigDict(extra="forbid")
+    pin: str = Field(min_length=1, max_length=32)
+
+
+class LoginOut(BaseModel):
+    token: str
+    expires_in: float = Field(description="seconds the session stays valid")
+
+
+class SettingsIn(BaseModel):
+    """Operator settings; a field left out keeps its value. Ranges depend on the plant
+    (GET /api/info): a value outside them is 422 naming the allowed range."""
+
+    model_config = ConfigDict(extra="forbid")
+    mode: Literal["1d", "2d"] | None = None
+    drop_height: float | None = Field(None, description="m above the neutral platform")
+    reference_height: float | None = Field(None, description="wanted apex, m")
+    x_target: float | None = Field(None, description="2D landing target, m")
+
+
+class SettingsOut(BaseModel):
+    mode: Literal["1d", "2d"]
+    drop_height: float
+    reference_height: float
+    x_target: float
+
+
+class FaultOut(BaseModel):
+    code: str
+    message: str
+    severity: str
+
+
+class LoopStatsOut(BaseModel):
+    count: int
+    mean_ms: float
+    p50_ms: float
+    p99_ms: float
+    max_ms: float
+    overruns: int
+    compute_p99_ms: float
+    scheduling: str
+
+    @staticmethod
+    def of(s: PeriodStats) -> LoopStatsOut:
+        return LoopStatsOut(
+            count=s.count,
+            mean_ms=s.mean_ms,
+            p50_ms=s.p50_ms,
+            p99_ms=s.p99_ms,
+            max_ms=s.max_ms,
+            overruns=s.overruns,
+            compute_p99_ms=s.compute_p99_ms,
+            scheduling=s.scheduling,
+        )
+
+
+class StatusOut(BaseModel):
+    state: str
+    mode: str
+    drop_height: float
+    reference_height: float
+    x_target: float
+    bounces: int
+    last_apexes: list[float]
+    plant: str
+    faults: list[FaultOut]
+    allowed: list[str] = Field(description="the actions the current state accepts")
+    attract: bool
+    awaiting_pin: bool = Field(description="robot: armed, waiting for the first impact")
+    plant_time: float
+    seq: int
+
+    @staticmethod
+    def of(snap: Snapshot, plant: str) -> StatusOut:
+        s = snap.settings
+        return StatusOut(
+            state=str(snap.state),
+            mode=s.mode,
+            drop_height=s.drop_height,
+            reference_height=s.reference_height,
+            x_target=s.x_target,
+            bounces=snap.bounces,
+            last_apexes=list(snap.last_apexes),
+            plant=plant,
+            faults=[
+                FaultOut(code=f.code, message=f.message, severity=f.severity) for f in snap.faults
+            ],
+            allowed=list(snap.allowed),
+            attract=snap.attract,
+            awaiting_pin=snap.awaiting_pin,
+            plant_time=snap.plant_time,
+            seq=snap.seq,
+        )
+
+
+class InfoOut(BaseModel):
+    """What the pages need to know about the station and its plant."""
+
+    plant: str
+    can_drop_ball: bool
+    modes: list[str]
+    drop_heights: list[float]
+    drop_min: float
+    drop_max: float
+    reference_min: float
+    reference_max: float
+    x_target_max: float
+    viser_port: int | None
+    telemetry_hz: float
+    loop: LoopStatsOut
+
+
+class ActionOut(BaseModel):
+    accepted: bool
+    state: str
