@@ -133,6 +133,9 @@ class Snapshot:
     last_apexes: tuple[float, ...]
     platform_pose: tuple[float, ...]
     ball_position: tuple[float, float, float] | None
+    """Simulators: the true ball centre relative to its contact point at neutral."""
+    joints: tuple[float, ...] | None
+    """Joint-sensing plants: the six actuator angles (rad) of the latest sample."""
     contact_force: float
     faults: tuple[Fault, ...]
     attract: bool
@@ -275,6 +278,7 @@ class StationRuntime:
         self._plant_time = 0.0
         self._pose: tuple[float, ...] = (0.0,) * 6
         self._ball: tuple[float, float, float] | None = None
+        self._joints: tuple[float, ...] | None = None
         self._force = 0.0
         self._events: deque[tuple[int, dict[str, Any]]] = deque(maxlen=512)
         self._event_seq = 0
@@ -531,6 +535,8 @@ class StationRuntime:
             fz = states.wrench[:, 2]
             self._force = float(fz[-1])
             self.force_trace.extend(states.t, fz)
+        if self.spec.sensing == "joint" and len(tick.batch):
+            self._joints = tuple(float(x) for x in tick.batch.q[-1])
         truth = getattr(tick.batch, "truth", None)
         if truth is not None and len(truth.ball_pos):
             b = truth.ball_pos[-1]
@@ -636,6 +642,7 @@ class StationRuntime:
             last_apexes=tuple(a for _, a, _ in list(self._apexes)[-10:]),
             platform_pose=self._pose,
             ball_position=self._ball,
+            joints=self._joints,
             contact_force=self._force,
             faults=faults,
             attract=self._attract_active,

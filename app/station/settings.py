@@ -8,7 +8,7 @@ from typing import Literal
 from pydantic import Field, SecretStr
 from pydantic_settings import BaseSettings, SettingsConfigDict
 
-PlantName = Literal["hexapod", "lumped"]
+PlantName = Literal["hexapod", "lumped", "bridge"]
 
 
 class StationSettings(BaseSettings):
@@ -18,6 +18,8 @@ class StationSettings(BaseSettings):
     model_config = SettingsConfigDict(env_prefix="TFLEX_", env_file=".env", extra="ignore")
 
     plant: PlantName = "hexapod"
+    target: str | None = None
+    """The robot's real-time target, HOST:PORT (plant ``bridge``)."""
     host: str = "0.0.0.0"
     port: int = Field(8000, ge=0, le=65535)
     viser_port: int = Field(8080, ge=0, le=65535)

@@ -1,0 +1,229 @@
+"""The live viser scene of the booth.
+
+Every node is created once in :meth:`StationScene.__init__`; a thread of its own then reads
+the runtime's latest snapshot at ``rate_hz`` (30-60 Hz) and only moves nodes, batched in
+``server.atomic()`` (style.md 8). Nothing here runs in, or waits for, the loop thread.
+The plots (apex against reference, contact force through the motors) are drawn by the
+kiosk page from the telemetry WebSocket; the viser page carries no GUI control.
+"""
+
+from __future__ import annotations
+
+import threading
+from collections import deque
+from dataclasses import dataclass
+
+import numpy as np
+import viser
+
+from app.scene.geometry import (
+    BALL_RADIUS,
+    ball_world,
+    hexapod_segments,
+    platform_world,
+    rotvec_to_wxyz,
+)
+from app.station.runtime import Snapshot, StationRuntime
+from app.tflex.description import TFLEX, TFlexDescription
+
+TUBE_HEIGHT = 1.2  # m, the 1D tube above the platform (app/station/limits.py TUBE_APEX_MAX)
+TUBE_RADIUS = 0.04  # 80 mm tube (physics.md "Air resistance")
+TRAIL_POINTS = 45  # 1.5 s of trail at 30 Hz
+
+
+@dataclass(frozen=True)
+class PlateShape:
+    """The lumped plant's plate: length (x), width (y), thickness (m)."""
+
+    length: float
+    width: float
+    thickness: float
+
+
+@dataclass(frozen=True)
+class HexapodShape:
+    description: TFlexDescription = TFLEX
+
+
+Shape = PlateShape | HexapodShape
+
+
+class StationScene:
+    """The booth's 3D scene on a viser server, fed by a :class:`StationRuntime`."""
+
+    def __init__(
+        self,
+        server: viser.ViserServer,
+        runtime: StationRuntime,
+        shape: Shape,
+        rate_hz: float = 30.0,
+    ) -> None:
+        self.server = server
+        self.runtime = runtime
+        self.shape = shape
+        self.rate_hz = rate_hz
+        self.frames = 0
+        self._stop = threading.Event()
+        self._thread: threading.Thread | None = None
+        self._trail: deque[np.ndarray] = deque(maxlen=TRAIL_POINTS)
+        desc = shape.description if isinstance(shape, HexapodShape) else TFLEX
+        self.neutral_height = desc.neutral_height
+        self._build(desc)
+
+    # ---- nodes, created once ------------------------------------------------------
+    def _build(self, desc: TFlexDescription) -> None:
+        sc = self.server.scene
+        self.server.gui.configure_theme(show_logo=False, show_share_button=False)
+        cam = self.server.initial_camera
+        cam.position = (1.1, -1.5, 1.0)
+        cam.look_at = (0.0, 0.0, self.neutral_height + 0.35)
+        cam.up = (0.0, 0.0, 1.0)
+        sc.set_up_direction("+z")
+        sc.add_grid("/floor", width=2.0, height=2.0, cell_size=0.1, position=(0.0, 0.0, 0.0))
+        h = self.neutral_height
+        self._hex = isinstance(self.shape, HexapodShape)
+        if isinstance(self.shape, HexapodShape):
+            sc.add_cylinder(
+                "/base",
+                radius=desc.base_radius + 0.04,
+                height=0.02,
+                color=(70, 74, 82),
+                position=(0.0, 0.0, -0.01),
+            )
+            for i, b in enumerate(desc.base_points):
+                sc.add_box(
+                    f"/base/motor{i}",
+                    color=(40, 40, 48),
+                    dimensions=(0.06, 0.06, 0.06),
+                    position=(float(b[0]), float(b[1]), 0.04),
+                    wxyz=rotvec_to_wxyz(np.array([0.0, 0.0, desc.hinge_angles[i]])),
+                )
+            cranks, rods = hexapod_segments(desc, np.zeros(6), np.zeros(6))
+            self._cranks = sc.add_line_segments("/cranks", cranks, (230, 140, 30), thickness=0.018)
+            self._rods = sc.add_line_segments("/rods", rods, (190, 190, 200), thickness=0.008)
+            self._platform = sc.add_frame("/platform", show_axes=False, position=(0.0, 0.0, h))
+            sc.add_cylinder(
+                "/platform/disc",
+                radius=desc.platform_disc_radius,
+                height=desc.anchor_depth,
+                color=(50, 110, 200),
+                position=(0.0, 0.0, -desc.anchor_depth / 2),
+            )
+        else:
+            p = self.shape
+            sc.add_box(
+                "/pedestal",
+                color=(70, 74, 82),
+                dimensions=(0.2, 0.2, h - 0.05),
+                position=(0.0, 0.0, (h - 0.05) / 2),
+            )
+            self._platform = sc.add_frame("/platform", show_axes=False, position=(0.0, 0.0, h))
+            sc.add_box(
+                "/platform/plate",
+                color=(50, 110, 200),
+                dimensions=(p.length, p.width, p.thickness),
+                position=(0.0, 0.0, -p.thickness / 2),
+            )
+        self._ball = sc.add_icosphere(
+            "/ball", radius=BALL_RADIUS, color=(205, 230, 40), position=(0.0, 0.0, -1.0)
+        )
+        self._trail_node = sc.add_point_cloud(
+            "/trail",
+            np.zeros((TRAIL_POINTS, 3), dtype=np.float32) - np.array([0, 0, 10.0], np.float32),
+            (205, 230, 40),
+            point_size=0.012,
+            point_shape="circle",
+        )
+        self._tube = sc.add_cylinder(
+            "/tube",
+            radius=TUBE_RADIUS,
+            height=TUBE_HEIGHT,
+            color=(200, 220, 255),
+            opacity=0.15,
+            side="double",
+            position=(0.0, 0.0, h + TUBE_HEIGHT / 2),
+            cast_shadow=False,
+        )
+        self._ref = sc.add_cylinder(
+            "/reference",
+            radius=0.08,
+            height=0.003,
+            color=(255, 90, 60),
+            opacity=0.6,
+            position=(0.0, 0.0, h + 0.5),
+            cast_shadow=False,
+        )
+        self._ref_label = sc.add_label("/reference/label", "reference", position=(0.1, 0, 0))
+        self._target = sc.add_cylinder(
+            "/target",
+            radius=0.03,
+            height=0.002,
+            color=(255, 90, 60),
+            position=(0.0, 0.0, h + 0.002),
+            visible=False,
+            cast_shadow=False,
+        )
+
+    # ---- per frame: only move nodes -----------------------------------------------
+    def update(self, snap: Snapshot) -> None:
+        """Move the nodes to ``snap`` (one batched message)."""
+        h = self.neutral_height
+        pose = np.asarray(snap.platform_pose, dtype=float)
+        pos, _ = platform_world(pose, h)
+        s = snap.settings
+        with self.server.atomic():
+            self._platform.position = pos
+            self._platform.wxyz = rotvec_to_wxyz(pose[3:6])
+            if self._hex and snap.joints is not None and isinstance(self.shape, HexapodShape):
+                cranks, rods = hexapod_segments(
+                    self.shape.description, pose, np.asarray(snap.joints)
+                )
+                self._cranks.points = cranks.astype(np.float32)
+                self._rods.points = rods.astype(np.float32)
+            if snap.ball_position is not None and snap.ball_position[2] > -0.5:
+                b = ball_world(np.asarray(snap.ball_position), h)
+                self._ball.position = b
+                self._ball.visible = True
+                self._trail.append(b)
+            else:
+                self._ball.visible = False
+                self._trail.clear()
+            if self._trail:
+                pts = np.asarray(self._trail, dtype=np.float32)
+                pad = np.repeat(pts[:1], TRAIL_POINTS - len(pts), axis=0)
+                self._trail_node.points = np.concatenate([pad, pts])
+            self._trail_node.visible = bool(self._trail)
+            self._tube.visible = s.mode == "1d"
+            self._ref.position = (
+                s.x_target if s.mode == "2d" else 0.0,
+                0.0,
+                h + s.reference_height,
+            )
+            self._target.visible = s.mode == "2d"
+            self._target.position = (s.x_target, 0.0, h + 0.002)
+        self.frames += 1
+
+    def _run(self) -> None:
+        period = 1.0 / self.rate_hz
+        last_seq = -1
+        while not self._stop.wait(period):
+            snap = self.runtime.snapshot()
+            if snap.seq == last_seq:
+                continue
+            last_seq = snap.seq
+            try:
+                self.update(snap)
+            except Exception as exc:  # a scene error must not end the scene thread
+                print(f"scene: update failed: {exc}")
+
+    def start(self) -> None:
+        if self._thread is None:
+            self._stop.clear()
+            self._thread = threading.Thread(target=self._run, name="station-scene", daemon=True)
+            self._thread.start()
+
+    def stop(self) -> None:
+        self._stop.set()
+        if self._thread is not None:
+            self._thread.join(timeout=2.0)
+            self._thread = None

@@ -1,0 +1,136 @@
+"""``tflex serve``: the booth station. FastAPI (kiosk, operator page, API, docs) on one
+port, the viser scene on another, the control loop in its own thread.
+
+:func:`build_station` wires the parts without starting anything (tests and the benchmark
+use it); :func:`serve` builds, prints the addresses, the PIN and the settings, and runs.
+"""
+
+from __future__ import annotations
+
+import socket
+import sys
+from dataclasses import dataclass
+from typing import Any
+
+import uvicorn
+import viser
+from fastapi import FastAPI
+
+from app.api import create_app
+from app.scene import HexapodShape, PlateShape, StationScene
+from app.station.runtime import AttractPlan, StationRuntime
+from app.station.settings import PlantName, StationSettings
+
+GIL_SWITCH_INTERVAL_S = 0.0005
+"""Python hands the GIL over every 5 ms by default: a loop thread waiting for it would
+miss 1 ms deadlines. 0.5 ms bounds that wait (stack-notes: a 1 kHz loop beside FastAPI)."""
+
+
+@dataclass
+class Station:
+    """The station's parts, built and not yet started; ``app``'s lifespan starts the
+    loop thread and the scene, ``viser_server`` is already listening."""
+
+    settings: StationSettings
+    app: FastAPI
+    runtime: StationRuntime
+    scene: StationScene
+    viser_server: viser.ViserServer
+    pin: str
+    pin_generated: bool
+
+
+def _shape(plant: str) -> PlateShape | HexapodShape:
+    if plant in ("hexapod", "bridge"):
+        return HexapodShape()
+    from sim.lumped import LumpedParams
+
+    p = LumpedParams()
+    return PlateShape(p.L_p, p.w_p, p.t_p)
+
+
+def build_station(settings: StationSettings, **loop_kwargs: Any) -> Station:
+    """The loop on the named simulator, the runtime, the viser scene and the app."""
+    from app.station.loop import build_loop
+
+    if settings.plant == "bridge":
+        if not settings.target:
+            raise ValueError("the bridge plant needs the robot's target: --target HOST:PORT")
+        params = dict(loop_kwargs.pop("plant_params", None) or {})
+        params.setdefault("target", settings.target)
+        loop_kwargs["plant_params"] = params
+    loop = build_loop(settings.plant, **loop_kwargs)
+    spec = loop.plant.spec
+    period = settings.loop_period_s
+    if abs(period - spec.tick) > 1e-12:
+        raise ValueError(
+            f"loop period {period} s differs from the plant's sample time {spec.tick} s: "
+            "a paced simulator advances one sample a tick, so they must match"
+        )
+    attract = None
+    if settings.attract:
+        attract = AttractPlan(
+            idle_ticks=round(settings.attract_idle_s / period),
+            run_ticks=round(settings.attract_run_s / period),
+            quiet_ticks=round(60.0 / period),  # an operator's minute without attract mode
+        )
+    runtime = StationRuntime(
+        loop,
+        spec,
+        period_s=period,
+        realtime=settings.realtime,
+        realtime_priority=settings.realtime_priority,
+        attract=attract,
+        on_close=loop.plant.close,
+    )
+    server = viser.ViserServer(host=settings.viser_host, port=settings.viser_port, verbose=False)
+    scene = StationScene(server, runtime, _shape(settings.plant), settings.scene_hz)
+    pin, generated = settings.resolved_pin()
+    app = create_app(settings, runtime, pin=pin, viser_port=server.get_port(), scene=scene)
+    return Station(settings, app, runtime, scene, server, pin, generated)
+
+
+def _shown_host(host: str) -> str:
+    if host in ("0.0.0.0", "::", ""):
+        try:
+            return socket.gethostname()
+        except OSError:
+            return "127.0.0.1"
+    return host
+
+
+def serve(
+    plant: PlantName | None = None,
+    host: str | None = None,
+    port: int | None = None,
+    viser_port: int | None = None,
+    target: str | None = None,
+) -> int:
+    """Run the station until interrupted; arguments given override the settings."""
+    given = {"plant": plant, "host": host, "port": port, "viser_port": viser_port}
+    given["target"] = target
+    overrides: dict[str, Any] = {k: v for k, v in given.items() if v is not None}
+    settings = StationSettings(**overrides)
+    station = build_station(settings)
+    shown = _shown_host(settings.host)
+    vport = station.viser_server.get_port()
+    print("T-Flex bouncing demo station")
+    print(f"  plant     {settings.plant} ({station.runtime.spec.name})")
+    print(f"  kiosk     http://{shown}:{settings.port}/kiosk")
+    print(f"  operator  http://{shown}:{settings.port}/operator")
+    print(f"  API docs  http://{shown}:{settings.port}/docs")
+    print(f"  scene     http://{shown}:{vport}/")
+    if station.pin_generated:
+        print(f"  operator PIN (random, set TFLEX_OPERATOR_PIN to fix it): {station.pin}")
+    else:
+        print("  operator PIN from TFLEX_OPERATOR_PIN")
+    print("settings:")
+    print(settings.describe())
+    sys.stdout.flush()
+    sys.setswitchinterval(GIL_SWITCH_INTERVAL_S)
+    try:
+        uvicorn.run(station.app, host=settings.host, port=settings.port, log_level="warning")
+    finally:
+        station.viser_server.stop()
+    print(f"loop: {station.runtime.scheduling}; {station.runtime.period_stats()}")
+    return 0
