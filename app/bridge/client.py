@@ -1,0 +1,691 @@
+"""The station's end of the bridge: :class:`BridgePlant`, a Plant over UDP.
+
+``read()`` blocks (at most ``read_timeout``) until samples arrive: the target is the
+clock. It returns every sample that arrived since the previous read, in time order
+(duplicates, reordered and stale samples dropped and counted), bounded by
+``queue_max``. ``command(horizon)`` merges the horizon into the plan (app.plant rule)
+and sends the plan's next ``window`` seconds at once; ``read`` re-sends the window
+every ``resend_interval`` so a lost datagram costs nothing and the target's 50 ms
+setpoint timeout means a silent station. Datagrams from any address but the target's
+are ignored and counted. Faults are data in every batch (see :meth:`BridgePlant.read`).
+"""
+
+from __future__ import annotations
+
+import contextlib
+import dataclasses
+import math
+import select
+import socket
+import struct
+import threading
+import time
+from collections import deque
+from dataclasses import dataclass
+
+import numpy as np
+
+from app.bridge.protocol import (
+    ERROR_FAULT_CODES,
+    MAX_DATAGRAM,
+    Command,
+    DropBall,
+    ErrorReport,
+    Heartbeat,
+    Hello,
+    Message,
+    MsgType,
+    ProtocolError,
+    SampleBatchMsg,
+    SetpointHorizonMsg,
+    Spec,
+    Status,
+    WrongVersionError,
+    decode,
+    encode,
+    max_points,
+)
+from app.bridge.track import SetpointTrack
+from app.plant import Fault, FloatArray, PlantSpec, SampleBatch, SetpointHorizon
+
+# Linux: SO_TIMESTAMPNS (kernel receive time, CLOCK_REALTIME); Python does not export it.
+_SO_TIMESTAMPNS = 35
+_REORDER_WINDOW = 64  # datagrams; a sequence further back than this is a target restart
+
+
+class BridgeError(RuntimeError):
+    """The bridge could not be set up (no target answering, bad address)."""
+
+
+@dataclass(frozen=True, slots=True)
+class BridgeConfig:
+    """Timing of the station's end of the bridge (s unless stated)."""
+
+    watchdog: float = 0.02
+    """No sample for this long: Fault ``bridge.watchdog`` (issue 6)."""
+    read_timeout: float = 0.005
+    """The longest a read blocks without samples (the loop stays responsive)."""
+    hello_timeout: float = 1.0
+    """How long the constructor waits for the target's SPEC."""
+    hello_interval: float = 0.1
+    heartbeat_interval: float = 0.1
+    resend_interval: float = 0.005
+    """Re-send the plan window this often: 10 chances within the target's 50 ms."""
+    window: float = 0.05
+    """Seconds of plan in each setpoint send (the target rides through this much
+    station jitter or loss)."""
+    max_parts: int = 4
+    """Datagrams per window at most (13-25 setpoints each)."""
+    queue_max: int = 256
+    """Samples held between two reads; beyond, the oldest go (counted: overflow)."""
+    command_retry: float = 0.02
+    reset_timeout: float = 0.5
+    fault_hold: float = 0.5
+    """A wrong-version datagram keeps Fault ``bridge.version`` up this long."""
+    enable: bool = True
+    """Send ENABLE at start, after a reset and after a target restart."""
+
+
+@dataclass(frozen=True, slots=True)
+class BridgeStats:
+    """The bridge's health, for /api/status (JSON-friendly: plain fields)."""
+
+    target: str
+    connected: bool
+    boot: int | None
+    target_status: int
+    target_state: tuple[str, ...]
+    datagrams_in: int
+    samples_in: int
+    batches_expected: int
+    batches_lost: int
+    loss: float
+    duplicates: int
+    reordered: int
+    stale_samples: int
+    overflow: int
+    garbage: int
+    wrong_version: int
+    foreign: int
+    restarts: int
+    watchdog_active: bool
+    watchdog_trips: int
+    last_sample_age: float | None
+    latency: float | None
+    """One-way latency estimate (s): half the round trip measured with the target's
+    acknowledgement, less the target's hold time (NTP-style)."""
+    rtt_min: float | None
+    jitter: float
+    """Interarrival jitter of sample batches (s), RFC 3550 sec. 6.4.1."""
+    response_p50: float | None
+    response_p99: float | None
+    """Sample arrival (kernel timestamp) to the next setpoint's departure (s)."""
+    response_count: int
+    setpoint_datagrams: int
+    commands_sent: int
+    target_errors: int
+    last_error: str | None
+
+
+class _Pending:
+    __slots__ = ("msg", "sent", "tries")
+
+    def __init__(self, msg: Command | DropBall) -> None:
+        self.msg = msg
+        self.sent = -math.inf
+        self.tries = 0
+
+
+def _resolve(addr: tuple[str, int]) -> tuple[str, int]:
+    host, port = addr
+    if not 0 < int(port) < 65536:
+        raise BridgeError(f"target port {port}: must be 1..65535")
+    try:
+        info = socket.getaddrinfo(host, int(port), socket.AF_INET, socket.SOCK_DGRAM)
+    except socket.gaierror as e:
+        raise BridgeError(f"target host {host!r}: {e}") from e
+    ip, p = info[0][4][:2]
+    return str(ip), int(p)
+
+
+class BridgePlant:
+    """The real T-Flex (or a virtual target) as a Plant, over the bridge protocol.
+
+    ``spec``: given, or asked from the target (HELLO -> SPEC, ``hello_timeout``).
+    """
+
+    def __init__(
+        self,
+        target: tuple[str, int],
+        local: tuple[str, int] = ("127.0.0.1", 0),
+        spec: PlantSpec | None = None,
+        *,
+        config: BridgeConfig | None = None,
+    ) -> None:
+        self.config = cfg = config or BridgeConfig()
+        self.target = _resolve(target)
+        self._sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        try:
+            self._sock.bind(local)
+        except OSError as e:
+            self._sock.close()
+            raise BridgeError(f"cannot bind the bridge socket to {local}: {e}") from e
+        self._sock.setblocking(False)
+        with contextlib.suppress(OSError):
+            self._sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 1 << 20)
+        try:
+            self._sock.setsockopt(socket.SOL_SOCKET, _SO_TIMESTAMPNS, 1)
+            self._kernel_ts = True
+        except OSError:
+            self._kernel_ts = False
+        self._lock = threading.Lock()
+        self._seq = 0
+        self._cmd_id = 0
+        self._horizon_id = 0
+        self._sent_ns: dict[int, int] = {}
+        self._sent_order: deque[int] = deque()
+        self._commands: deque[_Pending] = deque(maxlen=16)
+        self._track = SetpointTrack()
+        self._pending: deque[tuple[FloatArray, FloatArray, FloatArray, FloatArray]] = deque()
+        self._events: deque[Fault] = deque(maxlen=32)
+        self._last_t = -math.inf
+        self._boot: int | None = None
+        self._hi: int | None = None
+        self._mask = 0
+        self._status = 0
+        self._target_spec: PlantSpec | None = None
+        self._simulated = False
+        now = time.monotonic()
+        self._t_open = now
+        self._last_sample = -math.inf
+        self._last_hello = -math.inf
+        self._last_heartbeat = now
+        self._last_send_sp = -math.inf
+        self._wrong_version_at = -math.inf
+        self._wrong_version_v = 0
+        self._watchdog_active = False
+        self._prev_arrival: tuple[int, float] | None = None
+        self._resp_arrival: int | None = None
+        self._responses: deque[float] = deque(maxlen=2000)
+        self._c = dict.fromkeys(
+            [
+                "datagrams_in",
+                "samples_in",
+                "expected",
+                "received",
+                "duplicates",
+                "reordered",
+                "stale",
+                "overflow",
+                "garbage",
+                "wrong_version",
+                "foreign",
+                "restarts",
+                "watchdog_trips",
+                "setpoint_datagrams",
+                "commands_sent",
+                "target_errors",
+            ],
+            0,
+        )
+        self._latency: float | None = None
+        self._rtt_min: float | None = None
+        self._jitter = 0.0
+        self._last_error: str | None = None
+
+        self._hello(now)
+        if spec is None:
+            deadline = now + cfg.hello_timeout
+            while self._target_spec is None:
+                t = time.monotonic()
+                if t >= deadline:
+                    self._sock.close()
+                    h, p = self.target
+                    raise BridgeError(
+                        f"no SPEC from the target at {h}:{p} within {cfg.hello_timeout:g} s"
+                    )
+                if t - self._last_hello >= cfg.hello_interval:
+                    self._hello(t)
+                self._receive(min(deadline, t + cfg.hello_interval))
+            spec = dataclasses.replace(self._target_spec, name=f"bridge:{self._target_spec.name}")
+        self._spec = dataclasses.replace(spec, lookahead=False, horizon=None)
+        if cfg.enable:
+            self.enable()
+
+    # ------------------------------------------------------------------- Plant
+
+    @property
+    def spec(self) -> PlantSpec:
+        return self._spec
+
+    def read(self, until: float | None = None) -> SampleBatch:
+        """The samples that arrived since the previous read (blocking up to
+        ``read_timeout`` for the first). ``until`` is ignored (the target is the clock).
+
+        Faults in the batch: conditions active now (``bridge.watchdog``,
+        ``bridge.version``, ``bridge.setpoint_timeout``, ``bridge.estop``,
+        ``bridge.target_fault``) and, once each, events since the previous read
+        (``bridge.restart``, the target's ERROR reports, unacknowledged commands).
+        """
+        now = time.monotonic()
+        self._housekeeping(now)
+        if not self._pending:
+            self._receive(now + self.config.read_timeout, stop_on_samples=True)
+        self._receive(0.0)  # whatever else is already there
+        return self._take_batch()
+
+    def command(self, horizon: SetpointHorizon) -> None:
+        """Merge ``horizon`` into the plan and send the plan window from its start."""
+        if len(horizon) == 0:
+            return
+        self._track.replace(horizon)
+        self._send_window(max(float(horizon.t[0]), self._last_t + self._spec.tick))
+        arrival = self._resp_arrival
+        if arrival is not None:
+            self._resp_arrival = None
+            with self._lock:
+                self._responses.append((time.time_ns() - arrival) * 1e-9)
+
+    def drop_ball(self, height: float, x: float = 0.0, y: float = 0.0) -> bool:
+        """False on the real robot (the operator pulls the tube's pin). A simulation
+        target (SPEC says it can drop a ball) gets a DROP_BALL and True is returned."""
+        if not all(math.isfinite(v) for v in (height, x, y)) or height <= 0:
+            raise ValueError(f"drop height {height} m at ({x}, {y}): must be finite, > 0")
+        if not self._spec.can_drop_ball:
+            return False
+        self._cmd_id = (self._cmd_id % 0xFFFFFFFF) + 1
+        self._queue(DropBall(self._cmd_id, self._station_time(), height, x, y))
+        return True
+
+    def reset(self) -> None:
+        """RESET the target (latched faults cleared, platform to neutral, no ball on a
+        simulator) and wait up to ``reset_timeout`` for its acknowledgement."""
+        self._commands.clear()
+        self._track.clear()
+        self._events.clear()
+        self._pending.clear()
+        reset_id = self._command(MsgType.RESET)
+        if self.config.enable:
+            self.enable()
+        deadline = time.monotonic() + self.config.reset_timeout
+        while time.monotonic() < deadline and any(p.msg.cmd_id == reset_id for p in self._commands):
+            self._housekeeping(time.monotonic())
+            self._receive(min(deadline, time.monotonic() + self.config.command_retry))
+        self._wrong_version_at = -math.inf
+
+    def close(self) -> None:
+        """DISABLE the target (it ramps to neutral) and close the socket."""
+        if self._sock.fileno() < 0:
+            return
+        self._cmd_id = (self._cmd_id % 0xFFFFFFFF) + 1
+        self._send(Command(MsgType.DISABLE, self._cmd_id, self._station_time()))
+        self._sock.close()
+
+    # ------------------------------------------------------------ more commands
+
+    def enable(self) -> None:
+        self._command(MsgType.ENABLE)
+
+    def disable(self) -> None:
+        self._command(MsgType.DISABLE)
+
+    def estop(self) -> None:
+        """ESTOP ahead of every queued command; the target latches it until RESET."""
+        self._commands.clear()
+        self._command(MsgType.ESTOP)
+        self._housekeeping(time.monotonic())
+
+    # ------------------------------------------------------------------ stats
+
+    def stats(self) -> BridgeStats:
+        c = self._c
+        now = time.monotonic()
+        with self._lock:
+            resp = np.array(self._responses) if self._responses else None
+        lost = max(0, c["expected"] - c["received"])
+        age = None if self._last_sample == -math.inf else now - self._last_sample
+        return BridgeStats(
+            target=f"{self.target[0]}:{self.target[1]}",
+            connected=age is not None and age <= self.config.watchdog,
+            boot=self._boot,
+            target_status=self._status,
+            target_state=tuple(str(s.name) for s in Status if s.name and self._status & int(s)),
+            datagrams_in=c["datagrams_in"],
+            samples_in=c["samples_in"],
+            batches_expected=c["expected"],
+            batches_lost=lost,
+            loss=lost / c["expected"] if c["expected"] else 0.0,
+            duplicates=c["duplicates"],
+            reordered=c["reordered"],
+            stale_samples=c["stale"],
+            overflow=c["overflow"],
+            garbage=c["garbage"],
+            wrong_version=c["wrong_version"],
+            foreign=c["foreign"],
+            restarts=c["restarts"],
+            watchdog_active=self._watchdog_active,
+            watchdog_trips=c["watchdog_trips"],
+            last_sample_age=age,
+            latency=self._latency,
+            rtt_min=self._rtt_min,
+            jitter=self._jitter,
+            response_p50=None if resp is None else float(np.percentile(resp, 50)),
+            response_p99=None if resp is None else float(np.percentile(resp, 99)),
+            response_count=0 if resp is None else len(resp),
+            setpoint_datagrams=c["setpoint_datagrams"],
+            commands_sent=c["commands_sent"],
+            target_errors=c["target_errors"],
+            last_error=self._last_error,
+        )
+
+    def clear_response_times(self) -> None:
+        with self._lock:
+            self._responses.clear()
+
+    # ---------------------------------------------------------------- sending
+
+    def _station_time(self) -> float:
+        return time.monotonic() - self._t_open
+
+    def _send(self, msg: Message) -> None:
+        self._seq = (self._seq + 1) & 0xFFFFFFFF
+        data = encode(msg, self._seq)
+        try:
+            self._sock.sendto(data, self.target)
+        except OSError:
+            return  # buffer full / network down: the watchdogs on both ends see it
+        self._sent_ns[self._seq] = time.time_ns()
+        self._sent_order.append(self._seq)
+        if len(self._sent_order) > 512:
+            self._sent_ns.pop(self._sent_order.popleft(), None)
+
+    def _hello(self, now: float) -> None:
+        self._last_hello = now
+        self._send(Hello(self._station_time()))
+
+    def _command(self, kind: MsgType) -> int:
+        self._cmd_id = (self._cmd_id % 0xFFFFFFFF) + 1
+        self._queue(Command(kind, self._cmd_id, self._station_time()))
+        return self._cmd_id
+
+    def _queue(self, msg: Command | DropBall) -> None:
+        self._commands.append(_Pending(msg))
+        self._pump_commands(time.monotonic())
+
+    def _pump_commands(self, now: float) -> None:
+        """Send the head of the command queue; re-send it every ``command_retry`` until
+        the target acknowledges its id (commands are idempotent by id)."""
+        if not self._commands:
+            return
+        head = self._commands[0]
+        if now - head.sent < self.config.command_retry:
+            return
+        if head.tries >= max(1, int(self.config.reset_timeout / self.config.command_retry)):
+            self._commands.popleft()
+            name = "DROP_BALL" if isinstance(head.msg, DropBall) else head.msg.kind.name
+            self._events.append(
+                Fault("bridge.command", f"the target did not acknowledge {name}", "error")
+            )
+            self._pump_commands(now)
+            return
+        head.sent, head.tries = now, head.tries + 1
+        self._c["commands_sent"] += 1
+        self._send(head.msg)
+
+    def _send_window(self, t_from: float) -> None:
+        if len(self._track) == 0:
+            return
+        cfg = self.config
+        h = self._track.window(t_from, cfg.max_parts * max_points(False), t_from + cfg.window)
+        per = max_points(len(h.twist) > 0)
+        n = min(len(h), cfg.max_parts * per)
+        parts = max(1, math.ceil(n / per))
+        self._horizon_id = (self._horizon_id + 1) & 0xFFFFFFFF
+        st = self._station_time()
+        for k in range(parts):
+            sl = slice(k * per, min(n, (k + 1) * per))
+            tw = h.twist[sl] if len(h.twist) else None
+            self._send(SetpointHorizonMsg(st, self._horizon_id, k, parts, h.t[sl], h.pose[sl], tw))
+            self._c["setpoint_datagrams"] += 1
+        self._last_send_sp = time.monotonic()
+
+    def _housekeeping(self, now: float) -> None:
+        cfg = self.config
+        if now - self._last_sample > cfg.watchdog and now - self._last_hello >= cfg.hello_interval:
+            self._hello(now)  # (re)connect: a restarted target needs to learn our address
+        if now - self._last_heartbeat >= cfg.heartbeat_interval:
+            self._last_heartbeat = now
+            self._send(Heartbeat(self._station_time(), 1 if cfg.enable else 0))
+        self._pump_commands(now)
+        if len(self._track) and now - self._last_send_sp >= cfg.resend_interval:
+            self._send_window(self._last_t + self._spec_tick())
+
+    def _spec_tick(self) -> float:
+        spec = getattr(self, "_spec", None) or self._target_spec
+        return spec.tick if spec is not None else 0.001
+
+    # -------------------------------------------------------------- receiving
+
+    def _recv_one(self) -> tuple[bytes, tuple[str, int], int] | None:
+        try:
+            if self._kernel_ts:
+                data, anc, _, addr = self._sock.recvmsg(MAX_DATAGRAM + 64, 64)
+                arrival = 0
+                for level, kind, cdata in anc:
+                    if level == socket.SOL_SOCKET and kind == _SO_TIMESTAMPNS:
+                        sec, nsec = struct.unpack("qq", cdata[:16])
+                        arrival = sec * 1_000_000_000 + nsec
+                if not arrival:
+                    arrival = time.time_ns()
+            else:
+                data, addr = self._sock.recvfrom(MAX_DATAGRAM + 64)
+                arrival = time.time_ns()
+        except (BlockingIOError, InterruptedError):
+            return None
+        except OSError:
+            return None
+        return data, (str(addr[0]), int(addr[1])), arrival
+
+    def _receive(self, deadline: float, stop_on_samples: bool = False, limit: int = 256) -> None:
+        """Handle datagrams until ``deadline`` (monotonic; 0: only what is waiting),
+        at most ``limit``; return early once samples are pending if asked."""
+        handled = 0
+        while handled < limit:
+            got = self._recv_one()
+            if got is None:
+                if stop_on_samples and self._pending:
+                    return
+                rem = deadline - time.monotonic()
+                if rem <= 0:
+                    return
+                try:
+                    r, _, _ = select.select([self._sock], [], [], rem)
+                except (OSError, ValueError):
+                    return
+                if not r:
+                    return
+                continue
+            handled += 1
+            self._on_datagram(*got)
+
+    def _on_datagram(self, data: bytes, addr: tuple[str, int], arrival: int) -> None:
+        self._c["datagrams_in"] += 1
+        if addr != self.target:
+            self._c["foreign"] += 1
+            return
+        try:
+            dg = decode(data)
+        except WrongVersionError as e:
+            self._c["wrong_version"] += 1
+            self._wrong_version_at = time.monotonic()
+            self._wrong_version_v = e.version
+            return
+        except ProtocolError:
+            self._c["garbage"] += 1
+            return
+        msg = dg.message
+        if isinstance(msg, SampleBatchMsg):
+            self._on_batch(dg.seq, msg, arrival)
+        elif isinstance(msg, ErrorReport):
+            self._c["target_errors"] += 1
+            code = msg.fault_code or ERROR_FAULT_CODES.get(msg.code, "bridge.target")
+            self._last_error = f"{code}: {msg.message}"
+            sev = msg.severity if msg.severity in ("info", "warning", "error", "estop") else "error"
+            self._events.append(Fault(code, f"target: {msg.message}", sev))  # type: ignore[arg-type]
+        elif isinstance(msg, Spec):
+            self._on_spec(msg)
+        elif not isinstance(msg, Heartbeat):
+            self._c["garbage"] += 1  # a message only a station sends
+
+    def _on_spec(self, msg: Spec) -> None:
+        if self._boot is not None and msg.boot != self._boot:
+            self._restart(msg.boot)
+        self._target_spec = msg.spec
+        self._simulated = msg.simulated
+        mine = getattr(self, "_spec", None)
+        if mine is not None and (mine.tick != msg.spec.tick or mine.sensing != msg.spec.sensing):
+            self._events.append(
+                Fault(
+                    "bridge.spec",
+                    f"target reports tick {msg.spec.tick} s, sensing {msg.spec.sensing}; "
+                    f"the station runs {mine.tick} s, {mine.sensing}",
+                    "error",
+                )
+            )
+
+    def _restart(self, boot: int) -> None:
+        """The target restarted: its clock, sequence and setpoints are gone."""
+        self._c["restarts"] += 1
+        self._events.append(
+            Fault("bridge.restart", f"target restarted (boot {boot:#010x})", "error")
+        )
+        self._boot = boot
+        self._hi = None
+        self._mask = 0
+        self._last_t = -math.inf
+        self._prev_arrival = None
+        self._track.clear()
+        self._pending.clear()
+        self._commands.clear()
+        if self.config.enable:
+            self.enable()
+
+    def _on_batch(self, seq: int, msg: SampleBatchMsg, arrival: int) -> None:
+        if self._boot is None:
+            self._boot = msg.boot
+        elif msg.boot != self._boot:
+            self._restart(msg.boot)
+        c = self._c
+        in_order = True
+        if self._hi is None:
+            self._hi, self._mask = seq, 1
+            c["expected"] += 1
+        else:
+            d = (seq - self._hi) & 0xFFFFFFFF
+            if d == 0:
+                c["duplicates"] += 1
+                return
+            if d < 0x80000000:
+                self._mask = ((self._mask << d) | 1) & ((1 << _REORDER_WINDOW) - 1)
+                self._hi = seq
+                c["expected"] += d
+            else:
+                back = (self._hi - seq) & 0xFFFFFFFF
+                if back >= _REORDER_WINDOW:
+                    self._restart(msg.boot)  # a sequence reset under the same boot id
+                    self._hi, self._mask = seq, 1
+                    c["expected"] += 1
+                elif self._mask & (1 << back):
+                    c["duplicates"] += 1
+                    return
+                else:
+                    self._mask |= 1 << back
+                    c["reordered"] += 1
+                    in_order = False
+        c["received"] += 1
+        self._status = msg.status
+        self._ack(msg, arrival)
+        if in_order:
+            if self._prev_arrival is not None:
+                a0, t0 = self._prev_arrival
+                dev = (arrival - a0) * 1e-9 - (msg.target_time - t0)
+                self._jitter += (abs(dev) - self._jitter) / 16.0
+            self._prev_arrival = (arrival, msg.target_time)
+        fresh = msg.t > self._last_t
+        n_fresh = int(np.count_nonzero(fresh))
+        c["stale"] += len(msg) - n_fresh
+        if n_fresh == 0:
+            return
+        c["samples_in"] += n_fresh
+        self._last_t = float(msg.t[-1])
+        self._last_sample = time.monotonic()
+        self._resp_arrival = arrival
+        self._pending.append((msg.t[fresh], msg.q[fresh], msg.qd[fresh], msg.tau[fresh]))
+
+    def _ack(self, msg: SampleBatchMsg, arrival: int) -> None:
+        if self._commands and self._commands[0].msg.cmd_id == msg.cmd_ack:
+            done = self._commands.popleft()
+            if isinstance(done.msg, Command) and done.msg.kind is MsgType.RESET:
+                self._last_t = -math.inf  # a simulator's clock may restart
+                self._pending.clear()
+            self._pump_commands(time.monotonic())
+        sent = self._sent_ns.pop(msg.ack_seq, None)
+        if sent is not None:
+            rtt = (arrival - sent) * 1e-9 - (msg.target_time - msg.ack_time)
+            if rtt >= 0:
+                self._latency = rtt / 2.0
+                self._rtt_min = rtt if self._rtt_min is None else min(self._rtt_min, rtt)
+
+    def _take_batch(self) -> SampleBatch:
+        now = time.monotonic()
+        pend = self._pending
+        self._pending = deque()
+        faults = self._faults(now)
+        if not pend:
+            return SampleBatch.empty(faults)
+        t, q, qd, tau = (np.concatenate(col) for col in zip(*pend, strict=True))
+        qmax = self.config.queue_max
+        if len(t) > qmax:
+            self._c["overflow"] += len(t) - qmax
+            t, q, qd, tau = t[-qmax:], q[-qmax:], qd[-qmax:], tau[-qmax:]
+        self._track.prune(float(t[-1]))
+        return SampleBatch(t, q, qd, tau, faults)
+
+    def _faults(self, now: float) -> tuple[Fault, ...]:
+        out: list[Fault] = []
+        silent = now - max(self._last_sample, self._t_open)
+        active = silent > self.config.watchdog
+        if active and not self._watchdog_active:
+            self._c["watchdog_trips"] += 1
+        self._watchdog_active = active
+        if active:
+            out.append(
+                Fault("bridge.watchdog", f"no sample from the target for {silent * 1e3:.0f} ms")
+            )
+        if now - self._wrong_version_at < self.config.fault_hold:
+            out.append(
+                Fault(
+                    "bridge.version",
+                    f"the target speaks protocol version {self._wrong_version_v}; "
+                    "its datagrams are ignored",
+                )
+            )
+        s = self._status
+        if s & Status.SETPOINT_TIMEOUT:
+            out.append(
+                Fault(
+                    "bridge.setpoint_timeout",
+                    "the target heard no setpoint for 50 ms and ramps to neutral; reset",
+                )
+            )
+        if s & Status.ESTOP:
+            out.append(Fault("bridge.estop", "the target is in e-stop; reset", "estop"))
+        if s & Status.FAULT:
+            out.append(Fault("bridge.target_fault", "the target reports a fault"))
+        seen = {f.code for f in out}
+        while self._events:
+            f = self._events.popleft()
+            if f.code not in seen:
+                out.append(f)
+                seen.add(f.code)
+        return tuple(out)

@@ -1,0 +1,562 @@
+"""The bridge protocol, version 1: fixed little-endian binary datagrams over UDP.
+
+Specified in ``PROTOCOL.md`` beside this file; this module is its reference codec.
+Every datagram is ``header | payload | crc32``:
+
+- header (16 bytes, ``<4sHHII``): magic ``b"TFLX"``, protocol version, message type,
+  sequence number (per sender, +1 a datagram, wraps at 2**32), payload length in bytes;
+- payload: one fixed layout per message type (counted arrays have a fixed maximum);
+- crc32 (4 bytes, ``<I``): IEEE 802.3 CRC-32 (zlib's) of header and payload.
+
+``decode`` never raises anything but a :class:`ProtocolError` subclass, whatever the
+bytes; ``encode`` raises :class:`BadPayloadError` for a message that does not fit.
+"""
+
+from __future__ import annotations
+
+import math
+import struct
+import zlib
+from dataclasses import dataclass
+from enum import IntEnum, IntFlag
+
+import numpy as np
+from numpy.typing import NDArray
+
+from app.plant import POSE_AXES, FloatArray, PlantSpec, PlatformLimits, Sensing
+
+MAGIC = b"TFLX"
+VERSION = 1
+MAX_DATAGRAM = 1472
+"""Bytes: an Ethernet MTU (1500) less the IPv4 (20) and UDP (8) headers, so that no
+datagram is ever fragmented on the link to the target."""
+
+HEADER = struct.Struct("<4sHHII")
+CRC = struct.Struct("<I")
+OVERHEAD = HEADER.size + CRC.size
+MAX_PAYLOAD = MAX_DATAGRAM - OVERHEAD
+
+
+class MsgType(IntEnum):
+    HELLO = 1
+    SPEC = 2
+    SAMPLE_BATCH = 3
+    SETPOINT_HORIZON = 4
+    HEARTBEAT = 5
+    ENABLE = 6
+    DISABLE = 7
+    ESTOP = 8
+    RESET = 9
+    ERROR = 10
+    DROP_BALL = 11
+
+
+class Status(IntFlag):
+    """Target status bits (``status`` of a sample batch and of each sample)."""
+
+    ENABLED = 1 << 0
+    TRACKING = 1 << 1
+    SETPOINT_TIMEOUT = 1 << 2
+    RAMPING = 1 << 3
+    AT_NEUTRAL = 1 << 4
+    ESTOP = 1 << 5
+    FAULT = 1 << 6
+    SIMULATED = 1 << 7
+    STARVED = 1 << 8
+    OVERRUN = 1 << 9
+
+
+class ErrorCode(IntEnum):
+    SETPOINT_TIMEOUT = 1
+    BAD_DATAGRAM = 2
+    BAD_SETPOINT = 3
+    LIMIT = 4
+    ESTOP = 5
+    NOT_SUPPORTED = 6
+    PLANT = 7
+    OVERRUN = 8
+    VERSION = 9
+    PEER = 10
+
+
+ERROR_FAULT_CODES: dict[ErrorCode, str] = {
+    ErrorCode.SETPOINT_TIMEOUT: "bridge.setpoint_timeout",
+    ErrorCode.BAD_DATAGRAM: "bridge.target_rx",
+    ErrorCode.BAD_SETPOINT: "bridge.bad_setpoint",
+    ErrorCode.LIMIT: "limit.target",
+    ErrorCode.ESTOP: "bridge.estop",
+    ErrorCode.NOT_SUPPORTED: "bridge.unsupported",
+    ErrorCode.PLANT: "bridge.plant",
+    ErrorCode.OVERRUN: "bridge.target_overrun",
+    ErrorCode.VERSION: "bridge.version",
+    ErrorCode.PEER: "bridge.peer",
+}
+
+SEVERITIES: tuple[str, ...] = ("info", "warning", "error", "estop")
+SENSINGS: tuple[Sensing, ...] = ("wrench", "joint")
+
+
+# ---------------------------------------------------------------------------- errors
+
+
+class ProtocolError(ValueError):
+    """A datagram that is not a valid protocol-1 message (or a message that cannot be
+    encoded). Subclasses name what is wrong."""
+
+
+class BadMagicError(ProtocolError):
+    pass
+
+
+class WrongVersionError(ProtocolError):
+    def __init__(self, version: int) -> None:
+        super().__init__(f"protocol version {version}, this station speaks {VERSION}")
+        self.version = version
+
+
+class BadLengthError(ProtocolError):
+    pass
+
+
+class BadCRCError(ProtocolError):
+    pass
+
+
+class UnknownTypeError(ProtocolError):
+    pass
+
+
+class BadPayloadError(ProtocolError):
+    pass
+
+
+# -------------------------------------------------------------------------- messages
+
+
+@dataclass(frozen=True, slots=True)
+class Hello:
+    """Station -> target: "send me your SPEC and stream samples to my address"."""
+
+    station_time: float
+
+
+@dataclass(frozen=True, slots=True)
+class Spec:
+    """Target -> station, the reply to HELLO: what the target is (a PlantSpec)."""
+
+    spec: PlantSpec
+    boot: int
+    target_time: float
+    simulated: bool
+
+
+@dataclass(frozen=True, slots=True)
+class SampleBatchMsg:
+    """Target -> station: samples in time order, one row a sample."""
+
+    target_time: float
+    ack_time: float
+    boot: int
+    ack_seq: int
+    cmd_ack: int
+    status: int
+    t: FloatArray  # (n,)
+    q: FloatArray  # (n, 6)
+    qd: FloatArray  # (n, 6)
+    tau: FloatArray  # (n, 6)
+    sample_status: NDArray[np.uint32]  # (n,)
+
+    def __len__(self) -> int:
+        return int(self.t.shape[0])
+
+
+@dataclass(frozen=True, slots=True)
+class SetpointHorizonMsg:
+    """Station -> target: time-tagged platform poses (one part of a horizon)."""
+
+    station_time: float
+    horizon_id: int
+    part: int
+    parts: int
+    t: FloatArray  # (n,)
+    pose: FloatArray  # (n, 6)
+    twist: FloatArray | None = None  # (n, 6) or None
+
+    def __len__(self) -> int:
+        return int(self.t.shape[0])
+
+
+@dataclass(frozen=True, slots=True)
+class Heartbeat:
+    sender_time: float
+    state: int = 0
+
+
+@dataclass(frozen=True, slots=True)
+class Command:
+    """ENABLE, DISABLE, ESTOP or RESET. ``cmd_id`` makes it idempotent: a target
+    applies a command id once and acknowledges it in ``cmd_ack``."""
+
+    kind: MsgType
+    cmd_id: int
+    station_time: float
+
+    def __post_init__(self) -> None:
+        if self.kind not in _COMMAND_KINDS:
+            raise BadPayloadError(f"{self.kind!r} is not a command")
+
+
+@dataclass(frozen=True, slots=True)
+class DropBall:
+    """Station -> target, SIMULATION TARGETS ONLY: release the ball ``height`` (m)
+    above the neutral platform at ``(x, y)``. A real target answers NOT_SUPPORTED."""
+
+    cmd_id: int
+    station_time: float
+    height: float
+    x: float = 0.0
+    y: float = 0.0
+
+
+@dataclass(frozen=True, slots=True)
+class ErrorReport:
+    """Target -> station: a condition the target reports (see ErrorCode)."""
+
+    target_time: float
+    code: ErrorCode
+    severity: str
+    fault_code: str
+    message: str
+
+
+Message = (
+    Hello
+    | Spec
+    | SampleBatchMsg
+    | SetpointHorizonMsg
+    | Heartbeat
+    | Command
+    | DropBall
+    | ErrorReport
+)
+
+_COMMAND_KINDS = (MsgType.ENABLE, MsgType.DISABLE, MsgType.ESTOP, MsgType.RESET)
+
+
+@dataclass(frozen=True, slots=True)
+class Datagram:
+    seq: int
+    message: Message
+
+
+# --------------------------------------------------------------------------- layouts
+
+HELLO_S = struct.Struct("<d")
+SPEC_S = struct.Struct("<32sdBBBBI3ddddddd")
+BATCH_S = struct.Struct("<ddIIIIHHI")
+SAMPLE_DTYPE = np.dtype(
+    [
+        ("t", "<f8"),
+        ("q", "<f8", (6,)),
+        ("qd", "<f8", (6,)),
+        ("tau", "<f8", (6,)),
+        ("status", "<u4"),
+        ("reserved", "<u4"),
+    ]
+)
+SETPOINT_S = struct.Struct("<dIHHHHI")
+POINT_DTYPE = np.dtype([("t", "<f8"), ("pose", "<f8", (6,))])
+POINT_TWIST_DTYPE = np.dtype([("t", "<f8"), ("pose", "<f8", (6,)), ("twist", "<f8", (6,))])
+HEARTBEAT_S = struct.Struct("<dI4x")
+COMMAND_S = struct.Struct("<I4xd")
+DROP_S = struct.Struct("<I4xdddd")
+ERROR_S = struct.Struct("<dHBB4x32s96s")
+
+MAX_SAMPLES = (MAX_PAYLOAD - BATCH_S.size) // SAMPLE_DTYPE.itemsize
+MAX_POINTS = (MAX_PAYLOAD - SETPOINT_S.size) // POINT_DTYPE.itemsize
+MAX_POINTS_TWIST = (MAX_PAYLOAD - SETPOINT_S.size) // POINT_TWIST_DTYPE.itemsize
+NAME_LEN = 32
+FAULT_CODE_LEN = 32
+MESSAGE_LEN = 96
+
+_FLAG_TWIST = 1
+_SPEC_DROP = 1
+_SPEC_SIM = 2
+
+
+def max_points(twist: bool) -> int:
+    """Setpoints that fit one SETPOINT_HORIZON datagram."""
+    return MAX_POINTS_TWIST if twist else MAX_POINTS
+
+
+def _fixed_str(s: str, size: int) -> bytes:
+    """UTF-8, truncated to ``size`` bytes at a character boundary, NUL-padded."""
+    b = s.encode("utf-8")[:size]
+    return b.decode("utf-8", "ignore").encode("utf-8").ljust(size, b"\0")
+
+
+def _read_str(b: bytes, what: str) -> str:
+    try:
+        return b.split(b"\0", 1)[0].decode("utf-8")
+    except UnicodeDecodeError as e:
+        raise BadPayloadError(f"{what}: not UTF-8") from e
+
+
+def _nan_none(v: float | None) -> float:
+    return math.nan if v is None else float(v)
+
+
+def _none_nan(v: float) -> float | None:
+    return None if math.isnan(v) else v
+
+
+def _dof_mask(dofs: tuple[str, ...]) -> int:
+    return sum(1 << POSE_AXES.index(a) for a in dofs)
+
+
+def _mask_dofs(mask: int) -> tuple[str, ...]:
+    return tuple(a for i, a in enumerate(POSE_AXES) if mask & (1 << i))
+
+
+# --------------------------------------------------------------------------- encode
+
+
+def encode(msg: Message, seq: int, version: int = VERSION) -> bytes:
+    """One datagram for ``msg`` with sequence number ``seq`` (taken modulo 2**32).
+    ``version`` other than VERSION exists only for fault injection in tests."""
+    mtype, payload = _encode_payload(msg)
+    if len(payload) > MAX_PAYLOAD:
+        raise BadPayloadError(f"{mtype.name}: payload {len(payload)} B > {MAX_PAYLOAD} B")
+    head = HEADER.pack(MAGIC, version, mtype, seq & 0xFFFFFFFF, len(payload))
+    body = head + payload
+    return body + CRC.pack(zlib.crc32(body))
+
+
+def _encode_payload(msg: Message) -> tuple[MsgType, bytes]:
+    if isinstance(msg, SampleBatchMsg):
+        n = len(msg)
+        if n > MAX_SAMPLES:
+            raise BadPayloadError(f"SAMPLE_BATCH: {n} samples > {MAX_SAMPLES}")
+        rows = np.zeros(n, SAMPLE_DTYPE)
+        rows["t"] = msg.t
+        rows["q"] = msg.q
+        rows["qd"] = msg.qd
+        rows["tau"] = msg.tau
+        rows["status"] = msg.sample_status
+        head = BATCH_S.pack(
+            msg.target_time,
+            msg.ack_time,
+            msg.boot,
+            msg.ack_seq & 0xFFFFFFFF,
+            msg.cmd_ack & 0xFFFFFFFF,
+            msg.status,
+            n,
+            0,
+            0,
+        )
+        return MsgType.SAMPLE_BATCH, head + rows.tobytes()
+    if isinstance(msg, SetpointHorizonMsg):
+        n = len(msg)
+        tw = msg.twist is not None
+        if n < 1 or n > max_points(tw):
+            raise BadPayloadError(f"SETPOINT_HORIZON: {n} points, allowed 1..{max_points(tw)}")
+        if not 0 <= msg.part < msg.parts:
+            raise BadPayloadError(f"SETPOINT_HORIZON: part {msg.part} of {msg.parts}")
+        rows = np.zeros(n, POINT_TWIST_DTYPE if tw else POINT_DTYPE)
+        rows["t"] = msg.t
+        rows["pose"] = msg.pose
+        if msg.twist is not None:
+            rows["twist"] = msg.twist
+        head = SETPOINT_S.pack(
+            msg.station_time,
+            msg.horizon_id & 0xFFFFFFFF,
+            msg.part,
+            msg.parts,
+            n,
+            _FLAG_TWIST if tw else 0,
+            0,
+        )
+        return MsgType.SETPOINT_HORIZON, head + rows.tobytes()
+    if isinstance(msg, Hello):
+        return MsgType.HELLO, HELLO_S.pack(msg.station_time)
+    if isinstance(msg, Heartbeat):
+        return MsgType.HEARTBEAT, HEARTBEAT_S.pack(msg.sender_time, msg.state)
+    if isinstance(msg, Command):
+        return msg.kind, COMMAND_S.pack(msg.cmd_id & 0xFFFFFFFF, msg.station_time)
+    if isinstance(msg, DropBall):
+        p = DROP_S.pack(msg.cmd_id & 0xFFFFFFFF, msg.station_time, msg.height, msg.x, msg.y)
+        return MsgType.DROP_BALL, p
+    if isinstance(msg, ErrorReport):
+        p = ERROR_S.pack(
+            msg.target_time,
+            int(msg.code),
+            SEVERITIES.index(msg.severity),
+            0,
+            _fixed_str(msg.fault_code, FAULT_CODE_LEN),
+            _fixed_str(msg.message, MESSAGE_LEN),
+        )
+        return MsgType.ERROR, p
+    if isinstance(msg, Spec):
+        s, lim = msg.spec, msg.spec.limits
+        flags = (_SPEC_DROP if s.can_drop_ball else 0) | (_SPEC_SIM if msg.simulated else 0)
+        p = SPEC_S.pack(
+            _fixed_str(s.name, NAME_LEN),
+            s.tick,
+            SENSINGS.index(s.sensing),
+            _dof_mask(s.dofs),
+            flags,
+            0,
+            msg.boot,
+            *lim.stroke,
+            lim.tilt,
+            lim.velocity,
+            lim.acceleration,
+            _nan_none(lim.stroke_single),
+            _nan_none(s.horizon),
+            msg.target_time,
+        )
+        return MsgType.SPEC, p
+    raise BadPayloadError(f"not a protocol message: {type(msg).__name__}")
+
+
+# --------------------------------------------------------------------------- decode
+
+
+def peek_version(data: bytes) -> int | None:
+    """The version field of a datagram that carries the magic, else None."""
+    if len(data) >= HEADER.size and data[:4] == MAGIC:
+        return int(struct.unpack_from("<H", data, 4)[0])
+    return None
+
+
+def decode(data: bytes) -> Datagram:
+    """Parse one datagram. Raises only ProtocolError subclasses, checked in this
+    order: length >= 20, magic, version, declared length, CRC, type, payload."""
+    size = len(data)
+    if size < OVERHEAD:
+        raise BadLengthError(f"datagram of {size} B, shorter than header and CRC ({OVERHEAD} B)")
+    magic, version, mtype, seq, length = HEADER.unpack_from(data)
+    if magic != MAGIC:
+        raise BadMagicError(f"magic {bytes(magic)!r}, expected {MAGIC!r}")
+    if version != VERSION:
+        raise WrongVersionError(version)
+    if size != OVERHEAD + length:
+        raise BadLengthError(f"datagram of {size} B, header declares {length} B of payload")
+    (crc,) = CRC.unpack_from(data, size - CRC.size)
+    if zlib.crc32(memoryview(data)[: size - CRC.size]) != crc:
+        raise BadCRCError(f"CRC mismatch in a {size} B datagram")
+    try:
+        kind = MsgType(mtype)
+    except ValueError:
+        raise UnknownTypeError(f"message type {mtype}") from None
+    payload = bytes(memoryview(data)[HEADER.size : size - CRC.size])
+    return Datagram(seq, _decode_payload(kind, payload))
+
+
+def _need(kind: MsgType, payload: bytes, size: int) -> None:
+    if len(payload) != size:
+        raise BadLengthError(f"{kind.name}: payload {len(payload)} B, expected {size} B")
+
+
+def _finite(kind: MsgType, *values: float) -> None:
+    if not all(math.isfinite(v) for v in values):
+        raise BadPayloadError(f"{kind.name}: non-finite value")
+
+
+def _decode_payload(kind: MsgType, p: bytes) -> Message:
+    if kind is MsgType.SAMPLE_BATCH:
+        if len(p) < BATCH_S.size:
+            raise BadLengthError(f"SAMPLE_BATCH: payload {len(p)} B < {BATCH_S.size} B")
+        tt, at, boot, ack, cmd, status, n, _, _ = BATCH_S.unpack_from(p)
+        if n > MAX_SAMPLES:
+            raise BadPayloadError(f"SAMPLE_BATCH: {n} samples > {MAX_SAMPLES}")
+        _need(kind, p, BATCH_S.size + n * SAMPLE_DTYPE.itemsize)
+        _finite(kind, tt, at)
+        rows = np.frombuffer(p, SAMPLE_DTYPE, n, BATCH_S.size)
+        t = rows["t"].copy()
+        q, qd, tau = rows["q"].copy(), rows["qd"].copy(), rows["tau"].copy()
+        if not (np.isfinite(t).all() and np.isfinite(q).all() and np.isfinite(qd).all()):
+            raise BadPayloadError("SAMPLE_BATCH: non-finite sample")
+        if not np.isfinite(tau).all():
+            raise BadPayloadError("SAMPLE_BATCH: non-finite sample")
+        if n > 1 and not np.all(np.diff(t) > 0):
+            raise BadPayloadError("SAMPLE_BATCH: sample times must strictly increase")
+        st = rows["status"].astype(np.uint32)
+        return SampleBatchMsg(tt, at, boot, ack, cmd, status, t, q, qd, tau, st)
+    if kind is MsgType.SETPOINT_HORIZON:
+        if len(p) < SETPOINT_S.size:
+            raise BadLengthError(f"SETPOINT_HORIZON: payload {len(p)} B < {SETPOINT_S.size} B")
+        st_, hid, part, parts, n, flags, _ = SETPOINT_S.unpack_from(p)
+        tw = bool(flags & _FLAG_TWIST)
+        dt = POINT_TWIST_DTYPE if tw else POINT_DTYPE
+        if not 1 <= n <= max_points(tw):
+            raise BadPayloadError(f"SETPOINT_HORIZON: {n} points, allowed 1..{max_points(tw)}")
+        if not 0 <= part < parts:
+            raise BadPayloadError(f"SETPOINT_HORIZON: part {part} of {parts}")
+        _need(kind, p, SETPOINT_S.size + n * dt.itemsize)
+        _finite(kind, st_)
+        rows = np.frombuffer(p, dt, n, SETPOINT_S.size)
+        t, pose = rows["t"].copy(), rows["pose"].copy()
+        twist = rows["twist"].copy() if tw else None
+        ok = np.isfinite(t).all() and np.isfinite(pose).all()
+        if not ok or (twist is not None and not np.isfinite(twist).all()):
+            raise BadPayloadError("SETPOINT_HORIZON: non-finite setpoint")
+        if n > 1 and not np.all(np.diff(t) > 0):
+            raise BadPayloadError("SETPOINT_HORIZON: setpoint times must strictly increase")
+        return SetpointHorizonMsg(st_, hid, part, parts, t, pose, twist)
+    if kind is MsgType.HELLO:
+        _need(kind, p, HELLO_S.size)
+        (t0,) = HELLO_S.unpack(p)
+        _finite(kind, t0)
+        return Hello(t0)
+    if kind is MsgType.HEARTBEAT:
+        _need(kind, p, HEARTBEAT_S.size)
+        t0, state = HEARTBEAT_S.unpack(p)
+        _finite(kind, t0)
+        return Heartbeat(t0, state)
+    if kind in _COMMAND_KINDS:
+        _need(kind, p, COMMAND_S.size)
+        cid, t0 = COMMAND_S.unpack(p)
+        _finite(kind, t0)
+        return Command(kind, cid, t0)
+    if kind is MsgType.DROP_BALL:
+        _need(kind, p, DROP_S.size)
+        cid, t0, h, x, y = DROP_S.unpack(p)
+        _finite(kind, t0, h, x, y)
+        return DropBall(cid, t0, h, x, y)
+    if kind is MsgType.ERROR:
+        _need(kind, p, ERROR_S.size)
+        tt, code, sev, _, fc, text = ERROR_S.unpack(p)
+        _finite(kind, tt)
+        try:
+            ecode = ErrorCode(code)
+        except ValueError:
+            raise BadPayloadError(f"ERROR: unknown error code {code}") from None
+        if sev >= len(SEVERITIES):
+            raise BadPayloadError(f"ERROR: unknown severity {sev}")
+        return ErrorReport(
+            tt, ecode, SEVERITIES[sev], _read_str(fc, "ERROR fault code"), _read_str(text, "ERROR")
+        )
+    if kind is MsgType.SPEC:
+        _need(kind, p, SPEC_S.size)
+        name, tick, sensing, dmask, flags, _, boot, *f = SPEC_S.unpack(p)
+        sx, sy, sz, tilt, vel, acc, single, horizon, tt = f
+        _finite(kind, tick, sx, sy, sz, tilt, vel, acc, tt)
+        if sensing >= len(SENSINGS):
+            raise BadPayloadError(f"SPEC: unknown sensing {sensing}")
+        if not 0 < dmask < 64:
+            raise BadPayloadError(f"SPEC: dof mask {dmask:#x}")
+        if not (tick > 0 and min(sx, sy, sz, tilt, vel, acc) >= 0):
+            raise BadPayloadError("SPEC: tick and limits must be positive")
+        spec = PlantSpec(
+            name=_read_str(name, "SPEC name"),
+            tick=tick,
+            sensing=SENSINGS[sensing],
+            limits=PlatformLimits((sx, sy, sz), tilt, vel, acc, _none_nan(single)),
+            dofs=_mask_dofs(dmask),
+            can_drop_ball=bool(flags & _SPEC_DROP),
+            lookahead=False,
+            horizon=_none_nan(horizon),
+        )
+        return Spec(spec, boot, tt, bool(flags & _SPEC_SIM))
+    raise UnknownTypeError(f"message type {kind}")  # pragma: no cover - every type handled

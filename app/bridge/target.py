@@ -1,0 +1,568 @@
+"""A virtual real-time target: serves any paced Plant over the bridge protocol.
+
+The target is the clock: every tick (the plant's ``spec.tick``, absolute deadlines) it
+reads one tick from the plant and sends the samples to its station in a SAMPLE_BATCH.
+Between deadlines it waits on its socket and applies what arrives at once: setpoint
+horizons go to ``plant.command``; ENABLE, DISABLE, ESTOP, RESET and (simulation only)
+DROP_BALL are applied once per command id. When it hears no setpoint for
+``setpoint_timeout`` (50 ms) while tracking, it latches SETPOINT_TIMEOUT, ramps the
+platform to neutral and reports it (ERROR message and status bits) until a RESET.
+
+``serve_target(plant_name, host, port)`` is the entry point of ``tflex target``.
+"""
+
+from __future__ import annotations
+
+import math
+import secrets
+import select
+import socket
+import sys
+import threading
+import time
+from collections.abc import Callable
+from dataclasses import dataclass
+
+import numpy as np
+
+from app.bridge.protocol import (
+    MAX_DATAGRAM,
+    MAX_SAMPLES,
+    Command,
+    Datagram,
+    DropBall,
+    ErrorCode,
+    ErrorReport,
+    Heartbeat,
+    Hello,
+    Message,
+    MsgType,
+    ProtocolError,
+    SampleBatchMsg,
+    SetpointHorizonMsg,
+    Spec,
+    Status,
+    WrongVersionError,
+    decode,
+    encode,
+)
+from app.bridge.track import SetpointTrack, neutral_ramp
+from app.plant import Fault, Plant, PlantSpec, SetpointHorizon
+
+DEFAULT_PORT = 47600
+
+
+@dataclass(frozen=True, slots=True)
+class TargetConfig:
+    """Timing and reactions of the virtual target."""
+
+    setpoint_timeout: float = 0.05
+    """s without a setpoint while tracking before the ramp to neutral (issue 6)."""
+    ramp_fraction: float = 0.25
+    """Share of the velocity and acceleration limits a ramp to neutral may use: a
+    controlled stop, gentle on the flexures (chosen; the thesis is silent)."""
+    ramp_min_time: float = 0.3
+    """s, the shortest ramp to neutral (chosen: visibly smooth at the booth)."""
+    peer_silence: float = 1.0
+    """s a station must be silent before another address may take the target over."""
+    error_interval: float = 0.1
+    """s between two reports of the same error code (rate limit)."""
+    max_catchup: int = MAX_SAMPLES
+    """Ticks read in one go after a late wake-up; further behind, the target skips
+    ahead (counted as an overrun and flagged in the batch)."""
+    enabled_at_start: bool = False
+
+
+@dataclass(frozen=True, slots=True)
+class TargetStats:
+    boot: int
+    peer: tuple[str, int] | None
+    status: int
+    ticks: int
+    overruns: int
+    datagrams_in: int
+    datagrams_out: int
+    garbage: int
+    wrong_version: int
+    foreign: int
+    setpoints_applied: int
+    setpoints_ignored: int
+    commands_applied: int
+    timeouts: int
+    handler_errors: int
+
+
+def _newer(a: int, b: int) -> bool:
+    """Serial-number comparison (RFC 1982) of 32-bit ids: ``a`` after ``b``."""
+    d = (a - b) & 0xFFFFFFFF
+    return 0 < d < 0x80000000
+
+
+class VirtualTarget:
+    """Serves ``plant`` (paced, non-lookahead) at ``host:port`` (0: any free port)."""
+
+    def __init__(
+        self,
+        plant: Plant,
+        host: str = "127.0.0.1",
+        port: int = DEFAULT_PORT,
+        *,
+        config: TargetConfig | None = None,
+        boot: int | None = None,
+        simulated: bool = True,
+    ) -> None:
+        spec = plant.spec
+        if spec.lookahead:
+            raise ValueError(f"plant {spec.name!r} computes ahead; a target needs a paced plant")
+        self.plant = plant
+        self.spec: PlantSpec = spec
+        self.config = config or TargetConfig()
+        self.simulated = simulated
+        self.boot = boot if boot else (secrets.randbits(32) or 1)
+        self._sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        self._sock.bind((host, port))
+        self._sock.setblocking(False)
+        self._stop = threading.Event()
+        self._thread: threading.Thread | None = None
+        self._t_start = time.monotonic()
+        self._seq = 0
+        self._peer: tuple[str, int] | None = None
+        self._peer_rx = -math.inf
+        self._ack_seq = 0
+        self._ack_time = 0.0
+        self._last_err: dict[tuple[ErrorCode, str], float] = {}
+        self._track = SetpointTrack()
+        self._t_plant = 0.0  # time of the last sample read
+        self._enabled = self.config.enabled_at_start
+        self._tracking = False
+        self._armed = False
+        self._timeout_latched = False
+        self._estop = False
+        self._ramp_end: float | None = None
+        self._last_setpoint = -math.inf
+        self._last_hid: int | None = None
+        self._last_part = 0
+        self._cmd_ack = 0
+        self._plant_faults: set[str] = set()
+        self._overrun_flag = False
+        self._c = dict.fromkeys(
+            [
+                "ticks",
+                "overruns",
+                "datagrams_in",
+                "datagrams_out",
+                "garbage",
+                "wrong_version",
+                "foreign",
+                "setpoints_applied",
+                "setpoints_ignored",
+                "commands_applied",
+                "timeouts",
+                "handler_errors",
+            ],
+            0,
+        )
+
+    # ------------------------------------------------------------------ lifecycle
+
+    @property
+    def address(self) -> tuple[str, int]:
+        host, port = self._sock.getsockname()[:2]
+        return str(host), int(port)
+
+    def start(self) -> VirtualTarget:
+        """Run in a daemon thread (tests, benchmarks)."""
+        if self._thread is None:
+            self._thread = threading.Thread(target=self.run, name="virtual-target", daemon=True)
+            self._thread.start()
+        return self
+
+    def stop(self, timeout: float = 2.0) -> None:
+        self._stop.set()
+        if self._thread is not None and self._thread is not threading.current_thread():
+            self._thread.join(timeout)
+        self._sock.close()
+
+    def __enter__(self) -> VirtualTarget:
+        return self.start()
+
+    def __exit__(self, *exc: object) -> None:
+        self.stop()
+
+    def clock(self) -> float:
+        """The target's clock (s since start)."""
+        return time.monotonic() - self._t_start
+
+    def stats(self) -> TargetStats:
+        return TargetStats(boot=self.boot, peer=self._peer, status=int(self._status()), **self._c)
+
+    # ----------------------------------------------------------------------- loop
+
+    def run(self, duration: float | None = None) -> None:
+        """Serve until :meth:`stop` (or for ``duration`` s). Absolute deadlines: tick k
+        is due at ``start + k * tick``; waiting is done in ``select`` on the socket so
+        that datagrams are applied as they arrive."""
+        tick = self.spec.tick
+        t0 = time.monotonic()
+        k = 0
+        end = math.inf if duration is None else t0 + duration
+        try:
+            while not self._stop.is_set() and time.monotonic() < end:
+                k += 1
+                deadline = t0 + k * tick
+                self._wait_until(deadline)
+                if self._stop.is_set():
+                    break
+                behind = int((time.monotonic() - deadline) / tick)
+                n_ticks = 1 + behind
+                if n_ticks > self.config.max_catchup:
+                    skip = n_ticks - self.config.max_catchup
+                    t0 += skip * tick  # re-anchor: plant time falls behind the wall clock
+                    n_ticks = self.config.max_catchup
+                    self._c["overruns"] += 1
+                    self._overrun_flag = True
+                k += n_ticks - 1
+                self._tick(n_ticks)
+        except OSError:
+            if not self._stop.is_set():
+                raise
+
+    def _wait_until(self, deadline: float) -> None:
+        while True:
+            rem = deadline - time.monotonic()
+            if rem <= 0:
+                return
+            r, _, _ = select.select([self._sock], [], [], rem)
+            if r:
+                self._drain()
+
+    def _drain(self, limit: int = 64) -> None:
+        for _ in range(limit):
+            try:
+                data, addr = self._sock.recvfrom(MAX_DATAGRAM + 64)
+            except (BlockingIOError, InterruptedError):
+                return
+            except OSError:
+                return
+            self._c["datagrams_in"] += 1
+            try:
+                self._on_datagram(data, (str(addr[0]), int(addr[1])))
+            except Exception as e:  # a target never dies of one datagram
+                self._c["handler_errors"] += 1
+                self._report(ErrorCode.PLANT, "bridge.plant", f"{type(e).__name__}: {e}")
+
+    def _tick(self, n_ticks: int) -> None:
+        ts, qs, qds, taus, sts = [], [], [], [], []
+        faults: list[Fault] = []
+        for _ in range(n_ticks):
+            try:
+                b = self.plant.read()
+            except Exception as e:
+                self._c["handler_errors"] += 1
+                self._report(ErrorCode.PLANT, "bridge.plant", f"{type(e).__name__}: {e}")
+                continue
+            self._c["ticks"] += 1
+            if len(b):
+                self._t_plant = float(b.t[-1])
+            faults.extend(b.faults)
+            status = int(self._status())
+            ts.append(b.t)
+            qs.append(b.q)
+            qds.append(b.qd)
+            taus.append(b.tau)
+            sts.append(np.full(len(b), status, dtype=np.uint32))
+        self._plant_fault_reports(faults)
+        self._check_timeout()
+        if self._ramp_end is not None and self._t_plant >= self._ramp_end:
+            self._ramp_end = None
+        if self._tracking:
+            self._track.prune(self._t_plant - 2 * self.spec.tick)
+        if self._peer is None or not ts:
+            self._overrun_flag = False
+            return
+        t = np.concatenate(ts)
+        q, qd, tau = np.concatenate(qs), np.concatenate(qds), np.concatenate(taus)
+        st = np.concatenate(sts)
+        status = int(self._status())
+        for i in range(0, max(1, len(t)), MAX_SAMPLES):
+            sl = slice(i, i + MAX_SAMPLES)
+            clock = self.clock()
+            msg = SampleBatchMsg(
+                clock,
+                self._ack_time,
+                self.boot,
+                self._ack_seq,
+                self._cmd_ack,
+                status,
+                t[sl],
+                q[sl],
+                qd[sl],
+                tau[sl],
+                st[sl],
+            )
+            self._send(msg, self._peer)
+        self._overrun_flag = False
+
+    # ------------------------------------------------------------------- state
+
+    def _status(self) -> Status:
+        s = Status(0)
+        if self._enabled:
+            s |= Status.ENABLED
+        if self._tracking:
+            s |= Status.TRACKING
+            if len(self._track) and self._t_plant > self._track.t[-1]:
+                s |= Status.STARVED
+        if self._timeout_latched:
+            s |= Status.SETPOINT_TIMEOUT
+        if self._ramp_end is not None:
+            s |= Status.RAMPING
+        elif not self._tracking and not np.any(self._track.at(self._t_plant)):
+            s |= Status.AT_NEUTRAL
+        if self._estop:
+            s |= Status.ESTOP
+        if self._plant_faults:
+            s |= Status.FAULT
+        if self.simulated:
+            s |= Status.SIMULATED
+        if self._overrun_flag:
+            s |= Status.OVERRUN
+        return s
+
+    def _start_ramp(self) -> None:
+        """Ramp from the pose being commanded to neutral, from the next tick on."""
+        t_next = self._t_plant + self.spec.tick
+        pose0 = self._track.at(t_next)
+        ramp = neutral_ramp(
+            t_next,
+            pose0,
+            self.spec.tick,
+            self.spec.limits,
+            self.config.ramp_fraction,
+            self.config.ramp_min_time,
+        )
+        self._tracking = False
+        self._track.replace(ramp)
+        self.plant.command(ramp)
+        self._ramp_end = float(ramp.t[-1])
+
+    def _check_timeout(self) -> None:
+        if not (self._tracking and self._armed) or self._timeout_latched:
+            return
+        silent = self.clock() - self._last_setpoint
+        if silent > self.config.setpoint_timeout:
+            self._timeout_latched = True
+            self._c["timeouts"] += 1
+            self._start_ramp()
+            self._report(
+                ErrorCode.SETPOINT_TIMEOUT,
+                "bridge.setpoint_timeout",
+                f"no setpoint for {silent * 1e3:.0f} ms: ramping to neutral until RESET",
+            )
+
+    def _plant_fault_reports(self, faults: list[Fault]) -> None:
+        codes = {f.code for f in faults}
+        for f in faults:
+            if f.code not in self._plant_faults:
+                self._report(ErrorCode.PLANT, f.code, f.message, f.severity)
+                self._plant_faults.add(f.code)
+        self._plant_faults &= codes
+
+    # --------------------------------------------------------------- datagrams
+
+    def _send(self, msg: Message, addr: tuple[str, int]) -> None:
+        self._seq = (self._seq + 1) & 0xFFFFFFFF
+        try:
+            self._sock.sendto(encode(msg, self._seq), addr)
+            self._c["datagrams_out"] += 1
+        except OSError:
+            pass  # a full buffer or a vanished station: the station's watchdog sees it
+
+    def _report(
+        self,
+        code: ErrorCode,
+        fault_code: str,
+        message: str,
+        severity: str = "error",
+        addr: tuple[str, int] | None = None,
+    ) -> None:
+        to = addr or self._peer
+        now = self.clock()
+        key = (code, fault_code)
+        if to is None or now - self._last_err.get(key, -math.inf) < self.config.error_interval:
+            return
+        self._last_err[key] = now
+        self._send(ErrorReport(now, code, severity, fault_code, message), to)
+
+    def _on_datagram(self, data: bytes, addr: tuple[str, int]) -> None:
+        ours = self._peer is None or addr == self._peer
+        try:
+            dg: Datagram = decode(data)
+        except WrongVersionError as e:
+            self._c["wrong_version"] += 1
+            if ours:
+                self._report(ErrorCode.VERSION, "bridge.version", str(e), addr=addr)
+            return
+        except ProtocolError as e:
+            self._c["garbage"] += 1
+            if ours:
+                self._report(ErrorCode.BAD_DATAGRAM, "bridge.target_rx", str(e), "warning")
+            return
+        msg = dg.message
+        now = self.clock()
+        if isinstance(msg, Hello):
+            if ours or now - self._peer_rx > self.config.peer_silence:
+                self._peer = addr
+                self._peer_rx = now
+                self._send(Spec(self.spec, self.boot, now, self.simulated), addr)
+            else:
+                self._c["foreign"] += 1
+                self._report(
+                    ErrorCode.PEER, "bridge.peer", "target serves another station", addr=addr
+                )
+            return
+        if self._peer is None or addr != self._peer:
+            self._c["foreign"] += 1
+            return
+        self._peer_rx = now
+        self._ack_seq, self._ack_time = dg.seq, now
+        if isinstance(msg, SetpointHorizonMsg):
+            self._on_setpoints(msg, now)
+        elif isinstance(msg, Command | DropBall):
+            self._on_command(msg)
+        elif not isinstance(msg, Heartbeat):
+            self._c["garbage"] += 1  # a message only a target sends
+
+    def _on_setpoints(self, msg: SetpointHorizonMsg, now: float) -> None:
+        hid, part = msg.horizon_id, msg.part
+        usable = self._enabled and not (self._timeout_latched or self._estop)
+        if (
+            usable
+            and self._last_hid is not None
+            and (_newer(self._last_hid, hid) or (hid == self._last_hid and part <= self._last_part))
+        ):
+            usable = False  # stale (reordered) or a duplicate
+        if usable and part > 0 and not (hid == self._last_hid and self._last_part == part - 1):
+            usable = False  # an earlier part of this horizon is missing
+        if not usable:
+            self._c["setpoints_ignored"] += 1
+            return
+        lim = self.spec.limits
+        reach = max(max(lim.stroke), lim.stroke_single or 0.0) + 1e-9
+        if (
+            np.max(np.abs(msg.pose[:, :3])) > reach
+            or np.max(np.linalg.norm(msg.pose[:, 3:], axis=1)) > lim.tilt + 1e-9
+        ):
+            self._c["setpoints_ignored"] += 1
+            self._report(ErrorCode.LIMIT, "limit.target", "setpoint outside the workspace")
+            return
+        twist = msg.twist if msg.twist is not None else np.zeros((0, 6))
+        h = SetpointHorizon(msg.t, msg.pose, twist)
+        self._track.replace(h)
+        self.plant.command(h)
+        self._last_hid, self._last_part = hid, part
+        self._last_setpoint = now
+        self._armed = self._tracking = True
+        self._ramp_end = None
+        self._c["setpoints_applied"] += 1
+
+    def _on_command(self, msg: Command | DropBall) -> None:
+        if msg.cmd_id == self._cmd_ack:
+            return  # a retransmission of a command already applied
+        self._cmd_ack = msg.cmd_id
+        self._c["commands_applied"] += 1
+        if isinstance(msg, DropBall):
+            if not self.plant.drop_ball(msg.height, msg.x, msg.y):
+                self._report(
+                    ErrorCode.NOT_SUPPORTED,
+                    "bridge.unsupported",
+                    f"{self.spec.name}: no simulated ball to drop",
+                )
+            return
+        kind = msg.kind
+        if kind is MsgType.ENABLE:
+            self._enabled = not self._estop
+        elif kind is MsgType.DISABLE:
+            if self._tracking:
+                self._start_ramp()
+            self._enabled = False
+        elif kind is MsgType.ESTOP:
+            if not self._estop:
+                self._estop = True
+                self._start_ramp()
+                self._report(ErrorCode.ESTOP, "bridge.estop", "e-stop: ramping to neutral", "estop")
+            self._enabled = False
+        elif kind is MsgType.RESET:
+            self.plant.reset()
+            self._track.clear()
+            self._timeout_latched = self._estop = False
+            self._tracking = self._armed = False
+            self._ramp_end = None
+            self._last_hid = None
+            self._plant_faults.clear()
+            self._last_err.clear()
+
+
+# ------------------------------------------------------------------------ entry point
+
+PLANTS: tuple[str, ...] = ("hexapod", "lumped", "kinematic")
+
+
+def make_plant(name: str) -> Plant:
+    """A paced simulator by name: ``hexapod`` (sim.hexapod), ``lumped`` (the thesis's
+    1D model, sim.lumped) or ``kinematic`` (an ideal platform, no ball)."""
+    if name == "kinematic":
+        from app.bridge.kinematic import KinematicPlant
+
+        return KinematicPlant()
+    try:
+        if name == "lumped":
+            from sim.lumped import LumpedParams, LumpedPlant1D
+
+            return LumpedPlant1D(LumpedParams())
+        if name == "hexapod":
+            from sim.hexapod import HexapodPlant
+
+            return HexapodPlant()
+    except ImportError as e:
+        raise ValueError(f"plant {name!r} is not available: {e}") from e
+    raise ValueError(f"unknown plant {name!r}; choose one of {', '.join(PLANTS)}")
+
+
+def serve_target(
+    plant_name: str = "hexapod",
+    host: str = "127.0.0.1",
+    port: int = DEFAULT_PORT,
+    *,
+    duration: float | None = None,
+    config: TargetConfig | None = None,
+    log: Callable[[str], None] | None = None,
+) -> int:
+    """``tflex target``: serve a simulator over the bridge protocol until Ctrl-C (or for
+    ``duration`` s). Returns the process exit code."""
+    say = log or (lambda s: print(s, file=sys.stderr, flush=True))
+    plant = make_plant(plant_name)
+    try:
+        target = VirtualTarget(plant, host, port, config=config)
+    except OSError as e:
+        plant.close()
+        say(f"tflex target: cannot listen on {host}:{port}: {e}")
+        return 1
+    h, p = target.address
+    say(
+        f"tflex target: {plant.spec.name} ({plant_name}) on udp://{h}:{p}, "
+        f"tick {plant.spec.tick * 1e3:g} ms, boot {target.boot:#010x}"
+    )
+    try:
+        target.run(duration)
+    except KeyboardInterrupt:
+        pass
+    finally:
+        s = target.stats()
+        target.stop()
+        plant.close()
+        say(
+            f"tflex target: stopped after {s.ticks} ticks, {s.overruns} overruns, "
+            f"{s.timeouts} setpoint timeouts, {s.garbage} garbage, {s.foreign} foreign"
+        )
+    return 0
