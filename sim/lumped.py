@@ -1,0 +1,561 @@
+"""The thesis's lumped 1D plant in MuJoCo (section 3.8.1, table 3.1, figure 3.3).
+
+A prescribed middle plate, a plate of mass ``m_p`` on a spring-damper ``(k_s, d_s)`` above
+it, and a ball on the plate through a linear spring-damper contact ``(k_c, d_c)`` in the
+thesis's units (N/m, Ns/m); no friction, no drag. The measurement is the contact force, as
+from the thesis's Simscape contact block; the platform pose is the plate's, exactly known.
+
+Model (derived, see ``sim/models/lumped_1d.xml``)::
+
+    m_b z_b'' = f - m_b g
+    m_p z_p'' = -f + k_s (z_m - z_p) + d_s (zd_m - zd_p)          (preload m_p g cancels gravity)
+    f = max(0, k_c pen + d_c pen_dot),  pen = z_p - z_b            (z_b: ball centre - r_b)
+
+Sample convention: sample ``k`` is the state at ``t_k = k * timestep`` (the state after the
+``k``-th step) and the contact force at ``t_k``, i.e. the force that the state at ``t_k``
+produces and that acts over the step from ``t_k`` to ``t_{k+1}``. With MuJoCo's
+semi-implicit Euler step this makes ``sum(f) * h == m_b * (v_after - v_before) +
+m_b * g * n * h`` exact over a contact of ``n`` samples. Samples start at ``t_1``.
+
+The middle plate follows the setpoint ``z`` (and its twist as ``zd_m``), interpolated
+linearly between setpoints and held after the last; the stroke +-``stroke`` is enforced
+here too (clamped, reported as ``limit.stroke``). In lookahead mode :meth:`read` computes
+many ticks at once in C (``mujoco.rollout``); a command that starts at or before a sample
+already handed out rewinds to the saved state one tick before it, so a lookahead run
+sees exactly what a paced run sees.
+"""
+
+from __future__ import annotations
+
+import math
+import string
+import time
+from importlib import resources
+
+import mujoco
+import mujoco.rollout
+import numpy as np
+from pydantic import BaseModel, ConfigDict, Field
+
+from app.plant import (
+    Fault,
+    FloatArray,
+    PlantSpec,
+    PlatformLimits,
+    SampleBatch,
+    SetpointHorizon,
+    Truth,
+)
+
+G = 9.81
+"""Gravity, m/s^2 (physics.md's notation; MuJoCo's default too)."""
+
+MODEL_1D = "lumped_1d.xml"
+JOINT_PLATE = "plate_z"
+JOINT_BALL = "ball_z"
+SENSOR_CONTACT = "contact_force"
+
+SOLIMP = "0.0001 0.0001 0.001 0.5 2"
+"""Constant impedance d = 1e-4: the contact force is then f = k_c pen + d_c pen_dot plus
+d * m_eff * a0 (a0: the free relative acceleration), about 6e-5 N, far below any threshold."""
+
+PARK_HEIGHT = 2.0
+"""Where :meth:`reset` parks the ball (m above the neutral surface): out of reach of the
+platform's stroke, held at rest by the holder force, as in the tube above its top pin hole."""
+
+FSTATE = mujoco.mjtState.mjSTATE_FULLPHYSICS.value
+
+
+class LumpedParams(BaseModel):
+    """The lumped 1D plant's parameters (thesis table 3.1; defaults: scenario ``thesis-1d``)."""
+
+    model_config = ConfigDict(frozen=True, extra="forbid")
+
+    k_c: float = Field(
+        default=3000.0, gt=0, le=1e6, description="contact stiffness ball-platform, N/m"
+    )
+    d_c: float = Field(default=3.0, ge=0, le=1e3, description="contact damping ball-platform, Ns/m")
+    k_s: float = Field(
+        default=2000.0, gt=0, le=1e7, description="stiffness between middle plate and plate, N/m"
+    )
+    d_s: float = Field(
+        default=20.0, ge=0, le=1e5, description="damping between middle plate and plate, Ns/m"
+    )
+    m_p: float = Field(default=10.0, gt=0, le=1000, description="plate (platform) mass, kg")
+    m_b: float = Field(default=0.057, gt=0, le=1, description="ball mass, kg (tennis ball)")
+    r_b: float = Field(default=0.0335, gt=0, le=0.2, description="ball radius, m (tennis ball)")
+    L_p: float = Field(default=0.8, gt=0, le=5, description="plate length (x), m")
+    w_p: float = Field(default=0.4, gt=0, le=5, description="plate width (y), m")
+    t_p: float = Field(default=0.01, gt=0, le=0.5, description="plate thickness, m")
+    timestep: float = Field(
+        default=1e-3, ge=1e-5, le=1e-2, description="simulation step = sample time, s"
+    )
+    stroke: float = Field(
+        default=0.1, gt=0, le=1, description="middle plate travel +-, m (T-Flex z range)"
+    )
+    v_limit: float = Field(
+        default=2.0,
+        gt=0,
+        le=20,
+        description="platform velocity limit, m/s. Chosen, the thesis is silent: table 3.1's "
+        "hardest case (drop 0.25 m, reference 1 m, COR 0.59) wants v_p = 1.97 m/s",
+    )
+    a_limit: float = Field(
+        default=4 * G,
+        gt=0,
+        le=200,
+        description="platform acceleration limit, m/s^2. Chosen: the thesis plans with "
+        "a_max = g, but reaching 2 m/s inside +-0.1 m takes at least v^2/(2*0.1) = 20 m/s^2 "
+        "up and as much to stop; 4 g leaves room for the constant-velocity window and "
+        "is far below the T-Flex's 18 g",
+    )
+
+    @property
+    def m_eff(self) -> float:
+        """Effective (reduced) mass of the contact: 1 / (1/m_b + 1/m_p) = 1 / (J M^-1 J^T)."""
+        return self.m_b * self.m_p / (self.m_b + self.m_p)
+
+
+def _num(x: float) -> str:
+    return repr(float(x))
+
+
+def model_xml_1d(p: LumpedParams) -> str:
+    """The MJCF of the lumped 1D plant, the template ``models/lumped_1d.xml`` filled in."""
+    text = resources.files("sim").joinpath("models", MODEL_1D).read_text()
+    collision_half = max(p.t_p / 2, 2 * p.r_b)
+    m_eff = p.m_eff
+    values = {
+        "timestep": _num(p.timestep),
+        "g": _num(G),
+        "solref_k": _num(-p.k_c / m_eff),
+        "solref_d": _num(-p.d_c / m_eff),
+        "solimp": SOLIMP,
+        "collision_depth": _num(2 * collision_half),
+        "collision_half": _num(collision_half),
+        "half_length": _num(p.L_p / 2),
+        "half_width": _num(p.w_p / 2),
+        "plate_com": _num(-p.t_p / 2),
+        # a solid plate L_p x w_p x t_p (only its mass matters on a z slide)
+        "plate_ixx": _num(p.m_p * (p.w_p**2 + p.t_p**2) / 12),
+        "plate_iyy": _num(p.m_p * (p.L_p**2 + p.t_p**2) / 12),
+        "plate_izz": _num(p.m_p * (p.L_p**2 + p.w_p**2) / 12),
+        "m_p": _num(p.m_p),
+        "m_b": _num(p.m_b),
+        "r_b": _num(p.r_b),
+        "k_s": _num(p.k_s),
+        "d_s": _num(p.d_s),
+        "preload": _num(p.m_p * G),
+        "holder_gain": _num(p.m_b * G),
+    }
+    return string.Template(text).substitute(values)
+
+
+def build_model_1d(p: LumpedParams) -> mujoco.MjModel:
+    return mujoco.MjModel.from_xml_string(model_xml_1d(p))
+
+
+class _LumpedPlant:
+    """What the lumped plants share: setpoint schedule, stroke clamp, paced and lookahead
+    stepping, rewind. Subclasses name the prescribed axes and map setpoints to controls
+    and MuJoCo states to samples.
+
+    ``_axes``: indices into the pose ``[x, y, z, rx, ry, rz]`` that the middle plate follows.
+    """
+
+    _axes: tuple[int, ...] = ()
+
+    def __init__(
+        self,
+        model: mujoco.MjModel,
+        tick: float,
+        lookahead: bool,
+        chunk: float,
+        history: float,
+    ) -> None:
+        if chunk <= 0 or history <= 0:
+            raise ValueError(f"chunk {chunk} s and history {history} s must be positive")
+        self._m = model
+        self._d = mujoco.MjData(model)
+        self._h = tick
+        self._lookahead = lookahead
+        self._chunk_ticks = max(1, round(chunk / tick))
+        self._history_ticks = max(2, round(history / tick))
+        self._nstate = mujoco.mj_stateSize(model, FSTATE)
+        self._qpos0 = 1
+        self._qvel0 = 1 + model.nq
+        self._runner: mujoco.rollout.Rollout | None = (
+            mujoco.rollout.Rollout(nthread=0) if lookahead else None
+        )
+        na = len(self._axes)
+        self._lo = -np.inf * np.ones(na)
+        self._hi = np.inf * np.ones(na)
+        self._k = 0
+        self._u0 = 0
+        self._u = np.zeros((0, na))
+        self._ud = np.zeros((0, na))
+        self._clamped = np.zeros(0, dtype=bool)
+        self._hold = np.zeros(na)
+        self._held = True
+        self._faults: list[Fault] = []
+        self._hist0 = 0
+        self._hist = np.zeros((0, self._nstate))
+
+    # --- subclass hooks ----------------------------------------------------------------
+    @property
+    def spec(self) -> PlantSpec:
+        raise NotImplementedError
+
+    def _controls(self, u: FloatArray, ud: FloatArray, held: bool) -> FloatArray:
+        raise NotImplementedError
+
+    def _assemble(
+        self, qpos: FloatArray, qvel: FloatArray, sens: FloatArray
+    ) -> tuple[FloatArray, FloatArray, FloatArray, Truth]:
+        raise NotImplementedError
+
+    def _park(self) -> None:
+        raise NotImplementedError
+
+    # --- state ---------------------------------------------------------------------------
+    @property
+    def t(self) -> float:
+        """Plant time of the last sample handed out (0 after reset)."""
+        return self._k * self._h
+
+    @property
+    def model(self) -> mujoco.MjModel:
+        return self._m
+
+    def _state(self) -> FloatArray:
+        s = np.empty(self._nstate)
+        mujoco.mj_getState(self._m, self._d, s, FSTATE)
+        return s
+
+    def _restart_history(self) -> None:
+        self._hist0 = self._k
+        self._hist = self._state()[None, :]
+
+    def reset(self) -> None:
+        """Platform at neutral, ball parked at rest away from the plate, time 0, no faults."""
+        mujoco.mj_resetData(self._m, self._d)
+        self._k = 0
+        na = len(self._axes)
+        self._u0 = 0
+        self._u = np.zeros((0, na))
+        self._ud = np.zeros((0, na))
+        self._clamped = np.zeros(0, dtype=bool)
+        self._hold = np.zeros(na)
+        self._held = True
+        self._faults = []
+        self._park()
+        self._d.ctrl[:] = self._controls(np.zeros((1, na)), np.zeros((1, na)), True)[0]
+        mujoco.mj_forward(self._m, self._d)
+        self._restart_history()
+
+    def close(self) -> None:
+        if self._runner is not None:
+            self._runner.close()
+            self._runner = None
+
+    # --- setpoints -----------------------------------------------------------------------
+    def _setpoints(self, k_from: int, k_to: int) -> tuple[FloatArray, FloatArray, FloatArray]:
+        """Middle plate setpoints (after the clamp), rates, clamp flags for ticks k_from..k_to."""
+        n = k_to - k_from + 1
+        na = len(self._axes)
+        u = np.repeat(self._hold[None, :], n, axis=0)
+        ud = np.zeros((n, na))
+        cl = np.zeros(n, dtype=bool)
+        a = max(k_from, self._u0)
+        b = min(k_to, self._u0 + len(self._u) - 1)
+        if b >= a:
+            i, j = a - self._u0, b - self._u0 + 1
+            u[a - k_from : b - k_from + 1] = self._u[i:j]
+            ud[a - k_from : b - k_from + 1] = self._ud[i:j]
+            cl[a - k_from : b - k_from + 1] = self._clamped[i:j]
+        return u, ud, cl
+
+    def command(self, horizon: SetpointHorizon) -> None:
+        """Replace the setpoints from ``horizon.t[0]`` on (see the module docstring).
+
+        Values at ticks before ``horizon.t[0]`` stay as they were. Bad setpoints (not
+        finite) are refused as a ``setpoint.invalid`` fault and change nothing."""
+        if len(horizon) == 0:
+            return
+        if not (np.all(np.isfinite(horizon.t)) and np.all(np.isfinite(horizon.pose))) or (
+            len(horizon.twist) and not np.all(np.isfinite(horizon.twist))
+        ):
+            self._faults.append(
+                Fault("setpoint.invalid", "setpoint horizon with non-finite values refused")
+            )
+            return
+        h = self._h
+        others = [i for i in range(6) if i not in self._axes]
+        if np.any(np.abs(horizon.pose[:, others]) > 1e-9):
+            self._faults.append(
+                Fault(
+                    "setpoint.dof",
+                    f"{self.spec.name} moves only {', '.join(self.spec.dofs)}; other axes ignored",
+                    "warning",
+                )
+            )
+        k0 = math.ceil(horizon.t[0] / h - 1e-9)
+        k_last = math.floor(horizon.t[-1] / h + 1e-9)
+        # keep the rows before k0 as they are (materialise the hold up to k0 - 1)
+        keep_u, keep_ud, keep_cl = (
+            self._setpoints(self._u0, k0 - 1)
+            if k0 > self._u0
+            else (
+                np.zeros((0, len(self._axes))),
+                np.zeros((0, len(self._axes))),
+                np.zeros(0, dtype=bool),
+            )
+        )
+        if k0 < self._u0:
+            self._u0 = k0
+        ticks = np.arange(k0, k_last + 1) * h
+        pose = horizon.pose[:, self._axes]
+        u_new = np.column_stack(
+            [np.interp(ticks, horizon.t, pose[:, i]) for i in range(pose.shape[1])]
+        )
+        u_new = u_new.reshape(len(ticks), len(self._axes))
+        if len(horizon.twist):
+            tw = horizon.twist[:, self._axes]
+            ud_new = np.column_stack(
+                [np.interp(ticks, horizon.t, tw[:, i]) for i in range(tw.shape[1])]
+            ).reshape(len(ticks), len(self._axes))
+        elif len(horizon) > 1:
+            slope = np.diff(pose, axis=0) / np.diff(horizon.t)[:, None]
+            seg = np.clip(np.searchsorted(horizon.t, ticks, side="right") - 1, 0, len(horizon) - 2)
+            ud_new = slope[seg]
+        else:
+            ud_new = np.zeros_like(u_new)
+        if len(ticks):
+            ud_new[ticks >= horizon.t[-1]] = 0.0
+        hold = pose[-1].copy()
+        cl_new = np.any((u_new < self._lo) | (u_new > self._hi), axis=1)
+        u_cl = np.clip(u_new, self._lo, self._hi)
+        ud_new = np.where(u_cl != u_new, 0.0, ud_new)
+        self._u = np.vstack([keep_u, u_cl])
+        self._ud = np.vstack([keep_ud, ud_new])
+        self._clamped = np.concatenate([keep_cl, cl_new])
+        self._hold = np.clip(hold, self._lo, self._hi)
+        if np.any(hold != self._hold):
+            self._clamped = np.concatenate([self._clamped, [True]])
+            self._u = np.vstack([self._u, self._hold[None, :]])
+            self._ud = np.vstack([self._ud, np.zeros((1, len(self._axes)))])
+        # rewind to the sample one tick before the new setpoints
+        j = k0 - 1
+        if self._lookahead and j < self._k:
+            if j >= self._hist0:
+                mujoco.mj_setState(self._m, self._d, self._hist[j - self._hist0], FSTATE)
+                self._hist = self._hist[: j - self._hist0 + 1]
+                self._k = j
+            else:
+                self._faults.append(
+                    Fault(
+                        "command.late",
+                        f"setpoints from t={horizon.t[0]:.4f} s reach before the rewind "
+                        f"history (from t={self._hist0 * h:.4f} s); applied from the next tick",
+                        "warning",
+                    )
+                )
+        self._trim()
+
+    def _trim(self) -> None:
+        """Forget setpoint rows no rewind can reach."""
+        first = (min(self._hist0, self._k) if self._lookahead else self._k) - 1
+        if first > self._u0:
+            cut = min(first - self._u0, len(self._u))
+            self._u, self._ud, self._clamped = self._u[cut:], self._ud[cut:], self._clamped[cut:]
+            self._u0 += cut
+
+    def _stroke_fault(self, k_from: int, u: FloatArray, cl: FloatArray) -> None:
+        if np.any(cl):
+            i = int(np.argmax(cl))
+            self._faults.append(
+                Fault(
+                    "limit.stroke",
+                    f"middle plate setpoint outside the stroke at t={(k_from + i) * self._h:.4f} s;"
+                    f" held at {np.array2string(u[i], precision=4)}",
+                )
+            )
+
+    # --- stepping ------------------------------------------------------------------------
+    def read(self, until: float | None = None) -> SampleBatch:
+        """Paced: one tick. Lookahead: every tick up to ``until`` (default: one chunk) at
+        once, under the current setpoints; an ``until`` not past the last sample gives an
+        empty batch."""
+        if not self._lookahead:
+            return self._read_paced()
+        k_end = self._k + self._chunk_ticks if until is None else math.floor(until / self._h + 1e-9)
+        if k_end <= self._k:
+            return self._batch(
+                np.zeros((0, self._m.nq)),
+                np.zeros((0, self._m.nv)),
+                np.zeros((0, self._m.nsensordata)),
+                self._k + 1,
+            )
+        return self._read_ahead(k_end)
+
+    def _read_paced(self) -> SampleBatch:
+        k = self._k
+        u, ud, cl = self._setpoints(k, k + 1)
+        ctrl = self._controls(u, ud, self._held)
+        m, d = self._m, self._d
+        d.ctrl[:] = ctrl[0]
+        mujoco.mj_step(m, d)
+        d.ctrl[:] = ctrl[1]
+        mujoco.mj_forward(m, d)
+        self._k = k + 1
+        self._stroke_fault(k + 1, u[1:], cl[1:])
+        return self._batch(
+            d.qpos[None, :].copy(), d.qvel[None, :].copy(), d.sensordata[None, :].copy(), k + 1
+        )
+
+    def _read_ahead(self, k_end: int) -> SampleBatch:
+        k = self._k
+        n = k_end - k
+        u, ud, cl = self._setpoints(k, k_end)
+        ctrl = self._controls(u, ud, self._held)
+        assert self._runner is not None
+        # n + 1 steps from the state at t_k: states t_{k+1}..t_{k_end+1}, sensors (forces)
+        # t_k..t_{k_end}; sample i pairs the state at t_{k+i} with the force at t_{k+i}.
+        states, sens = self._runner.rollout(
+            self._m, self._d, self._state(), ctrl[None, :, :], skip_checks=False
+        )
+        st = states[0, :n]
+        se = sens[0, 1:]
+        mujoco.mj_setState(self._m, self._d, st[-1], FSTATE)
+        self._d.ctrl[:] = ctrl[-1]
+        self._k = k_end
+        self._hist = np.vstack([self._hist, st])
+        excess = len(self._hist) - max(self._history_ticks, n + 1)
+        if excess > 0:
+            self._hist = self._hist[excess:]
+            self._hist0 += excess
+        self._trim()
+        self._stroke_fault(k + 1, u[1:], cl[1:])
+        q0, v0 = self._qpos0, self._qvel0
+        return self._batch(st[:, q0 : q0 + self._m.nq], st[:, v0 : v0 + self._m.nv], se, k + 1)
+
+    def _batch(self, qpos: FloatArray, qvel: FloatArray, sens: FloatArray, k1: int) -> SampleBatch:
+        n = qpos.shape[0]
+        t = ((k1 + np.arange(n)) * self._h).astype(np.float64)
+        q, qd, tau, truth = self._assemble(qpos, qvel, sens)
+        faults = tuple(self._faults)
+        self._faults = []
+        return SampleBatch(t, q, qd, tau, faults, truth)
+
+
+class LumpedPlant1D(_LumpedPlant):
+    """The thesis's lumped 1D plant; implements :class:`app.plant.Plant`, sensing "wrench".
+
+    ``q`` is the plate's pose ``[0, 0, z_p, 0, 0, 0]`` relative to neutral, ``qd`` its twist,
+    ``tau`` the contact wrench on the platform ``[0, 0, -F_c, 0, 0, 0]`` (the ball pushes
+    the platform down). ``lookahead``: compute many ticks per read in C (headless).
+    ``chunk``: ticks per lookahead read without ``until`` (s). ``history``: how far back a
+    command may rewind (s).
+    """
+
+    _axes = (2,)
+
+    def __init__(
+        self,
+        params: LumpedParams | None = None,
+        lookahead: bool = False,
+        chunk: float = 0.25,
+        history: float = 1.0,
+    ) -> None:
+        self.params = params if params is not None else LumpedParams()
+        p = self.params
+        model = build_model_1d(p)
+        super().__init__(model, p.timestep, lookahead, chunk, history)
+        self._lo[:] = -p.stroke
+        self._hi[:] = p.stroke
+        self._jp = model.jnt_qposadr[model.joint(JOINT_PLATE).id]
+        self._jb = model.jnt_qposadr[model.joint(JOINT_BALL).id]
+        self._vp = model.jnt_dofadr[model.joint(JOINT_PLATE).id]
+        self._vb = model.jnt_dofadr[model.joint(JOINT_BALL).id]
+        self._sf = model.sensor_adr[model.sensor(SENSOR_CONTACT).id]
+        self._spec = PlantSpec(
+            name="lumped-1d",
+            tick=p.timestep,
+            sensing="wrench",
+            limits=PlatformLimits(
+                stroke=(0.0, 0.0, p.stroke), tilt=0.0, velocity=p.v_limit, acceleration=p.a_limit
+            ),
+            dofs=("z",),
+            can_drop_ball=True,
+            lookahead=lookahead,
+        )
+        self.reset()
+
+    @property
+    def spec(self) -> PlantSpec:
+        return self._spec
+
+    def _controls(self, u: FloatArray, ud: FloatArray, held: bool) -> FloatArray:
+        # actuators: spring (ctrl z_m), damper (ctrl zd_m), holder (1: ball held)
+        return np.column_stack([u[:, 0], ud[:, 0], np.full(len(u), 1.0 if held else 0.0)])
+
+    def _assemble(
+        self, qpos: FloatArray, qvel: FloatArray, sens: FloatArray
+    ) -> tuple[FloatArray, FloatArray, FloatArray, Truth]:
+        n = qpos.shape[0]
+        q = np.zeros((n, 6))
+        qd = np.zeros((n, 6))
+        tau = np.zeros((n, 6))
+        q[:, 2] = qpos[:, self._jp]
+        qd[:, 2] = qvel[:, self._vp]
+        f = sens[:, self._sf].copy()
+        tau[:, 2] = -f
+        ball = np.zeros((n, 3))
+        ball_v = np.zeros((n, 3))
+        ball[:, 2] = qpos[:, self._jb]
+        ball_v[:, 2] = qvel[:, self._vb]
+        return q, qd, tau, Truth(ball, ball_v, f, q.copy())
+
+    def _park(self) -> None:
+        self._d.qpos[self._jb] = PARK_HEIGHT
+        self._d.qvel[self._vb] = 0.0
+
+    def drop_ball(self, height: float, x: float = 0.0, y: float = 0.0) -> bool:
+        """Place the ball at rest, its lowest point ``height`` above the neutral surface,
+        and release it now. The 1D ball moves in z only: ``x`` and ``y`` must be 0."""
+        if not math.isfinite(height) or not 0.0 <= height <= 10.0:
+            raise ValueError(f"drop height {height!r} m outside [0, 10] m")
+        if x != 0.0 or y != 0.0:
+            raise ValueError(f"lumped-1d drops the ball at x = y = 0, not ({x}, {y})")
+        self._d.qpos[self._jb] = height
+        self._d.qvel[self._vb] = 0.0
+        self._held = False
+        mujoco.mj_forward(self._m, self._d)
+        self._restart_history()
+        return True
+
+
+def bare_steps_per_second(params: LumpedParams, seconds: float = 3.0, threads: int = 1) -> float:
+    """Steps per second of a bare C rollout of the same model (all threads together).
+
+    The ball is dropped from 1 m on the still platform and bounces for ``seconds`` of plant
+    time per thread, one trajectory per thread (``mujoco.rollout``, a persistent pool).
+    The yardstick for a sweep's speed figure; it measures, it does not simulate anything
+    the station uses."""
+    if seconds <= 0 or threads < 1:
+        raise ValueError(f"seconds {seconds} and threads {threads} must be positive")
+    model = build_model_1d(params)
+    data = [mujoco.MjData(model) for _ in range(threads)]
+    jb = model.jnt_qposadr[model.joint(JOINT_BALL).id]
+    data[0].qpos[jb] = 1.0
+    s0 = np.empty(mujoco.mj_stateSize(model, FSTATE))
+    mujoco.mj_getState(model, data[0], s0, FSTATE)
+    nstep = max(1, round(seconds / params.timestep))
+    init = np.tile(s0, (threads, 1))
+    ctrl = np.zeros((threads, nstep, model.nu))
+    with mujoco.rollout.Rollout(nthread=threads if threads > 1 else 0) as runner:
+        runner.rollout(model, data, init, ctrl[:, : min(nstep, 100)])  # warm-up
+        t0 = time.perf_counter()
+        runner.rollout(model, data, init, ctrl)
+        wall = time.perf_counter() - t0
+    return threads * nstep / wall
