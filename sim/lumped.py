@@ -421,8 +421,17 @@ class _LumpedPlant:
         assert self._runner is not None
         # n + 1 steps from the state at t_k: states t_{k+1}..t_{k_end+1}, sensors (forces)
         # t_k..t_{k_end}; sample i pairs the state at t_{k+i} with the force at t_{k+i}.
-        states, sens = self._runner.rollout(
-            self._m, self._d, self._state(), ctrl[None, :, :], skip_checks=False
+        states = np.empty((1, n + 1, self._nstate))
+        sens = np.empty((1, n + 1, self._m.nsensordata))
+        self._runner.rollout(
+            [self._m],
+            [self._d],
+            self._state()[None, :],
+            np.ascontiguousarray(ctrl[None, :, :]),
+            nstep=n + 1,
+            skip_checks=True,  # shapes are built here; saves ~50 us per read
+            state=states,
+            sensordata=sens,
         )
         st = states[0, :n]
         se = sens[0, 1:]
@@ -559,3 +568,48 @@ def bare_steps_per_second(params: LumpedParams, seconds: float = 3.0, threads: i
         runner.rollout(model, data, init, ctrl)
         wall = time.perf_counter() - t0
     return threads * nstep / wall
+
+
+def _benchmark(seconds: float = 3.0) -> None:
+    """Print the lookahead read rate against the bare C rollout (``python -m sim.lumped``)."""
+    p = LumpedParams()
+    for threads in (1, 2):
+        rate = bare_steps_per_second(p, seconds, threads)
+        print(f"bare rollout, {threads} thread(s): {rate:,.0f} steps/s")
+    model = build_model_1d(p)
+    data = mujoco.MjData(model)
+    with mujoco.rollout.Rollout(nthread=0) as runner:
+        for ticks in (1, 10, 100, 250, 1000):
+            plant = LumpedPlant1D(p, lookahead=True, chunk=ticks * p.timestep)
+            plant.drop_ball(1.0)
+            best_read = best_c = math.inf
+            st = np.empty((1, ticks + 1, plant._nstate))
+            se = np.empty((1, ticks + 1, model.nsensordata))
+            ctrl = np.zeros((1, ticks + 1, model.nu))
+            for _ in range(max(5, round(seconds / p.timestep / ticks / 3))):
+                t0 = time.perf_counter()
+                plant.read()
+                best_read = min(best_read, time.perf_counter() - t0)
+                s0 = plant._state()[None, :]
+                t0 = time.perf_counter()
+                runner.rollout(
+                    [model],
+                    [data],
+                    s0,
+                    ctrl,
+                    nstep=ticks + 1,
+                    skip_checks=True,
+                    state=st,
+                    sensordata=se,
+                )
+                best_c = min(best_c, time.perf_counter() - t0)
+            plant.close()
+            print(
+                f"lookahead read of {ticks:4d} ticks: {ticks / best_read:9,.0f} steps/s; "
+                f"C rollout {best_c * 1e6:7.1f} us, Python {1e6 * (best_read - best_c):6.1f} us "
+                "per call (best of repeats)"
+            )
+
+
+if __name__ == "__main__":
+    _benchmark()
