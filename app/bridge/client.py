@@ -28,6 +28,7 @@ import numpy as np
 from app.bridge.protocol import (
     ERROR_FAULT_CODES,
     MAX_DATAGRAM,
+    MAX_POINTS,
     Command,
     DropBall,
     ErrorReport,
@@ -45,7 +46,7 @@ from app.bridge.protocol import (
     encode,
     max_points,
 )
-from app.bridge.track import SetpointTrack
+from app.bridge.track import SetpointTrack, window_rows
 from app.plant import Fault, FloatArray, PlantSpec, SampleBatch, SetpointHorizon
 
 # Linux: SO_TIMESTAMPNS (kernel receive time, CLOCK_REALTIME); Python does not export it.
@@ -71,9 +72,9 @@ class BridgeConfig:
     heartbeat_interval: float = 0.1
     resend_interval: float = 0.005
     """Re-send the plan window this often: 10 chances within the target's 50 ms."""
-    window: float = 0.05
-    """Seconds of plan in each setpoint send (the target rides through this much
-    station jitter or loss)."""
+    window: float = 0.025
+    """Seconds of plan in each setpoint send: the target rides through this much
+    station jitter or loss (5 re-sends; at most 2 datagrams at 1 ms spacing)."""
     max_parts: int = 4
     """Datagrams per window at most (13-25 setpoints each)."""
     queue_max: int = 256
@@ -275,16 +276,23 @@ class BridgePlant:
         return self._take_batch()
 
     def command(self, horizon: SetpointHorizon) -> None:
-        """Merge ``horizon`` into the plan and send the plan window from its start."""
+        """Send the next ``window`` of ``horizon`` at once, then merge it into the plan
+        (app.plant rule) that :meth:`read` keeps re-sending."""
         if len(horizon) == 0:
             return
-        self._track.replace(horizon)
-        self._send_window(max(float(horizon.t[0]), self._last_t + self._spec.tick))
+        t_from = max(float(horizon.t[0]), self._last_t + self._spec.tick)
+        tw = horizon.twist if len(horizon.twist) else None
+        cfg = self.config
+        rows = window_rows(
+            horizon.t, horizon.pose, tw, t_from, cfg.max_parts * MAX_POINTS, t_from + cfg.window
+        )
+        departed = self._send_rows(rows)
         arrival = self._resp_arrival
         if arrival is not None:
             self._resp_arrival = None
             with self._lock:
-                self._responses.append((time.time_ns() - arrival) * 1e-9)
+                self._responses.append((departed - arrival) * 1e-9)
+        self._track.replace(horizon)
 
     def drop_ball(self, height: float, x: float = 0.0, y: float = 0.0) -> bool:
         """False on the real robot (the operator pulls the tube's pin). A simulation
@@ -436,18 +444,30 @@ class BridgePlant:
         if len(self._track) == 0:
             return
         cfg = self.config
-        h = self._track.window(t_from, cfg.max_parts * max_points(False), t_from + cfg.window)
-        per = max_points(len(h.twist) > 0)
-        n = min(len(h), cfg.max_parts * per)
+        self._send_rows(
+            self._track.window_rows(t_from, cfg.max_parts * MAX_POINTS, t_from + cfg.window)
+        )
+
+    def _send_rows(self, rows: FloatArray) -> int:
+        """Rows ``[t, pose[, twist]]`` as one horizon of up to ``max_parts`` datagrams;
+        the departure of the first (the nearest setpoints) is what response times see."""
+        twist = rows.shape[1] == 13
+        per = max_points(twist)
+        n = min(len(rows), self.config.max_parts * per)
         parts = max(1, math.ceil(n / per))
         self._horizon_id = (self._horizon_id + 1) & 0xFFFFFFFF
         st = self._station_time()
+        departed = 0
         for k in range(parts):
-            sl = slice(k * per, min(n, (k + 1) * per))
-            tw = h.twist[sl] if len(h.twist) else None
-            self._send(SetpointHorizonMsg(st, self._horizon_id, k, parts, h.t[sl], h.pose[sl], tw))
+            r = rows[k * per : min(n, (k + 1) * per)]
+            msg = SetpointHorizonMsg(
+                st, self._horizon_id, k, parts, r[:, 0], r[:, 1:7], r[:, 7:13] if twist else None
+            )
+            self._send(msg)
             self._c["setpoint_datagrams"] += 1
+            departed = departed or time.time_ns()
         self._last_send_sp = time.monotonic()
+        return departed
 
     def _housekeeping(self, now: float) -> None:
         cfg = self.config

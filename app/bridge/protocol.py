@@ -362,11 +362,11 @@ def _encode_payload(msg: Message) -> tuple[MsgType, bytes]:
             raise BadPayloadError(f"SETPOINT_HORIZON: {n} points, allowed 1..{max_points(tw)}")
         if not 0 <= msg.part < msg.parts:
             raise BadPayloadError(f"SETPOINT_HORIZON: part {msg.part} of {msg.parts}")
-        rows = np.zeros(n, POINT_TWIST_DTYPE if tw else POINT_DTYPE)
-        rows["t"] = msg.t
-        rows["pose"] = msg.pose
+        pts = np.empty((n, 13 if tw else 7))
+        pts[:, 0] = msg.t
+        pts[:, 1:7] = msg.pose
         if msg.twist is not None:
-            rows["twist"] = msg.twist
+            pts[:, 7:13] = msg.twist
         head = SETPOINT_S.pack(
             msg.station_time,
             msg.horizon_id & 0xFFFFFFFF,
@@ -376,7 +376,7 @@ def _encode_payload(msg: Message) -> tuple[MsgType, bytes]:
             _FLAG_TWIST if tw else 0,
             0,
         )
-        return MsgType.SETPOINT_HORIZON, head + rows.tobytes()
+        return MsgType.SETPOINT_HORIZON, head + pts.astype("<f8", copy=False).tobytes()
     if isinstance(msg, Hello):
         return MsgType.HELLO, HELLO_S.pack(msg.station_time)
     if isinstance(msg, Heartbeat):
@@ -472,16 +472,14 @@ def _decode_payload(kind: MsgType, p: bytes) -> Message:
             raise BadPayloadError(f"SAMPLE_BATCH: {n} samples > {MAX_SAMPLES}")
         _need(kind, p, BATCH_S.size + n * SAMPLE_DTYPE.itemsize)
         _finite(kind, tt, at)
-        rows = np.frombuffer(p, SAMPLE_DTYPE, n, BATCH_S.size)
-        t = rows["t"].copy()
-        q, qd, tau = rows["q"].copy(), rows["qd"].copy(), rows["tau"].copy()
-        if not (np.isfinite(t).all() and np.isfinite(q).all() and np.isfinite(qd).all()):
+        cols = np.frombuffer(p, "<f8", n * 20, BATCH_S.size).reshape(n, 20)
+        vals = cols[:, :19].astype(np.float64)  # t, q(6), qd(6), tau(6); column 19: status
+        if not np.isfinite(vals).all():
             raise BadPayloadError("SAMPLE_BATCH: non-finite sample")
-        if not np.isfinite(tau).all():
-            raise BadPayloadError("SAMPLE_BATCH: non-finite sample")
+        t, q, qd, tau = vals[:, 0], vals[:, 1:7], vals[:, 7:13], vals[:, 13:19]
         if n > 1 and not np.all(np.diff(t) > 0):
             raise BadPayloadError("SAMPLE_BATCH: sample times must strictly increase")
-        st = rows["status"].astype(np.uint32)
+        st = np.frombuffer(p, "<u4", n * 40, BATCH_S.size).reshape(n, 40)[:, 38].astype(np.uint32)
         return SampleBatchMsg(tt, at, boot, ack, cmd, status, t, q, qd, tau, st)
     if kind is MsgType.SETPOINT_HORIZON:
         if len(p) < SETPOINT_S.size:

@@ -414,6 +414,7 @@ class VirtualTarget:
             if ours or now - self._peer_rx > self.config.peer_silence:
                 self._peer = addr
                 self._peer_rx = now
+                self._last_hid = None  # a (re)started station numbers its horizons anew
                 self._send(Spec(self.spec, self.boot, now, self.simulated), addr)
             else:
                 self._c["foreign"] += 1
@@ -486,6 +487,7 @@ class VirtualTarget:
             if self._tracking:
                 self._start_ramp()
             self._enabled = False
+            self._peer_rx = -math.inf  # a disabled target may be taken over at once
         elif kind is MsgType.ESTOP:
             if not self._estop:
                 self._estop = True

@@ -96,17 +96,59 @@ class SetpointTrack:
         linear interpolation: first point ``(t_from, at(t_from))``, then the stored
         points after ``t_from`` and before ``t_to``, at most ``max_points`` in all.
         Twists are included only if known for every point."""
-        if max_points < 1:
-            raise ValueError(f"window of {max_points} points")
+        rows = self.window_rows(t_from, max_points, t_to)
+        if rows.shape[1] == 13:
+            return SetpointHorizon(rows[:, 0], rows[:, 1:7], rows[:, 7:13])
+        return SetpointHorizon(rows[:, 0], rows[:, 1:7])
+
+    def window_rows(self, t_from: float, max_points: int, t_to: float = math.inf) -> FloatArray:
+        """:meth:`window` packed as rows ``[t, pose(6)]`` or ``[t, pose(6), twist(6)]``."""
+        if len(self) == 0:
+            row = np.zeros((1, 7))
+            row[0, 0] = t_from
+            return row
         i = int(np.searchsorted(self.t, t_from, side="right"))
         j = min(int(np.searchsorted(self.t, t_to, side="left")), i + max_points - 1)
-        j = max(i, j)
-        t = np.concatenate([[t_from], self.t[i:j]])
-        pose = np.concatenate([self.at(t_from)[None, :], self.pose[i:j]])
-        tw0 = self.twist_at(t_from)
-        if tw0 is not None and bool(np.all(self.twist_known[i:j])):
-            return SetpointHorizon(t, pose, np.concatenate([tw0[None, :], self.twist[i:j]]))
-        return SetpointHorizon(t, pose)
+        known = bool(np.all(self.twist_known[max(i - 1, 0) : max(j, i + 1)]))
+        return window_rows(
+            self.t, self.pose, self.twist if known else None, t_from, max_points, t_to
+        )
+
+
+def window_rows(
+    t: FloatArray,
+    pose: FloatArray,
+    twist: FloatArray | None,
+    t_from: float,
+    max_points: int,
+    t_to: float = math.inf,
+) -> FloatArray:
+    """Setpoints ``(t, pose[, twist])`` from ``t_from`` on, as rows ``[t, pose(6)
+    [, twist(6)]]``: first ``t_from`` with the linearly interpolated pose (held before
+    the first and after the last point, where the twist is zero), then the points after
+    ``t_from`` and before ``t_to``; at most ``max_points`` rows (>= 1)."""
+    if max_points < 1:
+        raise ValueError(f"window of {max_points} points")
+    n = t.shape[0]
+    i = int(np.searchsorted(t, t_from, side="right"))
+    j = max(i, min(int(np.searchsorted(t, t_to, side="left")), i + max_points - 1))
+    cols = 7 if twist is None else 13
+    rows = np.empty((1 + j - i, cols))
+    rows[0, 0] = t_from
+    if 0 < i < n:
+        a = (t_from - t[i - 1]) / (t[i] - t[i - 1])
+        rows[0, 1:7] = (1.0 - a) * pose[i - 1] + a * pose[i]
+        if twist is not None:
+            rows[0, 7:13] = (1.0 - a) * twist[i - 1] + a * twist[i]
+    else:
+        rows[0, 1:7] = pose[0] if i == 0 else pose[-1]
+        if twist is not None:
+            rows[0, 7:13] = 0.0
+    rows[1:, 0] = t[i:j]
+    rows[1:, 1:7] = pose[i:j]
+    if twist is not None:
+        rows[1:, 7:13] = twist[i:j]
+    return rows
 
 
 def ramp_duration(
