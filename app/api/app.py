@@ -6,6 +6,7 @@ shutdown; the routers only read snapshots and queue requests.
 
 from __future__ import annotations
 
+import secrets
 from collections.abc import AsyncIterator
 from contextlib import asynccontextmanager
 from typing import Protocol
@@ -63,7 +64,7 @@ def create_app(
         version="0.1.0",
         lifespan=lifespan,
     )
-    app.state.station = Station(settings, runtime, sessions, viser_port)
+    app.state.station = Station(settings, runtime, sessions, viser_port, secrets.token_hex(8))
     for r in (routes_auth, routes_status, routes_control, telemetry, pages):
         app.include_router(r.router)
     app.mount("/static", StaticFiles(directory=pages.STATIC), name="static")

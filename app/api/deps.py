@@ -20,6 +20,8 @@ class Station:
     runtime: StationRuntime
     sessions: Sessions
     viser_port: int | None
+    boot_id: str
+    """New at every start: a page that sees it change knows the station restarted."""
 
 
 def get_station(request: Request) -> Station:

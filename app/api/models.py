@@ -119,6 +119,7 @@ class InfoOut(BaseModel):
     reference_max: float
     x_target_max: float
     viser_port: int | None
+    boot_id: str
     telemetry_hz: float
     loop: LoopStatsOut
 

@@ -31,6 +31,7 @@ def get_info(station: StationDep) -> InfoOut:
         reference_max=lim.reference_max,
         x_target_max=lim.x_target_max,
         viser_port=station.viser_port,
+        boot_id=station.boot_id,
         telemetry_hz=station.settings.telemetry_hz,
         loop=LoopStatsOut.of(rt.period_stats()),
     )

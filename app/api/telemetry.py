@@ -1,8 +1,8 @@
 """WS /api/telemetry: the station's state at ``telemetry_hz`` (>= 20 Hz), with the events,
 the contact-force samples and the apexes since the previous message.
 
-Message (JSON): ``{"type": "telemetry", "seq", "wall_time" (loop publish time, s since
-the epoch), "sent_time", "plant_time", "state", "mode", "drop_height",
+Message (JSON): ``{"type": "telemetry", "boot_id" (new at every station start), "seq",
+"wall_time" (loop publish time, s since the epoch), "sent_time", "plant_time", "state", "mode", "drop_height",
 "reference_height", "x_target", "bounces", "last_apexes", "allowed", "attract",
 "awaiting_pin", "faults", "platform_pose", "ball", "contact_force",
 "force": {"t": [...], "f": [...]}, "apexes": [[t, apex, reference], ...],
@@ -22,8 +22,9 @@ from app.station.runtime import StationRuntime
 
 router = APIRouter(prefix="/api", tags=["telemetry"])
 
+
 def telemetry_message(
-    rt: StationRuntime, force_cursor: int, event_seq: int, apex_t: float
+    rt: StationRuntime, boot_id: str, force_cursor: int, event_seq: int, apex_t: float
 ) -> tuple[dict[str, Any], int, int, float]:
     snap = rt.snapshot()
     t, f, force_cursor = rt.force_trace.since(force_cursor)
@@ -34,6 +35,7 @@ def telemetry_message(
     s = snap.settings
     msg = {
         "type": "telemetry",
+        "boot_id": boot_id,
         "seq": snap.seq,
         "wall_time": snap.wall_time,
         "sent_time": time.time(),
@@ -78,7 +80,7 @@ async def telemetry(ws: WebSocket) -> None:
     try:
         while True:
             msg, force_cursor, event_seq, apex_t = telemetry_message(
-                rt, force_cursor, event_seq, apex_t
+                rt, station.boot_id, force_cursor, event_seq, apex_t
             )
             await ws.send_json(msg)
             next_t += period

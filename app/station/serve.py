@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import socket
 import sys
+from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
 
@@ -17,8 +18,9 @@ import viser
 from fastapi import FastAPI
 
 from app.api import create_app
+from app.plant import PlantSpec
 from app.scene import HexapodShape, PlateShape, StationScene
-from app.station.runtime import AttractPlan, StationRuntime
+from app.station.runtime import AttractPlan, StationLoop, StationRuntime
 from app.station.settings import PlantName, StationSettings
 
 GIL_SWITCH_INTERVAL_S = 0.0005
@@ -50,7 +52,8 @@ def _shape(plant: str) -> PlateShape | HexapodShape:
 
 
 def build_station(settings: StationSettings, **loop_kwargs: Any) -> Station:
-    """The loop on the named simulator, the runtime, the viser scene and the app."""
+    """The control loop on the plant named in ``settings`` (``build_loop``), then
+    :func:`assemble_station`."""
     from app.station.loop import build_loop
 
     if settings.plant == "bridge":
@@ -60,7 +63,16 @@ def build_station(settings: StationSettings, **loop_kwargs: Any) -> Station:
         params.setdefault("target", settings.target)
         loop_kwargs["plant_params"] = params
     loop = build_loop(settings.plant, **loop_kwargs)
-    spec = loop.plant.spec
+    return assemble_station(settings, loop, loop.plant.spec, on_close=loop.plant.close)
+
+
+def assemble_station(
+    settings: StationSettings,
+    loop: StationLoop,
+    spec: PlantSpec,
+    on_close: Callable[[], None] | None = None,
+) -> Station:
+    """The runtime around a built loop, the viser scene and the app (nothing started)."""
     period = settings.loop_period_s
     if abs(period - spec.tick) > 1e-12:
         raise ValueError(
@@ -81,7 +93,7 @@ def build_station(settings: StationSettings, **loop_kwargs: Any) -> Station:
         realtime=settings.realtime,
         realtime_priority=settings.realtime_priority,
         attract=attract,
-        on_close=loop.plant.close,
+        on_close=on_close,
     )
     server = viser.ViserServer(host=settings.viser_host, port=settings.viser_port, verbose=False)
     scene = StationScene(server, runtime, _shape(settings.plant), settings.scene_hz)
@@ -134,3 +146,43 @@ def serve(
         station.viser_server.stop()
     print(f"loop: {station.runtime.scheduling}; {station.runtime.period_stats()}")
     return 0
+
+
+def free_port(host: str = "127.0.0.1") -> int:
+    with socket.socket() as s:
+        s.bind((host, 0))
+        return int(s.getsockname()[1])
+
+
+class BackgroundServer:
+    """A station's app served by uvicorn in a thread (tests, the benchmark)."""
+
+    def __init__(self, station: Station, host: str = "127.0.0.1", port: int = 0) -> None:
+        import threading
+
+        self.station = station
+        self.host = host
+        self.port = port or free_port(host)
+        config = uvicorn.Config(station.app, host=host, port=self.port, log_level="warning")
+        self._server = uvicorn.Server(config)
+        self._thread = threading.Thread(target=self._server.run, name="station-http", daemon=True)
+
+    @property
+    def url(self) -> str:
+        return f"http://{self.host}:{self.port}"
+
+    def start(self, timeout: float = 20.0) -> BackgroundServer:
+        import time
+
+        self._thread.start()
+        deadline = time.monotonic() + timeout
+        while not self._server.started:
+            if time.monotonic() > deadline or not self._thread.is_alive():
+                raise RuntimeError(f"the station did not start on {self.url}")
+            time.sleep(0.05)
+        return self
+
+    def stop(self) -> None:
+        self._server.should_exit = True
+        self._thread.join(timeout=10.0)
+        self.station.viser_server.stop()
