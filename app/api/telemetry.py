@@ -3,8 +3,8 @@ the contact-force samples and the apexes since the previous message.
 
 Message (JSON): ``{"type": "telemetry", "boot_id" (new at every station start), "seq",
 "wall_time" (loop publish time, s since the epoch), "sent_time", "plant_time", "state",
-"mode", "drop_height", "reference_height", "x_target", "bounces", "last_apexes", "allowed", "attract",
-"awaiting_pin", "faults", "platform_pose", "ball", "contact_force",
+"mode", "drop_height", "reference_height", "x_target", "bounces", "last_apexes",
+"allowed", "attract", "awaiting_pin", "faults", "platform_pose", "ball", "contact_force",
 "force": {"t": [...], "f": [...]}, "apexes": [[t, apex, reference], ...],
 "events": [{"kind": ...}, ...]}``. The first message also carries all recent apexes.
 """
