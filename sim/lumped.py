@@ -38,6 +38,7 @@ import numpy as np
 from pydantic import BaseModel, ConfigDict, Field
 
 from app.plant import (
+    POSE_AXES,
     Fault,
     FloatArray,
     PlantSpec,
@@ -156,19 +157,22 @@ def build_model_1d(p: LumpedParams) -> mujoco.MjModel:
 
 
 class _LumpedPlant:
-    """What the lumped plants share: setpoint schedule, stroke clamp, paced and lookahead
+    """What the lumped plants share: setpoint schedule, limit clamp, paced and lookahead
     stepping, rewind. Subclasses name the prescribed axes and map setpoints to controls
     and MuJoCo states to samples.
 
-    ``_axes``: indices into the pose ``[x, y, z, rx, ry, rz]`` that the middle plate follows.
+    ``_axes``: indices into the pose ``[x, y, z, rx, ry, rz]`` that the middle plate
+    follows; ``_limit_codes``: the fault code of each axis's limit.
     """
 
     _axes: tuple[int, ...] = ()
+    _limit_codes: tuple[str, ...] = ()
 
     def __init__(
         self,
         model: mujoco.MjModel,
         tick: float,
+        limit: FloatArray,
         lookahead: bool,
         chunk: float,
         history: float,
@@ -187,19 +191,14 @@ class _LumpedPlant:
         self._runner: mujoco.rollout.Rollout | None = (
             mujoco.rollout.Rollout(nthread=0) if lookahead else None
         )
-        na = len(self._axes)
-        self._lo = -np.inf * np.ones(na)
-        self._hi = np.inf * np.ones(na)
+        self._hi = np.asarray(limit, dtype=np.float64)
+        self._lo = -self._hi
         self._k = 0
-        self._u0 = 0
-        self._u = np.zeros((0, na))
-        self._ud = np.zeros((0, na))
-        self._clamped = np.zeros(0, dtype=bool)
-        self._hold = np.zeros(na)
         self._held = True
         self._faults: list[Fault] = []
         self._hist0 = 0
         self._hist = np.zeros((0, self._nstate))
+        self._clear_schedule()
 
     # --- subclass hooks ----------------------------------------------------------------
     @property
@@ -236,19 +235,23 @@ class _LumpedPlant:
         self._hist0 = self._k
         self._hist = self._state()[None, :]
 
+    def _clear_schedule(self) -> None:
+        na = len(self._axes)
+        self._u0 = 0  # tick of the first stored setpoint row
+        self._u = np.zeros((0, na))  # middle plate setpoints per tick, clamped
+        self._ud = np.zeros((0, na))  # their rates
+        self._clamped = np.zeros((0, na), dtype=bool)
+        self._hold = np.zeros(na)  # after the last row
+
     def reset(self) -> None:
         """Platform at neutral, ball parked at rest away from the plate, time 0, no faults."""
         mujoco.mj_resetData(self._m, self._d)
         self._k = 0
-        na = len(self._axes)
-        self._u0 = 0
-        self._u = np.zeros((0, na))
-        self._ud = np.zeros((0, na))
-        self._clamped = np.zeros(0, dtype=bool)
-        self._hold = np.zeros(na)
         self._held = True
         self._faults = []
+        self._clear_schedule()
         self._park()
+        na = len(self._axes)
         self._d.ctrl[:] = self._controls(np.zeros((1, na)), np.zeros((1, na)), True)[0]
         mujoco.mj_forward(self._m, self._d)
         self._restart_history()
@@ -260,12 +263,12 @@ class _LumpedPlant:
 
     # --- setpoints -----------------------------------------------------------------------
     def _setpoints(self, k_from: int, k_to: int) -> tuple[FloatArray, FloatArray, FloatArray]:
-        """Middle plate setpoints (after the clamp), rates, clamp flags for ticks k_from..k_to."""
+        """Middle plate setpoints (clamped), rates and clamp flags for ticks k_from..k_to."""
         n = k_to - k_from + 1
         na = len(self._axes)
         u = np.repeat(self._hold[None, :], n, axis=0)
         ud = np.zeros((n, na))
-        cl = np.zeros(n, dtype=bool)
+        cl = np.zeros((n, na), dtype=bool)
         a = max(k_from, self._u0)
         b = min(k_to, self._u0 + len(self._u) - 1)
         if b >= a:
@@ -278,18 +281,26 @@ class _LumpedPlant:
     def command(self, horizon: SetpointHorizon) -> None:
         """Replace the setpoints from ``horizon.t[0]`` on (see the module docstring).
 
-        Values at ticks before ``horizon.t[0]`` stay as they were. Bad setpoints (not
-        finite) are refused as a ``setpoint.invalid`` fault and change nothing."""
+        The values at ticks before ``horizon.t[0]`` stay as they were; from the first tick
+        at or after it the middle plate follows the horizon, interpolated linearly, and
+        holds its last pose. Rates: the horizon's twist, or without one the slope of the
+        interpolated pose. Values outside the limits are clamped (rate 0 there). Bad
+        setpoints (not finite) are refused as a ``setpoint.invalid`` fault and change
+        nothing."""
         if len(horizon) == 0:
             return
-        if not (np.all(np.isfinite(horizon.t)) and np.all(np.isfinite(horizon.pose))) or (
-            len(horizon.twist) and not np.all(np.isfinite(horizon.twist))
+        tw_given = len(horizon.twist) > 0
+        if not (
+            np.all(np.isfinite(horizon.t))
+            and np.all(np.isfinite(horizon.pose))
+            and (not tw_given or np.all(np.isfinite(horizon.twist)))
         ):
             self._faults.append(
                 Fault("setpoint.invalid", "setpoint horizon with non-finite values refused")
             )
             return
         h = self._h
+        na = len(self._axes)
         others = [i for i in range(6) if i not in self._axes]
         if np.any(np.abs(horizon.pose[:, others]) > 1e-9):
             self._faults.append(
@@ -301,49 +312,39 @@ class _LumpedPlant:
             )
         k0 = math.ceil(horizon.t[0] / h - 1e-9)
         k_last = math.floor(horizon.t[-1] / h + 1e-9)
-        # keep the rows before k0 as they are (materialise the hold up to k0 - 1)
-        keep_u, keep_ud, keep_cl = (
-            self._setpoints(self._u0, k0 - 1)
-            if k0 > self._u0
-            else (
-                np.zeros((0, len(self._axes))),
-                np.zeros((0, len(self._axes))),
-                np.zeros(0, dtype=bool),
-            )
-        )
-        if k0 < self._u0:
+        # the rows before k0 stay (the hold materialised up to k0 - 1)
+        if k0 > self._u0:
+            keep_u, keep_ud, keep_cl = self._setpoints(self._u0, k0 - 1)
+        else:
+            keep_u, keep_ud, keep_cl = self._u[:0], self._ud[:0], self._clamped[:0]
             self._u0 = k0
         ticks = np.arange(k0, k_last + 1) * h
         pose = horizon.pose[:, self._axes]
-        u_new = np.column_stack(
-            [np.interp(ticks, horizon.t, pose[:, i]) for i in range(pose.shape[1])]
-        )
-        u_new = u_new.reshape(len(ticks), len(self._axes))
-        if len(horizon.twist):
-            tw = horizon.twist[:, self._axes]
-            ud_new = np.column_stack(
-                [np.interp(ticks, horizon.t, tw[:, i]) for i in range(tw.shape[1])]
-            ).reshape(len(ticks), len(self._axes))
+        u_new = np.empty((len(ticks), na))
+        ud_new = np.zeros((len(ticks), na))
+        for i in range(na):
+            u_new[:, i] = np.interp(ticks, horizon.t, pose[:, i])
+        if tw_given:
+            twist = horizon.twist[:, self._axes]
+            for i in range(na):
+                ud_new[:, i] = np.interp(ticks, horizon.t, twist[:, i])
         elif len(horizon) > 1:
             slope = np.diff(pose, axis=0) / np.diff(horizon.t)[:, None]
             seg = np.clip(np.searchsorted(horizon.t, ticks, side="right") - 1, 0, len(horizon) - 2)
             ud_new = slope[seg]
-        else:
-            ud_new = np.zeros_like(u_new)
-        if len(ticks):
-            ud_new[ticks >= horizon.t[-1]] = 0.0
-        hold = pose[-1].copy()
-        cl_new = np.any((u_new < self._lo) | (u_new > self._hi), axis=1)
-        u_cl = np.clip(u_new, self._lo, self._hi)
-        ud_new = np.where(u_cl != u_new, 0.0, ud_new)
-        self._u = np.vstack([keep_u, u_cl])
+        ud_new[ticks >= horizon.t[-1]] = 0.0  # holding still after the last setpoint
+        hold = pose[-1]
+        hold_cl = np.clip(hold, self._lo, self._hi)
+        if np.any(hold_cl != hold):  # one flagged row of the clamped hold
+            u_new = np.vstack([u_new, hold])
+            ud_new = np.vstack([ud_new, np.zeros((1, na))])
+        cl_new = (u_new < self._lo) | (u_new > self._hi)
+        u_new = np.clip(u_new, self._lo, self._hi)
+        ud_new[cl_new] = 0.0
+        self._u = np.vstack([keep_u, u_new])
         self._ud = np.vstack([keep_ud, ud_new])
-        self._clamped = np.concatenate([keep_cl, cl_new])
-        self._hold = np.clip(hold, self._lo, self._hi)
-        if np.any(hold != self._hold):
-            self._clamped = np.concatenate([self._clamped, [True]])
-            self._u = np.vstack([self._u, self._hold[None, :]])
-            self._ud = np.vstack([self._ud, np.zeros((1, len(self._axes)))])
+        self._clamped = np.vstack([keep_cl, cl_new])
+        self._hold = hold_cl
         # rewind to the sample one tick before the new setpoints
         j = k0 - 1
         if self._lookahead and j < self._k:
@@ -370,14 +371,16 @@ class _LumpedPlant:
             self._u, self._ud, self._clamped = self._u[cut:], self._ud[cut:], self._clamped[cut:]
             self._u0 += cut
 
-    def _stroke_fault(self, k_from: int, u: FloatArray, cl: FloatArray) -> None:
-        if np.any(cl):
-            i = int(np.argmax(cl))
+    def _limit_faults(self, k_from: int, u: FloatArray, cl: FloatArray) -> None:
+        """One fault per limited axis whose clamp acted in these samples."""
+        for i in np.flatnonzero(np.any(cl, axis=0)):
+            row = int(np.argmax(cl[:, i]))
+            name = POSE_AXES[self._axes[i]]
             self._faults.append(
                 Fault(
-                    "limit.stroke",
-                    f"middle plate setpoint outside the stroke at t={(k_from + i) * self._h:.4f} s;"
-                    f" held at {np.array2string(u[i], precision=4)}",
+                    self._limit_codes[i],
+                    f"middle plate {name} setpoint beyond +-{self._hi[i]:.4g} at "
+                    f"t={(k_from + row) * self._h:.4f} s; held at {u[row, i]:.4g}",
                 )
             )
 
@@ -408,7 +411,7 @@ class _LumpedPlant:
         d.ctrl[:] = ctrl[1]
         mujoco.mj_forward(m, d)
         self._k = k + 1
-        self._stroke_fault(k + 1, u[1:], cl[1:])
+        self._limit_faults(k + 1, u[1:], cl[1:])
         return self._batch(
             d.qpos[None, :].copy(), d.qvel[None, :].copy(), d.sensordata[None, :].copy(), k + 1
         )
@@ -444,7 +447,7 @@ class _LumpedPlant:
             self._hist = self._hist[excess:]
             self._hist0 += excess
         self._trim()
-        self._stroke_fault(k + 1, u[1:], cl[1:])
+        self._limit_faults(k + 1, u[1:], cl[1:])
         q0, v0 = self._qpos0, self._qvel0
         return self._batch(st[:, q0 : q0 + self._m.nq], st[:, v0 : v0 + self._m.nv], se, k + 1)
 
@@ -468,6 +471,7 @@ class LumpedPlant1D(_LumpedPlant):
     """
 
     _axes = (2,)
+    _limit_codes = ("limit.stroke",)
 
     def __init__(
         self,
@@ -479,9 +483,7 @@ class LumpedPlant1D(_LumpedPlant):
         self.params = params if params is not None else LumpedParams()
         p = self.params
         model = build_model_1d(p)
-        super().__init__(model, p.timestep, lookahead, chunk, history)
-        self._lo[:] = -p.stroke
-        self._hi[:] = p.stroke
+        super().__init__(model, p.timestep, np.array([p.stroke]), lookahead, chunk, history)
         self._jp = model.jnt_qposadr[model.joint(JOINT_PLATE).id]
         self._jb = model.jnt_qposadr[model.joint(JOINT_BALL).id]
         self._vp = model.jnt_dofadr[model.joint(JOINT_PLATE).id]
