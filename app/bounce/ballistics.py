@@ -1,0 +1,123 @@
+"""Vertical ball flight, with or without quadratic air drag: the closed forms the
+estimators and the reference use.
+
+Heights are ball-centre heights in the station frame (0: touching the platform at
+neutral), velocities signed, up positive. Drag is described by the terminal speed
+``v_t`` (``math.inf``: no drag). With quadratic drag ``F = ½ ρ C_d A v²`` and
+``v_t = sqrt(m g / (½ ρ C_d A))`` (physics.md, "Air resistance"):
+
+.. math::
+
+    \\text{rising: } v(t) = v_t \\tan(\\arctan(v_0/v_t) - g t / v_t), \\quad
+    h_{apex} = \\frac{v_t^2}{2g} \\ln(1 + v_0^2/v_t^2)
+
+    \\text{falling from rest: } v(t) = -v_t \\tanh(g t / v_t), \\quad
+    d(t) = \\frac{v_t^2}{g} \\ln\\cosh(g t / v_t)
+
+Without drag these reduce to ``h = v0²/2g`` and ``z_n = z_o + v_o τ - g τ²/2``.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+
+@dataclass(frozen=True, slots=True)
+class Arrival:
+    """Where a flight meets a given height on its way down."""
+
+    tau: float  # flight time from launch to arrival, s
+    v: float  # velocity on arrival (< 0), m/s
+    apex: float  # apex height, m
+    reaches: bool  # False: the apex is below the height (tau, v then at the apex)
+
+
+def _finite(v_t: float) -> bool:
+    return math.isfinite(v_t)
+
+
+def apex_rise(v0: float, g: float, v_t: float = math.inf) -> tuple[float, float]:
+    """Time to the apex and height gained from upward speed ``v0`` (>= 0)."""
+    v0 = max(v0, 0.0)
+    if not _finite(v_t):
+        return v0 / g, v0 * v0 / (2.0 * g)
+    return (v_t / g) * math.atan(v0 / v_t), (v_t * v_t / (2.0 * g)) * math.log1p((v0 / v_t) ** 2)
+
+
+def launch_speed_for_rise(dz: float, g: float, v_t: float = math.inf) -> float:
+    """Upward launch speed that gains height ``dz`` (inverse of :func:`apex_rise`):
+    ``sqrt(2 g dz)``; with drag ``v_t sqrt(exp(2 g dz / v_t²) - 1)``."""
+    dz = max(dz, 0.0)
+    if not _finite(v_t):
+        return math.sqrt(2.0 * g * dz)
+    return v_t * math.sqrt(math.expm1(2.0 * g * dz / (v_t * v_t)))
+
+
+def fall(d: float, g: float, v_t: float = math.inf) -> tuple[float, float]:
+    """Time and (negative) velocity after falling ``d`` (>= 0) from rest."""
+    d = max(d, 0.0)
+    if not _finite(v_t):
+        return math.sqrt(2.0 * d / g), -math.sqrt(2.0 * g * d)
+    tf = (v_t / g) * math.acosh(math.exp(g * d / (v_t * v_t)))
+    return tf, -v_t * math.tanh(g * tf / v_t)
+
+
+def arrival(z_o: float, v_o: float, z_n: float, g: float, v_t: float = math.inf) -> Arrival:
+    """Flight launched at height ``z_o`` with velocity ``v_o``, meeting height ``z_n`` on
+    the way down (physics.md, corrected thesis eq. 3.11):
+
+    .. math:: \\tau = \\frac{v_o + \\sqrt{v_o^2 - 2 g (z_n - z_o)}}{g}, \\quad
+              \\hat v_i = v_o - g \\tau
+
+    A ball launched downward (``v_o < 0``) is treated as falling from a virtual apex.
+    """
+    if v_o >= 0.0:
+        t_up, rise = apex_rise(v_o, g, v_t)
+    else:  # going down already: the virtual apex it would have fallen from
+        if _finite(v_t):
+            s = min(-v_o / v_t, 1.0 - 1e-12)
+            t0 = (v_t / g) * math.atanh(s)
+            rise = (v_t * v_t / g) * math.log(math.cosh(g * t0 / v_t))
+        else:
+            t0 = -v_o / g
+            rise = v_o * v_o / (2.0 * g)
+        t_up = -t0
+    apex = z_o + rise
+    d = apex - z_n
+    if d < 0.0:
+        return Arrival(t_up, 0.0, apex, False)
+    t_down, v = fall(d, g, v_t)
+    return Arrival(t_up + t_down, v, apex, True)
+
+
+def launch_from_flight_time(
+    z_o: float, z_i: float, dt: float, g: float, v_t: float = math.inf
+) -> tuple[float, float]:
+    """Launch and arrival velocities of the flight from ``z_o`` to ``z_i`` taking ``dt``
+    (the backward estimate). Without drag (physics.md, corrected thesis eq. 3.8):
+
+    .. math:: v_i = \\frac{z_i - z_o}{\\Delta t} - \\frac{g \\Delta t}{2}, \\quad
+              v_o = v_i + g \\Delta t
+
+    With drag, the launch speed is found by bisection on the flight time of
+    :func:`arrival` (monotone in the launch speed).
+    """
+    if dt <= 0.0:
+        raise ValueError(f"flight time must be positive, got {dt}")
+    v_i0 = (z_i - z_o) / dt - 0.5 * g * dt
+    if not _finite(v_t):
+        return v_i0 + g * dt, v_i0
+    lo, hi = v_i0 + g * dt - 1.0, v_i0 + g * dt + 1.0
+    while arrival(z_o, lo, z_i, g, v_t).tau > dt and lo > -v_t:
+        lo -= 2.0
+    while arrival(z_o, hi, z_i, g, v_t).tau < dt:
+        hi += 2.0
+    for _ in range(80):
+        mid = 0.5 * (lo + hi)
+        if arrival(z_o, mid, z_i, g, v_t).tau < dt:
+            lo = mid
+        else:
+            hi = mid
+    v_o = 0.5 * (lo + hi)
+    return v_o, arrival(z_o, v_o, z_i, g, v_t).v

@@ -1,0 +1,583 @@
+"""The bouncing controller: the blocks of ``app.bounce`` wired in one place (thesis
+figure 3.4).
+
+::
+
+                      Δt[i] (contact start)             Δp[i] (contact end, padded)
+   F = -Fz ──> [ImpactDetector] ──┬──────────────┐   ┌───────────────────┐
+                                  v              │   │                   v
+              v̂_i[i] ────> [BE backward] ── v_i[i] ──┴──> [FE forward] ──┬── v̂_i[i+1] ──┐
+                ^          (fused by variance)              │             └── Δt̂[i+1] ─┐ │
+                └──────────────── (next bounce) ────────────┘                          │ │
+                                              v_i, v_o, v_p ──> [COR filter] ── e ──┐  │ │
+   z_ref ──> [CRV reference] ── v_ref ───────────────────────────────────────> [C law] <┘ │
+                                                                                 │ v_p    │
+                                            platform state ──> [GT trajectory] <─┴────────┘
+                                                                     │ checked, saturated
+                                                                     v
+                                                           SetpointHorizon (z_p plan)
+
+Timing: the backward estimate runs on :class:`~app.bounce.impacts.ImpactStart`; the
+plan for the next bounce is decided on :class:`~app.bounce.impacts.Impact` (the end of
+the contact, after the padding), and starts one tick after that sample from the
+commanded platform state (position, velocity, acceleration of the plan being executed),
+so the setpoint stream stays continuous while the platform is still decelerating. If no
+contact begins by the end of the window plus ``lost_margin``, a :class:`Lost` event is
+emitted and the platform returns to rest at neutral; a ball that then lands after all
+(within ``max_flight``) is picked up again from its flight time.
+
+Batch invariance: :meth:`Bouncer.step` consumes samples up to and including the one at
+which it decides a plan (``consumed``); batches of one sample and of thousands give the
+same events and plans.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Literal
+
+import numpy as np
+from pydantic import BaseModel, ConfigDict, Field
+
+from app.bounce.estimator import (
+    BackwardEstimate,
+    BackwardEstimator,
+    BackwardInput,
+    CORFilter,
+    CORState,
+    Flight,
+    ForwardEstimate,
+    ForwardEstimator,
+    ForwardInput,
+)
+from app.bounce.impacts import DetectorState, Impact, ImpactDetector, ImpactStart
+from app.bounce.law import Law1D, LawInput
+from app.bounce.reference import Reference, ReferenceInput
+from app.bounce.trajectory import (
+    Kinematics,
+    PlatformPlan,
+    TrajectoryGenerator,
+    TrajectoryLimits,
+    TrajectoryResult,
+    WindowRequest,
+)
+from app.plant import PlatformLimits, PlatformStates, SetpointHorizon
+
+
+class BounceParams(BaseModel):
+    """Controller parameters, named as in the thesis. Each default says why."""
+
+    model_config = ConfigDict(frozen=True, extra="forbid")
+
+    mode: Literal["1d", "2d", "3d"] = Field(
+        "1d", description="1d: vertical bouncing (thesis ch. 3); 2d/3d: sideways (ch. 4)"
+    )
+    law: Literal["derived", "thesis"] = Field(
+        "derived",
+        description="2D/3D impact law: derived (physics.md, reduces to the 1D law) or the "
+        "thesis's eqs. 4.16-4.17, kept for comparison; 1D always uses eq. 3.15",
+    )
+    m_b: float = Field(0.057, gt=0.001, le=1.0, description="ball mass, kg (tennis ball)")
+    r_b: float = Field(0.0335, gt=0.0, le=0.2, description="ball radius, m (tennis ball)")
+    g: float = Field(9.81, gt=9.0, lt=10.5, description="gravity, m/s²")
+    a_max: float = Field(
+        20.0,
+        gt=0.5,
+        le=200.0,
+        description="platform acceleration limit of the plan, m/s²; about 2 g reaches the "
+        "thesis sweep's hardest case (0.25 m drop, 1 m reference) within +-0.1 m; the "
+        "plant's own limit caps it",
+    )
+    v_max: float = Field(
+        2.0, gt=0.05, le=10.0, description="platform velocity limit of the plan, m/s"
+    )
+    j_max: float = Field(
+        1000.0,
+        gt=1.0,
+        le=1e6,
+        description="platform jerk limit, m/s³: a_max is reached in 20 ms, slow against "
+        "the contact yet gentle on the flexures and the sprung plate",
+    )
+    sigma: float = Field(
+        0.01,
+        gt=0.0,
+        le=0.2,
+        description="std of the impact-time prediction, s. 0.01 s in simulation (the "
+        "prediction error there is a few ms); the thesis measured 0.0501 s on the robot",
+    )
+    k_sigma: float = Field(
+        2.0, ge=0.0, le=5.0, description="constant-velocity window ±k·σ around the impact"
+    )
+    threshold: float = Field(
+        1.0,
+        gt=0.0,
+        le=50.0,
+        description="impact threshold on the baseline-corrected force, N. The thesis's "
+        "5 N is for the robot's drifting torque estimate; the actuator noise (18.5 Nmm, "
+        "~0.01 N at the platform) and the noise-free lumped plant allow 1 N, which keeps "
+        "low late bounces (peaks of a few N) detectable and the start timing within a tick",
+    )
+    pad: int = Field(5, ge=0, le=100, description="padding samples at both ends (thesis: 5)")
+    baseline_samples: int = Field(
+        40, ge=1, le=2000, description="samples averaged for the baseline (thesis: 40)"
+    )
+    split_ratio: float = Field(
+        0.5,
+        gt=0.0,
+        lt=1.0,
+        description="double peak: a valley below this fraction of the first peak followed "
+        "by a rise to valley/ratio splits the contact in two (merged bounces)",
+    )
+    e_init: float = Field(
+        0.75,
+        gt=0.05,
+        le=1.0,
+        description="COR before the first bounce (ITF type 2 tennis ball 0.728-0.762; "
+        "thesis 3.2.1)",
+    )
+    cor_q: float = Field(
+        0.01, ge=0.0, le=0.5, description="COR random-walk std per bounce (filter forgetting)"
+    )
+    cor_gate: float = Field(4.0, gt=0.0, description="COR outlier gate, standard deviations")
+    reference_height: float = Field(
+        0.75, gt=0.05, le=3.0, description="wanted apex above the neutral contact height, m"
+    )
+    impulse_gain: float = Field(
+        1.0,
+        gt=0.05,
+        le=20.0,
+        description="measured impulse = gain x true impulse; 1 until a calibration sets it "
+        "(the thesis's robot measured 31 % low)",
+    )
+    impulse_rel_sigma: float = Field(
+        0.01,
+        gt=0.0,
+        le=1.0,
+        description="relative std of the measured impulse (weights the forward prediction "
+        "against the flight-time measurement)",
+    )
+    sigma_t: float = Field(
+        0.0002,
+        ge=0.0,
+        le=0.05,
+        description="contact-time jitter beyond the tick quantisation, s",
+    )
+    drop_rel_sigma: float = Field(
+        0.02, gt=0.0, le=1.0, description="relative uncertainty of the operator's drop height"
+    )
+    v_terminal: float | None = Field(
+        None,
+        gt=1.0,
+        description="terminal speed of the ball for the drag terms, m/s; None: no drag "
+        "(free air ~22 m/s; much less in the 1D tube)",
+    )
+    mass_ratio: float = Field(
+        0.0,
+        ge=0.0,
+        le=1.0,
+        description="m_b / platform mass in the law; 0 because the online (apparent) COR "
+        "already contains the platform's reaction (law.py)",
+    )
+    stroke_margin: float = Field(
+        0.95, gt=0.1, le=1.0, description="fraction of the plant's stroke a plan may use"
+    )
+    lost_margin: float = Field(
+        0.15,
+        gt=0.0,
+        le=5.0,
+        description="no contact this long after the window's end: the ball is lost, s",
+    )
+    max_flight: float = Field(
+        3.0,
+        gt=0.1,
+        le=10.0,
+        description="a ball landing later than this after leaving "
+        "is a new ball, not a late bounce, s",
+    )
+    contact_time_init: float = Field(
+        0.015, gt=0.0, le=0.2, description="contact duration before one is measured, s"
+    )
+    min_flight: float = Field(
+        0.004,
+        ge=0.0,
+        le=0.1,
+        description="flights shorter than this (merged bounces) are not timed: the ball "
+        "keeps its outgoing velocity",
+    )
+    hint_margin: float = Field(
+        0.01, ge=0.0, le=1.0, description="added to the expected decision time, s"
+    )
+
+
+@dataclass(frozen=True, slots=True)
+class BounceEstimate:
+    """The estimates of one bounce, emitted when its plan is decided (thesis fig. 3.5).
+
+    ``index`` 0 is the first contact after a drop. ``v_i`` (backward, fused), ``v_o``
+    (forward), and the prediction for the NEXT bounce: ``v_i_pred`` and ``dt_pred``
+    (flight time from ``t_o`` to the arrival at neutral)."""
+
+    index: int
+    t_i: float
+    t_o: float
+    v_i: float
+    v_i_meas: float
+    v_o: float
+    v_i_pred: float
+    dt_pred: float
+    t_hit_pred: float
+    apex_pred: float
+    e: float
+    e_meas: float
+    v_ref: float
+    v_p_contact: float
+    v_p_wanted: float
+    v_p_commanded: float
+    saturated: bool
+    feasible: bool
+    reason: str
+    impulse: float
+    dp: float
+    z_o: float
+    merged: bool
+
+
+@dataclass(frozen=True, slots=True)
+class Apex:
+    """Apex of the flight that just ended, from its flight time (backward estimate)."""
+
+    t: float
+    apex: float
+    reference: float
+
+
+@dataclass(frozen=True, slots=True)
+class Lost:
+    """No contact where one was expected; the platform returns to neutral."""
+
+    t: float
+    reason: str
+
+
+@dataclass(frozen=True, slots=True)
+class BouncerOutput:
+    consumed: int
+    plan: SetpointHorizon | None
+    events: tuple[object, ...]
+    hint_until: float | None
+
+
+Phase = Literal["idle", "armed", "bouncing", "lost"]
+
+
+class Bouncer:
+    """The 1D controller of thesis figure 3.4 (see the module docstring)."""
+
+    def __init__(self, params: BounceParams, limits: PlatformLimits, tick: float) -> None:
+        if tick <= 0:
+            raise ValueError(f"bouncer: tick {tick} s must be positive")
+        p = params
+        self.params = p
+        self.tick = tick
+        self.limits = limits
+        v_t = math.inf if p.v_terminal is None else p.v_terminal
+        self.detector = ImpactDetector(p.threshold, p.pad, p.baseline_samples, tick, p.split_ratio)
+        self.backward = BackwardEstimator(p.g, tick, p.sigma_t, v_t, p.drop_rel_sigma)
+        self.forward = ForwardEstimator(p.m_b, p.g, p.impulse_rel_sigma, v_t, p.impulse_gain)
+        self.cor = CORFilter(p.cor_q, p.cor_gate)
+        self.reference = Reference(p.g, v_t)
+        self.law = Law1D()
+        zlim = limits.stroke[2]
+        if limits.stroke_single is not None:
+            zlim = max(zlim, limits.stroke_single)  # 1D: x and y stay at zero
+        zlim *= p.stroke_margin
+        self.traj_limits = TrajectoryLimits(
+            -zlim,
+            zlim,
+            min(p.v_max, limits.velocity),
+            min(p.a_max, limits.acceleration),
+            p.j_max,
+        )
+        self.trajectory = TrajectoryGenerator(self.traj_limits)
+        self._det = DetectorState.initial()
+        self._z_ref = p.reference_height
+        self._pending_ref: float | None = None
+        self._pending_gain: float | None = None
+        self._cor_state: CORState = CORFilter.initial(p.e_init)
+        self._reset_run()
+        self._phase: Phase = "idle"
+
+    # ------------------------------------------------------------------ operator
+    def _reset_run(self) -> None:
+        self._drop: float | None = None
+        self._flight: Flight | None = None
+        self._bwd: tuple[BackwardEstimate, ImpactStart] | None = None
+        self._deadline: float | None = None
+        self._t_hit: float | None = None
+        self._plan: PlatformPlan | None = None
+        self._index = 0
+        self._t_contact = self.params.contact_time_init
+        self._armed_at: float | None = None
+        self._t_now: float | None = None
+
+    @property
+    def phase(self) -> Phase:
+        return self._phase
+
+    @property
+    def reference_height(self) -> float:
+        return self._z_ref if self._pending_ref is None else self._pending_ref
+
+    def arm(self, drop_height: float) -> None:
+        """The ball is about to be released from ``drop_height`` above the neutral
+        platform (m). Raises ValueError (and changes nothing) outside (0.02, 5] m."""
+        if not (isinstance(drop_height, int | float) and 0.02 < drop_height <= 5.0):
+            raise ValueError(f"drop height {drop_height!r} m is outside (0.02, 5] m")
+        plan = self._plan
+        self._reset_run()
+        self._plan = plan
+        self._drop = float(drop_height)
+        self._cor_state = CORFilter.initial(self.params.e_init)
+        self._phase = "armed"
+
+    def disarm(self) -> None:
+        """Stop controlling; impacts are still detected and reported."""
+        plan = self._plan
+        self._reset_run()
+        self._plan = plan
+        self._phase = "idle"
+
+    def set_reference(self, reference_height: float) -> None:
+        """New apex reference (m), applied at the next step. Raises ValueError (and
+        changes nothing) outside the range of ``BounceParams.reference_height``."""
+        if not (isinstance(reference_height, int | float) and 0.05 < reference_height <= 3.0):
+            raise ValueError(f"reference height {reference_height!r} m is outside (0.05, 3] m")
+        self._pending_ref = float(reference_height)
+
+    def set_impulse_gain(self, gain: float) -> None:
+        """Measured impulse = gain x true (from a calibration); applied at the next step."""
+        if not (isinstance(gain, int | float) and 0.05 < gain <= 20.0):
+            raise ValueError(f"impulse gain {gain!r} is outside (0.05, 20]")
+        self._pending_gain = float(gain)
+
+    # ------------------------------------------------------------------ loop
+    def step(self, states: PlatformStates) -> BouncerOutput:
+        if self._pending_ref is not None:
+            self._z_ref, self._pending_ref = self._pending_ref, None
+        if self._pending_gain is not None:
+            self.forward.gain, self._pending_gain = self._pending_gain, None
+        n = len(states)
+        events: list[object] = []
+        if n == 0:
+            return BouncerOutput(0, None, (), self._hint())
+        if self._phase == "armed" and self._armed_at is None:
+            self._armed_at = float(states.t[0])
+        pos = 0
+        t = states.t
+        while pos < n:
+            stop = n
+            deadline = self._deadline if not self._det.in_contact else None
+            if deadline is not None:
+                stop = min(n, int(np.searchsorted(t, deadline, side="left")) + 1)
+                stop = max(stop, pos + 1)
+            out = self.detector.step(self._det, states, pos, stop)
+            self._det = out.state
+            last = pos + out.consumed - 1
+            plan: SetpointHorizon | None = None
+            for ev in out.events:
+                events.append(ev)
+                if isinstance(ev, ImpactStart):
+                    events.extend(self._on_start(ev))
+                else:
+                    made, more = self._on_impact(ev, states, last)
+                    events.extend(more)
+                    plan = made if made is not None else plan
+            pos += out.consumed
+            self._t_now = float(t[pos - 1])
+            if plan is not None:
+                return BouncerOutput(pos, plan, tuple(events), self._hint())
+            if (
+                self._deadline is not None
+                and not self._det.in_contact
+                and float(t[pos - 1]) >= self._deadline
+            ):
+                events.append(Lost(float(t[pos - 1]), "no contact within the window"))
+                lost_plan = self._rest_plan(states, pos - 1)
+                self._deadline = None
+                self._phase = "lost"
+                return BouncerOutput(pos, lost_plan, tuple(events), self._hint())
+        return BouncerOutput(n, None, tuple(events), self._hint())
+
+    # ------------------------------------------------------------------ handlers
+    def _on_start(self, ev: ImpactStart) -> list[object]:
+        p = self.params
+        z_i = float(ev.pose[2])
+        out: list[object] = []
+        fl0 = self._flight
+        if self._phase == "lost" and fl0 is not None and ev.t_start - fl0.t_o <= p.max_flight:
+            self._phase = "bouncing"  # the lost ball landed after all
+        if self._phase == "armed":
+            est = self.backward.step(BackwardInput(ev.t_start, z_i, None, self._drop))
+        elif self._phase == "bouncing" and self._flight is not None:
+            fl = self._flight
+            dt = ev.t_start - fl.t_o
+            if ev.merged or dt < p.min_flight:
+                v = fl.v_o - p.g * dt  # no timed flight: the ball kept its velocity
+                est = BackwardEstimate(
+                    v, fl.var_v_o, v, fl.var_v_o, v, fl.var_v_o, dt, fl.z_o, False
+                )
+            else:
+                est = self.backward.step(BackwardInput(ev.t_start, z_i, fl))
+            out.append(Apex(ev.t_start, est.apex, self._z_ref))
+        else:
+            self._bwd = None
+            return out
+        self._bwd = (est, ev)
+        self._deadline = None
+        return out
+
+    def _on_impact(
+        self, ev: Impact, states: PlatformStates, last: int
+    ) -> tuple[SetpointHorizon | None, list[object]]:
+        p = self.params
+        if self._bwd is None or self._phase not in ("armed", "bouncing"):
+            return None, []
+        bwd, _start = self._bwd
+        self._bwd = None
+        fwd: ForwardEstimate = self.forward.step(
+            ForwardInput(
+                bwd.v_i,
+                bwd.var,
+                ev.t_start,
+                ev.t_end,
+                float(ev.pose_start[2]),
+                ev.impulse,
+                ev.impulse_moment,
+                0.0,
+            )
+        )
+        self._flight = fwd.flight
+        if not ev.merged:
+            self._t_contact = ev.duration
+        v_pc = float(ev.twist_start[2])
+        rel = p.impulse_rel_sigma * ev.impulse / (self.forward.gain * p.m_b)
+        e_meas, var_e = CORFilter.measure(bwd.v_i, bwd.var, fwd.flight.v_o, rel * rel, v_pc)
+        if not ev.merged:
+            self._cor_state, _ok = self.cor.update(self._cor_state, e_meas, var_e)
+        e = self._cor_state.e
+        t0 = float(states.t[last])
+        start = self._commanded(states, last)
+        index = self._index
+        self._index += 1
+        self._phase = "bouncing"
+        if not fwd.reaches:
+            plan = self.trajectory.to_rest(t0, start, "ball at rest")
+            self._plan = plan
+            self._deadline = None
+            self._phase = "lost"
+            est = self._estimate(index, bwd, ev, fwd, e, e_meas, math.nan, v_pc, math.nan, None)
+            return self._horizon(plan, t0), [est, Lost(t0, "the ball no longer rises")]
+        # launch height of the next flight: the platform moves on at v_p through the
+        # contact, and the ball leaves with the offset measured at this contact's end
+        offset = fwd.flight.z_o - float(ev.pose_end[2])
+        z_launch, v_ref, v_p = offset, 0.0, 0.0
+        for _ in range(3):  # fixed point: v_ref depends on z_launch weakly
+            v_ref = self.reference.step(ReferenceInput(self._z_ref, z_launch))
+            v_p = self.law.step(LawInput(v_ref, fwd.v_i_pred, e, p.mass_ratio))
+            z_launch = offset + v_p * self._t_contact
+        t_hit = fwd.flight.t_o + fwd.tau
+        before = p.k_sigma * p.sigma
+        after = p.k_sigma * p.sigma + self._t_contact
+        res = self.trajectory.step(WindowRequest(t0, start, t_hit, v_p, before, after))
+        self._plan = res.plan
+        self._t_hit = t_hit
+        self._deadline = t_hit + after + p.lost_margin
+        est = self._estimate(index, bwd, ev, fwd, e, e_meas, v_ref, v_pc, v_p, res)
+        return self._horizon(res.plan, t0), [est]
+
+    def _estimate(
+        self,
+        index: int,
+        bwd: BackwardEstimate,
+        ev: Impact,
+        fwd: ForwardEstimate,
+        e: float,
+        e_meas: float,
+        v_ref: float,
+        v_pc: float,
+        v_p: float,
+        r: TrajectoryResult | None,
+    ) -> BounceEstimate:
+        return BounceEstimate(
+            index=index,
+            t_i=ev.t_start,
+            t_o=ev.t_end,
+            v_i=bwd.v_i,
+            v_i_meas=bwd.v_i_meas,
+            v_o=fwd.flight.v_o,
+            v_i_pred=fwd.v_i_pred,
+            dt_pred=fwd.tau,
+            t_hit_pred=fwd.flight.t_o + fwd.tau,
+            apex_pred=fwd.apex_pred,
+            e=e,
+            e_meas=e_meas,
+            v_ref=v_ref,
+            v_p_contact=v_pc,
+            v_p_wanted=v_p,
+            v_p_commanded=r.v_p_commanded if r is not None else 0.0,
+            saturated=r.saturated if r is not None else False,
+            feasible=r.feasible if r is not None else False,
+            reason=r.reason if r is not None else "ball at rest",
+            impulse=ev.impulse,
+            dp=fwd.dp,
+            z_o=fwd.flight.z_o,
+            merged=ev.merged,
+        )
+
+    # ------------------------------------------------------------------ plans
+    def _commanded(self, states: PlatformStates, k: int) -> Kinematics:
+        """Where the current plan has the platform at sample ``k`` (continuity of the
+        setpoints); before any plan, the measured state."""
+        t0 = float(states.t[k])
+        if self._plan is not None:
+            z, v, a = self._plan.sample(np.array([t0]))
+            return Kinematics(float(z[0]), float(v[0]), float(a[0]))
+        return Kinematics(float(states.pose[k, 2]), float(states.twist[k, 2]), 0.0)
+
+    def _rest_plan(self, states: PlatformStates, k: int) -> SetpointHorizon:
+        t0 = float(states.t[k])
+        plan = self.trajectory.to_rest(t0, self._commanded(states, k), "lost")
+        self._plan = plan
+        return self._horizon(plan, t0)
+
+    def _horizon(self, plan: PlatformPlan, t0: float) -> SetpointHorizon:
+        """Setpoints at the plant tick from one tick after ``t0`` until the platform is
+        at rest at neutral (at least one setpoint)."""
+        h = self.tick
+        m = max(1, math.ceil((plan.t_rest - t0) / h - 1e-9))
+        times = t0 + h * np.arange(1, m + 1, dtype=np.float64)
+        z, v, _a = plan.sample(times)
+        pose = np.zeros((m, 6))
+        twist = np.zeros((m, 6))
+        pose[:, 2] = z
+        twist[:, 2] = v
+        return SetpointHorizon(times, pose, twist)
+
+    def _hint(self) -> float | None:
+        """Plant time by which the next decision is expected (see BouncerOutput)."""
+        p = self.params
+        now = self._t_now
+        tail = (p.pad + 2) * self.tick + p.hint_margin
+        if self._det.in_contact and self._det.acc is not None:
+            return self._det.acc.t_first + 2.0 * self._t_contact + tail
+        if self._phase == "bouncing" and self._t_hit is not None:
+            guess = self._t_hit + self._t_contact + tail
+            if now is None or now < guess:
+                return guess
+            return self._deadline
+        if self._phase == "armed" and self._drop is not None and self._armed_at is not None:
+            guess = self._armed_at + math.sqrt(2.0 * self._drop / p.g) + self._t_contact + tail
+            if now is None or now < guess:
+                return guess
+        return None

@@ -1,0 +1,430 @@
+"""Impact detection from the contact force (thesis sections 3.4 and 5.5).
+
+Input: :class:`app.plant.PlatformStates` batches; the force on the ball is ``F = -Fz`` of
+the wrench the ball exerts on the platform, the location follows from the moments about
+the surface centre (``Mx = y Fz``, ``My = -x Fz``, so ``x = My / F``, ``y = -Mx / F``).
+
+Output events:
+
+- :class:`ImpactStart` on the first sample whose baseline-corrected force exceeds the
+  threshold (the backward estimate needs the contact start at once);
+- :class:`Impact` once the force has stayed below the threshold for ``pad`` samples.
+
+Parameters: ``threshold`` (N), ``pad`` (samples added at both ends, thesis: 5),
+``baseline_samples`` (thesis: 40; the baseline is their mean, taken just before the
+padded start, and subtracted), ``split_ratio`` (double peak: see below), ``tick`` (s).
+
+Timing: the contact is taken to begin half a tick before the first sample above the
+threshold and to end half a tick after the last one, so ``T = t_end - t_start`` is the
+number of samples above the threshold times the tick, the time base of the impulse sum
+``J = Σ (F - b) h`` (padded). The detector also reports the impulse's first moment
+``∫ (t_end - t) (F - b) dt``: with it the estimator integrates the ball's motion over the
+contact (where the ball leaves the platform, compression included).
+
+Merged bounces (late, low bounces) are never summed silently:
+
+- the force dips below the threshold and rises over it again within the padding: the
+  first impact ends at its last sample over the threshold and a second one starts;
+- two peaks without a dip below the threshold: when the force, after a valley lower than
+  ``split_ratio`` times the first peak, rises to more than the valley / ``split_ratio``,
+  the first impact ends at the valley and the second starts right after it.
+
+Both halves of such a pair carry ``merged=True``. The block works across batch
+boundaries; batches of one sample and of thousands give identical events (the idle scan
+is vectorised, but each candidate is confirmed with an exactly rounded baseline sum, so
+the result does not depend on where a batch starts).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from app.plant import FloatArray, PlatformStates
+
+_IDLE, _CONTACT, _TAIL = 0, 1, 2
+
+
+@dataclass(frozen=True, slots=True)
+class ImpactStart:
+    """The force crossed the threshold: a contact began at ``t_start``."""
+
+    t_start: float
+    pose: FloatArray  # (6,) platform pose at the contact start
+    twist: FloatArray  # (6,)
+    baseline: float  # force baseline subtracted, N
+    merged: bool  # the second half of a merged pair (no flight before it)
+
+
+@dataclass(frozen=True, slots=True)
+class Impact:
+    """A completed contact: the measurements of thesis section 3.4."""
+
+    t_start: float
+    t_end: float
+    impulse: float  # padded Σ (F - baseline) h, N s (measured, before any gain correction)
+    impulse_moment: float  # ∫ (t_end - t) (F - baseline) dt, N s²
+    peak: float  # N, baseline removed
+    location: tuple[float, float]  # (x, y) of the contact on the platform, m
+    pose_start: FloatArray
+    twist_start: FloatArray
+    pose_end: FloatArray
+    twist_end: FloatArray
+    merged: bool
+    baseline: float
+
+    @property
+    def duration(self) -> float:
+        return self.t_end - self.t_start
+
+
+@dataclass(slots=True)
+class _Acc:
+    """Accumulators of the contact in progress (copied before every change)."""
+
+    t_first: float
+    t_last: float
+    baseline: FloatArray  # (3,) F, Mx, My
+    s_f: float = 0.0  # Σ f over every sample of the contact, pads included
+    s_ft: float = 0.0  # Σ f (t - t_first)
+    a_f: float = 0.0  # Σ f over the samples above the threshold
+    a_mx: float = 0.0
+    a_my: float = 0.0
+    peak: float = 0.0
+    pose_start: FloatArray = field(default_factory=lambda: np.zeros(6))
+    twist_start: FloatArray = field(default_factory=lambda: np.zeros(6))
+    pose_end: FloatArray = field(default_factory=lambda: np.zeros(6))
+    twist_end: FloatArray = field(default_factory=lambda: np.zeros(6))
+    merged: bool = False
+    tail: int = 0
+    # double-peak tracking: the lowest point after the peak, and the sums up to it
+    valley: float = math.inf
+    valley_snap: tuple[float, ...] = ()
+    valley_pose: FloatArray | None = None
+    valley_twist: FloatArray | None = None
+    next_pose: FloatArray | None = None
+    next_twist: FloatArray | None = None
+    after_valley_max: float = 0.0
+    want_next: bool = False
+
+
+@dataclass(frozen=True, slots=True)
+class DetectorState:
+    """Everything the detector carries from one batch to the next."""
+
+    hist: FloatArray  # (<= baseline_samples + pad, 4) last samples: t, F, Mx, My
+    n_clean: int  # trailing samples of ``hist`` that belong to no contact
+    phase: int
+    last_baseline: FloatArray  # (3,) used when too few clean samples precede a contact
+    acc: _Acc | None
+
+    @staticmethod
+    def initial() -> DetectorState:
+        return DetectorState(np.zeros((0, 4)), 0, _IDLE, np.zeros(3), None)
+
+    @property
+    def in_contact(self) -> bool:
+        return self.phase != _IDLE
+
+
+@dataclass(frozen=True, slots=True)
+class DetectorOutput:
+    state: DetectorState
+    events: tuple[ImpactStart | Impact, ...]
+    consumed: int
+    """Samples processed from ``start``: all of them, or up to and including the sample
+    that completed an :class:`Impact`."""
+
+
+class ImpactDetector:
+    """Threshold, padding and baseline on the contact force; see the module docstring."""
+
+    def __init__(
+        self,
+        threshold: float,
+        pad: int,
+        baseline_samples: int,
+        tick: float,
+        split_ratio: float = 0.5,
+    ) -> None:
+        if threshold <= 0 or pad < 0 or baseline_samples < 1 or tick <= 0:
+            raise ValueError(
+                f"impact detector: threshold {threshold} N, pad {pad}, "
+                f"baseline_samples {baseline_samples}, tick {tick} s"
+            )
+        if not 0.0 < split_ratio < 1.0:
+            raise ValueError(f"impact detector: split_ratio {split_ratio} not in (0, 1)")
+        self.threshold = threshold
+        self.pad = pad
+        self.B = baseline_samples
+        self.h = tick
+        self.split_ratio = split_ratio
+        self.H = baseline_samples + pad
+
+    # ------------------------------------------------------------------ public
+    def step(
+        self, state: DetectorState, states: PlatformStates, start: int = 0, stop: int | None = None
+    ) -> DetectorOutput:
+        """Process samples ``start..stop-1`` of ``states``; stop early after an Impact."""
+        n_all = len(states)
+        stop = n_all if stop is None else min(stop, n_all)
+        t = states.t
+        w = states.wrench
+        seg = slice(start, stop)
+        sig = np.column_stack((t[seg], -w[seg, 2], w[seg, 3], w[seg, 4]))
+        events: list[ImpactStart | Impact] = []
+        hist = state.hist
+        n_clean = state.n_clean
+        phase = state.phase
+        last_b = state.last_baseline
+        acc = None if state.acc is None else dataclasses.replace(state.acc)
+        k = 0
+        n = stop - start
+        while k < n:
+            if phase == _IDLE:
+                j = self._scan(hist, n_clean, sig[k:], last_b)
+                if j is None:
+                    hist, n_clean = self._push(hist, n_clean, sig[k:], clean=True)
+                    k = n
+                    break
+                # samples before the crossing are clean history
+                hist, n_clean = self._push(hist, n_clean, sig[k : k + j], clean=True)
+                k += j
+                b = self._baseline(hist, n_clean, last_b)
+                last_b = b
+                acc = self._open(hist, n_clean, sig[k], b, states, start + k, merged=False)
+                events.append(self._start_event(acc))
+                phase = _CONTACT
+                hist, n_clean = self._push(hist, n_clean, sig[k : k + 1], clean=False)
+                k += 1
+                continue
+            assert acc is not None
+            row = sig[k]
+            i = start + k
+            f = float(row[1] - acc.baseline[0])
+            hist, n_clean = self._push(hist, n_clean, sig[k : k + 1], clean=False)
+            k += 1
+            if phase == _CONTACT:
+                if f > self.threshold:
+                    split = self._above(acc, row, f, states, i)
+                    if split is not None:
+                        first, acc = split
+                        events.append(first)
+                        events.append(self._start_event(acc))
+                        break
+                else:
+                    self._add(acc, row, f)
+                    acc.tail = 1
+                    phase = _TAIL
+                    if acc.tail >= self.pad:
+                        events.append(self._close(acc))
+                        phase, acc, n_clean = _IDLE, None, 0
+                        break
+            else:  # tail
+                if f > self.threshold:  # rose again within the padding: a second bounce
+                    acc.merged = True
+                    events.append(self._close(acc))
+                    acc = self._fresh(row, acc.baseline, states, i, merged=True)
+                    self._above(acc, row, f, states, i)
+                    events.append(self._start_event(acc))
+                    phase = _CONTACT
+                    break
+                self._add(acc, row, f)
+                acc.tail += 1
+                if acc.tail >= self.pad:
+                    events.append(self._close(acc))
+                    phase, acc, n_clean = _IDLE, None, 0
+                    break
+        new = DetectorState(hist, n_clean, phase, last_b, acc)
+        return DetectorOutput(new, tuple(events), k)
+
+    # ------------------------------------------------------------------ idle scan
+    def _scan(
+        self, hist: FloatArray, n_clean: int, sig: FloatArray, last_b: FloatArray
+    ) -> int | None:
+        """Index in ``sig`` of the first sample over the threshold, or None."""
+        if len(sig) == 0:
+            return None
+        H = len(hist)
+        full = np.concatenate((hist[:, 1], sig[:, 1]))
+        c = np.concatenate(([0.0], np.cumsum(full)))
+        k = np.arange(len(sig))
+        e = H + k - self.pad
+        L = np.clip(n_clean + k - self.pad, 0, self.B)
+        ok = L > 0
+        base = np.where(ok, (c[np.maximum(e, 0)] - c[np.maximum(e - L, 0)]) / np.maximum(L, 1), 0.0)
+        base = np.where(ok, base, last_b[0])
+        tol = 1e-6 * (1.0 + np.abs(base))
+        cand = np.flatnonzero(sig[:, 1] - base > self.threshold - tol)
+        for j in cand:
+            jj = int(j)
+            Lj = int(L[jj])
+            if Lj > 0:
+                ej = int(e[jj])
+                b = math.fsum(full[ej - Lj : ej]) / Lj
+            else:
+                b = float(last_b[0])
+            if float(sig[jj, 1]) - b > self.threshold:
+                return jj
+        return None
+
+    def _push(
+        self, hist: FloatArray, n_clean: int, rows: FloatArray, clean: bool
+    ) -> tuple[FloatArray, int]:
+        if len(rows) == 0:
+            return hist, n_clean
+        hist = np.concatenate((hist, rows))[-self.H :]
+        n_clean = min(n_clean + len(rows), self.H) if clean else 0
+        return hist, n_clean
+
+    def _baseline(self, hist: FloatArray, n_clean: int, last_b: FloatArray) -> FloatArray:
+        """Exact mean of the clean samples just before the padded start."""
+        H = len(hist)
+        L = min(n_clean - self.pad, self.B)
+        if L <= 0:
+            return last_b.copy()
+        e = H - self.pad
+        seg = hist[e - L : e]
+        return np.array([math.fsum(seg[:, c]) / L for c in (1, 2, 3)])
+
+    # ------------------------------------------------------------------ contact
+    def _fresh(
+        self, row: FloatArray, b: FloatArray, states: PlatformStates, i: int, merged: bool
+    ) -> _Acc:
+        half = 0.5 * self.h
+        pose = states.pose[i] - states.twist[i] * half
+        return _Acc(
+            t_first=float(row[0]),
+            t_last=float(row[0]),
+            baseline=b,
+            pose_start=pose,
+            twist_start=states.twist[i].copy(),
+            pose_end=pose,
+            twist_end=states.twist[i].copy(),
+            merged=merged,
+        )
+
+    def _open(
+        self,
+        hist: FloatArray,
+        n_clean: int,
+        row: FloatArray,
+        b: FloatArray,
+        states: PlatformStates,
+        i: int,
+        merged: bool,
+    ) -> _Acc:
+        acc = self._fresh(row, b, states, i, merged)
+        npre = min(self.pad, n_clean, len(hist))
+        for r in hist[len(hist) - npre :]:
+            self._add(acc, r, float(r[1] - b[0]))
+        f = float(row[1] - b[0])
+        self._above(acc, row, f, states, i)
+        return acc
+
+    def _add(self, acc: _Acc, row: FloatArray, f: float) -> None:
+        acc.s_f += f
+        acc.s_ft += f * (float(row[0]) - acc.t_first)
+
+    def _above(
+        self, acc: _Acc, row: FloatArray, f: float, states: PlatformStates, i: int
+    ) -> tuple[Impact, _Acc] | None:
+        """Add a sample over the threshold; returns (first impact, second contact) when
+        it confirms a double peak."""
+        self._add(acc, row, f)
+        acc.a_f += f
+        acc.a_mx += float(row[2] - acc.baseline[1])
+        acc.a_my += float(row[3] - acc.baseline[2])
+        acc.t_last = float(row[0])
+        acc.pose_end = states.pose[i] + states.twist[i] * (0.5 * self.h)
+        acc.twist_end = states.twist[i].copy()
+        if acc.want_next:
+            acc.next_pose = states.pose[i] - states.twist[i] * (0.5 * self.h)
+            acc.next_twist = states.twist[i].copy()
+            acc.want_next = False
+        if f > acc.peak:
+            acc.peak = f
+            acc.valley = math.inf
+            return None
+        if f < acc.valley:
+            acc.valley = f
+            acc.valley_snap = (acc.s_f, acc.s_ft, acc.a_f, acc.a_mx, acc.a_my, acc.t_last)
+            acc.valley_pose = acc.pose_end
+            acc.valley_twist = acc.twist_end
+            acc.after_valley_max = 0.0
+            acc.want_next = True
+            return None
+        acc.after_valley_max = max(acc.after_valley_max, f)
+        r = self.split_ratio
+        if acc.valley < r * acc.peak and f > acc.valley / r:
+            return self._split(acc)
+        return None
+
+    def _split(self, acc: _Acc) -> tuple[Impact, _Acc]:
+        s_f, s_ft, a_f, a_mx, a_my, t_v = acc.valley_snap
+        assert acc.valley_pose is not None and acc.valley_twist is not None
+        assert acc.next_pose is not None and acc.next_twist is not None
+        first = dataclasses.replace(
+            acc,
+            s_f=s_f,
+            s_ft=s_ft,
+            a_f=a_f,
+            a_mx=a_mx,
+            a_my=a_my,
+            t_last=t_v,
+            pose_end=acc.valley_pose,
+            twist_end=acc.valley_twist,
+            merged=True,
+        )
+        t2 = t_v + self.h
+        sF2 = acc.s_f - s_f
+        second = _Acc(
+            t_first=t2,
+            t_last=acc.t_last,
+            baseline=acc.baseline,
+            s_f=sF2,
+            s_ft=(acc.s_ft - s_ft) - (t2 - acc.t_first) * sF2,
+            a_f=acc.a_f - a_f,
+            a_mx=acc.a_mx - a_mx,
+            a_my=acc.a_my - a_my,
+            peak=acc.after_valley_max,
+            pose_start=acc.next_pose,
+            twist_start=acc.next_twist,
+            pose_end=acc.pose_end,
+            twist_end=acc.twist_end,
+            merged=True,
+        )
+        return self._close(first), second
+
+    def _close(self, acc: _Acc) -> Impact:
+        h = self.h
+        t_start = acc.t_first - 0.5 * h
+        t_end = acc.t_last + 0.5 * h
+        moment = h * ((t_end - acc.t_first) * acc.s_f - acc.s_ft)
+        loc = (acc.a_my / acc.a_f, -acc.a_mx / acc.a_f) if acc.a_f > 0 else (0.0, 0.0)
+        return Impact(
+            t_start=t_start,
+            t_end=t_end,
+            impulse=h * acc.s_f,
+            impulse_moment=moment,
+            peak=acc.peak,
+            location=loc,
+            pose_start=acc.pose_start,
+            twist_start=acc.twist_start,
+            pose_end=acc.pose_end,
+            twist_end=acc.twist_end,
+            merged=acc.merged,
+            baseline=float(acc.baseline[0]),
+        )
+
+    def _start_event(self, acc: _Acc) -> ImpactStart:
+        return ImpactStart(
+            t_start=acc.t_first - 0.5 * self.h,
+            pose=acc.pose_start,
+            twist=acc.twist_start,
+            baseline=float(acc.baseline[0]),
+            merged=acc.merged,
+        )
