@@ -12,7 +12,10 @@ from app.station.guard import GuardState, SetpointGuard
 
 TICK = 1e-3
 TFLEX_LIKE = PlatformLimits(
-    stroke=(0.05, 0.05, 0.05), tilt=np.radians(10), velocity=1.0, acceleration=50.0,
+    stroke=(0.05, 0.05, 0.05),
+    tilt=np.radians(10),
+    velocity=1.0,
+    acceleration=50.0,
     stroke_single=0.1,
 )
 LUMPED = PlatformLimits(stroke=(0.0, 0.0, 0.1), tilt=0.0, velocity=2.0, acceleration=30.0)
