@@ -8,6 +8,7 @@ import pytest
 
 from app.plant import Fault
 from app.station.runtime import (
+    NOTE_HOLD_S,
     Action,
     AttractPlan,
     OperatorSettings,
@@ -135,6 +136,9 @@ def test_estop_severity_fault_enters_estop_and_warning_only_reports(
     run(rt, 3)
     assert rt.snapshot().state is S.IDLE
     assert [f.code for f in rt.snapshot().faults] == ["limit.velocity"]
+    scripted_loop.fault = None
+    run(rt, round(NOTE_HOLD_S / scripted_loop.spec.tick) + 1)
+    assert rt.snapshot().faults == ()  # a warning is shown for a while, then drops off
     scripted_loop.fault = Fault("bridge.estop", "target e-stop pressed", "estop")
     rt.tick_once()
     assert rt.snapshot().state is S.ESTOP

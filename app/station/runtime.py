@@ -39,6 +39,10 @@ from app.station.limits import OperatorLimits
 
 Mode = Literal["1d", "2d"]
 
+NOTE_HOLD_S = 5.0
+"""A warning (e.g. a setpoint limited by the guard) stays on the operator's list this long
+after it last occurred: long enough to read, short enough not to look permanent."""
+
 
 class StationState(enum.StrEnum):
     IDLE = "idle"
@@ -268,7 +272,8 @@ class StationRuntime:
         self._bounces = 0
         self._apexes: deque[tuple[float, float, float]] = deque(maxlen=50)  # t, apex, ref
         self._latched: dict[str, Fault] = {}
-        self._current_faults: tuple[Fault, ...] = ()
+        self._notes: dict[str, tuple[Fault, int]] = {}  # code -> (fault, tick last seen)
+        self._note_ticks = max(1, round(NOTE_HOLD_S / period_s))
         self._awaiting_pin = False
         self._attract_active = False
         self._ticks = 0
@@ -559,18 +564,18 @@ class StationRuntime:
             elif kind == "lost" and self._state is StationState.BOUNCING:
                 self.loop.stop()
                 self._set_state(StationState.LOST)
-        faults = tuple(tick.faults)
-        self._current_faults = faults
-        for f in faults:
+        for f in tick.faults:
             if f.severity in ("error", "estop"):
                 self._fault(f)
-            elif f.code not in self._latched:
+            else:
                 self._note(f)
 
     def _note(self, f: Fault) -> None:
-        """Info and warning faults are reported, not latched into a state change."""
-        self._latched[f.code] = f
-        self._event("fault", {"code": f.code, "message": f.message, "severity": f.severity})
+        """Info and warning faults change no state; they are shown while they recur and
+        for ``NOTE_HOLD_S`` after (an event each time one appears anew)."""
+        if f.code not in self._notes:
+            self._event("fault", {"code": f.code, "message": f.message, "severity": f.severity})
+        self._notes[f.code] = (f, self._ticks)
 
     # ---- attract mode ------------------------------------------------------------
     def _attract(self) -> None:
@@ -629,8 +634,12 @@ class StationRuntime:
 
     # ---- snapshot ----------------------------------------------------------------
     def _make_snapshot(self) -> Snapshot:
+        if self._notes:
+            old = [c for c, (_, k) in self._notes.items() if self._ticks - k > self._note_ticks]
+            for c in old:
+                del self._notes[c]
         faults = tuple(self._latched.values()) + tuple(
-            f for f in self._current_faults if f.code not in self._latched
+            f for c, (f, _) in self._notes.items() if c not in self._latched
         )
         return Snapshot(
             seq=self._ticks,

@@ -1,0 +1,144 @@
+"""The booth in a real browser: Debian's chromium driven by Playwright against the station
+on the lumped 1D simulator (the real loop, controller and MuJoCo plant).
+
+The operator logs in on the tablet page, sets the drop and reference heights, arms and
+drops; the kiosk shows the viser scene (a non-blank canvas) and its bounce count grows.
+Screenshots of both pages as the test leaves them go to ``out/browser/`` (or
+``$TFLEX_SCREENSHOT_DIR``).
+"""
+
+from __future__ import annotations
+
+import os
+import time
+from collections.abc import Iterator
+from pathlib import Path
+
+import pytest
+
+CHROMIUM = Path("/usr/bin/chromium")
+CHROMIUM_ARGS = [
+    "--headless",
+    "--no-sandbox",
+    "--disable-gpu",
+    "--disable-quic",
+    "--no-first-run",
+    "--disable-background-networking",
+    "--disable-component-update",
+    "--disable-sync",
+]
+PIN = "640218"
+SHOTS = Path(os.environ.get("TFLEX_SCREENSHOT_DIR", Path(__file__).parents[1] / "out/browser"))
+
+pytestmark = [
+    pytest.mark.browser,
+    pytest.mark.skipif(not CHROMIUM.exists(), reason="Debian's chromium is not installed"),
+]
+
+
+@pytest.fixture(scope="module")
+def station_url() -> Iterator[str]:
+    from app.station.serve import BackgroundServer, build_station
+    from app.station.settings import StationSettings
+
+    settings = StationSettings(
+        _env_file=None,
+        plant="lumped",
+        operator_pin=PIN,
+        viser_host="127.0.0.1",
+        viser_port=0,
+        attract=False,
+        realtime=False,  # the test shares the CPU; the benchmark measures SCHED_FIFO
+    )
+    server = BackgroundServer(build_station(settings)).start()
+    try:
+        yield server.url
+    finally:
+        server.stop()
+
+
+def canvas_is_drawn(png: bytes) -> bool:
+    """A rendered scene has many colours; a blank canvas has one or two."""
+    import io
+
+    from PIL import Image
+
+    img = Image.open(io.BytesIO(png)).convert("RGB").resize((160, 90))
+    colours = img.getcolors(maxcolors=160 * 90)
+    return colours is not None and len(colours) > 50
+
+
+def test_operator_drops_and_kiosk_counts_bounces(station_url: str) -> None:
+    from playwright.sync_api import expect, sync_playwright
+
+    SHOTS.mkdir(parents=True, exist_ok=True)
+    with sync_playwright() as pw:
+        browser = pw.chromium.launch(executable_path=str(CHROMIUM), args=CHROMIUM_ARGS)
+        try:
+            kiosk = browser.new_page(viewport={"width": 1280, "height": 720})
+            kiosk.goto(f"{station_url}/kiosk")
+            op = browser.new_page(viewport={"width": 768, "height": 1024}, has_touch=True)
+            op.goto(f"{station_url}/operator")
+
+            # log in: a wrong PIN is refused on the page, the right one opens the controls
+            op.fill("#pin", "000000")
+            op.click("#login-button")
+            expect(op.locator("#login-message")).to_have_text("wrong PIN")
+            op.fill("#pin", PIN)
+            op.click("#login-button")
+            expect(op.locator("#controls")).to_be_visible()
+            expect(op.locator("#state")).to_have_text("idle", timeout=10_000)
+
+            # touch targets of at least 44 px
+            for sel in ("#arm", "#drop", "#stop", "#reset", "#estop", "[data-drop]"):
+                box = op.locator(sel).first.bounding_box()
+                assert box is not None and box["height"] >= 44 and box["width"] >= 44, sel
+
+            # heights: drop 0.5 m (a pin hole), reference 0.6 m
+            op.click("[data-drop='0.5']")
+            expect(op.locator("[data-drop='0.5']")).to_have_class("selected", timeout=5000)
+            op.locator("#ref").fill("0.6")
+            expect(op.locator("#ref-now")).to_have_text("0.60", timeout=5000)
+            assert op.locator("#drop").is_disabled()  # not armed yet
+
+            op.click("#arm")
+            expect(op.locator("#state")).to_have_text("armed", timeout=5000)
+            assert op.locator("#arm").is_disabled()
+            op.click("#drop")
+            expect(op.locator("#state")).to_have_text("bouncing", timeout=5000)
+
+            # the kiosk: a drawn scene, and a bounce count that grows
+            frame = kiosk.frame_locator("#scene")
+            canvas = frame.locator("canvas").first
+            canvas.wait_for(timeout=30_000)
+            deadline = time.monotonic() + 30
+            while not canvas_is_drawn(kiosk.screenshot()) and time.monotonic() < deadline:
+                time.sleep(0.5)
+            assert canvas_is_drawn(canvas.screenshot())
+
+            bounces = kiosk.locator("#bounces")
+            expect(bounces).not_to_have_text("0", timeout=15_000)
+            first = int(bounces.inner_text())
+            deadline = time.monotonic() + 20
+            while int(bounces.inner_text()) <= first and time.monotonic() < deadline:
+                time.sleep(0.2)
+            assert int(bounces.inner_text()) > first >= 1
+            status_bounces = int(op.locator("#bounces").inner_text())
+            assert status_bounces >= first
+
+            kiosk.screenshot(path=str(SHOTS / "kiosk.png"))
+            op.screenshot(path=str(SHOTS / "operator.png"), full_page=True)
+            print(f"screenshots: {SHOTS / 'kiosk.png'}, {SHOTS / 'operator.png'}")
+
+            # the scene takes no input: the frame ignores pointer events
+            assert kiosk.eval_on_selector("#scene", "e => getComputedStyle(e).pointerEvents") == (
+                "none"
+            )
+            # end the run: stop while bouncing, or reset once the controller lost the ball
+            if op.locator("#stop").is_enabled():
+                op.click("#stop")
+                expect(op.locator("#state")).to_have_text("stopped", timeout=5000)
+            op.click("#reset")
+            expect(op.locator("#state")).to_have_text("idle", timeout=5000)
+        finally:
+            browser.close()
