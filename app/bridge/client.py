@@ -70,13 +70,15 @@ class BridgeConfig:
     """How long the constructor waits for the target's SPEC."""
     hello_interval: float = 0.1
     heartbeat_interval: float = 0.1
-    resend_interval: float = 0.005
-    """Re-send the plan window this often: 10 chances within the target's 50 ms."""
-    window: float = 0.025
-    """Seconds of plan in each setpoint send: the target rides through this much
-    station jitter or loss (5 re-sends; at most 2 datagrams at 1 ms spacing)."""
-    max_parts: int = 4
-    """Datagrams per window at most (13-25 setpoints each)."""
+    resend_interval: float = 0.01
+    """Re-send the plan window this often: 5 chances within the target's 50 ms."""
+    window: float = 0.06
+    """Seconds of plan in each setpoint send, longer than the target's 50 ms setpoint
+    timeout: a station that stalls (a long planning step, a collection pause) leaves the
+    target a plan to follow until it either speaks again or is declared silent."""
+    max_parts: int = 5
+    """Datagrams per window at most (13 setpoints with twist, 25 without, each): 61
+    setpoints at 1 ms spacing."""
     queue_max: int = 256
     """Samples held between two reads; beyond, the oldest go (counted: overflow)."""
     command_retry: float = 0.02

@@ -22,6 +22,7 @@ import threading
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 
@@ -211,6 +212,7 @@ class VirtualTarget:
                 k += 1
                 deadline = t0 + k * tick
                 self._wait_until(deadline)
+                self._drain()  # even when late: judge the setpoint timeout on what arrived
                 if self._stop.is_set():
                     break
                 behind = int((time.monotonic() - deadline) / tick)
@@ -507,28 +509,23 @@ class VirtualTarget:
 
 # ------------------------------------------------------------------------ entry point
 
-PLANTS: tuple[str, ...] = ("hexapod", "lumped", "kinematic")
+PLANTS: tuple[str, ...] = ("hexapod", "lumped-1d", "lumped-2d", "kinematic")
 
 
-def make_plant(name: str) -> Plant:
-    """A paced simulator by name: ``hexapod`` (sim.hexapod), ``lumped`` (the thesis's
-    1D model, sim.lumped) or ``kinematic`` (an ideal platform, no ball)."""
+def make_plant(name: str, params: dict[str, Any] | None = None) -> Plant:
+    """A paced simulator by name: those of app.headless.plants (``hexapod``,
+    ``lumped-1d`` alias ``lumped``, ``lumped-2d``; ``params`` validated by the plant's
+    parameter model) or ``kinematic`` (an ideal platform without a ball)."""
     if name == "kinematic":
         from app.bridge.kinematic import KinematicPlant
 
-        return KinematicPlant()
+        return KinematicPlant(**(params or {}))
+    from app.headless import plants
+
     try:
-        if name == "lumped":
-            from sim.lumped import LumpedParams, LumpedPlant1D
-
-            return LumpedPlant1D(LumpedParams())
-        if name == "hexapod":
-            from sim.hexapod import HexapodPlant
-
-            return HexapodPlant()
+        return plants.make_plant(name, params or {}, lookahead=False)
     except ImportError as e:
         raise ValueError(f"plant {name!r} is not available: {e}") from e
-    raise ValueError(f"unknown plant {name!r}; choose one of {', '.join(PLANTS)}")
 
 
 def serve_target(
@@ -536,6 +533,7 @@ def serve_target(
     host: str = "127.0.0.1",
     port: int = DEFAULT_PORT,
     *,
+    plant_params: dict[str, Any] | None = None,
     duration: float | None = None,
     config: TargetConfig | None = None,
     log: Callable[[str], None] | None = None,
@@ -543,7 +541,7 @@ def serve_target(
     """``tflex target``: serve a simulator over the bridge protocol until Ctrl-C (or for
     ``duration`` s). Returns the process exit code."""
     say = log or (lambda s: print(s, file=sys.stderr, flush=True))
-    plant = make_plant(plant_name)
+    plant = make_plant(plant_name, plant_params)
     try:
         target = VirtualTarget(plant, host, port, config=config)
     except OSError as e:
