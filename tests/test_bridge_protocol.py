@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import contextlib
 import math
 import struct
 import zlib
@@ -12,7 +13,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from hypothesis.extra import numpy as hnp
 
-from app.bridge import protocol as P
+from app.bridge import protocol as pr
 from app.bridge.track import SetpointTrack, neutral_ramp, ramp_duration, window_rows
 from app.plant import PlantSpec, PlatformLimits, SetpointHorizon
 
@@ -27,10 +28,10 @@ def _increasing(draw: st.DrawFn, n: int) -> np.ndarray:
 
 
 @st.composite
-def sample_batches(draw: st.DrawFn) -> P.SampleBatchMsg:
-    n = draw(st.integers(0, P.MAX_SAMPLES))
+def sample_batches(draw: st.DrawFn) -> pr.SampleBatchMsg:
+    n = draw(st.integers(0, pr.MAX_SAMPLES))
     arr = hnp.arrays(np.float64, (n, 6), elements=finite)
-    return P.SampleBatchMsg(
+    return pr.SampleBatchMsg(
         draw(finite),
         draw(finite),
         draw(u32),
@@ -46,12 +47,12 @@ def sample_batches(draw: st.DrawFn) -> P.SampleBatchMsg:
 
 
 @st.composite
-def horizons(draw: st.DrawFn) -> P.SetpointHorizonMsg:
+def horizons(draw: st.DrawFn) -> pr.SetpointHorizonMsg:
     twist = draw(st.booleans())
-    n = draw(st.integers(1, P.max_points(twist)))
+    n = draw(st.integers(1, pr.max_points(twist)))
     parts = draw(st.integers(1, 8))
     arr = hnp.arrays(np.float64, (n, 6), elements=finite)
-    return P.SetpointHorizonMsg(
+    return pr.SetpointHorizonMsg(
         draw(finite),
         draw(u32),
         draw(st.integers(0, parts - 1)),
@@ -62,10 +63,10 @@ def horizons(draw: st.DrawFn) -> P.SetpointHorizonMsg:
     )
 
 
-def _specs() -> st.SearchStrategy[P.Spec]:
+def _specs() -> st.SearchStrategy[pr.Spec]:
     pos = st.floats(0.0, 10.0)
     return st.builds(
-        lambda name, tick, sensing, dofs, drop, lim, single, hor, boot, tt, sim: P.Spec(
+        lambda name, tick, sensing, dofs, drop, lim, single, hor, boot, tt, sim: pr.Spec(
             PlantSpec(
                 name,
                 tick,
@@ -82,7 +83,7 @@ def _specs() -> st.SearchStrategy[P.Spec]:
         ),
         st.text(st.characters(codec="utf-8", exclude_characters="\0"), max_size=8),
         st.floats(1e-5, 1.0),
-        st.sampled_from(P.SENSINGS),
+        st.sampled_from(pr.SENSINGS),
         st.sampled_from([("z",), ("x", "y", "z"), ("x", "y", "z", "rx", "ry", "rz")]),
         st.booleans(),
         st.tuples(pos, pos, pos, pos, pos, pos),
@@ -94,20 +95,20 @@ def _specs() -> st.SearchStrategy[P.Spec]:
     )
 
 
-def _small_messages() -> st.SearchStrategy[P.Message]:
+def _small_messages() -> st.SearchStrategy[pr.Message]:
     cmd_kinds = st.sampled_from(
-        [P.MsgType.ENABLE, P.MsgType.DISABLE, P.MsgType.ESTOP, P.MsgType.RESET]
+        [pr.MsgType.ENABLE, pr.MsgType.DISABLE, pr.MsgType.ESTOP, pr.MsgType.RESET]
     )
     return st.one_of(
-        st.builds(P.Hello, finite),
-        st.builds(P.Heartbeat, finite, u32),
-        st.builds(P.Command, cmd_kinds, u32, finite),
-        st.builds(P.DropBall, u32, finite, finite, finite, finite),
+        st.builds(pr.Hello, finite),
+        st.builds(pr.Heartbeat, finite, u32),
+        st.builds(pr.Command, cmd_kinds, u32, finite),
+        st.builds(pr.DropBall, u32, finite, finite, finite, finite),
         st.builds(
-            P.ErrorReport,
+            pr.ErrorReport,
             finite,
-            st.sampled_from(list(P.ErrorCode)),
-            st.sampled_from(P.SEVERITIES),
+            st.sampled_from(list(pr.ErrorCode)),
+            st.sampled_from(pr.SEVERITIES),
             st.text(st.characters(codec="ascii", exclude_characters="\0"), max_size=32),
             st.text(st.characters(codec="utf-8", exclude_characters="\0"), max_size=30),
         ),
@@ -125,31 +126,31 @@ def _same(a: object, b: object) -> bool:
 
 @settings(max_examples=150, deadline=None)
 @given(msg=st.one_of(sample_batches(), horizons(), _small_messages()), seq=u32)
-def test_round_trip(msg: P.Message, seq: int) -> None:
-    data = P.encode(msg, seq)
-    assert len(data) <= P.MAX_DATAGRAM
-    dg = P.decode(data)
+def test_round_trip(msg: pr.Message, seq: int) -> None:
+    data = pr.encode(msg, seq)
+    assert len(data) <= pr.MAX_DATAGRAM
+    dg = pr.decode(data)
     assert dg.seq == seq
     assert type(dg.message) is type(msg)
-    for name in msg.__slots__:  # type: ignore[union-attr]
+    for name in msg.__slots__:
         assert _same(getattr(dg.message, name), getattr(msg, name)), name
 
 
 def test_fixed_strings_truncate_at_a_character_boundary() -> None:
     long = "é" * 40  # 80 bytes of UTF-8
-    r = P.ErrorReport(0.0, P.ErrorCode.PLANT, "error", "x" * 40, long)
-    m = P.decode(P.encode(r, 1)).message
-    assert isinstance(m, P.ErrorReport)
-    assert m.fault_code == "x" * P.FAULT_CODE_LEN
+    r = pr.ErrorReport(0.0, pr.ErrorCode.PLANT, "error", "x" * 40, long)
+    m = pr.decode(pr.encode(r, 1)).message
+    assert isinstance(m, pr.ErrorReport)
+    assert m.fault_code == "x" * pr.FAULT_CODE_LEN
     assert m.message == long  # 80 B fit the 96 B field
-    r2 = P.ErrorReport(0.0, P.ErrorCode.PLANT, "error", "", "é" * 60)
-    m2 = P.decode(P.encode(r2, 1)).message
-    assert isinstance(m2, P.ErrorReport) and m2.message == "é" * 48
+    r2 = pr.ErrorReport(0.0, pr.ErrorCode.PLANT, "error", "", "é" * 60)
+    m2 = pr.decode(pr.encode(r2, 1)).message
+    assert isinstance(m2, pr.ErrorReport) and m2.message == "é" * 48
 
 
 def test_wire_layout_of_a_heartbeat() -> None:
     """The header and trailer as PROTOCOL.md writes them, byte by byte."""
-    data = P.encode(P.Heartbeat(1.5, 7), 0x01020304)
+    data = pr.encode(pr.Heartbeat(1.5, 7), 0x01020304)
     payload = struct.pack("<d", 1.5) + (7).to_bytes(4, "little") + b"\0" * 4
     head = b"TFLX" + b"\x01\x00" + b"\x05\x00" + b"\x04\x03\x02\x01" + b"\x10\x00\x00\x00"
     body = head + payload
@@ -158,108 +159,110 @@ def test_wire_layout_of_a_heartbeat() -> None:
 
 
 def test_largest_messages_fit_one_unfragmented_datagram() -> None:
-    z = np.zeros((P.MAX_SAMPLES, 6))
-    t = np.arange(P.MAX_SAMPLES, dtype=float)
-    b = P.SampleBatchMsg(0, 0, 1, 0, 0, 0, t, z, z, z, np.zeros(P.MAX_SAMPLES, np.uint32))
-    assert len(P.encode(b, 0)) <= P.MAX_DATAGRAM
-    for tw, n in ((False, P.MAX_POINTS), (True, P.MAX_POINTS_TWIST)):
+    z = np.zeros((pr.MAX_SAMPLES, 6))
+    t = np.arange(pr.MAX_SAMPLES, dtype=float)
+    b = pr.SampleBatchMsg(0, 0, 1, 0, 0, 0, t, z, z, z, np.zeros(pr.MAX_SAMPLES, np.uint32))
+    assert len(pr.encode(b, 0)) <= pr.MAX_DATAGRAM
+    for tw, n in ((False, pr.MAX_POINTS), (True, pr.MAX_POINTS_TWIST)):
         z = np.zeros((n, 6))
-        h = P.SetpointHorizonMsg(0, 1, 0, 1, np.arange(n, dtype=float), z, z if tw else None)
-        assert len(P.encode(h, 0)) <= P.MAX_DATAGRAM
-    assert (P.MAX_SAMPLES, P.MAX_POINTS, P.MAX_POINTS_TWIST) == (8, 25, 13)
+        h = pr.SetpointHorizonMsg(0, 1, 0, 1, np.arange(n, dtype=float), z, z if tw else None)
+        assert len(pr.encode(h, 0)) <= pr.MAX_DATAGRAM
+    assert (pr.MAX_SAMPLES, pr.MAX_POINTS, pr.MAX_POINTS_TWIST) == (8, 25, 13)
 
 
 def test_encode_refuses_what_does_not_fit() -> None:
-    n = P.MAX_SAMPLES + 1
+    n = pr.MAX_SAMPLES + 1
     z = np.zeros((n, 6))
-    b = P.SampleBatchMsg(0, 0, 1, 0, 0, 0, np.arange(n, dtype=float), z, z, z, np.zeros(n))
-    with pytest.raises(P.BadPayloadError, match="samples"):
-        P.encode(b, 0)
-    with pytest.raises(P.BadPayloadError, match="points"):
-        P.encode(P.SetpointHorizonMsg(0, 1, 0, 1, np.zeros(0), np.zeros((0, 6))), 0)
-    with pytest.raises(P.BadPayloadError, match="part"):
-        P.encode(P.SetpointHorizonMsg(0, 1, 2, 2, np.zeros(1), np.zeros((1, 6))), 0)
-    with pytest.raises(P.BadPayloadError, match="not a command"):
-        P.Command(P.MsgType.HELLO, 1, 0.0)
+    b = pr.SampleBatchMsg(
+        0, 0, 1, 0, 0, 0, np.arange(n, dtype=float), z, z, z, np.zeros(n, np.uint32)
+    )
+    with pytest.raises(pr.BadPayloadError, match="samples"):
+        pr.encode(b, 0)
+    with pytest.raises(pr.BadPayloadError, match="points"):
+        pr.encode(pr.SetpointHorizonMsg(0, 1, 0, 1, np.zeros(0), np.zeros((0, 6))), 0)
+    with pytest.raises(pr.BadPayloadError, match="part"):
+        pr.encode(pr.SetpointHorizonMsg(0, 1, 2, 2, np.zeros(1), np.zeros((1, 6))), 0)
+    with pytest.raises(pr.BadPayloadError, match="not a command"):
+        pr.Command(pr.MsgType.HELLO, 1, 0.0)
 
 
 def _reseal(body: bytes) -> bytes:
     """A datagram with a valid CRC over ``body`` (header and payload)."""
-    return body + P.CRC.pack(zlib.crc32(body))
+    return body + pr.CRC.pack(zlib.crc32(body))
 
 
 def _good() -> bytes:
-    return P.encode(P.Hello(2.0), 9)
+    return pr.encode(pr.Hello(2.0), 9)
 
 
 def test_each_decode_error_names_what_is_wrong() -> None:
     good = _good()
-    with pytest.raises(P.BadLengthError, match="shorter than header"):
-        P.decode(good[:10])
-    with pytest.raises(P.BadMagicError, match="magic"):
-        P.decode(b"XFLX" + good[4:])
+    with pytest.raises(pr.BadLengthError, match="shorter than header"):
+        pr.decode(good[:10])
+    with pytest.raises(pr.BadMagicError, match="magic"):
+        pr.decode(b"XFLX" + good[4:])
     other = _reseal(good[:4] + struct.pack("<H", 2) + good[6:-4])
-    with pytest.raises(P.WrongVersionError, match="version 2") as e:
-        P.decode(other)
+    with pytest.raises(pr.WrongVersionError, match="version 2") as e:
+        pr.decode(other)
     assert e.value.version == 2
-    with pytest.raises(P.BadLengthError, match="declares"):
-        P.decode(good[:-5] + good[-4:])
-    with pytest.raises(P.BadLengthError, match="declares"):
-        P.decode(good + b"\0")
-    with pytest.raises(P.BadCRCError, match="CRC"):
-        P.decode(good[:-1] + bytes([good[-1] ^ 1]))
+    with pytest.raises(pr.BadLengthError, match="declares"):
+        pr.decode(good[:-5] + good[-4:])
+    with pytest.raises(pr.BadLengthError, match="declares"):
+        pr.decode(good + b"\0")
+    with pytest.raises(pr.BadCRCError, match="CRC"):
+        pr.decode(good[:-1] + bytes([good[-1] ^ 1]))
     unknown = _reseal(good[:6] + struct.pack("<H", 99) + good[8:-4])
-    with pytest.raises(P.UnknownTypeError, match="99"):
-        P.decode(unknown)
+    with pytest.raises(pr.UnknownTypeError, match="99"):
+        pr.decode(unknown)
     # a payload of the wrong size for its type, the CRC right
-    short = P.HEADER.pack(P.MAGIC, P.VERSION, P.MsgType.HELLO, 1, 4) + b"\0" * 4
-    with pytest.raises(P.BadLengthError, match="HELLO"):
-        P.decode(_reseal(short))
+    short = pr.HEADER.pack(pr.MAGIC, pr.VERSION, pr.MsgType.HELLO, 1, 4) + b"\0" * 4
+    with pytest.raises(pr.BadLengthError, match="HELLO"):
+        pr.decode(_reseal(short))
     # a sample batch whose times go back, and one that claims too many samples
     z = np.zeros((2, 6))
-    bad_t = P.SampleBatchMsg(0, 0, 1, 0, 0, 0, np.array([1.0, 2.0]), z, z, z, np.zeros(2))
-    raw = bytearray(P.encode(bad_t, 1)[:-4])
-    struct.pack_into("<d", raw, P.HEADER.size + P.BATCH_S.size, 3.0)
-    with pytest.raises(P.BadPayloadError, match="strictly increase"):
-        P.decode(_reseal(bytes(raw)))
-    struct.pack_into("<H", raw, P.HEADER.size + 32, 200)  # n
-    with pytest.raises(P.BadPayloadError, match="200 samples"):
-        P.decode(_reseal(bytes(raw)))
-    nan = P.encode(P.DropBall(1, 0.0, 0.5), 1)[:-4]
-    nan = nan[: P.HEADER.size + 16] + struct.pack("<d", math.nan) + nan[P.HEADER.size + 24 :]
-    with pytest.raises(P.BadPayloadError, match="non-finite"):
-        P.decode(_reseal(nan))
+    bad_t = pr.SampleBatchMsg(
+        0, 0, 1, 0, 0, 0, np.array([1.0, 2.0]), z, z, z, np.zeros(2, np.uint32)
+    )
+    raw = bytearray(pr.encode(bad_t, 1)[:-4])
+    struct.pack_into("<d", raw, pr.HEADER.size + pr.BATCH_S.size, 3.0)
+    with pytest.raises(pr.BadPayloadError, match="strictly increase"):
+        pr.decode(_reseal(bytes(raw)))
+    struct.pack_into("<H", raw, pr.HEADER.size + 32, 200)  # n
+    with pytest.raises(pr.BadPayloadError, match="200 samples"):
+        pr.decode(_reseal(bytes(raw)))
+    nan = pr.encode(pr.DropBall(1, 0.0, 0.5), 1)[:-4]
+    nan = nan[: pr.HEADER.size + 16] + struct.pack("<d", math.nan) + nan[pr.HEADER.size + 24 :]
+    with pytest.raises(pr.BadPayloadError, match="non-finite"):
+        pr.decode(_reseal(nan))
 
 
 @settings(max_examples=300, deadline=None)
 @given(data=st.binary(max_size=2000))
 def test_random_bytes_raise_only_protocol_errors(data: bytes) -> None:
-    try:
-        P.decode(data)
-    except P.ProtocolError:
-        pass
+    with contextlib.suppress(pr.ProtocolError):
+        pr.decode(data)
 
 
 @settings(max_examples=300, deadline=None)
 @given(
     msg=st.one_of(sample_batches(), horizons()), pos=st.integers(0, 10_000), bit=st.integers(0, 7)
 )
-def test_any_flipped_bit_is_caught(msg: P.Message, pos: int, bit: int) -> None:
-    data = bytearray(P.encode(msg, 5))
+def test_any_flipped_bit_is_caught(msg: pr.Message, pos: int, bit: int) -> None:
+    data = bytearray(pr.encode(msg, 5))
     i = pos % len(data)
     data[i] ^= 1 << bit
-    with pytest.raises(P.ProtocolError):
-        P.decode(bytes(data))
+    with pytest.raises(pr.ProtocolError):
+        pr.decode(bytes(data))
 
 
 @settings(max_examples=200, deadline=None)
 @given(msg=st.one_of(sample_batches(), horizons()), cut=st.integers(1, 2000))
-def test_truncated_or_padded_datagrams_are_bad_length(msg: P.Message, cut: int) -> None:
-    data = P.encode(msg, 5)
-    with pytest.raises(P.BadLengthError):
-        P.decode(data[: max(0, len(data) - cut)])
-    with pytest.raises(P.BadLengthError):
-        P.decode(data + b"\0" * (cut % 7 + 1))
+def test_truncated_or_padded_datagrams_are_bad_length(msg: pr.Message, cut: int) -> None:
+    data = pr.encode(msg, 5)
+    with pytest.raises(pr.BadLengthError):
+        pr.decode(data[: max(0, len(data) - cut)])
+    with pytest.raises(pr.BadLengthError):
+        pr.decode(data + b"\0" * (cut % 7 + 1))
 
 
 # ---------------------------------------------------------------- setpoint track
@@ -272,7 +275,7 @@ def _linear(t: np.ndarray, pose: np.ndarray, tq: float) -> np.ndarray:
 
 def test_replace_keeps_earlier_setpoints_and_drops_later_ones() -> None:
     tr = SetpointTrack()
-    t1 = np.arange(10) * 0.01
+    t1 = np.arange(10, dtype=np.float64) * 0.01
     p1 = np.zeros((10, 6))
     p1[:, 2] = t1
     tr.replace(SetpointHorizon(t1, p1))
@@ -298,7 +301,7 @@ def test_replace_keeps_earlier_setpoints_and_drops_later_ones() -> None:
 )
 def test_window_reproduces_the_track(n: int, seed: int, frac: float, mx: int, twist: bool) -> None:
     rng = np.random.default_rng(seed)
-    t = np.cumsum(rng.uniform(0.001, 0.01, n))
+    t: np.ndarray = np.cumsum(rng.uniform(0.001, 0.01, n)).astype(np.float64)
     pose = rng.normal(size=(n, 6))
     tw = rng.normal(size=(n, 6))
     tr = SetpointTrack()
