@@ -9,6 +9,7 @@ import numpy as np
 
 from app.plant import FloatArray
 from app.tflex.description import TFlexDescription
+from app.tflex.kinematics import rotvec_to_matrix
 
 BALL_RADIUS = 0.0335
 """Tennis ball, ITF type 2 (physics.md)."""
@@ -22,16 +23,6 @@ def rotvec_to_wxyz(r: FloatArray) -> FloatArray:
     axis = np.asarray(r, dtype=float) / angle
     s = math.sin(angle / 2)
     return np.array([math.cos(angle / 2), *(axis * s)])
-
-
-def rotvec_to_matrix(r: FloatArray) -> FloatArray:
-    """Rodrigues: R = I + sin(a) K + (1 - cos(a)) K^2, K the skew matrix of r/|r|."""
-    angle = float(np.linalg.norm(r))
-    if angle < 1e-12:
-        return np.eye(3)
-    k = np.asarray(r, dtype=float) / angle
-    K = np.array([[0, -k[2], k[1]], [k[2], 0, -k[0]], [-k[1], k[0], 0]])
-    return np.eye(3) + math.sin(angle) * K + (1 - math.cos(angle)) * (K @ K)
 
 
 def platform_world(pose: FloatArray, neutral_height: float) -> tuple[FloatArray, FloatArray]:
