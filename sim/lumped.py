@@ -117,7 +117,7 @@ class LumpedParams(BaseModel):
         return self.m_b * self.m_p / (self.m_b + self.m_p)
 
 
-def _num(x: float) -> str:
+def xml_number(x: float) -> str:
     return repr(float(x))
 
 
@@ -127,27 +127,27 @@ def model_xml_1d(p: LumpedParams) -> str:
     collision_half = max(p.t_p / 2, 2 * p.r_b)
     m_eff = p.m_eff
     values = {
-        "timestep": _num(p.timestep),
-        "g": _num(G),
-        "solref_k": _num(-p.k_c / m_eff),
-        "solref_d": _num(-p.d_c / m_eff),
+        "timestep": xml_number(p.timestep),
+        "g": xml_number(G),
+        "solref_k": xml_number(-p.k_c / m_eff),
+        "solref_d": xml_number(-p.d_c / m_eff),
         "solimp": SOLIMP,
-        "collision_depth": _num(2 * collision_half),
-        "collision_half": _num(collision_half),
-        "half_length": _num(p.L_p / 2),
-        "half_width": _num(p.w_p / 2),
-        "plate_com": _num(-p.t_p / 2),
+        "collision_depth": xml_number(2 * collision_half),
+        "collision_half": xml_number(collision_half),
+        "half_length": xml_number(p.L_p / 2),
+        "half_width": xml_number(p.w_p / 2),
+        "plate_com": xml_number(-p.t_p / 2),
         # a solid plate L_p x w_p x t_p (only its mass matters on a z slide)
-        "plate_ixx": _num(p.m_p * (p.w_p**2 + p.t_p**2) / 12),
-        "plate_iyy": _num(p.m_p * (p.L_p**2 + p.t_p**2) / 12),
-        "plate_izz": _num(p.m_p * (p.L_p**2 + p.w_p**2) / 12),
-        "m_p": _num(p.m_p),
-        "m_b": _num(p.m_b),
-        "r_b": _num(p.r_b),
-        "k_s": _num(p.k_s),
-        "d_s": _num(p.d_s),
-        "preload": _num(p.m_p * G),
-        "holder_gain": _num(p.m_b * G),
+        "plate_ixx": xml_number(p.m_p * (p.w_p**2 + p.t_p**2) / 12),
+        "plate_iyy": xml_number(p.m_p * (p.L_p**2 + p.t_p**2) / 12),
+        "plate_izz": xml_number(p.m_p * (p.L_p**2 + p.w_p**2) / 12),
+        "m_p": xml_number(p.m_p),
+        "m_b": xml_number(p.m_b),
+        "r_b": xml_number(p.r_b),
+        "k_s": xml_number(p.k_s),
+        "d_s": xml_number(p.d_s),
+        "preload": xml_number(p.m_p * G),
+        "holder_gain": xml_number(p.m_b * G),
     }
     return string.Template(text).substitute(values)
 
@@ -156,7 +156,7 @@ def build_model_1d(p: LumpedParams) -> mujoco.MjModel:
     return mujoco.MjModel.from_xml_string(model_xml_1d(p))
 
 
-class _LumpedPlant:
+class LumpedPlantBase:
     """What the lumped plants share: setpoint schedule, limit clamp, paced and lookahead
     stepping, rewind. Subclasses name the prescribed axes and map setpoints to controls
     and MuJoCo states to samples.
@@ -460,7 +460,7 @@ class _LumpedPlant:
         return SampleBatch(t, q, qd, tau, faults, truth)
 
 
-class LumpedPlant1D(_LumpedPlant):
+class LumpedPlant1D(LumpedPlantBase):
     """The thesis's lumped 1D plant; implements :class:`app.plant.Plant`, sensing "wrench".
 
     ``q`` is the plate's pose ``[0, 0, z_p, 0, 0, 0]`` relative to neutral, ``qd`` its twist,

@@ -1,0 +1,204 @@
+"""The thesis's lumped 2D plant in MuJoCo (section 4.8.1, table 4.1, figure 4.2).
+
+A middle plate with prescribed x, z and tilt; the plate above it on a spring-damper
+``(k_s, d_s)`` at each edge; the ball free in x and z on the plate through the linear
+spring-damper contact ``(k_c, d_c)``; no friction, no drag (``sim/models/lumped_2d.xml``).
+
+Model (derived, see the MJCF; a = L_p / 2, small angles for the edge springs)::
+
+    m_b x_b'' = f n_x                        m_b z_b'' = f n_z - m_b g
+    m_p z_p'' = -f n_z + 2 k_s (z_m - z_p) + 2 d_s (zd_m - zd_p)        (+ m_p g preload)
+    I_p th_p'' = M_contact + 2 a^2 k_s (th_m - th_p) + 2 a^2 d_s (thd_m - thd_p)
+    x_p = x_m (a stiff link)          f = max(0, k_c pen + d_c pen_dot)
+
+Measurement (sensing "wrench"): ``q`` the plate's pose ``[x_p, 0, z_p, 0, th_p, 0]``,
+``qd`` its twist, ``tau`` the contact wrench on the platform ``[Fx, 0, Fz, 0, My, 0]`` in
+world axes about the surface centre (as the T-Flex estimate in ``app.tflex``): the force
+``-f n`` at the contact point ``r`` (relative to the surface centre), ``My = r_z Fx - r_x
+Fz``. On the flat plate the impact location is ``x = My / -Fz``; tilted by ``th``,
+``My = f x'`` with ``x'`` the distance along the plate and ``-Fz = f cos th``.
+
+Sample convention, setpoints, limits, lookahead and rewind: as :mod:`sim.lumped`; the
+prescribed axes are x, z (stroke +-``stroke``, ``limit.stroke``) and the tilt ``ry``
+(+-``tilt``, ``limit.tilt``).
+"""
+
+from __future__ import annotations
+
+import math
+import string
+from importlib import resources
+
+import mujoco
+import numpy as np
+from pydantic import Field
+
+from app.plant import FloatArray, PlantSpec, PlatformLimits, Truth
+from sim.lumped import PARK_HEIGHT, SOLIMP, G, LumpedParams, LumpedPlantBase, xml_number
+
+MODEL_2D = "lumped_2d.xml"
+JOINTS_PLATE = ("plate_x", "plate_z", "plate_ry")
+JOINTS_BALL = ("ball_x", "ball_z")
+SENSOR_CONTACT = "contact"
+
+X_LINK_HZ = 100.0
+"""Natural frequency of the stiff x link standing in for the thesis's rigid x joint between
+the plates (critically damped). Chosen: it follows a 4 g middle plate acceleration within
+m_p a / k_x = 0.1 mm and a 10 N sideways contact force within 3 um."""
+
+
+class Lumped2DParams(LumpedParams):
+    """The lumped 2D plant's parameters (thesis table 4.1; defaults: scenario ``thesis-2d``)."""
+
+    k_c: float = Field(
+        default=1500.0, gt=0, le=1e6, description="contact stiffness ball-platform, N/m"
+    )
+    d_c: float = Field(default=1.0, ge=0, le=1e3, description="contact damping ball-platform, Ns/m")
+    k_s: float = Field(
+        default=1000.0, gt=0, le=1e7, description="stiffness of each edge spring, N/m"
+    )
+    d_s: float = Field(default=10.0, ge=0, le=1e5, description="damping of each edge damper, Ns/m")
+    tilt: float = Field(
+        default=math.radians(11.5),
+        gt=0,
+        le=math.radians(30),
+        description="middle plate tilt limit +-, rad (thesis table 4.1: 11.5 deg)",
+    )
+
+
+def model_xml_2d(p: Lumped2DParams) -> str:
+    """The MJCF of the lumped 2D plant, the template ``models/lumped_2d.xml`` filled in."""
+    text = resources.files("sim").joinpath("models", MODEL_2D).read_text()
+    collision_half = max(p.t_p / 2, 2 * p.r_b)
+    a2 = (p.L_p / 2) ** 2
+    w = 2 * math.pi * X_LINK_HZ
+    values = {
+        "timestep": xml_number(p.timestep),
+        "g": xml_number(G),
+        "solref_k": xml_number(-p.k_c / p.m_eff),
+        "solref_d": xml_number(-p.d_c / p.m_eff),
+        "solimp": SOLIMP,
+        "collision_half": xml_number(collision_half),
+        "half_length": xml_number(p.L_p / 2),
+        "half_width": xml_number(p.w_p / 2),
+        "plate_com": xml_number(-p.t_p / 2),
+        "plate_ixx": xml_number(p.m_p * (p.w_p**2 + p.t_p**2) / 12),
+        "plate_iyy": xml_number(p.m_p * (p.L_p**2 + p.t_p**2) / 12),
+        "plate_izz": xml_number(p.m_p * (p.L_p**2 + p.w_p**2) / 12),
+        "m_p": xml_number(p.m_p),
+        "m_b": xml_number(p.m_b),
+        "r_b": xml_number(p.r_b),
+        "k_x": xml_number(p.m_p * w**2),
+        "d_x": xml_number(2 * p.m_p * w),
+        "k_z": xml_number(2 * p.k_s),
+        "d_z": xml_number(2 * p.d_s),
+        "k_ry": xml_number(2 * a2 * p.k_s),
+        "d_ry": xml_number(2 * a2 * p.d_s),
+        "preload": xml_number(p.m_p * G),
+        "holder_gain": xml_number(p.m_b * G),
+    }
+    return string.Template(text).substitute(values)
+
+
+def build_model_2d(p: Lumped2DParams) -> mujoco.MjModel:
+    return mujoco.MjModel.from_xml_string(model_xml_2d(p))
+
+
+class LumpedPlant2D(LumpedPlantBase):
+    """The thesis's lumped 2D plant; implements :class:`app.plant.Plant`, sensing "wrench".
+
+    The middle plate follows the setpoints' x, z and ry (tilt about y). See the module
+    docstring for the measurement; ``lookahead``, ``chunk``, ``history`` as
+    :class:`sim.lumped.LumpedPlant1D`.
+    """
+
+    _axes = (0, 2, 4)
+    _limit_codes = ("limit.stroke", "limit.stroke", "limit.tilt")
+
+    def __init__(
+        self,
+        params: Lumped2DParams | None = None,
+        lookahead: bool = False,
+        chunk: float = 0.25,
+        history: float = 1.0,
+    ) -> None:
+        self.params = params if params is not None else Lumped2DParams()
+        p = self.params
+        model = build_model_2d(p)
+        limit = np.array([p.stroke, p.stroke, p.tilt])
+        super().__init__(model, p.timestep, limit, lookahead, chunk, history)
+        self._jp = np.array([model.jnt_qposadr[model.joint(n).id] for n in JOINTS_PLATE])
+        self._vp = np.array([model.jnt_dofadr[model.joint(n).id] for n in JOINTS_PLATE])
+        self._jb = np.array([model.jnt_qposadr[model.joint(n).id] for n in JOINTS_BALL])
+        self._vb = np.array([model.jnt_dofadr[model.joint(n).id] for n in JOINTS_BALL])
+        self._sc = int(model.sensor_adr[model.sensor(SENSOR_CONTACT).id])
+        self._spec = PlantSpec(
+            name="lumped-2d",
+            tick=p.timestep,
+            sensing="wrench",
+            limits=PlatformLimits(
+                stroke=(p.stroke, 0.0, p.stroke),
+                tilt=p.tilt,
+                velocity=p.v_limit,
+                acceleration=p.a_limit,
+            ),
+            dofs=("x", "z", "ry"),
+            can_drop_ball=True,
+            lookahead=lookahead,
+        )
+        self.reset()
+
+    @property
+    def spec(self) -> PlantSpec:
+        return self._spec
+
+    def _controls(self, u: FloatArray, ud: FloatArray, held: bool) -> FloatArray:
+        # actuators: link_x, link_xd, spring_z, damper_z, spring_ry, damper_ry, holder
+        holder = np.full(len(u), 1.0 if held else 0.0)
+        return np.column_stack([u[:, 0], ud[:, 0], u[:, 1], ud[:, 1], u[:, 2], ud[:, 2], holder])
+
+    def _assemble(
+        self, qpos: FloatArray, qvel: FloatArray, sens: FloatArray
+    ) -> tuple[FloatArray, FloatArray, FloatArray, Truth]:
+        n = qpos.shape[0]
+        q = np.zeros((n, 6))
+        qd = np.zeros((n, 6))
+        q[:, [0, 2, 4]] = qpos[:, self._jp]
+        qd[:, [0, 2, 4]] = qvel[:, self._vp]
+        c = self._sc
+        # contact sensor: found, force (normal, tangential x2), point (3), normal (3), world
+        f = np.where(sens[:, c] > 0, sens[:, c + 1], 0.0)
+        point = sens[:, c + 4 : c + 7]
+        normal = sens[:, c + 7 : c + 10]
+        force = -f[:, None] * normal  # on the platform
+        r = point - np.column_stack([q[:, 0], np.zeros(n), q[:, 2]])
+        tau = np.zeros((n, 6))
+        tau[:, :3] = force
+        tau[:, 3:] = np.cross(r, force)
+        tau[f == 0.0] = 0.0
+        ball = np.zeros((n, 3))
+        ball_v = np.zeros((n, 3))
+        ball[:, [0, 2]] = qpos[:, self._jb]
+        ball_v[:, [0, 2]] = qvel[:, self._vb]
+        return q, qd, tau, Truth(ball, ball_v, f, q.copy())
+
+    def _park(self) -> None:
+        self._d.qpos[self._jb] = [0.0, PARK_HEIGHT]
+        self._d.qvel[self._vb] = 0.0
+
+    def drop_ball(self, height: float, x: float = 0.0, y: float = 0.0) -> bool:
+        """Place the ball at rest, its lowest point ``height`` above the neutral surface
+        at ``x``, and release it now. The 2D ball moves in x and z: ``y`` must be 0."""
+        reach = self.params.L_p / 2 - self.params.r_b
+        if not math.isfinite(height) or not 0.0 <= height <= 10.0:
+            raise ValueError(f"drop height {height!r} m outside [0, 10] m")
+        if not math.isfinite(x) or abs(x) > reach:
+            raise ValueError(f"drop x {x!r} m outside the plate, +-{reach:.4g} m")
+        if y != 0.0:
+            raise ValueError(f"lumped-2d drops the ball at y = 0, not {y}")
+        self._d.qpos[self._jb] = [x, height]
+        self._d.qvel[self._vb] = 0.0
+        self._held = False
+        mujoco.mj_forward(self._m, self._d)
+        self._restart_history()
+        return True
