@@ -261,6 +261,16 @@ class BridgePlant:
     def spec(self) -> PlantSpec:
         return self._spec
 
+    @property
+    def local_address(self) -> tuple[str, int]:
+        h, p = self._sock.getsockname()[:2]
+        return str(h), int(p)
+
+    @property
+    def simulated(self) -> bool:
+        """The target said it is a simulator (its SPEC)."""
+        return self._simulated
+
     def read(self, until: float | None = None) -> SampleBatch:
         """The samples that arrived since the previous read (blocking up to
         ``read_timeout`` for the first). ``until`` is ignored (the target is the clock).

@@ -1,0 +1,324 @@
+"""The bridge over loopback UDP: client, virtual target and fault relay, for real.
+
+The target serves the ideal kinematic platform (app.bridge.kinematic): what the client
+reads is exactly what it commanded, so every fault shows up as a clean difference.
+"""
+
+from __future__ import annotations
+
+import socket
+import time
+from collections.abc import Iterator
+
+import numpy as np
+import pytest
+
+from app.bridge import protocol as pr
+from app.bridge.client import BridgeConfig, BridgeError, BridgePlant
+from app.bridge.kinematic import KinematicPlant
+from app.bridge.relay import FaultRelay, LinkFaults, RelayConfig
+from app.bridge.target import TargetConfig, VirtualTarget
+from app.plant import Plant, SampleBatch, SetpointHorizon
+
+
+@pytest.fixture
+def target() -> Iterator[VirtualTarget]:
+    t = VirtualTarget(KinematicPlant(), port=0).start()
+    yield t
+    t.stop()
+
+
+def _hold(bp: BridgePlant, z: float) -> None:
+    """Command a constant height from the next tick on."""
+    t0 = max(bp._last_t, 0.0) + bp.spec.tick
+    pose = np.zeros((2, 6))
+    pose[:, 2] = z
+    bp.command(SetpointHorizon(np.array([t0, t0 + 0.01]), pose))
+
+
+def _pump(bp: BridgePlant, seconds: float, z: float | None = None) -> list[SampleBatch]:
+    """Read for ``seconds`` (wall clock), commanding height ``z`` after each batch."""
+    out = []
+    end = time.monotonic() + seconds
+    while time.monotonic() < end:
+        b = bp.read()
+        out.append(b)
+        if z is not None and len(b):
+            _hold(bp, z)
+    return out
+
+
+def _codes(batches: list[SampleBatch]) -> set[str]:
+    return {f.code for b in batches for f in b.faults}
+
+
+def _times(batches: list[SampleBatch]) -> np.ndarray:
+    return np.concatenate([b.t for b in batches]) if batches else np.zeros(0)
+
+
+def test_spec_samples_and_setpoints_flow(target: VirtualTarget) -> None:
+    bp = BridgePlant(target.address)
+    try:
+        assert isinstance(bp, Plant)
+        assert bp.spec.name == "bridge:kinematic"
+        assert bp.spec.tick == 0.001 and not bp.spec.lookahead and bp.simulated
+        batches = _pump(bp, 0.4, z=0.01)
+        t = _times(batches)
+        assert len(t) > 100
+        assert np.all(np.diff(t) > 0)  # time order across reads
+        last = [b for b in batches if len(b)][-1]
+        assert last.q[-1, 2] == pytest.approx(0.01)  # the platform follows the setpoint
+        s = bp.stats()
+        assert s.connected and s.samples_in >= len(t) and s.garbage == s.foreign == 0
+        assert "ENABLED" in s.target_state and "TRACKING" in s.target_state
+        assert s.latency is not None and s.latency > 0
+        assert s.response_count > 0
+        assert not bp.drop_ball(0.5)  # no ball on this target: the operator's job
+    finally:
+        bp.close()
+    time.sleep(0.05)
+    st = target.stats()
+    assert not st.status & pr.Status.ENABLED  # close() disabled it
+    assert st.setpoints_applied > 0
+
+
+def test_watchdog_after_20_ms_without_samples(target: VirtualTarget) -> None:
+    bp = BridgePlant(target.address)
+    try:
+        _pump(bp, 0.1)
+        assert bp.stats().watchdog_trips == 0 or bp.stats().connected
+        target.stop()
+        t_stop = time.monotonic()
+        batches = _pump(bp, 0.08)
+        empty = [b for b in batches if len(b) == 0]
+        assert empty, "reads must return (empty) without the target"
+        wd = [b for b in batches if any(f.code == "bridge.watchdog" for f in b.faults)]
+        assert wd and all(len(b) == 0 for b in wd)
+        s = bp.stats()
+        assert s.watchdog_active and s.watchdog_trips >= 1 and not s.connected
+        assert s.last_sample_age is not None and s.last_sample_age >= time.monotonic() - t_stop
+    finally:
+        bp.close()
+
+
+def test_foreign_datagrams_are_ignored_and_counted(target: VirtualTarget) -> None:
+    bp = BridgePlant(target.address)
+    intruder = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    try:
+        _pump(bp, 0.05)
+        z = np.zeros((1, 6))
+        fake = pr.SampleBatchMsg(
+            0, 0, target.boot, 0, 0, 0, np.array([1e6]), z + 9, z, z, np.zeros(1, np.uint32)
+        )
+        for data in (pr.encode(fake, 123456), b"garbage", pr.encode(pr.Heartbeat(0.0), 1)):
+            intruder.sendto(data, bp.local_address)
+        batches = _pump(bp, 0.1)
+        s = bp.stats()
+        assert s.foreign == 3
+        assert s.garbage == 0 and s.restarts == 0
+        assert np.all(_times(batches) < 1e6)  # the forged sample never reached the loop
+    finally:
+        intruder.close()
+        bp.close()
+
+
+def test_relay_faults_are_survived_counted_and_ignored(target: VirtualTarget) -> None:
+    faults = LinkFaults(
+        loss=0.1,
+        delay=0.001,
+        jitter=0.001,
+        reorder=0.1,
+        duplicate=0.1,
+        garbage=0.1,
+        corrupt=0.05,
+    )
+    with FaultRelay(target.address, config=RelayConfig(faults, faults, seed=7)) as relay:
+        bp = BridgePlant(relay.address)
+        try:
+            batches = _pump(bp, 1.0, z=0.02)
+        finally:
+            bp.close()
+        rs = relay.stats()
+    s = bp.stats()
+    t = _times(batches)
+    assert np.all(np.diff(t) > 0)  # in order, no duplicate, whatever the link did
+    assert s.batches_lost > 0 and 0.03 < s.loss < 0.3
+    assert s.duplicates > 0 and s.reordered > 0
+    assert s.garbage > 0  # injected junk and corrupted datagrams, counted ...
+    assert s.foreign == 0  # ... and not mistaken for another sender
+    assert rs.garbage > 0 and rs.corrupted > 0 and rs.dropped > 0
+    last = [b for b in batches if len(b)][-1]
+    assert last.q[-1, 2] == pytest.approx(0.02)  # setpoints still got through
+    assert target.stats().garbage > 0  # the target saw (and survived) junk too
+
+
+def test_wrong_protocol_version_is_a_fault_and_ignored(target: VirtualTarget) -> None:
+    cfg = BridgeConfig(fault_hold=0.1)
+    with FaultRelay(target.address) as relay:
+        bp = BridgePlant(relay.address, config=cfg)
+        try:
+            _pump(bp, 0.1)
+            n_before = bp.stats().samples_in
+            relay.set_faults(to_station=LinkFaults(wrong_version=1.0))
+            bad = _pump(bp, 0.15)
+            assert sum(len(b) for b in bad) <= 8  # at most what was already on its way
+            assert {"bridge.version", "bridge.watchdog"} <= _codes(bad)
+            s = bp.stats()
+            assert s.wrong_version > 50 and s.garbage == 0
+            assert s.samples_in - n_before <= 8
+            relay.set_faults(to_station=LinkFaults())
+            _pump(bp, 0.2)
+            good = _pump(bp, 0.05)
+            assert "bridge.version" not in _codes(good)
+            assert "bridge.watchdog" not in _codes(good[1:])
+            assert sum(len(b) for b in good) > 10
+        finally:
+            bp.close()
+
+
+def test_target_restart_is_detected_and_the_link_resumes(target: VirtualTarget) -> None:
+    host, port = target.address
+    bp = BridgePlant((host, port))
+    try:
+        _pump(bp, 0.1, z=0.01)
+        boot = bp.stats().boot
+        target.stop()
+        time.sleep(0.03)
+        with VirtualTarget(KinematicPlant(), host, port) as t2:
+            batches = _pump(bp, 0.3)
+            assert "bridge.restart" in _codes(batches)
+            s = bp.stats()
+            assert s.restarts == 1 and s.boot == t2.boot != boot
+            assert sum(len(b) for b in batches) > 50
+            assert "ENABLED" in s.target_state  # the station enabled the new target
+            # the new target's clock restarted: the samples after the restart are kept
+            after = [b for b in batches if len(b)][-1]
+            assert after.t[-1] < 1.0
+    finally:
+        bp.close()
+
+
+def test_target_ramps_to_neutral_when_setpoints_stop() -> None:
+    cfg = TargetConfig(ramp_min_time=0.2)
+    with VirtualTarget(KinematicPlant(), port=0, config=cfg) as target:
+        bp = BridgePlant(target.address)
+        try:
+            _pump(bp, 0.15, z=0.03)
+            time.sleep(0.12)  # the station falls silent: no read, no setpoint
+            batches = _pump(bp, 0.6, z=0.03)  # setpoints again: ignored while latched
+            z = np.concatenate([b.q[:, 2] for b in batches if len(b)])
+            assert "bridge.setpoint_timeout" in _codes(batches)
+            assert z[0] == pytest.approx(0.03, abs=1e-3)  # the ramp starts where it was
+            assert z[-1] == 0.0  # ... ends at neutral ...
+            assert np.all(np.diff(z) <= 1e-12)  # ... monotonically, smoothly
+            assert np.max(np.abs(np.diff(z))) < 0.03 * 0.01
+            s = bp.stats()
+            assert "SETPOINT_TIMEOUT" in s.target_state and "AT_NEUTRAL" in s.target_state
+            assert target.stats().timeouts == 1 and target.stats().setpoints_ignored > 0
+            bp.reset()  # the operator resets: the target follows again
+            after = _pump(bp, 0.2, z=0.01)
+            assert "bridge.setpoint_timeout" not in _codes(after[-5:])
+            assert [b for b in after if len(b)][-1].q[-1, 2] == pytest.approx(0.01)
+        finally:
+            bp.close()
+
+
+def test_estop_latches_until_reset(target: VirtualTarget) -> None:
+    bp = BridgePlant(target.address)
+    try:
+        _pump(bp, 0.1, z=0.01)
+        bp.estop()
+        batches = _pump(bp, 0.5, z=0.01)
+        est = [f for b in batches for f in b.faults if f.code == "bridge.estop"]
+        assert est and all(f.severity == "estop" for f in est)
+        assert [b for b in batches if len(b)][-1].q[-1, 2] == 0.0  # ramped to neutral
+        bp.reset()
+        after = _pump(bp, 0.2, z=0.01)
+        assert "bridge.estop" not in _codes(after[-5:])
+        assert [b for b in after if len(b)][-1].q[-1, 2] == pytest.approx(0.01)
+    finally:
+        bp.close()
+
+
+def test_setpoints_outside_the_workspace_are_refused_by_the_target(
+    target: VirtualTarget,
+) -> None:
+    bp = BridgePlant(target.address)
+    try:
+        _pump(bp, 0.05, z=0.01)
+        batches = _pump(bp, 0.15, z=0.5)  # far beyond any stroke, as if the guard failed
+        assert "limit.target" in _codes(batches)
+        assert all(np.all(b.q[:, 2] <= 0.01 + 1e-9) for b in batches)
+    finally:
+        bp.close()
+
+
+def test_partial_and_stale_horizons_are_not_applied(target: VirtualTarget) -> None:
+    """A raw station: part 1 without part 0, and an older horizon after a newer one."""
+    s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    s.settimeout(1.0)
+    try:
+        s.sendto(pr.encode(pr.Hello(0.0), 1), target.address)
+        s.sendto(pr.encode(pr.Command(pr.MsgType.ENABLE, 1, 0.0), 2), target.address)
+        time.sleep(0.02)
+        one = np.ones((1, 6)) * 0.001
+
+        def sp(seq: int, hid: int, part: int, parts: int) -> None:
+            msg = pr.SetpointHorizonMsg(0.0, hid, part, parts, np.array([100.0]), one)
+            s.sendto(pr.encode(msg, seq), target.address)
+
+        sp(3, 10, 0, 1)
+        sp(4, 12, 1, 2)  # part 0 of horizon 12 never came
+        sp(5, 9, 0, 1)  # older than 10
+        sp(6, 10, 0, 1)  # a duplicate of the applied one
+        time.sleep(0.05)
+        st = target.stats()
+        assert st.setpoints_applied == 1 and st.setpoints_ignored == 3
+    finally:
+        s.close()
+
+
+def test_target_survives_garbage_and_answers_hello(target: VirtualTarget) -> None:
+    s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    s.settimeout(1.0)
+    try:
+        s.sendto(pr.encode(pr.Hello(0.0), 1), target.address)
+        for junk in (b"", b"TFLX", b"\xff" * 100, pr.encode(pr.Hello(0.0), 2)[:-1]):
+            s.sendto(junk, target.address)
+        s.sendto(pr.encode(pr.Hello(0.0), 3, version=7), target.address)
+        s.sendto(pr.encode(pr.Hello(0.0), 4), target.address)
+        kinds = set()
+        for _ in range(50):
+            dg = pr.decode(s.recv(2048))
+            kinds.add(type(dg.message).__name__)
+            if isinstance(dg.message, pr.ErrorReport):
+                kinds.add(dg.message.fault_code)
+            if {"Spec", "bridge.version"} <= kinds:
+                break
+        assert {"Spec", "bridge.version"} <= kinds
+        st = target.stats()
+        assert st.garbage == 4 and st.wrong_version == 1 and st.handler_errors == 0
+    finally:
+        s.close()
+
+
+def test_bad_target_addresses_are_clear_errors() -> None:
+    quiet = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    quiet.bind(("127.0.0.1", 0))
+    try:
+        with pytest.raises(BridgeError, match=r"no SPEC from the target .* within 0.2 s"):
+            BridgePlant(quiet.getsockname(), config=BridgeConfig(hello_timeout=0.2))
+    finally:
+        quiet.close()
+    with pytest.raises(BridgeError, match="port 0"):
+        BridgePlant(("127.0.0.1", 0))
+    with pytest.raises(BridgeError, match="host"):
+        BridgePlant(("no-such-host.invalid", 4000))
+    bp = BridgePlant(
+        ("127.0.0.1", 9), spec=KinematicPlant().spec, config=BridgeConfig(enable=False)
+    )
+    try:
+        with pytest.raises(ValueError, match="drop height"):
+            bp.drop_ball(-1.0)
+    finally:
+        bp.close()
