@@ -196,8 +196,8 @@ class LumpedPlantBase:
         self._k = 0
         self._held = True
         self._faults: list[Fault] = []
-        self._hist0 = 0
-        self._hist = np.zeros((0, self._nstate))
+        # saved states for rewinds: chunks (first tick, states of consecutive ticks)
+        self._hist: list[tuple[int, FloatArray]] = []
         self._clear_schedule()
 
     # --- subclass hooks ----------------------------------------------------------------
@@ -232,8 +232,23 @@ class LumpedPlantBase:
         return s
 
     def _restart_history(self) -> None:
-        self._hist0 = self._k
-        self._hist = self._state()[None, :]
+        self._hist = [(self._k, self._state()[None, :])]
+
+    @property
+    def _hist0(self) -> int:
+        """The earliest tick a rewind can reach."""
+        return self._hist[0][0] if self._hist else self._k
+
+    def _rewind(self, j: int) -> bool:
+        """Restore the saved state of tick ``j``; False if it is not saved."""
+        for i in range(len(self._hist) - 1, -1, -1):
+            k0, states = self._hist[i]
+            if k0 <= j < k0 + len(states):
+                mujoco.mj_setState(self._m, self._d, states[j - k0], FSTATE)
+                self._hist = [*self._hist[:i], (k0, states[: j - k0 + 1])]
+                self._k = j
+                return True
+        return False
 
     def _clear_schedule(self) -> None:
         na = len(self._axes)
@@ -347,20 +362,15 @@ class LumpedPlantBase:
         self._hold = hold_cl
         # rewind to the sample one tick before the new setpoints
         j = k0 - 1
-        if self._lookahead and j < self._k:
-            if j >= self._hist0:
-                mujoco.mj_setState(self._m, self._d, self._hist[j - self._hist0], FSTATE)
-                self._hist = self._hist[: j - self._hist0 + 1]
-                self._k = j
-            else:
-                self._faults.append(
-                    Fault(
-                        "command.late",
-                        f"setpoints from t={horizon.t[0]:.4f} s reach before the rewind "
-                        f"history (from t={self._hist0 * h:.4f} s); applied from the next tick",
-                        "warning",
-                    )
+        if self._lookahead and j < self._k and not self._rewind(j):
+            self._faults.append(
+                Fault(
+                    "command.late",
+                    f"setpoints from t={horizon.t[0]:.4f} s reach before the rewind "
+                    f"history (from t={self._hist0 * h:.4f} s); applied from the next tick",
+                    "warning",
                 )
+            )
         self._trim()
 
     def _trim(self) -> None:
@@ -373,6 +383,8 @@ class LumpedPlantBase:
 
     def _limit_faults(self, k_from: int, u: FloatArray, cl: FloatArray) -> None:
         """One fault per limited axis whose clamp acted in these samples."""
+        if not cl.any():
+            return
         for i in np.flatnonzero(np.any(cl, axis=0)):
             row = int(np.argmax(cl[:, i]))
             name = POSE_AXES[self._axes[i]]
@@ -441,11 +453,9 @@ class LumpedPlantBase:
         mujoco.mj_setState(self._m, self._d, st[-1], FSTATE)
         self._d.ctrl[:] = ctrl[-1]
         self._k = k_end
-        self._hist = np.vstack([self._hist, st])
-        excess = len(self._hist) - max(self._history_ticks, n + 1)
-        if excess > 0:
-            self._hist = self._hist[excess:]
-            self._hist0 += excess
+        self._hist.append((k + 1, st))
+        while len(self._hist) > 1 and self._hist[1][0] <= k_end - self._history_ticks:
+            self._hist.pop(0)
         self._trim()
         self._limit_faults(k + 1, u[1:], cl[1:])
         q0, v0 = self._qpos0, self._qvel0
@@ -508,7 +518,11 @@ class LumpedPlant1D(LumpedPlantBase):
 
     def _controls(self, u: FloatArray, ud: FloatArray, held: bool) -> FloatArray:
         # actuators: spring (ctrl z_m), damper (ctrl zd_m), holder (1: ball held)
-        return np.column_stack([u[:, 0], ud[:, 0], np.full(len(u), 1.0 if held else 0.0)])
+        c = np.empty((len(u), 3))
+        c[:, 0] = u[:, 0]
+        c[:, 1] = ud[:, 0]
+        c[:, 2] = 1.0 if held else 0.0
+        return c
 
     def _assemble(
         self, qpos: FloatArray, qvel: FloatArray, sens: FloatArray

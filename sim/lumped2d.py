@@ -154,8 +154,11 @@ class LumpedPlant2D(LumpedPlantBase):
 
     def _controls(self, u: FloatArray, ud: FloatArray, held: bool) -> FloatArray:
         # actuators: link_x, link_xd, spring_z, damper_z, spring_ry, damper_ry, holder
-        holder = np.full(len(u), 1.0 if held else 0.0)
-        return np.column_stack([u[:, 0], ud[:, 0], u[:, 1], ud[:, 1], u[:, 2], ud[:, 2], holder])
+        c = np.empty((len(u), 7))
+        c[:, 0:6:2] = u
+        c[:, 1:6:2] = ud
+        c[:, 6] = 1.0 if held else 0.0
+        return c
 
     def _assemble(
         self, qpos: FloatArray, qvel: FloatArray, sens: FloatArray
