@@ -360,14 +360,16 @@ class LumpedPlantBase:
         self._ud = np.vstack([keep_ud, ud_new])
         self._clamped = np.vstack([keep_cl, cl_new])
         self._hold = hold_cl
-        # rewind to the sample one tick before the new setpoints
+        # lookahead: rewind to the sample one tick before the new setpoints; paced (and
+        # beyond the saved history) the ticks already stepped cannot change
         j = k0 - 1
-        if self._lookahead and j < self._k and not self._rewind(j):
+        if j < self._k and not (self._lookahead and self._rewind(j)):
+            reach = self._hist0 if self._lookahead else self._k + 1
             self._faults.append(
                 Fault(
                     "command.late",
-                    f"setpoints from t={horizon.t[0]:.4f} s reach before the rewind "
-                    f"history (from t={self._hist0 * h:.4f} s); applied from the next tick",
+                    f"setpoints from t={horizon.t[0]:.4f} s start before t={reach * h:.4f} s, "
+                    "the earliest the plant can still change; applied from the next tick",
                     "warning",
                 )
             )

@@ -307,6 +307,14 @@ def test_bad_input_changes_nothing() -> None:
     b = plant.read(until=2.1)
     assert [f.code for f in b.faults] == ["command.late"]
     assert b.t[0] == pytest.approx(2.001)
+    # paced: the tick already stepped cannot change
+    paced = LumpedPlant1D()
+    paced.read()
+    paced.read()
+    paced.command(SetpointHorizon(np.array([0.002, 0.2]), np.zeros((2, 6))))
+    assert [f.code for f in paced.read().faults] == ["command.late"]
+    paced.command(SetpointHorizon(np.array([0.004, 0.2]), np.zeros((2, 6))))
+    assert paced.read().faults == ()
 
 
 def test_bare_rollout_rate_is_measured() -> None:
