@@ -166,23 +166,28 @@ class LumpedPlant2D(LumpedPlantBase):
         n = qpos.shape[0]
         q = np.zeros((n, 6))
         qd = np.zeros((n, 6))
-        q[:, [0, 2, 4]] = qpos[:, self._jp]
-        qd[:, [0, 2, 4]] = qvel[:, self._vp]
+        for col, jp, vp in zip((0, 2, 4), self._jp, self._vp, strict=True):
+            q[:, col] = qpos[:, jp]
+            qd[:, col] = qvel[:, vp]
         c = self._sc
         # contact sensor: found, force (normal, tangential x2), point (3), normal (3), world
         f = np.where(sens[:, c] > 0, sens[:, c + 1], 0.0)
-        point = sens[:, c + 4 : c + 7]
-        normal = sens[:, c + 7 : c + 10]
-        force = -f[:, None] * normal  # on the platform
-        r = point - np.column_stack([q[:, 0], np.zeros(n), q[:, 2]])
+        # the force -f n on the platform at the contact point r (relative to the surface
+        # centre); the plane is x-z, so only My = r_z Fx - r_x Fz remains
+        fx = -f * sens[:, c + 7]
+        fz = -f * sens[:, c + 9]
+        rx = sens[:, c + 4] - q[:, 0]
+        rz = sens[:, c + 6] - q[:, 2]
         tau = np.zeros((n, 6))
-        tau[:, :3] = force
-        tau[:, 3:] = np.cross(r, force)
-        tau[f == 0.0] = 0.0
+        tau[:, 0] = fx
+        tau[:, 2] = fz
+        tau[:, 4] = np.where(f > 0, rz * fx - rx * fz, 0.0)
         ball = np.zeros((n, 3))
         ball_v = np.zeros((n, 3))
-        ball[:, [0, 2]] = qpos[:, self._jb]
-        ball_v[:, [0, 2]] = qvel[:, self._vb]
+        ball[:, 0] = qpos[:, self._jb[0]]
+        ball[:, 2] = qpos[:, self._jb[1]]
+        ball_v[:, 0] = qvel[:, self._vb[0]]
+        ball_v[:, 2] = qvel[:, self._vb[1]]
         return q, qd, tau, Truth(ball, ball_v, f, q.copy())
 
     def _park(self) -> None:
