@@ -19,8 +19,8 @@ PIN = "472913"
 
 
 def make_client(loop: ScriptedLoop, **overrides: object) -> TestClient:
-    settings = StationSettings(
-        _env_file=None, operator_pin=PIN, attract=False, realtime=False, **overrides
+    settings = StationSettings.without_env_file(
+        operator_pin=PIN, attract=False, realtime=False, **overrides
     )
     rt = StationRuntime(loop, loop.spec, realtime=False)
     return TestClient(create_app(settings, rt, pin=PIN, viser_port=8765))
@@ -203,10 +203,10 @@ def test_pages_and_docs_are_served(client: TestClient) -> None:
 
 
 def test_no_default_pin_exists() -> None:
-    s = StationSettings(_env_file=None, operator_pin=None)
+    s = StationSettings.without_env_file(operator_pin=None)
     pin_a, made_a = s.resolved_pin()
     assert made_a and len(pin_a) == 6 and pin_a.isdigit()
     assert len({s.resolved_pin()[0] for _ in range(3)}) > 1  # random, not a default
-    assert StationSettings(_env_file=None, operator_pin="8800").resolved_pin() == ("8800", False)
+    assert StationSettings.without_env_file(operator_pin="8800").resolved_pin() == ("8800", False)
     with pytest.raises(ValueError, match="PIN"):
         create_app(s, StationRuntime(ScriptedLoop(lumped_like_spec()), lumped_like_spec()), pin="")

@@ -41,8 +41,7 @@ def station_url() -> Iterator[str]:
     from app.station.serve import BackgroundServer, build_station
     from app.station.settings import StationSettings
 
-    settings = StationSettings(
-        _env_file=None,
+    settings = StationSettings.without_env_file(
         plant="lumped",
         operator_pin=PIN,
         viser_host="127.0.0.1",

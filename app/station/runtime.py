@@ -441,11 +441,13 @@ class StationRuntime:
                 fut.set_result(out)
 
     def _apply(self, req: Request) -> Outcome:
-        if req.operator:
+        if req.operator and req.action is not Action.SETTINGS:
+            # The operator takes over: attract mode ends and stays off for a while. A
+            # settings change alone (e.g. the reference) applies to the running demo.
             self._quiet_until = self._ticks + (
                 self._attract_plan.quiet_ticks if self._attract_plan else 0
             )
-            if self._attract_active and req.action not in (Action.SETTINGS,):
+            if self._attract_active:
                 self._end_attract()
         a = req.action
         if a not in ALLOWED[self._state]:
@@ -528,6 +530,7 @@ class StationRuntime:
         self._push(rec)
 
     def _push(self, rec: dict[str, Any]) -> None:
+        rec["wall_time"] = time.time()  # loop-to-client latency of events (benchmark)
         with self._events_lock:
             self._event_seq += 1
             self._events.append((self._event_seq, rec))

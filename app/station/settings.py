@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 import secrets
-from typing import Literal
+from typing import Any, Literal
 
 from pydantic import Field, SecretStr
 from pydantic_settings import BaseSettings, SettingsConfigDict
@@ -43,6 +43,12 @@ class StationSettings(BaseSettings):
     """On the simulator, drop and bounce by itself after ``attract_idle_s`` idle."""
     attract_idle_s: float = Field(20.0, gt=0)
     attract_run_s: float = Field(45.0, gt=0)
+
+    @classmethod
+    def without_env_file(cls, **values: Any) -> StationSettings:
+        """Settings from ``values`` and the environment, ignoring any ``.env`` file
+        (tests and the benchmark must not pick up a booth's .env)."""
+        return cls(_env_file=None, **values)  # type: ignore[call-arg]
 
     def resolved_pin(self) -> tuple[str, bool]:
         """The operator PIN and whether it was generated (then it must be printed)."""

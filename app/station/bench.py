@@ -1,0 +1,245 @@
+"""Benchmark of the live station under booth load.
+
+``python -m app.station.bench [--minutes 5] [--plant lumped] [--rate 20]``
+
+This process runs the station as ``tflex serve`` does (loop thread with SCHED_FIFO when
+permitted, FastAPI, viser, attract mode keeping the ball bouncing). A second process plays
+the booth: Debian's chromium (through Playwright) with the kiosk page and a logged-in
+operator page open, ``--rate`` API requests per second (status, info, and a reference
+change every tenth), and a WebSocket client timing the telemetry. Printed at the end:
+
+- loop period p50 / p99 / max over the measured window, late ticks, scheduling;
+- telemetry latency: event (stamped by the loop when it happens) to its arrival at the
+  WebSocket client, and the age of the state snapshot at arrival; p50 / p99 / max;
+- API request latency and errors.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import subprocess
+import sys
+import threading
+import time
+from typing import Any
+
+import numpy as np
+
+CHROMIUM = "/usr/bin/chromium"
+CHROMIUM_ARGS = [
+    "--headless",
+    "--no-sandbox",
+    "--disable-gpu",
+    "--disable-quic",
+    "--no-first-run",
+    "--disable-background-networking",
+    "--disable-component-update",
+    "--disable-sync",
+]
+
+
+def _pct(xs: list[float]) -> dict[str, float]:
+    if not xs:
+        return {"n": 0}
+    a = np.asarray(xs)
+    return {
+        "n": len(xs),
+        "p50": float(np.percentile(a, 50)),
+        "p99": float(np.percentile(a, 99)),
+        "max": float(a.max()),
+    }
+
+
+# ---- the booth side (child process) ------------------------------------------------
+def _ws_client(url: str, stop: threading.Event, out: dict[str, list[float]]) -> None:
+    from websockets.sync.client import connect
+
+    ws_url = url.replace("http://", "ws://") + "/api/telemetry"
+    with connect(ws_url, max_size=None) as ws:
+        while not stop.is_set():
+            msg = json.loads(ws.recv(timeout=5))
+            now = time.time()
+            out["snapshot_age_ms"].append((now - msg["wall_time"]) * 1e3)
+            for ev in msg["events"]:
+                if "wall_time" in ev:
+                    out["event_ms"].append((now - ev["wall_time"]) * 1e3)
+            out["messages"].append(now)
+
+
+def _http_load(
+    url: str, token: str, rate: float, stop: threading.Event, out: dict[str, Any]
+) -> None:
+    import httpx
+
+    h = {"Authorization": f"Bearer {token}"}
+    period = 1.0 / rate
+    k = 0
+    t_next = time.monotonic()
+    with httpx.Client(base_url=url, timeout=5.0) as c:
+        while not stop.is_set():
+            t0 = time.perf_counter()
+            try:
+                if k % 10 == 9:
+                    ref = 0.5 if (k // 10) % 2 else 0.6
+                    r = c.put("/api/settings", headers=h, json={"reference_height": ref})
+                elif k % 10 == 4:
+                    r = c.get("/api/info")
+                else:
+                    r = c.get("/api/status")
+                out["codes"][r.status_code] = out["codes"].get(r.status_code, 0) + 1
+            except httpx.HTTPError as exc:
+                out["errors"].append(str(exc))
+            out["latency_ms"].append((time.perf_counter() - t0) * 1e3)
+            k += 1
+            t_next += period
+            time.sleep(max(0.0, t_next - time.monotonic()))
+
+
+def booth_client(url: str, pin: str, seconds: float, rate: float, browser: bool) -> None:
+    """Open the pages, load the API, time the telemetry; print one JSON line."""
+    import httpx
+
+    token = httpx.post(f"{url}/api/login", json={"pin": pin}).json()["token"]
+    pw = ctx = None
+    if browser:
+        from playwright.sync_api import sync_playwright
+
+        pw = sync_playwright().start()
+        ctx = pw.chromium.launch(executable_path=CHROMIUM, args=CHROMIUM_ARGS)
+        kiosk = ctx.new_page(viewport={"width": 1280, "height": 720})
+        kiosk.goto(f"{url}/kiosk")
+        kiosk.frame_locator("#scene").locator("canvas").first.wait_for(timeout=60_000)
+        op = ctx.new_page(viewport={"width": 768, "height": 1024})
+        op.goto(f"{url}/operator")
+        op.fill("#pin", pin)
+        op.click("#login-button")
+        op.locator("#controls").wait_for(timeout=20_000)
+    stop = threading.Event()
+    ws_out: dict[str, list[float]] = {"snapshot_age_ms": [], "event_ms": [], "messages": []}
+    http_out: dict[str, Any] = {"codes": {}, "errors": [], "latency_ms": []}
+    threads = [
+        threading.Thread(target=_ws_client, args=(url, stop, ws_out), daemon=True),
+        threading.Thread(target=_http_load, args=(url, token, rate, stop, http_out), daemon=True),
+    ]
+    for t in threads:
+        t.start()
+    print("READY", flush=True)
+    t_end = time.monotonic() + seconds
+    while time.monotonic() < t_end:
+        time.sleep(0.5)
+    stop.set()
+    for t in threads:
+        t.join(timeout=10)
+    if ctx is not None and pw is not None:
+        ctx.close()
+        pw.stop()
+    msgs = ws_out["messages"]
+    result = {
+        "telemetry_event_ms": _pct(ws_out["event_ms"]),
+        "telemetry_snapshot_age_ms": _pct(ws_out["snapshot_age_ms"]),
+        "telemetry_rate_hz": (len(msgs) - 1) / (msgs[-1] - msgs[0]) if len(msgs) > 1 else 0.0,
+        "http_latency_ms": _pct(http_out["latency_ms"]),
+        "http_codes": http_out["codes"],
+        "http_errors": len(http_out["errors"]),
+        "http_rate": len(http_out["latency_ms"]) / seconds,
+    }
+    print("RESULT " + json.dumps(result), flush=True)
+
+
+# ---- the station side ----------------------------------------------------------------
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(prog="python -m app.station.bench", description=__doc__)
+    ap.add_argument("--minutes", type=float, default=5.0)
+    ap.add_argument("--plant", default="lumped", choices=["lumped", "hexapod"])
+    ap.add_argument("--rate", type=float, default=20.0, help="API requests per second")
+    ap.add_argument("--no-browser", action="store_true", help="skip the chromium pages")
+    ap.add_argument("--no-realtime", action="store_true", help="do not ask for SCHED_FIFO")
+    ap.add_argument("--nice", type=int, default=0, help="station process niceness change")
+    ap.add_argument("--client", help=argparse.SUPPRESS)  # URL: run the booth side
+    ap.add_argument("--pin", help=argparse.SUPPRESS)
+    args = ap.parse_args(argv)
+    seconds = args.minutes * 60.0
+    if args.client:
+        booth_client(args.client, args.pin, seconds, args.rate, not args.no_browser)
+        return 0
+
+    from app.station.serve import GIL_SWITCH_INTERVAL_S, BackgroundServer, build_station
+    from app.station.settings import StationSettings
+
+    if args.nice:
+        os.nice(args.nice)  # before any thread starts: every station thread inherits it
+    pin = f"{int.from_bytes(os.urandom(3), 'big') % 10**6:06d}"
+    settings = StationSettings.without_env_file(
+        plant=args.plant,
+        operator_pin=pin,
+        viser_host="127.0.0.1",
+        viser_port=0,
+        realtime=not args.no_realtime,
+        attract=True,
+        attract_idle_s=1.0,  # keep the ball bouncing through the whole window
+        attract_run_s=30.0,
+    )
+    station = build_station(settings)
+    sys.setswitchinterval(GIL_SWITCH_INTERVAL_S)
+    server = BackgroundServer(station).start()
+    rt = station.runtime
+    print(f"station {server.url} ({args.plant}); booth load for {args.minutes} min ...")
+    cmd = [sys.executable, "-m", "app.station.bench", "--client", server.url, "--pin", pin]
+    cmd += ["--minutes", str(args.minutes), "--rate", str(args.rate)]
+    if args.no_browser:
+        cmd.append("--no-browser")
+    result: dict[str, Any] = {}
+    bounces_at_start = 0
+    try:
+        restore = -args.nice
+        with subprocess.Popen(
+            cmd,
+            stdout=subprocess.PIPE,
+            text=True,
+            preexec_fn=(lambda: os.nice(restore)) if restore else None,  # the booth's own
+        ) as child:
+            assert child.stdout is not None
+            for line in child.stdout:
+                if line.startswith("READY"):
+                    rt.reset_stats()
+                    bounces_at_start = rt.snapshot().bounces
+                elif line.startswith("RESULT "):
+                    result = json.loads(line[7:])
+            stats = rt.period_stats()
+            if child.wait() != 0:
+                print(f"booth client failed with status {child.returncode}")
+    finally:
+        server.stop()
+    print(f"loop scheduling: {stats.scheduling}")
+    print(
+        f"loop period over {stats.count} ticks: mean {stats.mean_ms:.4f} ms, "
+        f"p50 {stats.p50_ms:.3f} ms, p99 {stats.p99_ms:.3f} ms, max {stats.max_ms:.3f} ms, "
+        f"late ticks {stats.overruns}, tick compute p99 {stats.compute_p99_ms:.3f} ms"
+    )
+    if result:
+        ev, age = result["telemetry_event_ms"], result["telemetry_snapshot_age_ms"]
+        print(
+            f"telemetry {result['telemetry_rate_hz']:.1f} Hz; loop event -> WebSocket client: "
+            f"p50 {ev.get('p50', 0):.1f} ms, p99 {ev.get('p99', 0):.1f} ms, "
+            f"max {ev.get('max', 0):.1f} ms (n={ev['n']}); state age at arrival p99 "
+            f"{age.get('p99', 0):.1f} ms"
+        )
+        http = result["http_latency_ms"]
+        print(
+            f"API {result['http_rate']:.1f} req/s, codes {result['http_codes']}, "
+            f"errors {result['http_errors']}, latency p99 {http.get('p99', 0):.1f} ms"
+        )
+    print(f"bounces during the window: {rt.snapshot().bounces - bounces_at_start} (attract)")
+    ok = stats.p99_ms <= 1.2 and stats.max_ms <= 5.0
+    ok = ok and bool(result) and result["telemetry_event_ms"].get("p99", 1e9) <= 50.0
+    print(
+        "targets (p99 <= 1.2 ms, max <= 5 ms, telemetry p99 <= 50 ms): "
+        + ("met" if ok else "NOT met")
+    )
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
