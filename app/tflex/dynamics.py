@@ -1,0 +1,250 @@
+"""Closed-chain inverse dynamics of the T-Flex with pinocchio, the contact-wrench estimate
+from the actuators, and the impact location from its moments.
+
+The pinocchio model is built from the same description as the simulator (a tree: per leg
+the actuator hinge, the U flexure's two hinges and the rod; the platform a free flyer), so
+no dimension is typed twice. The chain is closed by projection (derived, the
+Lagrange-d'Alembert principle): every tree velocity is a linear map of the platform twist,
+``v = G(x) xi``, with ``G`` from the rod closures, so
+
+    J^T tau = G^T (rnea(q, v, a) + K q_flex)        (J = d theta / d xi = the theta rows of G)
+
+where ``K q_flex`` is the U flexures' spring torque the actuators must supply. With the
+measured actuator torque ``tau_meas`` and an external wrench ``w`` on the platform (about
+its top surface centre, world axes), ``J^T tau_meas + w = J^T tau_model``, hence
+
+    w = -J^T (tau_meas - tau_model)                 (stack-notes; the thesis's eq. 5.2)
+
+A ball pressing down gives ``Fz < 0``. For a normal force on a point ``r`` of the surface,
+``M = r x F``: ``x = -My / Fz``, ``y = Mx / Fz`` (thesis eq. 5.3, signs derived).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import pinocchio as pin
+
+from app.plant import FloatArray
+from app.tflex.description import TFLEX, TFlexDescription
+from app.tflex.kinematics import (
+    LegState,
+    cross,
+    dot,
+    fk,
+    jacobian_from_legs,
+    legs,
+)
+
+
+def build_pinocchio(desc: TFlexDescription) -> pin.Model:
+    """The tree model (nq 25, nv 24): legs i = joints act{i}, flex{i}a, flex{i}b (q index
+    3i, 3i+1, 3i+2), then the platform's free flyer (q 18..24, v 18..23)."""
+    model = pin.Model()
+    model.name = "tflex"
+    a1, a2 = desc.flex_axes
+    ci, ri = desc.crank_inertia_world(), desc.rod_inertia_world()
+    eye = np.eye(3)
+    for i in range(6):
+        jc = model.addJoint(
+            0,
+            pin.JointModelRevoluteUnaligned(*desc.hinge_axes[i]),
+            pin.SE3(eye, desc.base_points[i]),
+            f"act{i}",
+        )
+        model.appendBodyToJoint(
+            jc, pin.Inertia(desc.crank_mass, desc.crank_com()[i], ci[i]), pin.SE3.Identity()
+        )
+        ja = model.addJoint(
+            jc,
+            pin.JointModelRevoluteUnaligned(*a1[i]),
+            pin.SE3(eye, desc.crank_length * desc.crank_e1[i]),
+            f"flex{i}a",
+        )
+        jb = model.addJoint(
+            ja, pin.JointModelRevoluteUnaligned(*a2[i]), pin.SE3.Identity(), f"flex{i}b"
+        )
+        model.appendBodyToJoint(
+            jb, pin.Inertia(desc.rod_mass, desc.rod_com()[i], ri[i]), pin.SE3.Identity()
+        )
+    jp = model.addJoint(
+        0, pin.JointModelFreeFlyer(), pin.SE3(eye, desc.neutral_position), "platform"
+    )
+    pb = desc.platform_body
+    model.appendBodyToJoint(
+        jp, pin.Inertia(pb.mass, np.array(pb.com), np.diag(pb.inertia)), pin.SE3.Identity()
+    )
+    return model
+
+
+@dataclass(frozen=True, slots=True)
+class ChainState:
+    """The closed chain at a batch of samples: leg joint coordinates and the maps."""
+
+    legs: LegState
+    J: FloatArray  # (n, 6, 6) d theta / d xi
+    q: FloatArray  # (n, 6, 3) per leg (theta, alpha, beta)
+    qd: FloatArray  # (n, 6, 3)
+    qdd: FloatArray  # (n, 6, 3)
+    rows: FloatArray  # (n, 6, 3, 3): row k maps the anchor velocity to joint k's rate
+    twist_rate: FloatArray  # (n, 6)
+
+
+def _rotate(u: FloatArray, v: FloatArray, c: FloatArray, s: FloatArray) -> FloatArray:
+    """v turned about the unit axis u by the angle with cosine c, sine s (Rodrigues)."""
+    return np.asarray(v * c + cross(u, v) * s + u * (dot(u, v)[..., None] * (1.0 - c)))
+
+
+def chain_state(
+    desc: TFlexDescription,
+    pose: FloatArray,
+    twist: FloatArray,
+    twist_rate: FloatArray | None = None,
+    theta_dd: FloatArray | None = None,
+    st: LegState | None = None,
+) -> ChainState:
+    """Every leg's joint positions, rates and accelerations for platform motion
+    (pose, twist, twist rate), derived from the rod closures:
+    ``[u x (P - b), a1 x l n, a2 x l n] (th, al, be)_dot = v + w x r``; the accelerations
+    add the velocity-product terms of the serial leg and of the platform point.
+    Give either ``twist_rate`` or the actuators' ``theta_dd`` (then the twist rate follows
+    from ``J xi_dot = theta_dd - (J_dot xi)``, the rod-direction projection of the same).
+    The U angles: ``n_c = cos b cos a n0 - cos b sin a a2 + sin b a1`` in the crank frame."""
+    if st is None:
+        st = legs(desc, pose)
+    J = jacobian_from_legs(desc, st)
+    a1, a2 = desc.flex_axes
+    u = desc.hinge_axes
+    n0 = desc.rod_dirs0
+    c = np.cos(st.theta)[..., None]
+    s = np.sin(st.theta)[..., None]
+    a1w = _rotate(u, a1, c, s)
+    a2c = _rotate(u, a2, c, s)
+    n0w = _rotate(u, n0, c, s)
+    nrm = st.rods
+    beta = np.arcsin(np.clip(dot(nrm, a1w), -1.0, 1.0))
+    alpha = np.arctan2(-dot(nrm, a2c), dot(nrm, n0w))
+    a2w = a2c * np.cos(alpha)[..., None] + n0w * np.sin(alpha)[..., None]
+    ln = desc.rod_length * nrm
+    c0 = cross(u, st.anchors - desc.base_points)
+    c1 = cross(a1w, ln)
+    c2 = cross(a2w, ln)
+    det = dot(c0, cross(c1, c2))[..., None]
+    rows = np.stack([cross(c1, c2) / det, cross(c2, c0) / det, cross(c0, c1) / det], -2)
+    xi = np.asarray(twist, dtype=np.float64).reshape(-1, 6)
+    v, w = xi[:, None, :3], xi[:, None, 3:]
+    va = v + cross(w, st.arms)
+    qd = (rows @ va[..., None])[..., 0]
+    # velocity-product acceleration of the rod tip (q_dd = 0), derived in the docstring
+    w1 = qd[..., 0:1] * u
+    w2 = w1 + qd[..., 1:2] * a1w
+    w3 = w2 + qd[..., 2:3] * a2w
+    cb = st.tips - desc.base_points
+    wdot3 = qd[..., 1:2] * cross(w1, a1w) + qd[..., 2:3] * cross(w2, a2w)
+    bias = cross(w1, cross(w1, cb)) + cross(wdot3, ln) + cross(w3, cross(w3, ln))
+    centripetal = cross(w, cross(w, st.arms))
+    if twist_rate is None:
+        if theta_dd is None:
+            raise ValueError("chain_state: give twist_rate or theta_dd")
+        # n . P_dd on both sides; the alpha, beta columns are perpendicular to n
+        jdot_xi = -dot(nrm, bias - centripetal) / dot(nrm, c0)
+        rhs = np.asarray(theta_dd, dtype=np.float64).reshape(-1, 6) - jdot_xi
+        xid = np.asarray(np.linalg.solve(J, rhs[..., None])[..., 0], dtype=np.float64)
+    else:
+        xid = np.asarray(twist_rate, dtype=np.float64).reshape(-1, 6)
+    xid = np.asarray(xid, dtype=np.float64)
+    acc = xid[:, None, :3] + cross(xid[:, None, 3:], st.arms) + centripetal - bias
+    qdd = (rows @ acc[..., None])[..., 0]
+    q = np.stack([st.theta, alpha, beta], -1)
+    return ChainState(st, J, q, qd, qdd, rows, xid)
+
+
+class TFlexDynamics:
+    """Inverse dynamics of the nominal T-Flex (pinocchio), vectorised over samples
+    (one ``rnea`` call per sample, the rest in numpy)."""
+
+    def __init__(self, desc: TFlexDescription = TFLEX) -> None:
+        self.desc = desc
+        self.model = build_pinocchio(desc)
+        self.data = self.model.createData()
+        self._k = np.array([0.0, desc.k_flex_u, desc.k_flex_u])
+
+    def tau_from_motion(
+        self,
+        pose: FloatArray,
+        twist: FloatArray,
+        twist_rate: FloatArray | None = None,
+        theta_dd: FloatArray | None = None,
+        st: LegState | None = None,
+    ) -> tuple[FloatArray, FloatArray]:
+        """Actuator torques (n, 6) of the nominal robot for the platform motion, and J.
+        ``J^T tau = G^T (rnea + K q)`` (module docstring)."""
+        cs = chain_state(self.desc, pose, twist, twist_rate, theta_dd, st)
+        xid = cs.twist_rate
+        n = cs.q.shape[0]
+        x = np.asarray(pose, dtype=np.float64).reshape(-1, 6)
+        xi = np.asarray(twist, dtype=np.float64).reshape(-1, 6)
+        R = cs.legs.R
+        Rt = np.swapaxes(R, 1, 2)
+        quat = _quat_xyzw(R)
+        vl = (Rt @ xi[:, :3, None])[..., 0]
+        wl = (Rt @ xi[:, 3:, None])[..., 0]
+        al = (Rt @ xid[:, :3, None])[..., 0] - cross(wl, vl)
+        wdl = (Rt @ xid[:, 3:, None])[..., 0]
+        Q = np.concatenate([cs.q.reshape(n, 18), x[:, :3], quat], 1)
+        V = np.concatenate([cs.qd.reshape(n, 18), vl, wl], 1)
+        A = np.concatenate([cs.qdd.reshape(n, 18), al, wdl], 1)
+        F = np.empty((n, 24))
+        model, data, rnea = self.model, self.data, pin.rnea
+        for k in range(n):
+            F[k] = rnea(model, data, Q[k], V[k], A[k])
+        f_leg = F[:, :18].reshape(n, 6, 3) + self._k * cs.q
+        # G_k = [row_k, r x row_k]: sum over each leg's joints, then over the legs
+        g = np.sum(f_leg[..., None] * cs.rows, axis=2)  # (n, 6, 3)
+        Fxi = np.concatenate([g.sum(1), cross(cs.legs.arms, g).sum(1)], 1)
+        Fxi[:, :3] += (R @ F[:, 18:21, None])[..., 0]
+        Fxi[:, 3:] += (R @ F[:, 21:24, None])[..., 0]
+        tau = np.linalg.solve(np.swapaxes(cs.J, 1, 2), Fxi[..., None])[..., 0]
+        return tau, cs.J
+
+    def tau_model(
+        self, q: FloatArray, qd: FloatArray, qdd: FloatArray, guess: FloatArray | None = None
+    ) -> FloatArray:
+        """tau_model(q, qd, qdd): actuator torques of the nominal robot from actuator
+        angles, rates and accelerations, (6,) or (n, 6). Pose by FK, twist = J^-1 qd."""
+        one = np.ndim(q) == 1
+        th = np.atleast_2d(q)
+        pose = fk(self.desc, th, guess)
+        st = legs(self.desc, pose)
+        J = jacobian_from_legs(self.desc, st)
+        xi = np.asarray(np.linalg.solve(J, np.atleast_2d(qd)[..., None])[..., 0], np.float64)
+        tau, _ = self.tau_from_motion(pose, xi, theta_dd=np.atleast_2d(qdd), st=st)
+        return tau[0] if one else tau
+
+
+def _quat_xyzw(R: FloatArray) -> FloatArray:
+    """Rotation matrices (n, 3, 3) -> unit quaternions (n, 4), pinocchio's x, y, z, w."""
+    w = 0.5 * np.sqrt(np.maximum(1.0 + R[:, 0, 0] + R[:, 1, 1] + R[:, 2, 2], 1e-300))
+    x = (R[:, 2, 1] - R[:, 1, 2]) / (4 * w)
+    y = (R[:, 0, 2] - R[:, 2, 0]) / (4 * w)
+    z = (R[:, 1, 0] - R[:, 0, 1]) / (4 * w)
+    return np.stack([x, y, z, w], 1)  # rotations here stay far below 180 deg
+
+
+def wrench_estimate(J: FloatArray, tau_meas: FloatArray, tau_model: FloatArray) -> FloatArray:
+    """w = -J^T (tau_meas - tau_model): the wrench the ball exerts on the platform,
+    [Fx, Fy, Fz, Mx, My, Mz] about the top surface centre (derived; module doc)."""
+    d = np.asarray(tau_meas) - np.asarray(tau_model)
+    return np.asarray(-np.einsum("...ji,...j->...i", J, d))
+
+
+def impact_location(wrench: FloatArray, min_force: float = 0.5) -> FloatArray:
+    """(x, y) of a normal load on the surface from the moments: x = -My/Fz, y = Mx/Fz;
+    NaN where |Fz| < ``min_force`` (N). (..., 6) -> (..., 2)."""
+    w = np.asarray(wrench, dtype=np.float64)
+    fz = w[..., 2]
+    ok = np.abs(fz) >= min_force
+    safe = np.where(ok, fz, 1.0)
+    xy = np.stack([-w[..., 4] / safe, w[..., 3] / safe], -1)
+    return np.where(ok[..., None], xy, np.nan)

@@ -1,0 +1,239 @@
+"""Kinematics of the 6-RUS hexapod, vectorised over samples.
+
+Pose ``x = [x, y, z, rx, ry, rz]``: the platform's top surface centre relative to neutral
+and a rotation vector (the contract in ``app.plant``). Twist ``xi = [v, w]``: the surface
+centre's velocity and the platform's angular velocity, both in world axes. The Jacobian is
+``J = d(theta)/d(xi)`` (6x6), so ``theta_dot = J xi`` and, by virtual work, a wrench ``w``
+on the platform (about the surface centre) is balanced by actuator torques with
+``J^T tau + w = 0``.
+
+Inverse kinematics (closed form, derived): with ``w = P - b`` (anchor minus hinge), the rod
+closure ``|w - a (cos th e1 + sin th e2)|^2 = l^2`` is
+``A cos th + B sin th = C``, ``A = 2a w.e1``, ``B = 2a w.e2``, ``C = |w|^2 + a^2 - l^2``,
+so ``th = atan2(B, A) +- acos(C / sqrt(A^2 + B^2))`` (the branch through neutral).
+
+Jacobian row i (derived): the rod length is constant, so with the rod direction ``n``
+``n . (v + w x r_i) = n . (u x (c - b)) th_dot``, i.e.
+``J_i = [n, r_i x n] / (n . (u x (c - b)))``.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from app.plant import FloatArray
+from app.tflex.description import TFLEX, TFlexDescription
+
+
+def cross(a: FloatArray, b: FloatArray) -> FloatArray:
+    """a x b over the last axis (broadcasting), faster than np.cross for small arrays."""
+    a0, a1, a2 = a[..., 0], a[..., 1], a[..., 2]
+    b0, b1, b2 = b[..., 0], b[..., 1], b[..., 2]
+    return np.stack([a1 * b2 - a2 * b1, a2 * b0 - a0 * b2, a0 * b1 - a1 * b0], -1)
+
+
+def dot(a: FloatArray, b: FloatArray) -> FloatArray:
+    """a . b over the last axis (broadcasting)."""
+    return np.asarray(a[..., 0] * b[..., 0] + a[..., 1] * b[..., 1] + a[..., 2] * b[..., 2])
+
+
+def skew(v: FloatArray) -> FloatArray:
+    """[v]x for v (..., 3)."""
+    out = np.zeros((*v.shape[:-1], 3, 3))
+    out[..., 0, 1] = -v[..., 2]
+    out[..., 0, 2] = v[..., 1]
+    out[..., 1, 0] = v[..., 2]
+    out[..., 1, 2] = -v[..., 0]
+    out[..., 2, 0] = -v[..., 1]
+    out[..., 2, 1] = v[..., 0]
+    return out
+
+
+def axis_rotation(axis: FloatArray, angle: FloatArray) -> FloatArray:
+    """Rotations by ``angle`` (...) about fixed unit axes (..., 3) -> (..., 3, 3)."""
+    K = skew(np.broadcast_to(axis, (*np.shape(angle), 3)))
+    s = np.sin(angle)[..., None, None]
+    c = (1.0 - np.cos(angle))[..., None, None]
+    return np.asarray(np.eye(3) + s * K + c * (K @ K))
+
+
+def rotvec_to_matrix(rv: FloatArray) -> FloatArray:
+    """Rodrigues: (..., 3) -> (..., 3, 3)."""
+    th2 = dot(rv, rv)
+    th = np.sqrt(th2)
+    small = th < 1e-6
+    ths = np.where(small, 1.0, th)
+    s = np.where(small, 1.0 - th2 / 6.0, np.sin(ths) / ths)[..., None, None]
+    c = np.where(small, 0.5 - th2 / 24.0, (1.0 - np.cos(ths)) / (ths * ths))[..., None, None]
+    K = skew(rv)
+    return np.asarray(np.eye(3) + s * K + c * (K @ K))
+
+
+def matrix_to_rotvec(R: FloatArray) -> FloatArray:
+    """Inverse of :func:`rotvec_to_matrix` for rotations below pi: (..., 3, 3) -> (..., 3)."""
+    cos = np.clip((np.trace(R, axis1=-2, axis2=-1) - 1.0) / 2.0, -1.0, 1.0)
+    th = np.arccos(cos)
+    v = np.stack(
+        [R[..., 2, 1] - R[..., 1, 2], R[..., 0, 2] - R[..., 2, 0], R[..., 1, 0] - R[..., 0, 1]],
+        -1,
+    )
+    s = np.sin(th)
+    small = th < 1e-6
+    f = np.where(small, 0.5 + th**2 / 12.0, th / (2.0 * np.where(small, 1.0, s)))
+    return np.asarray(v * f[..., None])
+
+
+@dataclass(frozen=True, slots=True)
+class LegState:
+    """Every leg's geometry at a batch of poses, (n, 6, 3) unless noted."""
+
+    theta: FloatArray  # (n, 6)
+    R: FloatArray  # (n, 3, 3) platform rotation
+    anchors: FloatArray  # P_i, world
+    arms: FloatArray  # r_i = R s_i, anchor relative to the surface centre, world
+    tips: FloatArray  # c_i, crank tips, world
+    rods: FloatArray  # n_i, unit rod directions, world
+
+
+def _as2d(pose: FloatArray) -> FloatArray:
+    p = np.asarray(pose, dtype=np.float64)
+    return p[None] if p.ndim == 1 else p
+
+
+def legs(desc: TFlexDescription, pose: FloatArray) -> LegState:
+    """Closed-form IK with every leg's geometry; unreachable legs give NaN angles."""
+    x = _as2d(pose)
+    R = rotvec_to_matrix(x[:, 3:])
+    arms = np.swapaxes(R @ desc.platform_anchors.T, 1, 2)
+    P = desc.neutral_position + x[:, None, :3] + arms
+    w = P - desc.base_points
+    a, L = desc.crank_length, desc.rod_length
+    A = 2 * a * dot(w, desc.crank_e1)
+    B = 2 * a * dot(w, desc.crank_e2)
+    C = dot(w, w) + a * a - L * L
+    rho = np.sqrt(A * A + B * B)
+    with np.errstate(invalid="ignore"):
+        ac = np.arccos(C / rho)
+    phi = np.arctan2(B, A)
+    t1 = (phi + ac + np.pi) % (2 * np.pi) - np.pi
+    t2 = (phi - ac + np.pi) % (2 * np.pi) - np.pi
+    theta = np.where(np.abs(t1) < np.abs(t2), t1, t2)
+    ct, st = np.cos(theta)[..., None], np.sin(theta)[..., None]
+    tips = desc.base_points + a * (ct * desc.crank_e1 + st * desc.crank_e2)
+    rods = (P - tips) / L
+    return LegState(theta, R, P, arms, tips, rods)
+
+
+def ik(desc: TFlexDescription, pose: FloatArray) -> FloatArray:
+    """Pose (6,) or (n, 6) -> crank angles (6,) or (n, 6); NaN where unreachable."""
+    th = legs(desc, pose).theta
+    return th[0] if np.ndim(pose) == 1 else th
+
+
+def jacobian_from_legs(desc: TFlexDescription, st: LegState) -> FloatArray:
+    """J = d(theta)/d(xi), (n, 6, 6)."""
+    n = st.rods
+    lever = cross(desc.hinge_axes, st.tips - desc.base_points)
+    den = dot(n, lever)[..., None]
+    return np.concatenate([n, cross(st.arms, n)], axis=-1) / den
+
+
+def jacobian(desc: TFlexDescription, pose: FloatArray) -> FloatArray:
+    """J = d(theta)/d(xi) at pose (6,) -> (6, 6) or (n, 6) -> (n, 6, 6)."""
+    J = jacobian_from_legs(desc, legs(desc, pose))
+    return J[0] if np.ndim(pose) == 1 else J
+
+
+LENGTH_SCALE = 0.12
+"""Rotations are scaled by this length (the anchor radius) before taking the condition
+number, so that metres and radians compare."""
+
+
+def condition_number(
+    desc: TFlexDescription, pose: FloatArray, length_scale: float = LENGTH_SCALE
+) -> FloatArray:
+    """cond(J diag(1, 1, 1, 1/L, 1/L, 1/L)): (n,) or scalar."""
+    J = jacobian(desc, _as2d(pose))
+    Js = J * np.array([1, 1, 1, 1 / length_scale, 1 / length_scale, 1 / length_scale])
+    c = np.linalg.cond(Js)
+    return c[0] if np.ndim(pose) == 1 else c
+
+
+def compose(pose: FloatArray, dxi: FloatArray) -> FloatArray:
+    """Pose moved by a small twist step ``dxi`` (world axes): p + dv, exp([dw]) R."""
+    x = _as2d(pose)
+    d = _as2d(dxi)
+    R = rotvec_to_matrix(d[:, 3:]) @ rotvec_to_matrix(x[:, 3:])
+    return np.concatenate([x[:, :3] + d[:, :3], matrix_to_rotvec(R)], axis=1)
+
+
+def fk_legs(
+    desc: TFlexDescription,
+    theta: FloatArray,
+    guess: FloatArray | None = None,
+    iterations: int = 12,
+    tol: float = 1e-13,
+) -> tuple[FloatArray, LegState, FloatArray]:
+    """Forward kinematics by damped Newton on the closed-form IK, (n, 6) in:
+    ``x <- x (+) s J(x)^-1 (theta - ik(x))``, the step ``s`` halved where it leaves the
+    workspace or does not reduce the residual; quadratic convergence, 2-3 iterations
+    from a pose within a few mm. Returns poses, their legs and the residual (rad)."""
+    th = _as2d(theta)
+    x = np.zeros((th.shape[0], 6)) if guess is None else _as2d(guess).copy()
+    if x.shape[0] != th.shape[0]:
+        x = np.broadcast_to(x[-1:], (th.shape[0], 6)).copy()
+    st = legs(desc, x)
+    err = np.max(np.abs(th - st.theta), axis=1)
+    err = np.where(np.isfinite(err), err, np.inf)
+    for _ in range(iterations):
+        todo = err >= tol
+        if not np.any(todo):
+            break
+        J = jacobian_from_legs(desc, st)
+        dx = np.asarray(
+            np.linalg.solve(J, np.nan_to_num(th - st.theta)[..., None])[..., 0], dtype=np.float64
+        )
+        step = np.where(todo, 1.0, 0.0)
+        for _halving in range(8):
+            xn = compose(x, dx * step[:, None])
+            stn = legs(desc, xn)
+            errn = np.max(np.abs(th - stn.theta), axis=1)
+            errn = np.where(np.isfinite(errn), errn, np.inf)
+            worse = todo & ~(errn < err)
+            if not np.any(worse):
+                break
+            step[worse] *= 0.5
+        better = errn < err
+        if np.all(better | ~todo):
+            x, st, err = xn, stn, np.where(todo, errn, err)
+        else:
+            x = np.where(better[:, None], xn, x)
+            err = np.where(better, errn, err)
+            st = legs(desc, x)
+    return x, st, err
+
+
+def fk(
+    desc: TFlexDescription,
+    theta: FloatArray,
+    guess: FloatArray | None = None,
+    tol: float = 1e-11,
+) -> FloatArray:
+    """Forward kinematics: crank angles (6,) or (n, 6) -> pose(s); ``guess`` default
+    neutral. Rows that do not converge to ``tol`` (rad) are NaN."""
+    x, _, err = fk_legs(desc, theta, guess)
+    x = x.copy()
+    x[~(err < tol)] = np.nan
+    return x[0] if np.ndim(theta) == 1 else x
+
+
+def twist_from_rates(J: FloatArray, qd: FloatArray) -> FloatArray:
+    """xi = J^-1 theta_dot, (n, 6, 6), (n, 6) -> (n, 6)."""
+    return np.asarray(np.linalg.solve(J, qd[..., None])[..., 0])
+
+
+def neutral_angles(desc: TFlexDescription = TFLEX) -> FloatArray:
+    """Crank angles at neutral (zero by construction of the description)."""
+    return ik(desc, np.zeros(6))

@@ -1,0 +1,624 @@
+"""The MuJoCo T-Flex: a 6-RUS hexapod plant with servo and sensor emulation, implementing
+``app.plant.Plant`` with ``sensing == "joint"`` (encoders and torque feedback only).
+
+Per control tick (1 ms) the servo takes the setpoint pose (linear interpolation of the
+commanded setpoints, held within the tick as a 1 kHz controller does), its closed-form IK
+``theta_ref``, backward differences for the reference rate and acceleration, and the
+nominal model's inverse dynamics as feedforward; per physics step MuJoCo applies
+``kp (theta_ref - q) + kd (theta_ref_dot - qd) + tau_ff``.
+
+A sample ``j`` is ``(t_j, q(t_j), qd(t_j), tau)`` with ``tau`` the torque the drives applied
+during the last physics step before ``t_j`` (what the current loop reports), so sample ``j``
+depends only on setpoints used before ``t_j``: a lookahead run that rewinds to sample ``j``
+and recomputes from there sees exactly what a paced run sees. Sensor noise is a hash of
+(seed, tick, axis), so recomputed ticks get the same noise.
+
+Sensors (thesis 5.1): encoders quantised at 13 nrad; torque quantised at 6 Nmm with
+18.5 Nmm RMS noise. Plant faults (settable per scenario, all off by default):
+``impulse_gain`` scales the contact's effect on the measured torques (0.69: the thesis's
+31 % low impulse), ``tube_mass`` an unmodelled swaying mass on the platform,
+``model_drift`` a slow drift of the apparent Fz/Mz (the thesis's Dahl-hysteresis offset),
+``latency`` delays every sensor.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Any, Literal
+
+import mujoco
+import mujoco.rollout
+import numpy as np
+from pydantic import BaseModel, ConfigDict, Field
+
+from app.plant import (
+    Fault,
+    FloatArray,
+    PlantSpec,
+    SampleBatch,
+    SetpointHorizon,
+    Truth,
+)
+from app.tflex.description import TFLEX, TFlexDescription
+from app.tflex.dynamics import TFlexDynamics
+from app.tflex.kinematics import (
+    jacobian,
+    jacobian_from_legs,
+    legs,
+    matrix_to_rotvec,
+    rotvec_to_matrix,
+)
+from sim.hexapod_model import (
+    BALL_RADIUS,
+    PARK_HEIGHT,
+    ModelOptions,
+    build_mjcf,
+)
+
+
+class HexapodParams(BaseModel):
+    """Parameters of the simulated T-Flex (names settable as ``--set name=value``)."""
+
+    model_config = ConfigDict(frozen=True, extra="forbid")
+
+    ball: Literal["tube", "plate"] = Field(
+        default="tube",
+        description="tennis ball in the 1D tube (vertical guide) or on the open plate",
+    )
+    tick: float = Field(default=0.001, ge=0.0005, le=0.01, description="control/sample period, s")
+    timestep: float = Field(
+        default=0.001, ge=0.0001, le=0.01, description="physics step, s (a divisor of tick)"
+    )
+    contact_stiffness: float = Field(
+        default=10000.0,
+        gt=100,
+        le=1e6,
+        description="ball-plate contact stiffness, N/m (~7 ms contact)",
+    )
+    contact_damping: float = Field(
+        default=4.3,
+        ge=0,
+        le=100,
+        description="ball-plate contact damping, Ns/m (COR ~0.75 at 1 ms)",
+    )
+    ball_cd: float = Field(
+        default=0.55, ge=0, le=5, description="ball drag coefficient in free air"
+    )
+    tube_drag_cd: float = Field(
+        default=0.0,
+        ge=0,
+        le=20,
+        description="extra effective drag coefficient of the ball in the tube (loose "
+        "piston; ~2.5 makes a 1 m apex ~10 % lower)",
+    )
+    tube_mass: float = Field(
+        default=0.0,
+        ge=0,
+        le=3,
+        description="fault: tube mass on the platform unknown to the model, kg",
+    )
+    tube_sway_hz: float = Field(
+        default=6.0, gt=0.5, le=100, description="tube's sway frequency, Hz"
+    )
+    impulse_gain: float = Field(
+        default=1.0,
+        gt=0,
+        le=2,
+        description="fault: scale of the contact's effect on measured torques",
+    )
+    model_drift: float = Field(
+        default=0.0, ge=-1, le=1, description="fault: drift of the sensed Fz (Mz 10 %), N/s"
+    )
+    latency: float = Field(
+        default=0.0, ge=0, le=0.05, description="fault: sensor latency, s (ticks)"
+    )
+    encoder_resolution: float = Field(default=13e-9, ge=0, le=1e-3, description="rad")
+    torque_resolution: float = Field(default=6e-3, ge=0, le=1, description="Nm")
+    torque_noise: float = Field(default=18.5e-3, ge=0, le=1, description="Nm RMS")
+    servo_bandwidth_hz: float = Field(default=60.0, gt=1, le=300, description="servo PD bandwidth")
+    seed: int = Field(default=0, ge=0, description="sensor-noise seed")
+    ff_every: int = Field(
+        default=4, ge=1, le=50, description="servo feedforward computed every this many ticks"
+    )
+    lookahead_max: float = Field(
+        default=0.5, gt=0, le=10, description="lookahead: most time computed per read, s"
+    )
+
+
+def _hash_normal(seed: int, tick: FloatArray, n_axes: int) -> FloatArray:
+    """Deterministic N(0, 1) per (seed, tick, axis): splitmix64 + Box-Muller."""
+    k: Any = np.asarray(tick, dtype=np.uint64)[:, None] * np.uint64(n_axes) + np.arange(
+        n_axes, dtype=np.uint64
+    )
+    base = np.full(k.shape, np.uint64(seed) * np.uint64(0x9E3779B97F4A7C15), dtype=np.uint64)
+
+    def mix(z: Any) -> Any:
+        z = z + np.uint64(0x9E3779B97F4A7C15)
+        z = (z ^ (z >> np.uint64(30))) * np.uint64(0xBF58476D1CE4E5B9)
+        z = (z ^ (z >> np.uint64(27))) * np.uint64(0x94D049BB133111EB)
+        return z ^ (z >> np.uint64(31))
+
+    with np.errstate(over="ignore"):
+        a = mix(base ^ (k * np.uint64(2)))
+        b = mix(base ^ (k * np.uint64(2) + np.uint64(1)))
+    u1 = ((a >> np.uint64(11)).astype(np.float64) + 0.5) / float(1 << 53)
+    u2 = ((b >> np.uint64(11)).astype(np.float64) + 0.5) / float(1 << 53)
+    return np.asarray(np.sqrt(-2.0 * np.log(u1)) * np.cos(2.0 * np.pi * u2))
+
+
+@dataclass
+class _Samples:
+    """Complete samples, one row each (true, noise-free signals)."""
+
+    j: np.ndarray  # tick index
+    state: FloatArray  # MuJoCo full physics state at t_j (the start of interval j)
+    q: FloatArray
+    qd: FloatArray
+    tau: FloatArray  # true actuator torque at t_j
+    contact: FloatArray  # true normal force ball-plate at t_j
+    ball_pos: FloatArray
+    ball_vel: FloatArray
+    pose: FloatArray
+
+    def __len__(self) -> int:
+        return int(self.j.shape[0])
+
+    def take(self, sel: slice | np.ndarray) -> _Samples:
+        return _Samples(*(getattr(self, f)[sel] for f in _FIELDS))
+
+    @staticmethod
+    def cat(a: _Samples, b: _Samples) -> _Samples:
+        return _Samples(*(np.concatenate([getattr(a, f), getattr(b, f)]) for f in _FIELDS))
+
+
+_FIELDS = ("j", "state", "q", "qd", "tau", "contact", "ball_pos", "ball_vel", "pose")
+
+
+@dataclass(frozen=True)
+class _Load:
+    mass: float
+    x: float
+    y: float
+    j_on: int
+    j_off: int | None = None
+
+
+LOAD_RAMP = 0.1
+"""s: a hand puts a weight down (or lifts it) over about 0.1 s."""
+
+
+class HexapodPlant:
+    """The simulated T-Flex; see the module docstring.
+
+    Bookkeeping: ``_samples`` holds complete samples (each with the state it started
+    from), ``_pending`` the state at the next tick ``_pj`` (its torque needs that tick's
+    servo command, computed with the next interval). A rewind to keep samples ``<= j``
+    makes sample ``j + 1``'s stored state the pending one."""
+
+    def __init__(
+        self,
+        params: HexapodParams | None = None,
+        lookahead: bool = False,
+        desc: TFlexDescription = TFLEX,
+    ) -> None:
+        p = params if params is not None else HexapodParams()
+        sub = p.tick / p.timestep
+        if abs(sub - round(sub)) > 1e-6:
+            raise ValueError(f"tick {p.tick} s is not a multiple of timestep {p.timestep} s")
+        if p.ff_every < 1:
+            raise ValueError("ff_every must be >= 1")
+        self.params = p
+        self.desc = desc
+        self._sub = round(sub)
+        kp, kd = desc.servo_gains_at(p.servo_bandwidth_hz)
+        self._kp, self._kd = kp, kd
+        opt = ModelOptions(
+            timestep=p.timestep,
+            ball=p.ball,
+            contact_stiffness=p.contact_stiffness,
+            contact_damping=p.contact_damping,
+            ball_cd=p.ball_cd + (p.tube_drag_cd if p.ball == "tube" else 0.0),
+            tube_mass=p.tube_mass,
+            tube_sway_hz=p.tube_sway_hz,
+            kp=kp,
+            kd=kd,
+        )
+        self.mjcf = build_mjcf(desc, opt)
+        m = mujoco.MjModel.from_xml_string(self.mjcf)
+        self._m = m
+        self._d = mujoco.MjData(m)
+        self._dyn = TFlexDynamics(desc)
+        self._spec_state = mujoco.mjtState.mjSTATE_FULLPHYSICS
+        self._nstate = mujoco.mj_stateSize(m, self._spec_state)
+        self._spec_ctrl = (
+            mujoco.mjtState.mjSTATE_CTRL
+            | mujoco.mjtState.mjSTATE_XFRC_APPLIED
+            | mujoco.mjtState.mjSTATE_EQ_ACTIVE
+        )
+        self._nctrl = mujoco.mj_stateSize(m, self._spec_ctrl)
+        self._act_q = np.array([m.joint(f"act{i}").qposadr[0] for i in range(6)])
+        self._act_v = np.array([m.joint(f"act{i}").dofadr[0] for i in range(6)])
+        self._plat_q = int(m.joint("platform").qposadr[0])
+        self._plat_body = int(m.body("platform").id)
+        jb = m.joint("ball_z" if p.ball == "tube" else "ball_free")
+        self._ball_q, self._ball_v = int(jb.qposadr[0]), int(jb.dofadr[0])
+        self._hold_eq = int(m.equality("ball_hold").id)
+        self._touch = int(m.sensor("contact").adr[0])
+        self._z_contact = desc.neutral_height + BALL_RADIUS
+        self._latency_ticks = round(p.latency / p.tick)
+        J0 = jacobian(desc, np.zeros(6))
+        # torques that make the sensed wrench drift along (Fz, Mz) = (1, 0.1) per unit
+        self._drift_tau = -np.linalg.solve(J0.T, np.array([0, 0, 1.0, 0, 0, 0.1]))
+        self._spec = PlantSpec(
+            name=f"hexapod-{p.ball}",
+            tick=p.tick,
+            sensing="joint",
+            limits=desc.limits(),
+            can_drop_ball=True,
+            lookahead=lookahead,
+        )
+        self.reset()
+
+    # ------------------------------------------------------------------ contract
+    @property
+    def spec(self) -> PlantSpec:
+        return self._spec
+
+    def reset(self) -> None:
+        m, d = self._m, self._d
+        mujoco.mj_resetData(m, d)
+        self._park_ball()
+        self._sp_t = np.zeros(0)
+        self._sp_pose = np.zeros((0, 6))
+        self._loads: list[_Load] = []
+        self._eq_active = d.eq_active.copy()
+        self._ref_j = np.zeros(0, dtype=np.int64)  # theta_ref history (backward differences)
+        self._ref_th = np.zeros((0, 6))
+        self._ff_cache: dict[int, FloatArray] = {}
+        self._pending = self._get_state()
+        self._pj = 0
+        self._samples = _Samples(
+            np.zeros(0, dtype=np.int64),
+            np.zeros((0, self._nstate)),
+            *(np.zeros((0, 6)),) * 3,
+            np.zeros(0),
+            np.zeros((0, 3)),
+            np.zeros((0, 3)),
+            np.zeros((0, 6)),
+        )
+        self._next_read = 0
+        self._faults: tuple[Fault, ...] = ()
+
+    def close(self) -> None:
+        self._samples = self._samples.take(slice(0, 0))
+
+    def drop_ball(self, height: float, x: float = 0.0, y: float = 0.0) -> bool:
+        """Release the ball with its lowest point ``height`` above the neutral surface
+        (its centre ``height`` above its centre touching the neutral plate), at the next
+        tick."""
+        if not math.isfinite(height) or not (0.0 < height <= 2.0):
+            raise ValueError(f"drop height {height!r} m outside (0, 2]")
+        if self.params.ball == "tube" and (x != 0.0 or y != 0.0):
+            raise ValueError("the ball in the tube drops on the tube's axis: x = y = 0")
+        lim = self.desc.platform_disc_radius - BALL_RADIUS
+        if not (math.hypot(x, y) <= lim):
+            raise ValueError(f"drop point ({x}, {y}) m outside the plate (radius {lim:.3f} m)")
+        d = self._d
+        self._set_state(self._pending)
+        k, v = self._ball_q, self._ball_v
+        if self.params.ball == "tube":
+            d.qpos[k] = height
+            d.qvel[v] = 0.0
+        else:
+            d.qpos[k : k + 3] = [x, y, self._z_contact + height]
+            d.qpos[k + 3 : k + 7] = [1, 0, 0, 0]
+            d.qvel[v : v + 6] = 0.0
+        d.eq_active[self._hold_eq] = 0
+        self._eq_active = d.eq_active.copy()
+        self._pending = self._get_state()
+        return True
+
+    def command(self, horizon: SetpointHorizon) -> None:
+        if len(horizon) == 0:
+            return
+        if not np.all(np.isfinite(horizon.pose)):
+            self._faults = (Fault("setpoint.nan", "setpoints with NaN ignored"),)
+            return
+        t0 = float(horizon.t[0])
+        keep = self._sp_t < t0 - 1e-12
+        self._sp_t = np.concatenate([self._sp_t[keep], horizon.t])
+        self._sp_pose = np.concatenate([self._sp_pose[keep], horizon.pose])
+        # keep samples at t <= t0 - tick; the interval after the last one is recomputed
+        j_keep = math.floor(t0 / self.params.tick - 1.0 + 1e-6)
+        s = self._samples
+        if len(s) and j_keep + 1 <= int(s.j[-1]):
+            i = int(np.searchsorted(s.j, j_keep + 1))
+            if i < len(s) and int(s.j[i]) == j_keep + 1:
+                self._pending = s.state[i].copy()
+                self._pj = j_keep + 1
+                self._samples = s.take(slice(0, i))
+                self._next_read = min(self._next_read, self._pj)
+                # the ball's hold is part of the state history only through drop_ball
+                self._eq_active[self._hold_eq] = (
+                    1 if self._ball_parked(self._pending) else self._eq_active[self._hold_eq]
+                )
+
+    def read(self, until: float | None = None) -> SampleBatch:
+        p = self.params
+        tick = p.tick
+        if self._spec.lookahead:
+            most = round(p.lookahead_max / tick)
+            want = most if until is None else math.floor(until / tick + 1e-6) - self._pj + 1
+            n = max(1, min(want, most))
+        else:
+            n = 1
+        if self._pj <= self._next_read or (
+            self._spec.lookahead and n > 0 and until is not None and self._pj * tick <= until + 1e-9
+        ):
+            self._advance(n)
+        s = self._samples
+        i0 = int(np.searchsorted(s.j, self._next_read))
+        out = s.take(slice(i0, None))
+        if len(out):
+            self._next_read = int(out.j[-1]) + 1
+        self._trim()
+        faults, self._faults = self._faults, ()
+        return self._measure(out, faults)
+
+    # ------------------------------------------------------------------ test fixtures
+    def place_load(self, mass: float, x: float, y: float) -> int:
+        """Put a weight of ``mass`` kg on the surface at (x, y) (platform frame) from the
+        next tick on (placed over LOAD_RAMP); returns its handle (thesis 5.2)."""
+        if not (0 < mass <= 5) or not (math.hypot(x, y) <= self.desc.platform_disc_radius):
+            raise ValueError(f"load {mass} kg at ({x}, {y}) m: mass in (0, 5] kg, on the plate")
+        self._loads.append(_Load(mass, x, y, self._pj))
+        return len(self._loads) - 1
+
+    def remove_load(self, handle: int) -> None:
+        ld = self._loads[handle]
+        if ld.j_off is not None:
+            raise ValueError(f"load {handle} already removed")
+        self._loads[handle] = _Load(ld.mass, ld.x, ld.y, ld.j_on, self._pj)
+
+    # ------------------------------------------------------------------ internals
+    def _park_ball(self) -> None:
+        d = self._d
+        d.eq_active[self._hold_eq] = 1
+        k, v = self._ball_q, self._ball_v
+        if self.params.ball == "tube":
+            d.qpos[k] = PARK_HEIGHT
+            d.qvel[v] = 0.0
+        else:
+            d.qpos[k : k + 3] = [0.0, 0.0, self._z_contact + PARK_HEIGHT]
+            d.qpos[k + 3 : k + 7] = [1, 0, 0, 0]
+            d.qvel[v : v + 6] = 0.0
+
+    def _ball_parked(self, state: FloatArray) -> bool:
+        z = state[1 + self._ball_q + (0 if self.params.ball == "tube" else 2)]
+        off = 0.0 if self.params.ball == "tube" else self._z_contact
+        return bool(abs(z - off - PARK_HEIGHT) < 1e-9)
+
+    def _get_state(self) -> FloatArray:
+        st = np.empty(self._nstate)
+        mujoco.mj_getState(self._m, self._d, st, self._spec_state)
+        return st
+
+    def _set_state(self, state: FloatArray) -> None:
+        mujoco.mj_setState(self._m, self._d, state, self._spec_state)
+
+    def _ball_and_pose(self, qpos: FloatArray, qvel: FloatArray) -> tuple[FloatArray, ...]:
+        n = qpos.shape[0]
+        k, v = self._ball_q, self._ball_v
+        if self.params.ball == "tube":
+            bp = np.zeros((n, 3))
+            bp[:, 2] = qpos[:, k]
+            bv = np.zeros((n, 3))
+            bv[:, 2] = qvel[:, v]
+        else:
+            bp = qpos[:, k : k + 3] - np.array([0.0, 0.0, self._z_contact])
+            bv = qvel[:, v : v + 3].copy()
+        pq = self._plat_q
+        pos = qpos[:, pq : pq + 3] - self.desc.neutral_position
+        pose = np.concatenate([pos, _quat_to_rotvec(qpos[:, pq + 3 : pq + 7])], 1)
+        return bp, bv, pose
+
+    def _reference(self, t: FloatArray) -> FloatArray:
+        """Setpoint poses at times t: linear interpolation, held outside."""
+        if len(self._sp_t) == 0:
+            return np.zeros((len(t), 6))
+        out = np.empty((len(t), 6))
+        for a in range(6):
+            out[:, a] = np.interp(t, self._sp_t, self._sp_pose[:, a])
+        return out
+
+    def _feedforward(self, js: np.ndarray, pose_ref: FloatArray, hist: FloatArray) -> FloatArray:
+        """The nominal model's torque at the reference (the T-Flex's non-adaptive
+        feedforward), rates by backward differences of theta_ref; ``hist`` (n + 2, 6)
+        theta_ref at the two ticks before and at each tick. Computed every ``ff_every``
+        ticks and held (a zero-order hold keeps paced and lookahead runs identical)."""
+        tick, N = self.params.tick, self.params.ff_every
+        th = hist[2:]
+        out = np.empty((len(js), 6))
+        base = (js // N) * N
+        need = [int(b) for b in np.unique(base) if int(b) not in self._ff_cache]
+        here = [b for b in need if js[0] <= b]
+        if here:
+            idx = np.searchsorted(js, here)
+            thd = (th[idx] - hist[1:-1][idx]) / tick
+            thdd = (th[idx] - 2 * hist[1:-1][idx] + hist[:-2][idx]) / tick**2
+            st = legs(self.desc, pose_ref[idx])
+            J = jacobian_from_legs(self.desc, st)
+            xi = np.asarray(np.linalg.solve(J, thd[..., None])[..., 0], dtype=np.float64)
+            tau, _ = self._dyn.tau_from_motion(pose_ref[idx], xi, theta_dd=thdd, st=st)
+            for b, t_ in zip(here, tau, strict=True):
+                self._ff_cache[b] = t_
+        for i, b in enumerate(base):
+            v = self._ff_cache.get(int(b))
+            if v is None:  # the hold tick lies before this chunk and was never computed
+                v = (
+                    self._ff_cache.get(max(self._ff_cache), np.zeros(6))
+                    if self._ff_cache
+                    else np.zeros(6)
+                )
+            out[i] = v
+        if len(self._ff_cache) > 4096:
+            for k in sorted(self._ff_cache)[:2048]:
+                del self._ff_cache[k]
+        return out
+
+    def _advance(self, n: int) -> None:
+        """Complete samples pj .. pj+n-1 in one C rollout from the pending state."""
+        p, m, d = self.params, self._m, self._d
+        js = np.arange(self._pj, self._pj + n)
+        tick = p.tick
+        pose_ref = self._reference((js * tick).astype(np.float64))
+        th_ref = legs(self.desc, pose_ref).theta
+        bad = ~np.all(np.isfinite(th_ref), axis=1)
+        hist = np.concatenate([self._ref_before(int(js[0])), th_ref])
+        if np.any(bad):
+            self._faults = (Fault("ik.unreachable", "setpoint outside the workspace: held"),)
+            for i in np.flatnonzero(bad):
+                hist[i + 2] = hist[i + 1]
+                pose_ref[i] = pose_ref[i - 1] if i > 0 else 0.0
+            th_ref = hist[2:]
+        # invalidate feedforward holds that a rewind will recompute
+        for k in [k for k in self._ff_cache if k >= js[0]]:
+            del self._ff_cache[k]
+        ff = self._feedforward(js, pose_ref, hist)
+        thd_ref = (th_ref - hist[1:-1]) / tick
+        self._ref_store(js, th_ref)
+        ctrl = np.zeros((n, self._nctrl))
+        nu = m.nu
+        ctrl[:, :6] = th_ref
+        ctrl[:, 6:12] = ff + self._kd * thd_ref
+        xf = self._xfrc(js)
+        if xf is not None:
+            ctrl[:, nu : nu + 6 * m.nbody] = xf
+        ctrl[:, nu + 6 * m.nbody :] = self._eq_active
+        if self._sub > 1:
+            ctrl = np.repeat(ctrl, self._sub, axis=0)
+        states, sens = mujoco.rollout.rollout(
+            m, d, self._pending, ctrl, control_spec=self._spec_ctrl
+        )
+        st_after = states[0, self._sub - 1 :: self._sub]  # states at t_{j+1}
+        S = np.concatenate([self._pending[None], st_after[:-1]])
+        Y = sens[0, :: self._sub]  # sensors at t_j with tick j's command
+        qpos = S[:, 1 : 1 + m.nq]  # full physics state: time, qpos, qvel, act, ...
+        qvel = S[:, 1 + m.nq : 1 + m.nq + m.nv]
+        bp, bv, pose = self._ball_and_pose(qpos, qvel)
+        new = _Samples(
+            js,
+            S,
+            qpos[:, self._act_q],
+            qvel[:, self._act_v],
+            Y[:, :6],
+            Y[:, self._touch],
+            bp,
+            bv,
+            pose,
+        )
+        self._samples = _Samples.cat(self._samples, new)
+        self._pending = st_after[-1].copy()
+        self._pj = int(js[-1]) + 1
+
+    def _ref_store(self, js: np.ndarray, th: FloatArray) -> None:
+        keep = self._ref_j < js[0]
+        self._ref_j = np.concatenate([self._ref_j[keep], js])[-4096:]
+        self._ref_th = np.concatenate([self._ref_th[keep], th])[-4096:]
+
+    def _ref_before(self, j: int) -> FloatArray:
+        """theta_ref at ticks j-2, j-1 (zeros = neutral before the first tick)."""
+        out = np.zeros((2, 6))
+        for k, jj in enumerate((j - 2, j - 1)):
+            i = int(np.searchsorted(self._ref_j, jj))
+            if i < len(self._ref_j) and self._ref_j[i] == jj:
+                out[k] = self._ref_th[i]
+            elif k == 1:
+                out[k] = out[0]
+        return out
+
+    def _xfrc(self, js: np.ndarray) -> FloatArray | None:
+        """The weights' forces on the platform (at its COM, with the moment of the
+        offset), ramped on and off over LOAD_RAMP."""
+        if not self._loads:
+            return None
+        m, tick = self._m, self.params.tick
+        out = np.zeros((len(js), m.nbody, 6))
+        ps = self._pending
+        pq = 1 + self._plat_q
+        pos = ps[pq : pq + 3]
+        R = rotvec_to_matrix(_quat_to_rotvec(ps[None, pq + 3 : pq + 7]))[0]
+        com = pos + R @ np.array(self.desc.platform_body.com)
+        for ld in self._loads:
+            w = np.clip((js - ld.j_on) * tick / LOAD_RAMP, 0.0, 1.0)
+            if ld.j_off is not None:
+                w = w * (1.0 - np.clip((js - ld.j_off) * tick / LOAD_RAMP, 0.0, 1.0))
+            f = -ld.mass * 9.81 * w
+            arm = pos + R @ np.array([ld.x, ld.y, 0.0]) - com
+            out[:, self._plat_body, 2] += f
+            out[:, self._plat_body, 3] += arm[1] * f
+            out[:, self._plat_body, 4] += -arm[0] * f
+        return out.reshape(len(js), -1)
+
+    def _trim(self) -> None:
+        """Keep what a rewind or the latency line can still need."""
+        s = self._samples
+        need = self._latency_ticks + 2
+        back = round(self.params.lookahead_max / self.params.tick) + need
+        i0 = int(np.searchsorted(s.j, self._next_read - back))
+        if i0 > 0:
+            self._samples = s.take(slice(i0, None))
+
+    def _measure(self, s: _Samples, faults: tuple[Fault, ...]) -> SampleBatch:
+        """True samples -> what the robot's sensors give (faults, latency, noise)."""
+        p = self.params
+        if len(s) == 0:
+            return SampleBatch.empty(faults)
+        src = s
+        if self._latency_ticks > 0:
+            full = self._samples
+            idx = np.searchsorted(full.j, np.maximum(s.j - self._latency_ticks, full.j[0]))
+            src = full.take(idx)
+        tau = self._faulty_tau(src) + _hash_normal(p.seed, s.j, 6) * p.torque_noise
+        if p.torque_resolution > 0:
+            tau = np.round(tau / p.torque_resolution) * p.torque_resolution
+        q = src.q
+        if p.encoder_resolution > 0:
+            q = np.round(q / p.encoder_resolution) * p.encoder_resolution
+        t = (s.j * p.tick).astype(np.float64)
+        truth = Truth(s.ball_pos, s.ball_vel, s.contact, s.pose)
+        return SampleBatch(t, q, src.qd.copy(), tau, faults, truth)
+
+    def _faulty_tau(self, s: _Samples) -> FloatArray:
+        """The drives' torque with the plant faults: the contact's effect scaled by
+        ``impulse_gain`` (its quasi-static torque is ``tau_c = -J^-T w_c``, derived in
+        app.tflex.dynamics) and the model drift."""
+        p = self.params
+        tau = s.tau.copy()
+        if p.impulse_gain != 1.0:
+            n = len(s)
+            J = jacobian(self.desc, s.pose)
+            w = np.zeros((n, 6))
+            w[:, 2] = -s.contact
+            if p.ball == "plate":
+                w[:, 3] = -s.ball_pos[:, 1] * s.contact
+                w[:, 4] = s.ball_pos[:, 0] * s.contact
+            tau_c = -np.linalg.solve(np.swapaxes(J, 1, 2), w[..., None])[..., 0]
+            tau = tau + (p.impulse_gain - 1.0) * tau_c
+        if p.model_drift != 0.0:
+            tau = tau + (p.model_drift * s.j * p.tick)[:, None] * self._drift_tau
+        return tau
+
+
+def _quat_to_rotvec(q: FloatArray) -> FloatArray:
+    """MuJoCo quaternions (n, 4) w, x, y, z -> rotation vectors (n, 3)."""
+    w = np.clip(q[:, 0], -1.0, 1.0)
+    v = q[:, 1:]
+    s = np.linalg.norm(v, axis=1)
+    ang = 2.0 * np.arctan2(s, w)
+    f = np.where(s < 1e-12, 2.0, ang / np.where(s < 1e-12, 1.0, s))
+    return np.asarray(v * f[:, None])
+
+
+__all__ = ["HexapodParams", "HexapodPlant", "matrix_to_rotvec"]

@@ -1,0 +1,195 @@
+"""The MuJoCo model of the T-Flex, generated from ``app.tflex.description`` (one robot
+description; no dimension typed here).
+
+Structure (MJCF, world-aligned body frames, all joint angles zero at neutral):
+- ``crank{i}``: hinge ``act{i}`` (the actuator) at the base point, crank + rotor inertia;
+- ``rod{i}``: two hinges ``flex{i}a``, ``flex{i}b`` at the crank tip (the U flexure, with
+  rotational stiffness), a slender rod;
+- ``platform``: free body at the top surface centre (the end-effector, 0.91 kg), the
+  contact plate its top surface; six ``<connect>`` equalities close the legs at the anchors
+  (the S flexures);
+- optional ``tube``: a mass on the platform, on a stiff ball joint (it sways), unknown to the
+  station's dynamics model (a plant fault);
+- ``ball``: a tennis ball, either on a world-fixed vertical slide (the 1D tube; the platform
+  moves only vertically in 1D) or free (the open plate); parked by an equality while absent.
+
+Servo: per actuator a PD (``servo{i}``, ``<general>`` affine bias: kp (ref - q) - kd qd) and
+a feedforward motor (``ff{i}``: model torque + kd * ref rate), so the drive's torque is
+``kp (ref - q) + kd (ref_rate - qd) + tau_ff``.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Literal
+
+import numpy as np
+
+from app.tflex.description import TFlexDescription
+
+BallMode = Literal["tube", "plate"]
+
+BALL_MASS = 0.057
+"""ITF type 2 pressureless tennis ball (physics.md)."""
+BALL_RADIUS = 0.0335
+AIR_DENSITY = 1.204
+"""kg/m^3, 20 deg C at sea level."""
+PARK_HEIGHT = 3.0
+"""Where an absent ball waits, above the platform at neutral (m)."""
+
+
+@dataclass(frozen=True)
+class ModelOptions:
+    """What the generated model needs beyond the robot description."""
+
+    timestep: float = 0.0005
+    ball: BallMode = "tube"
+    contact_stiffness: float = 15000.0
+    contact_damping: float = 6.0
+    ball_cd: float = 0.55
+    tube_mass: float = 0.0
+    tube_sway_hz: float = 6.0
+    tube_sway_damping: float = 0.05
+    kp: float = 1000.0
+    kd: float = 5.0
+
+
+def _v(x: np.ndarray | list[float] | tuple[float, ...]) -> str:
+    return " ".join(f"{float(c):.12g}" for c in np.ravel(x))
+
+
+def _full(inertia: np.ndarray) -> str:
+    i = inertia
+    return _v([i[0, 0], i[1, 1], i[2, 2], i[0, 1], i[0, 2], i[1, 2]])
+
+
+def blunt_drag_coefficient(cd: float) -> float:
+    """MuJoCo's ellipsoid model's blunt drag is ``F = -c rho A |v| v`` (A the projected
+    area; mujoco computation/fluid), the textbook drag ``F = -1/2 rho C_d A |v| v``:
+    so ``c = C_d / 2``. Checked in tests/test_hexapod_plant.py against a free fall."""
+    return 0.5 * cd
+
+
+def build_mjcf(desc: TFlexDescription, opt: ModelOptions) -> str:
+    """The hexapod's MJCF, text."""
+    a1, a2 = desc.flex_axes
+    L = desc.rod_length
+    ci = desc.crank_inertia_world()
+    ri = desc.rod_inertia_world()
+    pb = desc.platform_body
+    h = desc.anchor_depth
+    m_eff = BALL_MASS  # the platform is ~25x heavier: per-unit-mass solref (stack-notes)
+    solref_c = f"{-opt.contact_stiffness / m_eff:.9g} {-opt.contact_damping / m_eff:.9g}"
+    solimp_c = "0.0001 0.0001 0.001 0.5 2"
+    eq_solref = f"{2 * opt.timestep:.6g} 1"
+    eq_solimp = "0.9999 0.9999 0.001 0.5 2"
+    nofluid = 'fluidshape="ellipsoid" fluidcoef="0 0 0 0 0"'
+    vis = 'contype="0" conaffinity="0" density="0"'
+    legs = []
+    for i in range(6):
+        b = desc.base_points[i]
+        tip = desc.crank_length * desc.crank_e1[i]
+        legs.append(
+            f"""
+    <body name="crank{i}" pos="{_v(b)}">
+      <joint name="act{i}" type="hinge" axis="{_v(desc.hinge_axes[i])}"/>
+      <inertial pos="{_v(desc.crank_com()[i])}" mass="{desc.crank_mass:.9g}"
+                fullinertia="{_full(ci[i])}"/>
+      <geom type="capsule" fromto="0 0 0 {_v(tip)}" size="0.012" rgba="0.3 0.3 0.35 1"
+            {vis} {nofluid}/>
+      <body name="rod{i}" pos="{_v(tip)}">
+        <joint name="flex{i}a" type="hinge" axis="{_v(a1[i])}" stiffness="{desc.k_flex_u}"/>
+        <joint name="flex{i}b" type="hinge" axis="{_v(a2[i])}" stiffness="{desc.k_flex_u}"/>
+        <inertial pos="{_v(desc.rod_com()[i])}" mass="{desc.rod_mass:.9g}"
+                  fullinertia="{_full(ri[i])}"/>
+        <geom type="capsule" fromto="0 0 0 {_v(L * desc.rod_dirs0[i])}"
+              size="{desc.rod_radius}" rgba="0.8 0.8 0.85 1" {vis} {nofluid}/>
+      </body>
+    </body>"""
+        )
+    tube = ""
+    if opt.tube_mass > 0:
+        # a 1 m tube (80 mm inner diameter) on a flange: a thin shell, COM at mid height
+        m, r, H = opt.tube_mass, 0.042, 1.0
+        ixx = m * (r**2 / 2 + H**2 / 12)
+        i_pivot = ixx + m * (H / 2) ** 2
+        w = 2 * np.pi * opt.tube_sway_hz
+        k = i_pivot * w**2
+        c = 2 * opt.tube_sway_damping * i_pivot * w
+        tube = f"""
+      <body name="tube" pos="0 0 0">
+        <joint name="tube_sway" type="ball" stiffness="{k:.9g}" damping="{c:.9g}"/>
+        <inertial pos="0 0 {H / 2}" mass="{m:.9g}"
+                  diaginertia="{ixx:.9g} {ixx:.9g} {m * r**2:.9g}"/>
+        <geom type="cylinder" size="{r} {H / 2}" pos="0 0 {H / 2}" rgba="0.7 0.85 1 0.25"
+              {vis} {nofluid}/>
+      </body>"""
+    z_contact = desc.neutral_height + BALL_RADIUS
+    cd_coef = blunt_drag_coefficient(opt.ball_cd)
+    if opt.ball == "tube":
+        ball_body = f"""
+    <body name="ball" pos="0 0 {z_contact:.12g}">
+      <joint name="ball_z" type="slide" axis="0 0 1"/>
+      <geom name="ball" type="sphere" size="{BALL_RADIUS}" mass="{BALL_MASS}" rgba="0.8 0.9 0.1 1"
+            contype="0" conaffinity="0" fluidshape="ellipsoid" fluidcoef="{cd_coef:.9g} 0 0 0 0"/>
+      <site name="ball_touch" type="sphere" size="{1.2 * BALL_RADIUS}"/>
+    </body>"""
+        hold = f'<joint name="ball_hold" joint1="ball_z" polycoef="{PARK_HEIGHT} 0 0 0 0"/>'
+    else:
+        ball_body = f"""
+    <body name="ball" pos="0 0 {z_contact + PARK_HEIGHT:.12g}">
+      <freejoint name="ball_free"/>
+      <geom name="ball" type="sphere" size="{BALL_RADIUS}" mass="{BALL_MASS}" rgba="0.8 0.9 0.1 1"
+            contype="0" conaffinity="0" fluidshape="ellipsoid" fluidcoef="{cd_coef:.9g} 0 0 0 0"/>
+      <site name="ball_touch" type="sphere" size="{1.2 * BALL_RADIUS}"/>
+    </body>"""
+        hold = '<weld name="ball_hold" body1="ball"/>'
+    connects = "\n    ".join(
+        f'<connect body1="rod{i}" body2="platform" anchor="{_v(L * desc.rod_dirs0[i])}" '
+        f'solref="{eq_solref}" solimp="{eq_solimp}"/>'
+        for i in range(6)
+    )
+    acts = (
+        "\n    ".join(
+            f'<general name="servo{i}" joint="act{i}" gainprm="{opt.kp:.9g}" '
+            f'biasprm="0 {-opt.kp:.9g} {-opt.kd:.9g}" biastype="affine"/>'
+            for i in range(6)
+        )
+        + "\n    "
+        + "\n    ".join(f'<motor name="ff{i}" joint="act{i}" gear="1"/>' for i in range(6))
+    )
+    sensors = "\n    ".join(f'<jointactuatorfrc name="tau{i}" joint="act{i}"/>' for i in range(6))
+    return f"""<mujoco model="tflex">
+  <compiler angle="radian" autolimits="true"/>
+  <option timestep="{opt.timestep}" integrator="Euler" gravity="0 0 -9.81"
+          density="{AIR_DENSITY}" viscosity="0" cone="pyramidal">
+    <flag diagexact="enable"/>
+  </option>
+  <size memory="4M"/>
+  <worldbody>
+    <light pos="0 0 3" dir="0 0 -1"/>
+    <geom name="floor" type="plane" size="1 1 0.1" rgba="0.9 0.9 0.9 1" {vis}/>{"".join(legs)}
+    <body name="platform" pos="{_v(desc.neutral_position)}">
+      <freejoint name="platform"/>
+      <inertial pos="{_v(pb.com)}" mass="{pb.mass:.9g}" diaginertia="{_v(pb.inertia)}"/>
+      <geom name="plate" type="cylinder" size="{desc.platform_disc_radius} {h / 2}"
+            pos="0 0 {-h / 2}" rgba="0.2 0.4 0.8 1" contype="0" conaffinity="0" density="0"
+            {nofluid}/>{tube}
+    </body>{ball_body}
+  </worldbody>
+  <contact>
+    <pair geom1="ball" geom2="plate" condim="1" solref="{solref_c}" solimp="{solimp_c}"/>
+  </contact>
+  <equality>
+    {connects}
+    {hold}
+  </equality>
+  <actuator>
+    {acts}
+  </actuator>
+  <sensor>
+    {sensors}
+    <touch name="contact" site="ball_touch"/>
+  </sensor>
+</mujoco>
+"""
