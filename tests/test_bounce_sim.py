@@ -9,12 +9,12 @@ controller's tests do not rest on the plant they are meant to control.
   of the twist for its velocity, the last one held): the thesis's prescribed middle plate.
   Optionally (``plate_mass``) a plate on a spring-damper rides on that prescribed point
   and the ball hits the plate (the thesis's lumped 1D plant, table 3.1).
-- Contact: linear spring-damper ``F = max(0, k_c pen + d_c pen_dot)`` (never pulls),
-  integrated by semi-implicit Euler at ``substeps`` per tick; free flight (no contact
-  possible within the tick) is integrated exactly.
-- Sample ``k`` at ``t_k = k h`` reports the mean force over ``[t_k - h/2, t_k + h/2]`` and
-  the platform pose and twist at ``t_k``, so the sum of the force samples times ``h`` is the
-  momentum given to the ball.
+- Contact: linear spring-damper ``F = max(0, k_c pen + d_c pen_dot)`` (never pulls).
+- Integration and samples as in a MuJoCo plant (semi-implicit Euler, one step a tick):
+  sample ``k`` is the state at ``t_k = k h`` and the force that state produces, which acts
+  over the step from ``t_k`` to ``t_{k+1}``; so the sum of the force samples times ``h`` is
+  the momentum the contact gives the ball. Between samples the ball's free flight is the
+  discrete one (its samples lie on a parabola; ``free_parabola`` fits it).
 
 The tests at the bottom check the simulator itself against closed forms and scipy.
 """
@@ -26,6 +26,7 @@ import math
 from dataclasses import dataclass, field
 
 import numpy as np
+import pytest
 from scipy.integrate import solve_ivp
 
 from app.bounce.bouncer import Bouncer, BouncerOutput
@@ -68,15 +69,11 @@ class BallPlant:
     d_c: float = 3.0
     m_b: float = 0.057
     g: float = G
-    substeps: int = 40
     plate_mass: float | None = None
     k_s: float = 2000.0
     d_s: float = 20.0
     x_contact: float = 0.0  # where on the plate the ball lands (for the moments)
     s: _State = field(init=False)
-    contacts: list[tuple[float, float, float, float, float, float]] = field(default_factory=list)
-    """Exact contacts (substep resolution): t_start, v_start, z_start, t_end, v_end, z_end."""
-    _open: tuple[float, float, float] | None = field(default=None, init=False)
 
     def __post_init__(self) -> None:
         z = np.zeros(1)
@@ -88,10 +85,9 @@ class BallPlant:
         return self.s.k * self.tick
 
     def drop(self, height: float, v: float = 0.0) -> float:
-        """Release the ball; returns the release time (half a tick after ``t``: the
-        state is kept at the boundary between two sample intervals)."""
+        """Release the ball now; returns the release time."""
         self.s.zb, self.s.vb, self.s.ball = height, v, True
-        return self.t + 0.5 * self.tick
+        return self.t
 
     def command(self, h: SetpointHorizon) -> None:
         s = self.s
@@ -101,101 +97,61 @@ class BallPlant:
         s.sp_z = np.concatenate((s.sp_z[keep], h.pose[:, 2]))
         s.sp_v = np.concatenate((s.sp_v[keep], tw))
 
-    def snapshot(self) -> tuple[_State, int, tuple[float, float, float] | None]:
+    def snapshot(self) -> _State:
         s = self.s
-        st = _State(s.k, s.zb, s.vb, s.ball, s.zq, s.vq, s.sp_t, s.sp_z, s.sp_v)
-        return st, len(self.contacts), self._open
+        return _State(s.k, s.zb, s.vb, s.ball, s.zq, s.vq, s.sp_t, s.sp_z, s.sp_v)
 
-    def restore(self, snap: tuple[_State, int, tuple[float, float, float] | None]) -> None:
-        st, n, op = snap
-        self.s = _State(**{f: getattr(st, f) for f in st.__dataclass_fields__})
-        del self.contacts[n:]
-        self._open = op
+    def restore(self, snap: _State) -> None:
+        self.s = _State(**{f: getattr(snap, f) for f in snap.__dataclass_fields__})
 
-    def middle(self, t: FloatArray) -> tuple[FloatArray, FloatArray]:
+    def middle(self, t: float) -> tuple[float, float]:
         s = self.s
-        return np.interp(t, s.sp_t, s.sp_z), np.interp(t, s.sp_t, s.sp_v)
+        return float(np.interp(t, s.sp_t, s.sp_z)), float(np.interp(t, s.sp_t, s.sp_v))
 
     # ------------------------------------------------------------------ stepping
+    def _platform(self, t: float) -> tuple[float, float]:
+        if self.plate_mass is not None:
+            return self.s.zq, self.s.vq
+        return self.middle(t)
+
+    def _force(self, zp: float, vp: float) -> float:
+        s = self.s
+        pen = zp - s.zb
+        if not s.ball or pen <= 0.0:
+            return 0.0
+        return max(0.0, self.k_c * pen + self.d_c * (vp - s.vb))
+
     def run(self, n: int) -> Samples:
-        h = self.tick
-        out = np.zeros((n, 5))  # t, force, ball z, ball v, (unused)
+        """``n`` steps: each uses the force of the current state over the step
+        (semi-implicit Euler), then samples the new state and its force."""
+        h, g, m = self.tick, self.g, self.m_b
+        out = np.zeros((n, 4))  # t, force, ball z, ball v
         pose = np.zeros((n, 6))
         twist = np.zeros((n, 6))
-        sprung = self.plate_mass is not None
+        s = self.s
+        t = s.k * h
+        zp, vp = self._platform(t)
+        f = self._force(zp, vp)
         for i in range(n):
-            s = self.s
-            k = s.k + 1
-            tk = k * h
-            t_a = tk - 0.5 * h
-            ts = t_a + h * (np.arange(self.substeps) + 0.5) / self.substeps
-            zm, vm = self.middle(ts)
-            far = True
             if s.ball:
-                zp_hi = max(float(zm.max()), s.zq + abs(s.vq) * h + 0.01) if sprung else zm.max()
-                far = s.zb - zp_hi > abs(s.vb) * h + self.g * h * h + 1e-3
-            if sprung or not far:
-                f_sum, zb_mid, vb_mid = self._fine(ts, zm, vm)
-            else:
-                d = 0.5 * h
-                zb_mid = s.zb + s.vb * d - 0.5 * self.g * d * d
-                vb_mid = s.vb - self.g * d
-                s.zb += s.vb * h - 0.5 * self.g * h * h
-                s.vb -= self.g * h
-                f_sum = 0.0
-            s.k = k
-            if sprung:
-                zp_k, vp_k = s.zq_mid, s.vq_mid  # type: ignore[attr-defined]
-            else:
-                zpk, vpk = self.middle(np.array([tk]))
-                zp_k, vp_k = float(zpk[0]), float(vpk[0])
-            f = f_sum / self.substeps
-            out[i, :4] = (tk, f, zb_mid, vb_mid)
-            pose[i, 2] = zp_k
-            twist[i, 2] = vp_k
+                s.vb += h * (f / m - g)
+                s.zb += h * s.vb
+            if self.plate_mass is not None:
+                zm, vm = self.middle(t)
+                fs = -self.k_s * (s.zq - zm) - self.d_s * (s.vq - vm)
+                s.vq += h * (fs - f) / self.plate_mass
+                s.zq += h * s.vq
+            s.k += 1
+            t = s.k * h
+            zp, vp = self._platform(t)
+            f = self._force(zp, vp)
+            out[i] = (t, f, s.zb, s.vb)
+            pose[i, 2] = zp
+            twist[i, 2] = vp
         wrench = np.zeros((n, 6))
         wrench[:, 2] = -out[:, 1]
         wrench[:, 4] = self.x_contact * out[:, 1]  # My = -x Fz
         return Samples(out[:, 0], pose, twist, wrench, out[:, 2], out[:, 3], out[:, 1])
-
-    def _fine(self, ts: FloatArray, zm: FloatArray, vm: FloatArray) -> tuple[float, float, float]:
-        s = self.s
-        ds = self.tick / self.substeps
-        m, g, kc, dc = self.m_b, self.g, self.k_c, self.d_c
-        sprung = self.plate_mass is not None
-        M = self.plate_mass or 1.0
-        f_sum = 0.0
-        zb, vb, zq, vq = s.zb, s.vb, s.zq, s.vq
-        mid = self.substeps // 2
-        zb_mid = vb_mid = 0.0
-        for j in range(len(ts)):
-            if sprung:
-                zp, vp = zq, vq
-            else:
-                zp, vp = float(zm[j]), float(vm[j])
-            f = 0.0
-            if s.ball:
-                pen = zp - zb
-                if pen > 0.0:
-                    f = max(0.0, kc * pen + dc * (vp - vb))
-                t_j = float(ts[j]) - 0.5 * ds
-                if f > 0.0 and self._open is None:
-                    self._open = (t_j, vb, zb)
-                elif f == 0.0 and self._open is not None:
-                    self.contacts.append((*self._open, t_j, vb, zb))
-                    self._open = None
-                vb += (f / m - g) * ds
-                zb += vb * ds
-            if sprung:
-                fs = -self.k_s * (zq - float(zm[j])) - self.d_s * (vq - float(vm[j]))
-                vq += (fs - f) / M * ds
-                zq += vq * ds
-            f_sum += f
-            if j == mid - 1:
-                zb_mid, vb_mid = zb, vb
-                s.zq_mid, s.vq_mid = zq, vq  # type: ignore[attr-defined]
-        s.zb, s.vb, s.zq, s.vq = zb, vb, zq, vq
-        return f_sum, zb_mid, vb_mid
 
 
 @dataclass
@@ -256,14 +212,27 @@ def true_apexes(smp: Samples) -> FloatArray:
     return np.array([smp.ball_z[a[1] + 1 : b[0]].max() for a, b in itertools.pairwise(cs)])
 
 
+def free_parabola(t: FloatArray, z: FloatArray, t_eval: float, g: float = G) -> tuple[float, float]:
+    """Position and velocity at ``t_eval`` of the free-flight parabola through the samples
+    ``(t, z)`` (least squares with the curvature -g fixed): the continuous flight that the
+    discrete one samples."""
+    d = t - t_eval
+    A = np.column_stack((np.ones_like(d), d))
+    (z0, v0), *_ = np.linalg.lstsq(A, z + 0.5 * g * d * d, rcond=None)
+    return float(z0), float(v0)
+
+
 # ---------------------------------------------------------------------- self-tests
-def test_free_fall_matches_closed_form() -> None:
+def test_free_fall_is_a_parabola() -> None:
     p = BallPlant()
     t0 = p.drop(1.0)
     smp = p.run(300)
-    t = smp.t - t0
-    assert np.allclose(smp.ball_z, 1.0 - 0.5 * G * t * t, atol=1e-12)
     assert np.all(smp.force == 0.0)
+    z0, v0 = free_parabola(smp.t, smp.ball_z, t0)
+    d = smp.t - t0
+    assert np.allclose(smp.ball_z, z0 + v0 * d - 0.5 * G * d * d, atol=1e-12)
+    # semi-implicit Euler: the samples' parabola starts h g/2 fast, h² g/2 low
+    assert v0 == pytest.approx(-0.5 * G * p.tick, abs=1e-12)
 
 
 def _ode_bounce(k_c: float, d_c: float, h0: float) -> tuple[float, float, float]:
@@ -288,12 +257,14 @@ def _ode_bounce(k_c: float, d_c: float, h0: float) -> tuple[float, float, float]
 
 
 def test_contact_matches_ode() -> None:
-    p = BallPlant(k_c=3000.0, d_c=3.0, substeps=200)
+    """At a fine step the plant's contact converges to the exact spring-damper ODE."""
+    p = BallPlant(tick=1e-5, k_c=3000.0, d_c=3.0)
     p.drop(1.0)
-    smp = p.run(600)
+    smp = p.run(50_000)
     J, T, e = _ode_bounce(3000.0, 3.0, 1.0)
     (a, b), *_ = true_contacts(smp.force)
-    assert abs(smp.force.sum() * p.tick - J) < 2e-3 * J
-    assert abs((b - a + 1) * p.tick - T) <= 1.5e-3
-    v_after = smp.ball_v[b + 1] + G * 0.5e-3  # half a tick after the contact end
-    assert abs(v_after / math.sqrt(2 * G) - e) < 0.01
+    assert smp.force[a : b + 1].sum() * p.tick == pytest.approx(J, rel=2e-3)
+    assert (b - a + 1) * p.tick == pytest.approx(T, abs=2e-5)
+    _, v_in = free_parabola(smp.t[a - 50 : a], smp.ball_z[a - 50 : a], smp.t[a])
+    _, v_out = free_parabola(smp.t[b + 1 : b + 51], smp.ball_z[b + 1 : b + 51], smp.t[b])
+    assert v_out / -v_in == pytest.approx(e, abs=2e-3)

@@ -123,11 +123,12 @@ class BounceParams(BaseModel):
         40, ge=1, le=2000, description="samples averaged for the baseline (thesis: 40)"
     )
     split_ratio: float = Field(
-        0.5,
+        0.6,
         gt=0.0,
         lt=1.0,
         description="double peak: a valley below this fraction of the first peak followed "
-        "by a rise to valley/ratio splits the contact in two (merged bounces)",
+        "by a rise to valley/ratio splits the contact in two (merged bounces); one contact "
+        "has a single peak, so any clear valley is a second contact",
     )
     e_init: float = Field(
         0.75,

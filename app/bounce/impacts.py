@@ -120,10 +120,11 @@ class DetectorState:
     phase: int
     last_baseline: FloatArray  # (3,) used when too few clean samples precede a contact
     acc: _Acc | None
+    warm: bool = False  # a full baseline window has been seen (before it: no detection)
 
     @staticmethod
     def initial() -> DetectorState:
-        return DetectorState(np.zeros((0, 4)), 0, _IDLE, np.zeros(3), None)
+        return DetectorState(np.zeros((0, 4)), 0, _IDLE, np.zeros(3), None, False)
 
     @property
     def in_contact(self) -> bool:
@@ -148,7 +149,7 @@ class ImpactDetector:
         pad: int,
         baseline_samples: int,
         tick: float,
-        split_ratio: float = 0.5,
+        split_ratio: float = 0.6,
     ) -> None:
         if threshold <= 0 or pad < 0 or baseline_samples < 1 or tick <= 0:
             raise ValueError(
@@ -180,12 +181,13 @@ class ImpactDetector:
         n_clean = state.n_clean
         phase = state.phase
         last_b = state.last_baseline
+        warm = state.warm
         acc = None if state.acc is None else dataclasses.replace(state.acc)
         k = 0
         n = stop - start
         while k < n:
             if phase == _IDLE:
-                j = self._scan(hist, n_clean, sig[k:], last_b)
+                j = self._scan(hist, n_clean, sig[k:], last_b, warm)
                 if j is None:
                     hist, n_clean = self._push(hist, n_clean, sig[k:], clean=True)
                     k = n
@@ -194,7 +196,7 @@ class ImpactDetector:
                 hist, n_clean = self._push(hist, n_clean, sig[k : k + j], clean=True)
                 k += j
                 b = self._baseline(hist, n_clean, last_b)
-                last_b = b
+                last_b, warm = b, True
                 acc = self._open(hist, n_clean, sig[k], b, states, start + k, merged=False)
                 events.append(self._start_event(acc))
                 phase = _CONTACT
@@ -238,14 +240,16 @@ class ImpactDetector:
                     events.append(self._close(acc))
                     phase, acc, n_clean = _IDLE, None, 0
                     break
-        new = DetectorState(hist, n_clean, phase, last_b, acc)
+        new = DetectorState(hist, n_clean, phase, last_b, acc, warm)
         return DetectorOutput(new, tuple(events), k)
 
     # ------------------------------------------------------------------ idle scan
     def _scan(
-        self, hist: FloatArray, n_clean: int, sig: FloatArray, last_b: FloatArray
+        self, hist: FloatArray, n_clean: int, sig: FloatArray, last_b: FloatArray, warm: bool
     ) -> int | None:
-        """Index in ``sig`` of the first sample over the threshold, or None."""
+        """Index in ``sig`` of the first sample over the threshold, or None. Until the
+        first full baseline window (``warm``) no contact is detected: the force offset is
+        unknown (a robot's model error can be several newtons)."""
         if len(sig) == 0:
             return None
         H = len(hist)
@@ -258,7 +262,8 @@ class ImpactDetector:
         base = np.where(ok, (c[np.maximum(e, 0)] - c[np.maximum(e - L, 0)]) / np.maximum(L, 1), 0.0)
         base = np.where(ok, base, last_b[0])
         tol = 1e-6 * (1.0 + np.abs(base))
-        cand = np.flatnonzero(sig[:, 1] - base > self.threshold - tol)
+        allowed = (L >= self.B) if not warm else np.ones(len(sig), dtype=bool)
+        cand = np.flatnonzero((sig[:, 1] - base > self.threshold - tol) & allowed)
         for j in cand:
             jj = int(j)
             Lj = int(L[jj])
