@@ -16,6 +16,9 @@ Sample convention: sample ``k`` is the state at ``t_k = k * timestep`` (the stat
 produces and that acts over the step from ``t_k`` to ``t_{k+1}``. With MuJoCo's
 semi-implicit Euler step this makes ``sum(f) * h == m_b * (v_after - v_before) +
 m_b * g * n * h`` exact over a contact of ``n`` samples. Samples start at ``t_1``.
+With ``substeps`` N > 1 MuJoCo steps ``timestep / N`` and the samples are every N-th
+state (the thesis's Simscape: a fine integration, a force sampled every 1 ms); the
+impulse sum is then a sampled integral, no longer exact.
 
 The middle plate follows the setpoint ``z`` (and its twist as ``zd_m``), interpolated
 linearly between setpoints and held after the last; the stroke +-``stroke`` is enforced
@@ -91,6 +94,14 @@ class LumpedParams(BaseModel):
     timestep: float = Field(
         default=1e-3, ge=1e-5, le=1e-2, description="simulation step = sample time, s"
     )
+    substeps: int = Field(
+        default=1,
+        ge=1,
+        le=100,
+        description="MuJoCo steps per sample. 1: the thesis's 1 ms step, and the impulse sum "
+        "is exactly m_b dv + m_b g T; 10: the contact integrated as the thesis's Simscape did "
+        "(a fine step, sampled every timestep), COR within 0.3 % of the exact ODE",
+    )
     stroke: float = Field(
         default=0.1, gt=0, le=1, description="middle plate travel +-, m (T-Flex z range)"
     )
@@ -127,7 +138,7 @@ def model_xml_1d(p: LumpedParams) -> str:
     collision_half = max(p.t_p / 2, 2 * p.r_b)
     m_eff = p.m_eff
     values = {
-        "timestep": xml_number(p.timestep),
+        "timestep": xml_number(p.timestep / p.substeps),
         "g": xml_number(G),
         "solref_k": xml_number(-p.k_c / m_eff),
         "solref_d": xml_number(-p.d_c / m_eff),
@@ -172,6 +183,7 @@ class LumpedPlantBase:
         self,
         model: mujoco.MjModel,
         tick: float,
+        substeps: int,
         limit: FloatArray,
         lookahead: bool,
         chunk: float,
@@ -182,6 +194,7 @@ class LumpedPlantBase:
         self._m = model
         self._d = mujoco.MjData(model)
         self._h = tick
+        self._ns = substeps
         self._lookahead = lookahead
         self._chunk_ticks = max(1, round(chunk / tick))
         self._history_ticks = max(2, round(history / tick))
@@ -421,7 +434,7 @@ class LumpedPlantBase:
         ctrl = self._controls(u, ud, self._held)
         m, d = self._m, self._d
         d.ctrl[:] = ctrl[0]
-        mujoco.mj_step(m, d)
+        mujoco.mj_step(m, d, nstep=self._ns)
         d.ctrl[:] = ctrl[1]
         mujoco.mj_forward(m, d)
         self._k = k + 1
@@ -436,22 +449,30 @@ class LumpedPlantBase:
         u, ud, cl = self._setpoints(k, k_end)
         ctrl = self._controls(u, ud, self._held)
         assert self._runner is not None
-        # n + 1 steps from the state at t_k: states t_{k+1}..t_{k_end+1}, sensors (forces)
-        # t_k..t_{k_end}; sample i pairs the state at t_{k+i} with the force at t_{k+i}.
-        states = np.empty((1, n + 1, self._nstate))
-        sens = np.empty((1, n + 1, self._m.nsensordata))
+        # N = substeps. n N + 1 steps from the state at t_k, each tick's control held over
+        # its N steps: step j ends at t_k + (j + 1) h / N, and its sensors (the force) are
+        # those of the state it starts from. Sample i (tick k + i) pairs the state after
+        # step i N - 1 with the sensors of step i N.
+        N = self._ns
+        nstep = n * N + 1
+        if N == 1:
+            rows = np.ascontiguousarray(ctrl[None, :, :])
+        else:
+            rows = np.concatenate([np.repeat(ctrl[:-1], N, axis=0), ctrl[-1:]])[None, :, :]
+        states = np.empty((1, nstep, self._nstate))
+        sens = np.empty((1, nstep, self._m.nsensordata))
         self._runner.rollout(
             [self._m],
             [self._d],
             self._state()[None, :],
-            np.ascontiguousarray(ctrl[None, :, :]),
-            nstep=n + 1,
+            rows,
+            nstep=nstep,
             skip_checks=True,  # shapes are built here; saves ~50 us per read
             state=states,
             sensordata=sens,
         )
-        st = states[0, :n]
-        se = sens[0, 1:]
+        st = states[0, N - 1 : n * N : N]
+        se = sens[0, N::N]
         mujoco.mj_setState(self._m, self._d, st[-1], FSTATE)
         self._d.ctrl[:] = ctrl[-1]
         self._k = k_end
@@ -495,7 +516,9 @@ class LumpedPlant1D(LumpedPlantBase):
         self.params = params if params is not None else LumpedParams()
         p = self.params
         model = build_model_1d(p)
-        super().__init__(model, p.timestep, np.array([p.stroke]), lookahead, chunk, history)
+        super().__init__(
+            model, p.timestep, p.substeps, np.array([p.stroke]), lookahead, chunk, history
+        )
         self._jp = model.jnt_qposadr[model.joint(JOINT_PLATE).id]
         self._jb = model.jnt_qposadr[model.joint(JOINT_BALL).id]
         self._vp = model.jnt_dofadr[model.joint(JOINT_PLATE).id]
@@ -563,7 +586,8 @@ class LumpedPlant1D(LumpedPlantBase):
 
 
 def bare_steps_per_second(params: LumpedParams, seconds: float = 3.0, threads: int = 1) -> float:
-    """Steps per second of a bare C rollout of the same model (all threads together).
+    """Samples (ticks) per second of a bare C rollout of the same model, all threads
+    together; with ``substeps`` 1 (the default) the same as MuJoCo steps per second.
 
     The ball is dropped from 1 m on the still platform and bounces for ``seconds`` of plant
     time per thread, one trajectory per thread (``mujoco.rollout``, a persistent pool).
@@ -577,7 +601,7 @@ def bare_steps_per_second(params: LumpedParams, seconds: float = 3.0, threads: i
     data[0].qpos[jb] = 1.0
     s0 = np.empty(mujoco.mj_stateSize(model, FSTATE))
     mujoco.mj_getState(model, data[0], s0, FSTATE)
-    nstep = max(1, round(seconds / params.timestep))
+    nstep = max(1, round(seconds / params.timestep)) * params.substeps
     init = np.tile(s0, (threads, 1))
     ctrl = np.zeros((threads, nstep, model.nu))
     with mujoco.rollout.Rollout(nthread=threads if threads > 1 else 0) as runner:
@@ -585,7 +609,7 @@ def bare_steps_per_second(params: LumpedParams, seconds: float = 3.0, threads: i
         t0 = time.perf_counter()
         runner.rollout(model, data, init, ctrl)
         wall = time.perf_counter() - t0
-    return threads * nstep / wall
+    return threads * nstep / params.substeps / wall
 
 
 def _benchmark(seconds: float = 3.0) -> None:

@@ -73,7 +73,7 @@ def model_xml_2d(p: Lumped2DParams) -> str:
     a2 = (p.L_p / 2) ** 2
     w = 2 * math.pi * X_LINK_HZ
     values = {
-        "timestep": xml_number(p.timestep),
+        "timestep": xml_number(p.timestep / p.substeps),
         "g": xml_number(G),
         "solref_k": xml_number(-p.k_c / p.m_eff),
         "solref_d": xml_number(-p.d_c / p.m_eff),
@@ -126,7 +126,7 @@ class LumpedPlant2D(LumpedPlantBase):
         p = self.params
         model = build_model_2d(p)
         limit = np.array([p.stroke, p.stroke, p.tilt])
-        super().__init__(model, p.timestep, limit, lookahead, chunk, history)
+        super().__init__(model, p.timestep, p.substeps, limit, lookahead, chunk, history)
         self._jp = np.array([model.jnt_qposadr[model.joint(n).id] for n in JOINTS_PLATE])
         self._vp = np.array([model.jnt_dofadr[model.joint(n).id] for n in JOINTS_PLATE])
         self._jb = np.array([model.jnt_qposadr[model.joint(n).id] for n in JOINTS_BALL])

@@ -160,6 +160,21 @@ def test_drop_at_the_thesis_step(k_c: float, d_c: float) -> None:
     assert sim.cor_apex > ode.cor_apex  # the direction of the known bias
 
 
+@pytest.mark.parametrize(("k_c", "d_c"), CASES)
+def test_drop_with_substeps_as_the_thesis_sampled_it(k_c: float, d_c: float) -> None:
+    """Ten MuJoCo steps per 1 ms sample (the thesis's Simscape: fine integration, force
+    sampled at 1 ms): the COR within 0.3 % of the ODE's (0.26 % measured), the sampled
+    peak below the true one by at most the sampling bound 1 - cos(pi h / 2T) (+0.1 %),
+    the contact time within one sample."""
+    p = LumpedParams(k_c=k_c, d_c=d_c, substeps=10)
+    ode = ode_bounce(p, 1.0)
+    sim, _, _ = sim_bounce(p, 1.0)
+    assert sim.cor_apex == pytest.approx(ode.cor_apex, rel=3e-3)
+    bound = 1 - math.cos(math.pi * p.timestep / (2 * ode.contact_time))
+    assert -bound - 1e-3 <= sim.peak / ode.peak - 1 <= 1e-3
+    assert abs(sim.contact_time - ode.contact_time) <= p.timestep
+
+
 def test_impulse_equals_momentum_change_plus_gravity() -> None:
     """sum(f h) over a contact = m_b dv + m_b g T_contact (physics.md: gravity during the
     contact); exact under the sample convention (force at t_k acts from t_k to t_k+1)."""
@@ -178,10 +193,10 @@ def test_impulse_equals_momentum_change_plus_gravity() -> None:
     np.testing.assert_array_equal(b.tau[:, [0, 1, 3, 4, 5]], 0.0)
 
 
-def _scripted_run(lookahead: bool) -> SampleBatch:
+def _scripted_run(lookahead: bool, substeps: int = 1) -> SampleBatch:
     """Drop at 0.05 s, a platform plan, and a new plan issued mid-flight at 0.4 s (the
     lookahead plant has already computed past it and must rewind)."""
-    plant = LumpedPlant1D(LumpedParams(), lookahead=lookahead, chunk=0.25)
+    plant = LumpedPlant1D(LumpedParams(substeps=substeps), lookahead=lookahead, chunk=0.25)
     h = plant.spec.tick
     t1 = (np.arange(1, 1501) * h).astype(np.float64)
     pose1 = np.zeros((len(t1), 6))
@@ -211,9 +226,10 @@ def _scripted_run(lookahead: bool) -> SampleBatch:
     return concat(parts)
 
 
-def test_lookahead_equals_paced_with_rewind() -> None:
-    paced = _scripted_run(lookahead=False)
-    ahead = _scripted_run(lookahead=True)
+@pytest.mark.parametrize("substeps", [1, 3])
+def test_lookahead_equals_paced_with_rewind(substeps: int) -> None:
+    paced = _scripted_run(lookahead=False, substeps=substeps)
+    ahead = _scripted_run(lookahead=True, substeps=substeps)
     assert len(paced) == len(ahead) == 1500
     np.testing.assert_allclose(ahead.t, np.arange(1, 1501) * 1e-3, rtol=0, atol=1e-12)
     for name in ("t", "q", "qd", "tau"):
