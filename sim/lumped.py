@@ -585,14 +585,17 @@ class LumpedPlant1D(LumpedPlantBase):
         return True
 
 
-def bare_steps_per_second(params: LumpedParams, seconds: float = 3.0, threads: int = 1) -> float:
+def bare_steps_per_second(
+    params: LumpedParams, seconds: float = 3.0, threads: int = 1, min_wall: float = 0.3
+) -> float:
     """Samples (ticks) per second of a bare C rollout of the same model, all threads
     together; with ``substeps`` 1 (the default) the same as MuJoCo steps per second.
 
     The ball is dropped from 1 m on the still platform and bounces for ``seconds`` of plant
-    time per thread, one trajectory per thread (``mujoco.rollout``, a persistent pool).
-    The yardstick for a sweep's speed figure; it measures, it does not simulate anything
-    the station uses."""
+    time per thread, one trajectory per thread (``mujoco.rollout``, a persistent pool,
+    warmed up); repeated until ``min_wall`` seconds of wall time have passed, so that a
+    short run is not dominated by starting the threads. The yardstick for a sweep's speed
+    figure; it measures, it does not simulate anything the station uses."""
     if seconds <= 0 or threads < 1:
         raise ValueError(f"seconds {seconds} and threads {threads} must be positive")
     model = build_model_1d(params)
@@ -604,12 +607,17 @@ def bare_steps_per_second(params: LumpedParams, seconds: float = 3.0, threads: i
     nstep = max(1, round(seconds / params.timestep)) * params.substeps
     init = np.tile(s0, (threads, 1))
     ctrl = np.zeros((threads, nstep, model.nu))
+    state = np.empty((threads, nstep, len(s0)))
+    sens = np.empty((threads, nstep, model.nsensordata))
     with mujoco.rollout.Rollout(nthread=threads if threads > 1 else 0) as runner:
         runner.rollout(model, data, init, ctrl[:, : min(nstep, 100)])  # warm-up
-        t0 = time.perf_counter()
-        runner.rollout(model, data, init, ctrl)
-        wall = time.perf_counter() - t0
-    return threads * nstep / params.substeps / wall
+        runs, wall = 0, 0.0
+        while wall < min_wall or runs == 0:
+            t0 = time.perf_counter()
+            runner.rollout(model, data, init, ctrl, state=state, sensordata=sens)
+            wall += time.perf_counter() - t0
+            runs += 1
+    return runs * threads * nstep / params.substeps / wall
 
 
 def _benchmark(seconds: float = 3.0) -> None:

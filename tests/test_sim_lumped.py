@@ -334,4 +334,4 @@ def test_bad_input_changes_nothing() -> None:
 
 
 def test_bare_rollout_rate_is_measured() -> None:
-    assert bare_steps_per_second(LumpedParams(), seconds=0.05) > 0
+    assert bare_steps_per_second(LumpedParams(), seconds=0.05, min_wall=0.01) > 0
