@@ -85,8 +85,9 @@ def apexes(rec: Record, contacts: list[Contact]) -> tuple[FloatArray, FloatArray
     if contacts:  # the flight in progress at the end counts once its apex has passed
         tail = slice(contacts[-1].k1 + 1, len(rec.t))
         if tail.stop - tail.start > 3:
-            k = tail.start + int(np.argmax(rec.ball_z[tail]))
-            if k < tail.stop - 2:
+            z = rec.ball_z[tail]
+            k = tail.start + int(np.argmax(z))
+            if z.max() > max(z[0], z[-1]) + 1e-3:  # rose and is falling again
                 ts.append(rec.t[k])
                 hs.append(rec.ball_z[k])
     return np.asarray(ts), np.asarray(hs)

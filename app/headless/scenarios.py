@@ -190,8 +190,7 @@ def _read_toml(path: Path) -> dict[str, Any]:
 def _builtin(name: str) -> Scenario:
     if name not in BUILTIN_SCENARIOS:
         raise ScenarioError(
-            f"unknown scenario {name!r}; built-in: {', '.join(BUILTIN_SCENARIOS)} "
-            "(or a .toml file)"
+            f"unknown scenario {name!r}; built-in: {', '.join(BUILTIN_SCENARIOS)} (or a .toml file)"
         )
     return BUILTIN_SCENARIOS[name]
 
@@ -223,7 +222,9 @@ class Sweep(BaseModel):
 
     def cases(self) -> list[dict[str, Any]]:
         keys = list(self.grid)
-        return [dict(zip(keys, combo, strict=True)) for combo in itertools.product(*self.grid.values())]
+        return [
+            dict(zip(keys, combo, strict=True)) for combo in itertools.product(*self.grid.values())
+        ]
 
 
 def load_sweep(ref: str) -> Sweep:

@@ -35,7 +35,9 @@ def bare_rate(base: Scenario, workers: int, seconds: float = 3.0) -> float | Non
     return float(bare_steps_per_second(LumpedParams(**base.plant_params), seconds, workers))
 
 
-def run_sweep(sweep: Sweep, workers: int | None = None, show_progress: bool = True) -> dict[str, Any]:
+def run_sweep(
+    sweep: Sweep, workers: int | None = None, show_progress: bool = True
+) -> dict[str, Any]:
     cases = sweep.cases()
     workers = max(1, workers or os.cpu_count() or 1)
     done: list[tuple[dict[str, Any], dict[str, Any]]] = []

@@ -161,6 +161,18 @@ class SetpointGuard:
         return SetpointHorizon(t, pose)
 
 
+def _within(
+    p: FloatArray, p0: FloatArray, v0: FloatArray, h: FloatArray, v_max: float, a_max: float
+) -> int:
+    """Index of the first sample that breaks the velocity or acceleration limit, or -1."""
+    v = np.diff(np.vstack([p0, p]), axis=0) / h[:, None]
+    dv = np.diff(np.vstack([v0, v]), axis=0)
+    bad = np.any(np.abs(v) > v_max + _TOL, axis=1) | np.any(
+        np.abs(dv) > a_max * h[:, None] + _TOL, axis=1
+    )
+    return int(np.argmax(bad)) if bad.any() else -1
+
+
 def _rate_limit(
     p: FloatArray,
     p0: FloatArray,
@@ -174,20 +186,21 @@ def _rate_limit(
 
     Besides ``|v| <= v_max`` and ``|dv| <= a_max h``, the speed towards a stroke end is
     bounded by ``sqrt(2 a_max d)`` (``d`` the distance left), so braking in time keeps the
-    limited path inside the stroke.
+    limited path inside the stroke. Samples before the first violation pass untouched, and
+    once the limited path has rejoined the request the rest is checked in one go.
     """
-    v_want = np.diff(np.vstack([p0, p]), axis=0) / h[:, None]
-    if np.all(np.abs(v_want) <= v_max + _TOL):
-        dv = np.diff(np.vstack([v0, v_want]), axis=0)
-        if np.all(np.abs(dv) <= a_max * h[:, None] + _TOL):
-            return p, v_want[-1].copy(), False, False
-    out = np.empty_like(p)
-    pos = p0.astype(float).copy()
-    vel = v0.astype(float).copy()
+    first = _within(p, p0, v0, h, v_max, a_max)
+    if first < 0:
+        v_end = (p[-1] - (p[-2] if len(p) > 1 else p0)) / h[-1]
+        return p, v_end, False, False
+    out = p.copy()
+    pos = (p[first - 1] if first > 0 else p0).astype(float).copy()
+    vel = ((pos - (p[first - 2] if first > 1 else p0)) / h[first - 1] if first > 0 else v0).copy()
     v_hit = a_hit = False
-    for k in range(p.shape[0]):
+    for k in range(first, p.shape[0]):
         hk = h[k]
-        v = (p[k] - pos) / hk
+        v_req = (p[k] - pos) / hk
+        v = v_req
         if np.any(np.abs(v) > v_max + _TOL):
             v_hit = True
             v = np.clip(v, -v_max, v_max)
@@ -201,4 +214,9 @@ def _rate_limit(
         pos = pos + v * hk
         vel = v
         out[k] = pos
+        if k + 1 < p.shape[0] and np.allclose(v, v_req, rtol=0, atol=1e-12):
+            rest = _within(p[k + 1 :], pos, vel, h[k + 1 :], v_max, a_max)
+            if rest < 0:  # back on the requested path: the rest is within the limits
+                v_end = (p[-1] - (p[-2] if p.shape[0] - k > 2 else pos)) / h[-1]
+                return out, v_end, v_hit, a_hit
     return out, vel, v_hit, a_hit

@@ -103,7 +103,10 @@ class ControlLoop:
     # --- the iteration ----------------------------------------------------------------
     def step(self) -> LoopTick:
         spec = self.plant.spec
-        batch = self.plant.read(until=self._hint if spec.lookahead else None)
+        hint = self._hint
+        if hint is not None and hint < self._t + spec.tick:
+            hint = None  # a stale expectation: let the plant take its default chunk
+        batch = self.plant.read(until=hint if spec.lookahead else None)
         if len(batch) == 0:
             empty = PlatformStates(batch.t, batch.q, batch.qd, batch.tau)
             return LoopTick(batch, empty, (), batch.faults)

@@ -1,0 +1,117 @@
+"""The lumped plants' drive: the middle plate motion that makes the sprung plate follow.
+
+In the thesis's lumped model the platform (plate, mass ``m_p``) hangs on a spring-damper
+``(k_s, d_s)`` above a prescribed middle plate, a stand-in for the robot's servo. The
+thesis prescribed the middle plate with the platform's trajectory itself, so the plate
+rang at its suspension's resonance (``sqrt(k_s/m_p)``, 2.2 Hz, damping ratio 0.07 for
+table 3.1's middle case) and hit the ball late, early and at the wrong speed. A servo with
+model feedforward does better: invert the suspension.
+
+Plate, with the preload ``m_p g`` cancelling gravity (derived from figure 3.3)::
+
+    m_p r'' = k_s (z_m - r) + d_s (z_m' - r')
+
+For a wanted plate path ``r(t)`` the middle plate's lead ``w = z_m - r`` obeys
+
+.. math:: d_s w' + k_s w = m_p r''
+
+a first-order low-pass of ``m_p r'' / k_s`` with time constant ``d_s / k_s`` (10 ms for
+``k_s = 2000, d_s = 20``), stable for every positive ``k_s, d_s``. It is integrated exactly
+for an input held over each tick. The drive needs no measurement: the ball's own push on
+the plate is not compensated (the controller sees it as platform motion).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from app.plant import FloatArray, SetpointHorizon
+
+
+@dataclass(frozen=True, slots=True)
+class DriveState:
+    """The middle plate's lead ``w`` (m) over the plate's wanted path, from tick times
+    ``t`` on; after the last one it decays freely (the path is at rest)."""
+
+    t: FloatArray
+    w: FloatArray
+
+    @staticmethod
+    def at_rest() -> DriveState:
+        return DriveState(np.zeros(1), np.zeros(1))
+
+    def lead_at(self, t: float, k_s: float, d_s: float) -> float:
+        """``w(t)``: interpolated inside the stored ticks, free decay after them."""
+        if t <= self.t[0]:
+            return float(self.w[0])
+        if t <= self.t[-1]:
+            return float(np.interp(t, self.t, self.w))
+        if d_s <= 0.0:
+            return 0.0
+        return float(self.w[-1] * math.exp(-(t - self.t[-1]) * k_s / d_s))
+
+
+def suspension_feedforward(
+    horizon: SetpointHorizon,
+    axis: int,
+    state: DriveState,
+    k_s: float,
+    d_s: float,
+    m_p: float,
+    plate: tuple[float, float] | None = None,
+    middle: float | None = None,
+    omega_c: float = 0.0,
+) -> tuple[SetpointHorizon, DriveState]:
+    """Middle plate setpoints for the wanted plate path along pose ``axis``.
+
+    ``horizon``: the wanted plate path, at a constant tick, with twist (rates); without a
+    twist the rates are its slopes. ``plate``: the plate's actual (position, rate) one tick
+    before the horizon, ``middle`` the middle plate's position then; with both and
+    ``omega_c > 0`` the plate's deviation from the path decays as in the module docstring.
+    Returns the middle plate horizon (position ``r + w``, rate ``r' + w'``) and the drive
+    state to continue from.
+    """
+    n = len(horizon)
+    if n == 0:
+        return horizon, state
+    t = horizon.t
+    h = float(t[1] - t[0]) if n > 1 else 1e-3
+    r = horizon.pose[:, axis].copy()
+    if len(horizon.twist):
+        rd = horizon.twist[:, axis].copy()
+    else:
+        rd = np.gradient(r, h) if n > 1 else np.zeros(1)
+    if plate is not None and middle is not None and omega_c > 0.0:
+        # deviation at t0 - h, against the path extrapolated back one tick
+        e0 = plate[0] - (r[0] - rd[0] * h)
+        ed0 = plate[1] - rd[0]
+        s = t - (t[0] - h)
+        decay = np.exp(-omega_c * s)
+        c1 = ed0 + omega_c * e0
+        r += (e0 + c1 * s) * decay
+        rd += (c1 - omega_c * (e0 + c1 * s)) * decay
+        state = DriveState(np.array([t[0] - h]), np.array([middle - plate[0]]))
+    # plate acceleration held over each tick: the slope of the rate to the next tick
+    rdd = np.zeros(n)
+    if n > 1:
+        rdd[:-1] = np.diff(rd) / np.diff(t)
+    target = m_p * rdd / k_s
+    w = np.empty(n)
+    w_prev = state.lead_at(float(t[0]) - h, k_s, d_s)
+    if d_s <= 0.0:
+        w[:] = target
+    else:
+        alpha = math.exp(-h * k_s / d_s)
+        # w[k] = alpha w[k-1] + (1 - alpha) target[k-1]: exact for an input held per tick
+        for k in range(n):
+            w_prev = alpha * w_prev + (1.0 - alpha) * (target[k - 1] if k > 0 else target[0])
+            w[k] = w_prev
+    wd = (m_p * rdd - k_s * w) / d_s if d_s > 0.0 else np.gradient(w, h)
+    pose = horizon.pose.copy()
+    pose[:, axis] = r + w
+    twist = np.zeros((n, 6)) if not len(horizon.twist) else horizon.twist.copy()
+    twist[:, axis] = rd + wd
+    return SetpointHorizon(t.copy(), pose, twist), DriveState(t.copy(), w)

@@ -1,0 +1,190 @@
+"""Headless runs: scenarios, parameters by name, scoring, sweeps, and the command line."""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from app.headless.run import Record, apexes, run_scenario, settle_index, true_contacts
+from app.headless.scenarios import (
+    ScenarioError,
+    load_scenario,
+    load_sweep,
+    parse_value,
+    with_params,
+)
+from app.headless.sweep import run_sweep
+
+
+def _tflex(*args: str) -> subprocess.CompletedProcess[str]:
+    return subprocess.run(
+        [sys.executable, "-m", "app", *args], capture_output=True, text=True, timeout=120
+    )
+
+
+# --- scoring on synthetic signals -------------------------------------------------------
+def test_true_contacts_finds_runs_of_positive_force() -> None:
+    f = np.array([0, 0, 3, 5, 0, 0, 0, 2, 2, 2, 0], dtype=float)
+    c = true_contacts(f)
+    assert [(x.k0, x.k1) for x in c] == [(2, 3), (7, 9)]
+    assert true_contacts(np.zeros(5)) == []
+
+
+def test_apexes_of_a_ballistic_flight() -> None:
+    t = np.arange(0, 2.0, 1e-3)
+    z = np.zeros_like(t)
+    force = np.zeros_like(t)
+    force[100:110] = 1.0  # contact, then a 0.8 s flight, then a contact
+    fl = slice(110, 910)
+    s = t[fl] - t[110]
+    z[fl] = 3.924 * s - 0.5 * 9.81 * s**2  # apex 0.7848 m at s = 0.4
+    force[910:920] = 1.0
+    rec = Record(t, z, z * 0, z * 0, force, force, z * 0, z * 0)
+    at, ah = apexes(rec, true_contacts(force))
+    assert len(ah) == 1
+    assert ah[0] == pytest.approx(3.924**2 / (2 * 9.81), rel=1e-5)
+    assert at[0] == pytest.approx(t[110] + 0.4, abs=1e-3)
+
+
+def test_settle_index() -> None:
+    ref = 1.0
+    assert settle_index(np.array([0.5, 0.9, 0.97, 1.02, 0.99]), ref, 5.0) == 2
+    assert settle_index(np.array([0.5, 0.97, 1.2, 1.01]), ref, 5.0) == 3
+    assert settle_index(np.array([0.97, 1.2]), ref, 5.0) is None
+    assert settle_index(np.array([1.0, 1.01]), ref, 5.0) == 0
+
+
+# --- scenarios and parameters -----------------------------------------------------------
+def test_set_parameters_by_thesis_name_reach_their_owner() -> None:
+    s = load_scenario("thesis-1d", {"k_c": 2000, "sigma": 0.02, "reference_height": 1.0})
+    assert s.plant_params["k_c"] == 2000
+    assert s.controller["sigma"] == 0.02
+    assert s.run.reference_height == 1.0
+
+
+@pytest.mark.parametrize(
+    ("values", "words"),
+    [
+        ({"k_cc": 1}, "unknown parameter 'k_cc'"),
+        ({"k_c": -5}, "k_c"),
+        ({"reference_height": 9.0}, "reference_height"),
+        ({"sigma": "abc"}, "sigma"),
+    ],
+)
+def test_bad_parameters_name_what_is_wrong(values: dict[str, object], words: str) -> None:
+    base = load_scenario("thesis-1d")
+    with pytest.raises(ScenarioError, match=words.replace("(", r"\(")):
+        with_params(base, values)
+
+
+def test_parse_value_reads_numbers_bools_and_text() -> None:
+    assert parse_value("3000") == 3000
+    assert parse_value("0.5") == 0.5
+    assert parse_value("true") is True
+    assert parse_value("thesis") == "thesis"
+
+
+def test_scenario_and_sweep_files(tmp_path: Path) -> None:
+    sc = tmp_path / "soft.toml"
+    sc.write_text('scenario = "thesis-1d"\nk_c = 2000\nduration = 3.0\n')
+    s = load_scenario(str(sc))
+    assert s.name == "soft" and s.plant_params["k_c"] == 2000 and s.run.duration == 3.0
+    sw = tmp_path / "grid.toml"
+    sw.write_text('scenario = "thesis-1d"\n[grid]\nk_c = [2000, 5000]\nd_c = [2, 4]\n')
+    assert len(load_sweep(str(sw)).cases()) == 4
+    bad = tmp_path / "bad.toml"
+    bad.write_text("k_c = = 3")
+    with pytest.raises(ScenarioError, match="malformed TOML"):
+        load_scenario(str(bad))
+    nogrid = tmp_path / "nogrid.toml"
+    nogrid.write_text('scenario = "thesis-1d"\n')
+    with pytest.raises(ScenarioError, match=r"\[grid\]"):
+        load_sweep(str(nogrid))
+    badval = tmp_path / "badval.toml"
+    badval.write_text('scenario = "thesis-1d"\n[grid]\nk_c = [2000, -1]\n')
+    with pytest.raises(ScenarioError, match="k_c"):
+        load_sweep(str(badval))
+
+
+def test_builtin_sweep_is_table_3_1() -> None:
+    sw = load_sweep("thesis-1d")
+    cases = sw.cases()
+    assert len(cases) == 1728
+    assert {c["k_c"] for c in cases} == {2000.0, 3000.0, 4000.0, 5000.0}
+    assert {c["reference_height"] for c in cases} == {0.5, 0.75, 1.0}
+
+
+# --- closed loop on the lumped plant ----------------------------------------------------
+def test_thesis_1d_closed_loop_reaches_the_reference() -> None:
+    r = run_scenario(load_scenario("thesis-1d"))
+    s = r.summary
+    assert s["sustained"]
+    assert s["bounces"] >= 15
+    assert s["settled"]
+    assert abs(s["apex_rel_error_median"]) < 3.0
+    for key, value in s["rel_error_median"].items():
+        assert value is not None and abs(value) < 1.0, key
+    assert s["evaluated_bounces"]["v_in"] >= 10
+
+
+def test_low_drop_high_reference_climbs_instead_of_losing_the_ball() -> None:
+    """Table 3.1's hardest corner: the wanted v_p is saturated, the ball climbs."""
+    s = load_scenario(
+        "thesis-1d", {"drop_height": 0.25, "reference_height": 1.0, "k_c": 2000, "d_c": 4}
+    )
+    r = run_scenario(s)
+    assert r.summary["sustained"]
+    assert max(r.summary["apexes"]) > 0.9
+
+
+def test_sweep_runs_cases_and_aggregates(tmp_path: Path) -> None:
+    sw = tmp_path / "two.toml"
+    sw.write_text('scenario = "thesis-1d"\nduration = 4.0\n[grid]\nk_c = [2000, 5000]\n')
+    res = run_sweep(load_sweep(str(sw)), workers=1, show_progress=False)
+    assert res["cases"] == 2
+    assert res["sustained"] + len(res["failed"]) == 2
+    assert res["steps"] == 2 * 4000
+    assert res["bare_steps_per_second"] is not None and res["bare_steps_per_second"] > 0
+
+
+# --- the command line ---------------------------------------------------------------------
+@pytest.mark.parametrize(
+    ("args", "words"),
+    [
+        (["run", "no-such-scenario"], "unknown scenario 'no-such-scenario'"),
+        (["run", "thesis-1d", "--set", "k_x=3"], "unknown parameter 'k_x'"),
+        (["run", "thesis-1d", "--set", "k_c=-1"], "k_c"),
+        (["run", "thesis-1d", "--set", "k_c"], "NAME=VALUE"),
+        (["sweep", "no-such-sweep"], "unknown sweep"),
+    ],
+)
+def test_cli_bad_input_is_one_line_and_exit_2(args: list[str], words: str) -> None:
+    p = _tflex(*args)
+    assert p.returncode == 2, p.stderr
+    assert words in p.stderr
+    assert "Traceback" not in p.stderr
+    assert len(p.stderr.strip().splitlines()) == 1
+
+
+def test_cli_malformed_toml(tmp_path: Path) -> None:
+    bad = tmp_path / "bad.toml"
+    bad.write_text("[grid\n")
+    p = _tflex("sweep", str(bad))
+    assert p.returncode == 2 and "malformed TOML" in p.stderr and "Traceback" not in p.stderr
+
+
+def test_cli_run_writes_json_and_plot(tmp_path: Path) -> None:
+    js, png = tmp_path / "r.json", tmp_path / "r.png"
+    p = _tflex("run", "thesis-1d", "--set", "duration=3", "--json", str(js), "--plot", str(png))
+    assert p.returncode == 0, p.stderr
+    import json
+
+    data = json.loads(js.read_text())
+    for key in ("bounces", "sustained", "apexes", "apex_rel_error_median", "settle_bounces"):
+        assert key in data
+    assert set(data["rel_error_median"]) == {"v_in", "v_out", "v_in_pred", "dt_pred"}
+    assert png.stat().st_size > 10_000
