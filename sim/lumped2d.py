@@ -44,7 +44,8 @@ SENSOR_CONTACT = "contact"
 X_LINK_HZ = 100.0
 """Natural frequency of the stiff x link standing in for the thesis's rigid x joint between
 the plates (critically damped). Chosen: it follows a 4 g middle plate acceleration within
-m_p a / k_x = 0.1 mm and a 10 N sideways contact force within 3 um."""
+m_p a / k_x = 0.1 mm (0.25 mm measured right after a 4 g acceleration step) and a 10 N
+sideways contact force within 3 um."""
 
 
 class Lumped2DParams(LumpedParams):
