@@ -143,6 +143,9 @@ def test_relay_faults_are_survived_counted_and_ignored(target: VirtualTarget) ->
     t = _times(batches)
     assert np.all(np.diff(t) > 0)  # in order, no duplicate, whatever the link did
     assert s.batches_lost > 0 and 0.03 < s.loss < 0.3
+    # the target repeats its last two samples in every batch: lost batches cost few samples
+    assert s.samples_missing <= s.batches_lost // 4
+    assert s.stale_samples > 0
     assert s.duplicates > 0 and s.reordered > 0
     assert s.garbage > 0  # injected junk and corrupted datagrams, counted ...
     assert s.foreign == 0  # ... and not mistaken for another sender
@@ -201,10 +204,10 @@ def test_target_restart_is_detected_and_the_link_resumes(target: VirtualTarget) 
 def test_target_ramps_to_neutral_when_setpoints_stop() -> None:
     cfg = TargetConfig(ramp_min_time=0.2)
     with VirtualTarget(KinematicPlant(), port=0, config=cfg) as target:
-        bp = BridgePlant(target.address)
+        bp = BridgePlant(target.address, config=BridgeConfig(loop_stall=0.05))
         try:
             _pump(bp, 0.15, z=0.03)
-            time.sleep(0.12)  # the station falls silent: no read, no setpoint
+            time.sleep(0.2)  # the loop stalls: keepalive stops after 50 ms, then silence
             batches = _pump(bp, 0.6, z=0.03)  # setpoints again: ignored while latched
             z = np.concatenate([b.q[:, 2] for b in batches if len(b)])
             assert "bridge.setpoint_timeout" in _codes(batches)
@@ -320,5 +323,18 @@ def test_bad_target_addresses_are_clear_errors() -> None:
     try:
         with pytest.raises(ValueError, match="drop height"):
             bp.drop_ball(-1.0)
+    finally:
+        bp.close()
+
+
+def test_a_loop_that_plans_for_100_ms_does_not_trip_the_target(target: VirtualTarget) -> None:
+    bp = BridgePlant(target.address)  # keepalive on, loop_stall 0.15 s
+    try:
+        _pump(bp, 0.1, z=0.02)
+        time.sleep(0.1)  # one long iteration (a plan computed on a loaded machine)
+        batches = _pump(bp, 0.1, z=0.02)
+        assert "bridge.setpoint_timeout" not in _codes(batches)
+        assert target.stats().timeouts == 0
+        assert [b for b in batches if len(b)][-1].q[-1, 2] == pytest.approx(0.02)
     finally:
         bp.close()

@@ -126,7 +126,8 @@ def main(argv: list[str] | None = None) -> int:
     finally:
         for p in procs:
             p.terminate()
-            p.wait(5)
+            _, err = p.communicate(timeout=5)
+            print(err.strip(), file=sys.stderr)
     return 0
 
 

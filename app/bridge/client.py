@@ -87,6 +87,11 @@ class BridgeConfig:
     """A wrong-version datagram keeps Fault ``bridge.version`` up this long."""
     enable: bool = True
     """Send ENABLE at start, after a reset and after a target restart."""
+    keepalive: bool = True
+    """Re-send the plan window from a thread of its own too, so that a loop iteration
+    that plans for tens of ms does not starve the target; only while the loop has read
+    within ``loop_stall``: a stalled or dead loop still trips the target's 50 ms."""
+    loop_stall: float = 0.15
 
 
 @dataclass(frozen=True, slots=True)
@@ -106,6 +111,9 @@ class BridgeStats:
     duplicates: int
     reordered: int
     stale_samples: int
+    """Samples not newer than the last delivered: the target's repeats, reordered."""
+    samples_missing: int
+    """Samples the loop never got (gaps in sample time): loss the repeats did not cover."""
     overflow: int
     garbage: int
     wrong_version: int
@@ -182,6 +190,9 @@ class BridgePlant:
         except OSError:
             self._kernel_ts = False
         self._lock = threading.Lock()
+        self._io = threading.RLock()  # socket sends and the plan: loop and keepalive threads
+        self._closed = threading.Event()
+        self._keepalive: threading.Thread | None = None
         self._seq = 0
         self._cmd_id = 0
         self._horizon_id = 0
@@ -219,6 +230,7 @@ class BridgePlant:
                 "duplicates",
                 "reordered",
                 "stale",
+                "missing",
                 "overflow",
                 "garbage",
                 "wrong_version",
@@ -252,8 +264,14 @@ class BridgePlant:
                 self._receive(min(deadline, t + cfg.hello_interval))
             spec = dataclasses.replace(self._target_spec, name=f"bridge:{self._target_spec.name}")
         self._spec = dataclasses.replace(spec, lookahead=False, horizon=None)
+        self._loop_alive = time.monotonic()
         if cfg.enable:
             self.enable()
+        if cfg.keepalive:
+            self._keepalive = threading.Thread(
+                target=self._keepalive_run, name="bridge-keepalive", daemon=True
+            )
+            self._keepalive.start()
 
     # ------------------------------------------------------------------- Plant
 
@@ -281,6 +299,7 @@ class BridgePlant:
         (``bridge.restart``, the target's ERROR reports, unacknowledged commands).
         """
         now = time.monotonic()
+        self._loop_alive = now
         self._housekeeping(now)
         if not self._pending:
             self._receive(now + self.config.read_timeout, stop_on_samples=True)
@@ -304,7 +323,8 @@ class BridgePlant:
             self._resp_arrival = None
             with self._lock:
                 self._responses.append((departed - arrival) * 1e-9)
-        self._track.replace(horizon)
+        with self._io:
+            self._track.replace(horizon)
 
     def drop_ball(self, height: float, x: float = 0.0, y: float = 0.0) -> bool:
         """False on the real robot (the operator pulls the tube's pin). A simulation
@@ -321,7 +341,8 @@ class BridgePlant:
         """RESET the target (latched faults cleared, platform to neutral, no ball on a
         simulator) and wait up to ``reset_timeout`` for its acknowledgement."""
         self._commands.clear()
-        self._track.clear()
+        with self._io:
+            self._track.clear()
         self._events.clear()
         self._pending.clear()
         reset_id = self._command(MsgType.RESET)
@@ -335,8 +356,11 @@ class BridgePlant:
 
     def close(self) -> None:
         """DISABLE the target (it ramps to neutral) and close the socket."""
-        if self._sock.fileno() < 0:
+        if self._closed.is_set():
             return
+        self._closed.set()
+        if self._keepalive is not None:
+            self._keepalive.join(1.0)
         self._cmd_id = (self._cmd_id % 0xFFFFFFFF) + 1
         self._send(Command(MsgType.DISABLE, self._cmd_id, self._station_time()))
         self._sock.close()
@@ -378,6 +402,7 @@ class BridgePlant:
             duplicates=c["duplicates"],
             reordered=c["reordered"],
             stale_samples=c["stale"],
+            samples_missing=c["missing"],
             overflow=c["overflow"],
             garbage=c["garbage"],
             wrong_version=c["wrong_version"],
@@ -408,16 +433,17 @@ class BridgePlant:
         return time.monotonic() - self._t_open
 
     def _send(self, msg: Message) -> None:
-        self._seq = (self._seq + 1) & 0xFFFFFFFF
-        data = encode(msg, self._seq)
-        try:
-            self._sock.sendto(data, self.target)
-        except OSError:
-            return  # buffer full / network down: the watchdogs on both ends see it
-        self._sent_ns[self._seq] = time.time_ns()
-        self._sent_order.append(self._seq)
-        if len(self._sent_order) > 512:
-            self._sent_ns.pop(self._sent_order.popleft(), None)
+        with self._io:
+            self._seq = seq = (self._seq + 1) & 0xFFFFFFFF
+            data = encode(msg, seq)
+            try:
+                self._sock.sendto(data, self.target)
+            except OSError:
+                return  # buffer full / network down: the watchdogs on both ends see it
+            self._sent_ns[seq] = time.time_ns()
+            self._sent_order.append(seq)
+            if len(self._sent_order) > 512:
+                self._sent_ns.pop(self._sent_order.popleft(), None)
 
     def _hello(self, now: float) -> None:
         self._last_hello = now
@@ -453,12 +479,22 @@ class BridgePlant:
         self._send(head.msg)
 
     def _send_window(self, t_from: float) -> None:
-        if len(self._track) == 0:
-            return
         cfg = self.config
-        self._send_rows(
-            self._track.window_rows(t_from, cfg.max_parts * MAX_POINTS, t_from + cfg.window)
-        )
+        with self._io:
+            if len(self._track) == 0:
+                return
+            rows = self._track.window_rows(t_from, cfg.max_parts * MAX_POINTS, t_from + cfg.window)
+            self._send_rows(rows)
+
+    def _keepalive_run(self) -> None:
+        cfg = self.config
+        while not self._closed.wait(cfg.resend_interval / 2):
+            now = time.monotonic()
+            if now - self._loop_alive > cfg.loop_stall:
+                continue  # the loop is stalled or gone: let the target's timeout act
+            with self._io:
+                if now - self._last_send_sp >= cfg.resend_interval:
+                    self._send_window(self._last_t + self._spec.tick)
 
     def _send_rows(self, rows: FloatArray) -> int:
         """Rows ``[t, pose[, twist]]`` as one horizon of up to ``max_parts`` datagrams;
@@ -489,8 +525,9 @@ class BridgePlant:
             self._last_heartbeat = now
             self._send(Heartbeat(self._station_time(), 1 if cfg.enable else 0))
         self._pump_commands(now)
-        if len(self._track) and now - self._last_send_sp >= cfg.resend_interval:
-            self._send_window(self._last_t + self._spec_tick())
+        with self._io:
+            if len(self._track) and now - self._last_send_sp >= cfg.resend_interval:
+                self._send_window(self._last_t + self._spec_tick())
 
     def _spec_tick(self) -> float:
         spec = getattr(self, "_spec", None) or self._target_spec
@@ -596,7 +633,8 @@ class BridgePlant:
         self._mask = 0
         self._last_t = -math.inf
         self._prev_arrival = None
-        self._track.clear()
+        with self._io:
+            self._track.clear()
         self._pending.clear()
         self._commands.clear()
         if self.config.enable:
@@ -649,6 +687,11 @@ class BridgePlant:
         if n_fresh == 0:
             return
         c["samples_in"] += n_fresh
+        tick = self._spec_tick()
+        if self._last_t > -math.inf:
+            t_new = msg.t[fresh]
+            gaps = np.diff(np.concatenate([[self._last_t], t_new])) / tick
+            c["missing"] += int(np.sum(np.maximum(np.rint(gaps) - 1, 0)))
         self._last_t = float(msg.t[-1])
         self._last_sample = time.monotonic()
         self._resp_arrival = arrival
@@ -680,7 +723,8 @@ class BridgePlant:
         if len(t) > qmax:
             self._c["overflow"] += len(t) - qmax
             t, q, qd, tau = t[-qmax:], q[-qmax:], qd[-qmax:], tau[-qmax:]
-        self._track.prune(float(t[-1]))
+        with self._io:
+            self._track.prune(float(t[-1]))
         return SampleBatch(t, q, qd, tau, faults)
 
     def _faults(self, now: float) -> tuple[Fault, ...]:

@@ -13,6 +13,7 @@ platform to neutral and reports it (ERROR message and status bits) until a RESET
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import secrets
 import select
@@ -47,10 +48,11 @@ from app.bridge.protocol import (
     decode,
     encode,
 )
-from app.bridge.track import SetpointTrack, neutral_ramp
+from app.bridge.track import SetpointTrack, neutral_ramp, window_rows
 from app.plant import Fault, Plant, PlantSpec, SetpointHorizon
 
 DEFAULT_PORT = 47600
+_NO_TWIST = np.zeros((0, 6))
 
 
 @dataclass(frozen=True, slots=True)
@@ -72,6 +74,9 @@ class TargetConfig:
     """Ticks read in one go after a late wake-up; further behind, the target skips
     ahead (counted as an overrun and flagged in the batch)."""
     enabled_at_start: bool = False
+    repeat_samples: int = 2
+    """Samples of the previous batches repeated in each batch: with independent loss p
+    a sample is lost only with p**3 (5 % loss: 1.3e-4) at 2 extra samples (320 B)."""
 
 
 @dataclass(frozen=True, slots=True)
@@ -88,9 +93,13 @@ class TargetStats:
     foreign: int
     setpoints_applied: int
     setpoints_ignored: int
+    setpoints_late: int
     commands_applied: int
     timeouts: int
     handler_errors: int
+
+
+_STATE_FIELDS = ("boot", "peer", "status")
 
 
 def _newer(a: int, b: int) -> bool:
@@ -146,23 +155,15 @@ class VirtualTarget:
         self._cmd_ack = 0
         self._plant_faults: set[str] = set()
         self._overrun_flag = False
+        self._recent: list[np.ndarray] = self._no_samples()
         self._c = dict.fromkeys(
-            [
-                "ticks",
-                "overruns",
-                "datagrams_in",
-                "datagrams_out",
-                "garbage",
-                "wrong_version",
-                "foreign",
-                "setpoints_applied",
-                "setpoints_ignored",
-                "commands_applied",
-                "timeouts",
-                "handler_errors",
-            ],
-            0,
+            [f.name for f in dataclasses.fields(TargetStats) if f.name not in _STATE_FIELDS], 0
         )
+
+    @staticmethod
+    def _no_samples() -> list[np.ndarray]:
+        z = np.zeros((0, 6))
+        return [np.zeros(0), z, z, z, np.zeros(0, np.uint32)]
 
     # ------------------------------------------------------------------ lifecycle
 
@@ -287,22 +288,31 @@ class VirtualTarget:
         st = np.concatenate(sts)
         status = int(self._status())
         for i in range(0, max(1, len(t)), MAX_SAMPLES):
-            sl = slice(i, i + MAX_SAMPLES)
-            clock = self.clock()
+            new = (
+                t[i : i + MAX_SAMPLES],
+                q[i : i + MAX_SAMPLES],
+                qd[i : i + MAX_SAMPLES],
+                tau[i : i + MAX_SAMPLES],
+                st[i : i + MAX_SAMPLES],
+            )
+            # repeat the last samples already sent (room permitting): a lost datagram's
+            # samples arrive with the next one
+            k = min(len(self._recent[0]), MAX_SAMPLES - len(new[0]))
+            cols = [
+                np.concatenate([r[len(r) - k :], n]) for r, n in zip(self._recent, new, strict=True)
+            ]
             msg = SampleBatchMsg(
-                clock,
+                self.clock(),
                 self._ack_time,
                 self.boot,
                 self._ack_seq,
                 self._cmd_ack,
                 status,
-                t[sl],
-                q[sl],
-                qd[sl],
-                tau[sl],
-                st[sl],
+                *cols,
             )
             self._send(msg, self._peer)
+            keep = self.config.repeat_samples
+            self._recent = [c[max(0, len(c) - keep) :] if keep else c[:0] for c in cols]
         self._overrun_flag = False
 
     # ------------------------------------------------------------------- state
@@ -417,6 +427,7 @@ class VirtualTarget:
                 self._peer = addr
                 self._peer_rx = now
                 self._last_hid = None  # a (re)started station numbers its horizons anew
+                self._recent = self._no_samples()
                 self._send(Spec(self.spec, self.boot, now, self.simulated), addr)
             else:
                 self._c["foreign"] += 1
@@ -459,8 +470,18 @@ class VirtualTarget:
             self._c["setpoints_ignored"] += 1
             self._report(ErrorCode.LIMIT, "limit.target", "setpoint outside the workspace")
             return
-        twist = msg.twist if msg.twist is not None else np.zeros((0, 6))
-        h = SetpointHorizon(msg.t, msg.pose, twist)
+        t_next = self._t_plant + 0.5 * self.spec.tick  # the earliest sample still to come
+        if msg.t[0] < t_next:
+            # late (link latency): the part in the past is moot; apply from the next tick,
+            # interpolated, as a real target applies a late setpoint from now on
+            self._c["setpoints_late"] += 1
+            rows = window_rows(msg.t, msg.pose, msg.twist, self._t_plant + self.spec.tick, 10**6)
+            h = SetpointHorizon(
+                rows[:, 0], rows[:, 1:7], rows[:, 7:13] if rows.shape[1] == 13 else _NO_TWIST
+            )
+        else:
+            twist = msg.twist if msg.twist is not None else _NO_TWIST
+            h = SetpointHorizon(msg.t, msg.pose, twist)
         self._track.replace(h)
         self.plant.command(h)
         self._last_hid, self._last_part = hid, part
@@ -505,6 +526,7 @@ class VirtualTarget:
             self._last_hid = None
             self._plant_faults.clear()
             self._last_err.clear()
+            self._recent = self._no_samples()  # a simulator's clock may restart
 
 
 # ------------------------------------------------------------------------ entry point
