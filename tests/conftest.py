@@ -116,7 +116,7 @@ class ScriptedLoop:
         t = np.array([self.t])
         q = np.zeros((1, 6))
         tau = np.zeros((1, 6))
-        tau[0, 2] = force
+        tau[0, 2] = -force  # the wrench the ball exerts on the platform: downwards
         zb = -1.0 if self.z is None else self.z
         truth = Truth(np.array([[0.0, 0.0, zb]]), np.zeros((1, 3)), np.zeros(1), q.copy())
         faults = (self.fault,) if self.fault is not None else ()

@@ -17,7 +17,7 @@ from fastapi.staticfiles import StaticFiles
 from app.api import pages, routes_auth, routes_control, routes_status, telemetry
 from app.api.auth import Sessions
 from app.api.deps import Station
-from app.station.runtime import StationRuntime
+from app.station.runtime import RuntimeView
 from app.station.settings import StationSettings
 
 
@@ -28,7 +28,7 @@ class Startable(Protocol):
 
 def create_app(
     settings: StationSettings,
-    runtime: StationRuntime,
+    runtime: RuntimeView,
     *,
     pin: str,
     viser_port: int | None = None,

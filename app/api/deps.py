@@ -8,7 +8,7 @@ from typing import Annotated
 from fastapi import Depends, Request
 
 from app.api.auth import Sessions
-from app.station.runtime import StationRuntime
+from app.station.runtime import RuntimeView
 from app.station.settings import StationSettings
 
 
@@ -17,7 +17,7 @@ class Station:
     """What the routers share, kept on ``app.state.station``."""
 
     settings: StationSettings
-    runtime: StationRuntime
+    runtime: RuntimeView
     sessions: Sessions
     viser_port: int | None
     boot_id: str

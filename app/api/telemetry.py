@@ -18,13 +18,13 @@ from typing import Any
 from fastapi import APIRouter, WebSocket, WebSocketDisconnect
 
 from app.api.deps import Station
-from app.station.runtime import StationRuntime
+from app.station.runtime import RuntimeView
 
 router = APIRouter(prefix="/api", tags=["telemetry"])
 
 
 def telemetry_message(
-    rt: StationRuntime, boot_id: str, force_cursor: int, event_seq: int, apex_t: float
+    rt: RuntimeView, boot_id: str, force_cursor: int, event_seq: int, apex_t: float
 ) -> tuple[dict[str, Any], int, int, float]:
     snap = rt.snapshot()
     t, f, force_cursor = rt.force_trace.since(force_cursor)

@@ -23,7 +23,7 @@ from app.scene.geometry import (
     platform_world,
     rotvec_to_wxyz,
 )
-from app.station.runtime import Snapshot, StationRuntime
+from app.station.runtime import RuntimeView, Snapshot
 from app.tflex.description import TFLEX, TFlexDescription
 
 TUBE_HEIGHT = 1.2  # m, the 1D tube above the platform (app/station/limits.py TUBE_APEX_MAX)
@@ -49,12 +49,13 @@ Shape = PlateShape | HexapodShape
 
 
 class StationScene:
-    """The booth's 3D scene on a viser server, fed by a :class:`StationRuntime`."""
+    """The booth's 3D scene on a viser server, fed by a runtime
+    (:class:`~app.station.runtime.RuntimeView`)."""
 
     def __init__(
         self,
         server: viser.ViserServer,
-        runtime: StationRuntime,
+        runtime: RuntimeView,
         shape: Shape,
         rate_hz: float = 30.0,
     ) -> None:

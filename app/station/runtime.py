@@ -86,6 +86,30 @@ class StationLoop(Protocol):
     def stop(self) -> None: ...
 
 
+class RuntimeView(Protocol):
+    """What the API and the scene use of a runtime: :class:`StationRuntime` in this
+    process, or :class:`app.station.process.LoopProcess` for a loop in its own process."""
+
+    spec: PlantSpec
+    limits: OperatorLimits
+    force_trace: ForceTrace
+
+    @property
+    def running(self) -> bool: ...
+    @property
+    def scheduling(self) -> str: ...
+    @property
+    def event_seq(self) -> int: ...
+    def snapshot(self) -> Snapshot: ...
+    def submit(self, request: Request) -> Future[Outcome]: ...
+    def events_since(self, seq: int) -> tuple[list[dict[str, Any]], int]: ...
+    def apex_history(self) -> list[tuple[float, float, float]]: ...
+    def period_stats(self) -> PeriodStats: ...
+    def reset_stats(self) -> None: ...
+    def start(self) -> None: ...
+    def close(self) -> None: ...
+
+
 @dataclass(frozen=True, slots=True)
 class OperatorSettings:
     mode: Mode = "1d"
@@ -141,6 +165,7 @@ class Snapshot:
     joints: tuple[float, ...] | None
     """Joint-sensing plants: the six actuator angles (rad) of the latest sample."""
     contact_force: float
+    """Normal contact force, N, positive while the ball presses on the platform."""
     faults: tuple[Fault, ...]
     attract: bool
     allowed: tuple[str, ...]
@@ -148,7 +173,7 @@ class Snapshot:
 
 
 class ForceTrace:
-    """Ring buffer of (plant time, contact force F_z) samples, one row a sample."""
+    """Ring buffer of (plant time, normal contact force) samples, one row a sample."""
 
     def __init__(self, capacity: int) -> None:
         self._t = np.zeros(capacity)
@@ -256,6 +281,7 @@ class StationRuntime:
         history_s: float = 600.0,
         force_trace_s: float = 4.0,
         on_close: Callable[[], None] | None = None,
+        on_tick: Callable[[StationRuntime], None] | None = None,
     ) -> None:
         self.loop = loop
         self.spec = spec
@@ -265,6 +291,7 @@ class StationRuntime:
         self._priority = realtime_priority
         self._attract_plan = attract if spec.can_drop_ball else None
         self._on_close = on_close
+        self._on_tick = on_tick
 
         self._requests: queue.SimpleQueue[tuple[Request, Future[Outcome]]] = queue.SimpleQueue()
         self._state = StationState.IDLE
@@ -352,6 +379,16 @@ class StationRuntime:
         self._n_periods = 0
         self._overruns = 0
 
+    def run_here(self) -> None:
+        """Run the paced loop in the calling thread until :meth:`request_stop` (the loop
+        process runs it in its main thread, so that no other Python thread shares it)."""
+        self._running.set()
+        self._run()
+
+    def request_stop(self) -> None:
+        """Make the paced loop return after the current tick (from any thread)."""
+        self._running.clear()
+
     def start(self) -> None:
         if self._thread is not None:
             return
@@ -406,6 +443,8 @@ class StationRuntime:
                     self._overruns += 1
             last_start = start
             self.tick_once()
+            if self._on_tick is not None:
+                self._on_tick(self)
             end = time.perf_counter_ns()
             if self._n_periods:
                 self._compute[(self._n_periods - 1) % cap] = end - start
@@ -540,9 +579,11 @@ class StationRuntime:
         if len(states):
             self._plant_time = float(states.t[-1])
             self._pose = tuple(float(x) for x in states.pose[-1])
-            fz = states.wrench[:, 2]
-            self._force = float(fz[-1])
-            self.force_trace.extend(states.t, fz)
+            # The ball pushes the platform down: the normal contact force is -F_z of the
+            # wrench the ball exerts on the platform (app/plant.py), positive in contact.
+            fn = -states.wrench[:, 2]
+            self._force = float(fn[-1])
+            self.force_trace.extend(states.t, fn)
         if self.spec.sensing == "joint" and len(tick.batch):
             self._joints = tuple(float(x) for x in tick.batch.q[-1])
         truth = getattr(tick.batch, "truth", None)

@@ -20,7 +20,8 @@ from fastapi import FastAPI
 from app.api import create_app
 from app.plant import PlantSpec
 from app.scene import HexapodShape, PlateShape, StationScene
-from app.station.runtime import AttractPlan, StationLoop, StationRuntime
+from app.station.process import LoopProcess
+from app.station.runtime import AttractPlan, RuntimeView, StationLoop, StationRuntime
 from app.station.settings import PlantName, StationSettings
 
 GIL_SWITCH_INTERVAL_S = 0.0005
@@ -35,7 +36,7 @@ class Station:
 
     settings: StationSettings
     app: FastAPI
-    runtime: StationRuntime
+    runtime: RuntimeView
     scene: StationScene
     viser_server: viser.ViserServer
     pin: str
@@ -51,17 +52,52 @@ def _shape(plant: str) -> PlateShape | HexapodShape:
     return PlateShape(p.L_p, p.w_p, p.t_p)
 
 
-def build_station(settings: StationSettings, **loop_kwargs: Any) -> Station:
-    """The control loop on the plant named in ``settings`` (``build_loop``), then
-    :func:`assemble_station`."""
-    from app.station.loop import build_loop
+def _attract(settings: StationSettings) -> AttractPlan | None:
+    if not settings.attract:
+        return None
+    period = settings.loop_period_s
+    return AttractPlan(
+        idle_ticks=round(settings.attract_idle_s / period),
+        run_ticks=round(settings.attract_run_s / period),
+        quiet_ticks=round(60.0 / period),  # an operator's minute without attract mode
+    )
 
+
+def _check_period(settings: StationSettings, spec: PlantSpec) -> None:
+    if abs(settings.loop_period_s - spec.tick) > 1e-12:
+        raise ValueError(
+            f"loop period {settings.loop_period_s} s differs from the plant's sample time "
+            f"{spec.tick} s: a paced simulator advances one sample a tick, so they must match"
+        )
+
+
+def build_station(settings: StationSettings, **loop_kwargs: Any) -> Station:
+    """The control loop on the plant named in ``settings`` (``build_loop``), in a process
+    of its own (``loop_process``, the default) or in a thread of this one; then the
+    viser scene and the app. Nothing is started."""
     if settings.plant == "bridge":
         if not settings.target:
             raise ValueError("the bridge plant needs the robot's target: --target HOST:PORT")
         params = dict(loop_kwargs.pop("plant_params", None) or {})
         params.setdefault("target", settings.target)
         loop_kwargs["plant_params"] = params
+    if settings.loop_process:
+        proc = LoopProcess(
+            settings.plant,
+            period_s=settings.loop_period_s,
+            realtime=settings.realtime,
+            realtime_priority=settings.realtime_priority,
+            attract=_attract(settings),
+            loop_kwargs=loop_kwargs,
+        )
+        try:
+            _check_period(settings, proc.spec)
+        except ValueError:
+            proc.close()
+            raise
+        return _with_scene_and_app(settings, proc)
+    from app.station.loop import build_loop
+
     loop = build_loop(settings.plant, **loop_kwargs)
     return assemble_station(settings, loop, loop.plant.spec, on_close=loop.plant.close)
 
@@ -72,29 +108,21 @@ def assemble_station(
     spec: PlantSpec,
     on_close: Callable[[], None] | None = None,
 ) -> Station:
-    """The runtime around a built loop, the viser scene and the app (nothing started)."""
-    period = settings.loop_period_s
-    if abs(period - spec.tick) > 1e-12:
-        raise ValueError(
-            f"loop period {period} s differs from the plant's sample time {spec.tick} s: "
-            "a paced simulator advances one sample a tick, so they must match"
-        )
-    attract = None
-    if settings.attract:
-        attract = AttractPlan(
-            idle_ticks=round(settings.attract_idle_s / period),
-            run_ticks=round(settings.attract_run_s / period),
-            quiet_ticks=round(60.0 / period),  # an operator's minute without attract mode
-        )
+    """A runtime thread in this process around a built loop, the scene and the app."""
+    _check_period(settings, spec)
     runtime = StationRuntime(
         loop,
         spec,
-        period_s=period,
+        period_s=settings.loop_period_s,
         realtime=settings.realtime,
         realtime_priority=settings.realtime_priority,
-        attract=attract,
+        attract=_attract(settings),
         on_close=on_close,
     )
+    return _with_scene_and_app(settings, runtime)
+
+
+def _with_scene_and_app(settings: StationSettings, runtime: RuntimeView) -> Station:
     server = viser.ViserServer(host=settings.viser_host, port=settings.viser_port, verbose=False)
     scene = StationScene(server, runtime, _shape(settings.plant), settings.scene_hz)
     pin, generated = settings.resolved_pin()

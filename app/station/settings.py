@@ -31,6 +31,8 @@ class StationSettings(BaseSettings):
     login_max_failures: int = Field(5, ge=1)  # wrong PINs allowed per window before 429
     login_window_s: float = Field(60.0, gt=0)
 
+    loop_process: bool = True
+    """Run the control loop in a process of its own (no GIL shared with the server)."""
     loop_period_s: float = Field(0.001, gt=0.0001, le=0.02)
     realtime: bool = True
     """Ask for SCHED_FIFO for the loop thread (needs root or CAP_SYS_NICE)."""

@@ -1,0 +1,433 @@
+"""The station loop in a process of its own.
+
+Why: in one Python process the loop thread shares the GIL with uvicorn, the telemetry
+WebSocket and viser. On a loaded 2-core machine a thread holding the GIL is descheduled
+by other processes, and the SCHED_FIFO loop thread waits for it (priority inversion):
+loop period p99 2.8-3.5 ms, max 10-100 ms measured with ``python -m app.station.bench``.
+In its own process the loop is the only Python thread there; it talks to the server
+process over a socket pair, never blocking on it.
+
+Child (loop process, main thread = the loop thread, SCHED_FIFO when permitted)::
+
+    tick: StationRuntime.tick_once() -> Publisher.on_tick():
+          take queued requests -> runtime.submit; finished ones -> ("outcome", id, Outcome)
+          every ``publish_every`` ticks -> ("frame", snapshot, events, force, apexes, stats)
+          write what the socket takes now; keep the rest for the next tick
+
+Parent (server process): :class:`LoopProcess`, with the reading side of
+:class:`~app.station.runtime.StationRuntime` (snapshot, events, force trace, apexes,
+period statistics, submit) that the API and the scene use.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import gc
+import multiprocessing
+import pickle
+import socket
+import struct
+import threading
+import time
+from collections import deque
+from concurrent.futures import Future
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from app.plant import PlantSpec
+from app.station.limits import OperatorLimits
+from app.station.runtime import (
+    AttractPlan,
+    ForceTrace,
+    OperatorSettings,
+    Outcome,
+    PeriodStats,
+    Request,
+    Snapshot,
+    StationRuntime,
+    StationState,
+)
+
+_HEADER = struct.Struct("!I")
+PUBLISH_EVERY = 5
+"""Ticks between frames (200 Hz at 1 kHz): adds at most 5 ms to the telemetry latency."""
+STATS_EVERY = 500  # ticks between period statistics in the frames
+PENDING_CAP = 8 << 20
+"""Bytes the child keeps for a parent that does not read (frozen): beyond it, frames not
+yet started are dropped; the loop never waits for the server."""
+
+
+def _frame(obj: object) -> bytes:
+    data = pickle.dumps(obj, protocol=pickle.HIGHEST_PROTOCOL)
+    return _HEADER.pack(len(data)) + data
+
+
+class _Outbox:
+    """Non-blocking framed writer: whole frames queue, the socket takes what it can."""
+
+    def __init__(self, sock: socket.socket) -> None:
+        self.sock = sock
+        self.frames: deque[bytes] = deque()
+        self.offset = 0  # bytes of frames[0] already written
+        self.size = 0
+        self.dropped = 0
+
+    def put(self, obj: object) -> None:
+        f = _frame(obj)
+        self.frames.append(f)
+        self.size += len(f)
+        while self.size > PENDING_CAP and len(self.frames) > 2:
+            old = self.frames[1]  # frames[0] may be half written: keep it
+            del self.frames[1]
+            self.size -= len(old)
+            self.dropped += 1
+
+    def flush(self) -> None:
+        while self.frames:
+            head = self.frames[0]
+            try:
+                n = self.sock.send(memoryview(head)[self.offset :])
+            except BlockingIOError:
+                return
+            self.offset += n
+            if self.offset < len(head):
+                return
+            self.frames.popleft()
+            self.size -= len(head)
+            self.offset = 0
+
+
+class _Inbox:
+    """Framed reader over a socket (blocking or not)."""
+
+    def __init__(self, sock: socket.socket) -> None:
+        self.sock = sock
+        self.buf = bytearray()
+        self.eof = False
+
+    def _parse(self) -> list[Any]:
+        out = []
+        while len(self.buf) >= _HEADER.size:
+            (n,) = _HEADER.unpack_from(self.buf)
+            if len(self.buf) < _HEADER.size + n:
+                break
+            out.append(pickle.loads(bytes(self.buf[_HEADER.size : _HEADER.size + n])))
+            del self.buf[: _HEADER.size + n]
+        return out
+
+    def read_available(self) -> list[Any]:
+        while True:
+            try:
+                chunk = self.sock.recv(1 << 16)
+            except BlockingIOError:
+                break
+            if not chunk:
+                self.eof = True
+                break
+            self.buf += chunk
+        return self._parse()
+
+    def read_blocking(self) -> list[Any]:
+        while True:
+            out = self._parse()
+            if out:
+                return out
+            chunk = self.sock.recv(1 << 16)
+            if not chunk:
+                self.eof = True
+                return []
+            self.buf += chunk
+
+
+@dataclass(frozen=True)
+class _Frame:
+    snapshot: Snapshot
+    events: list[tuple[int, dict[str, Any]]]
+    force_t: np.ndarray
+    force_f: np.ndarray
+    apexes: list[tuple[float, float, float]]
+    stats: PeriodStats | None
+
+
+class _Publisher:
+    """The child's side, called by the loop at the end of every tick."""
+
+    def __init__(self, sock: socket.socket, publish_every: int) -> None:
+        self.inbox = _Inbox(sock)
+        self.outbox = _Outbox(sock)
+        self.every = publish_every
+        self.waiting: dict[int, Future[Outcome]] = {}
+        self.force_cursor = 0
+        self.event_seq = 0
+        self.apex_t = -1.0
+        self.k = 0
+
+    def on_tick(self, rt: StationRuntime) -> None:
+        for msg in self.inbox.read_available():
+            kind = msg[0]
+            if kind == "request":
+                self.waiting[msg[1]] = rt.submit(msg[2])
+            elif kind == "reset_stats":
+                rt.reset_stats()
+            elif kind == "close":
+                rt.request_stop()
+        if self.inbox.eof:  # the server process is gone
+            rt.request_stop()
+        if self.waiting:
+            for rid in [r for r, f in self.waiting.items() if f.done()]:
+                self.outbox.put(("outcome", rid, self.waiting.pop(rid).result()))
+        self.k += 1
+        if self.k % self.every == 0:
+            self.outbox.put(("frame", self.frame(rt)))
+        self.outbox.flush()
+
+    def frame(self, rt: StationRuntime) -> _Frame:
+        t, f, self.force_cursor = rt.force_trace.since(self.force_cursor)
+        with rt._events_lock:
+            events = [(s, rec) for s, rec in rt._events if s > self.event_seq]
+        if events:
+            self.event_seq = events[-1][0]
+        apexes = [a for a in rt.apex_history() if a[0] > self.apex_t]
+        if apexes:
+            self.apex_t = apexes[-1][0]
+        stats = rt.period_stats() if self.k % STATS_EVERY == 0 else None
+        return _Frame(rt.snapshot(), events, t, f, apexes, stats)
+
+
+def _child_main(
+    sock: socket.socket, plant: str, loop_kwargs: dict[str, Any], rt_kwargs: dict[str, Any]
+) -> None:
+    """The loop process: build the loop, say hello, wait for start, run, close."""
+    try:
+        from app.station.loop import build_loop
+
+        loop = build_loop(plant, **loop_kwargs)
+        spec = loop.plant.spec
+        pub = _Publisher(sock, PUBLISH_EVERY)
+        rt = StationRuntime(loop, spec, on_close=loop.plant.close, on_tick=pub.on_tick, **rt_kwargs)
+    except Exception as exc:
+        sock.sendall(_frame(("error", f"{type(exc).__name__}: {exc}")))
+        return
+    sock.sendall(_frame(("hello", spec, rt.snapshot())))
+    inbox = _Inbox(sock)
+    started = False
+    while not started:
+        msgs = inbox.read_blocking()
+        if inbox.eof or any(m[0] == "close" for m in msgs):
+            rt.close()
+            return
+        started = any(m[0] == "start" for m in msgs)
+    pub.inbox = inbox  # keep bytes already read
+    gc.collect()
+    gc.freeze()  # the start-up objects are never collected: shorter collections later
+    sock.setblocking(False)
+    try:
+        rt.run_here()
+    finally:
+        rt.close()
+        pub.outbox.put(("frame", pub.frame(rt)))
+        pub.outbox.put(("closed", rt.period_stats()))
+        sock.setblocking(True)
+        with contextlib.suppress(OSError):
+            while pub.outbox.frames:
+                head = pub.outbox.frames.popleft()
+                sock.sendall(memoryview(head)[pub.outbox.offset :])
+                pub.outbox.offset = 0
+
+
+class LoopProcess:
+    """The station runtime in a child process, seen from the server process.
+
+    Offers what the API and the scene read of :class:`StationRuntime`: ``spec``,
+    ``limits``, ``snapshot()``, ``submit()``, ``events_since()``, ``event_seq``,
+    ``force_trace``, ``apex_history()``, ``period_stats()``, ``reset_stats()``,
+    ``scheduling``, ``running``, ``start()``, ``close()``.
+    """
+
+    def __init__(
+        self,
+        plant: str,
+        *,
+        period_s: float = 0.001,
+        realtime: bool = True,
+        realtime_priority: int = 50,
+        attract: AttractPlan | None = None,
+        initial: OperatorSettings | None = None,
+        loop_kwargs: dict[str, Any] | None = None,
+        startup_timeout: float = 60.0,
+    ) -> None:
+        ctx = multiprocessing.get_context("spawn")  # no copy of the server's threads
+        parent, child = socket.socketpair()
+        rt_kwargs = {
+            "period_s": period_s,
+            "realtime": realtime,
+            "realtime_priority": realtime_priority,
+            "attract": attract,
+            "initial": initial,
+        }
+        self._proc = ctx.Process(
+            target=_child_main,
+            args=(child, plant, loop_kwargs or {}, rt_kwargs),
+            name="station-loop",
+            daemon=True,
+        )
+        self._proc.start()
+        child.close()
+        self._sock = parent
+        self._inbox = _Inbox(parent)
+        parent.settimeout(startup_timeout)
+        try:
+            msgs = self._inbox.read_blocking()
+        except TimeoutError as exc:
+            self._proc.kill()
+            parent.close()
+            raise RuntimeError(
+                f"the loop process did not start within {startup_timeout} s"
+            ) from exc
+        parent.settimeout(None)
+        if not msgs or msgs[0][0] != "hello":
+            self._proc.join(timeout=5)
+            parent.close()
+            why = msgs[0][1] if msgs and msgs[0][0] == "error" else "it ended"
+            raise RuntimeError(f"the loop process failed to start: {why}")
+        _, spec, snap = msgs[0]
+        self.spec: PlantSpec = spec
+        self.limits = OperatorLimits.from_spec(spec)
+        self.period_s = period_s
+        self.force_trace = ForceTrace(max(16, int(4.0 / period_s)))
+        self._snapshot: Snapshot = snap
+        self._events: deque[tuple[int, dict[str, Any]]] = deque(maxlen=512)
+        self._event_seq = 0
+        self._apexes: deque[tuple[float, float, float]] = deque(maxlen=50)
+        self._stats = PeriodStats(0, 0.0, 0.0, 0.0, 0.0, 0, 0.0, "not started")
+        self._lock = threading.Lock()
+        self._send_lock = threading.Lock()
+        self._futures: dict[int, Future[Outcome]] = {}
+        self._next_id = 0
+        self._running = False
+        self._reader: threading.Thread | None = None
+
+    # ---- the runtime's reading side ----------------------------------------------
+    @property
+    def running(self) -> bool:
+        return self._running
+
+    @property
+    def scheduling(self) -> str:
+        return self._stats.scheduling
+
+    def snapshot(self) -> Snapshot:
+        return self._snapshot
+
+    @property
+    def event_seq(self) -> int:
+        return self._event_seq
+
+    def events_since(self, seq: int) -> tuple[list[dict[str, Any]], int]:
+        with self._lock:
+            return [rec for s, rec in self._events if s > seq], self._event_seq
+
+    def apex_history(self) -> list[tuple[float, float, float]]:
+        return list(self._apexes)
+
+    def period_stats(self) -> PeriodStats:
+        return self._stats
+
+    def submit(self, request: Request) -> Future[Outcome]:
+        fut: Future[Outcome] = Future()
+        if not self._running:
+            fut.set_result(Outcome(False, self._snapshot.state, "the loop process is not running"))
+            return fut
+        with self._send_lock:
+            self._next_id += 1
+            rid = self._next_id
+            self._futures[rid] = fut
+            self._send(("request", rid, request))
+        return fut
+
+    def reset_stats(self) -> None:
+        """Restart the period statistics; the next frames carry the new window."""
+        with self._send_lock:
+            self._send(("reset_stats",))
+        self._stats = PeriodStats(0, 0.0, 0.0, 0.0, 0.0, 0, 0.0, self._stats.scheduling)
+
+    # ---- life ----------------------------------------------------------------------
+    def start(self) -> None:
+        if self._reader is not None:
+            return
+        self._running = True
+        self._reader = threading.Thread(target=self._read, name="station-loop-link", daemon=True)
+        self._reader.start()
+        with self._send_lock:
+            self._send(("start",))
+
+    def close(self, timeout: float = 10.0) -> None:
+        """Ask the loop to stop (platform to neutral, plant closed) and wait for it."""
+        with self._send_lock, contextlib.suppress(OSError):
+            self._send(("close",))
+        if self._reader is not None:
+            self._reader.join(timeout=timeout)
+        self._proc.join(timeout=timeout)
+        if self._proc.is_alive():
+            self._proc.kill()
+            self._proc.join(timeout=2)
+        self._running = False
+        self._sock.close()
+        self._fail_waiting("the loop process ended")
+
+    def _send(self, msg: object) -> None:
+        try:
+            self._sock.sendall(_frame(msg))
+        except OSError:
+            self._running = False
+
+    def _read(self) -> None:
+        while True:
+            try:
+                msgs = self._inbox.read_blocking()
+            except OSError:
+                break
+            if self._inbox.eof:
+                break
+            for msg in msgs:
+                self._take(msg)
+        self._running = False
+        self._fail_waiting("the loop process ended")
+
+    def _take(self, msg: tuple[Any, ...]) -> None:
+        kind = msg[0]
+        if kind == "frame":
+            fr: _Frame = msg[1]
+            self.force_trace.extend(fr.force_t, fr.force_f)
+            if fr.events:
+                with self._lock:
+                    self._events.extend(fr.events)
+                    self._event_seq = fr.events[-1][0]
+            self._apexes.extend(fr.apexes)
+            if fr.stats is not None:
+                self._stats = fr.stats
+            self._snapshot = fr.snapshot
+        elif kind == "outcome":
+            fut = self._futures.pop(msg[1], None)
+            if fut is not None and not fut.done():
+                fut.set_result(msg[2])
+        elif kind == "closed":
+            self._stats = msg[1]
+
+    def _fail_waiting(self, why: str) -> None:
+        futures, self._futures = self._futures, {}
+        for fut in futures.values():
+            if not fut.done():
+                fut.set_result(Outcome(False, self._snapshot.state, why))
+
+
+def wait_for_state(rt: LoopProcess | StationRuntime, state: StationState, timeout: float) -> bool:
+    """Poll the snapshot until ``state`` (tests, the benchmark)."""
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        if rt.snapshot().state is state:
+            return True
+        time.sleep(0.01)
+    return False
