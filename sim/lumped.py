@@ -34,11 +34,12 @@ import math
 import string
 import time
 from importlib import resources
+from typing import Self
 
 import mujoco
 import mujoco.rollout
 import numpy as np
-from pydantic import BaseModel, ConfigDict, Field
+from pydantic import BaseModel, ConfigDict, Field, model_validator
 
 from app.plant import (
     POSE_AXES,
@@ -68,6 +69,10 @@ PARK_HEIGHT = 2.0
 platform's stroke, held at rest by the holder force, as in the tube above its top pin hole."""
 
 FSTATE = mujoco.mjtState.mjSTATE_FULLPHYSICS.value
+
+MAX_RATE_STEP = 0.5
+"""The largest sqrt(k/m) * step and d/m * step a parameter set may have (see
+:meth:`LumpedParams._resolvable`)."""
 
 
 class LumpedParams(BaseModel):
@@ -126,6 +131,32 @@ class LumpedParams(BaseModel):
     def m_eff(self) -> float:
         """Effective (reduced) mass of the contact: 1 / (1/m_b + 1/m_p) = 1 / (J M^-1 J^T)."""
         return self.m_b * self.m_p / (self.m_b + self.m_p)
+
+    def _rates(self) -> dict[str, float]:
+        """Stiffness and damping rates (1/s) the step must resolve: sqrt(k/m), d/m."""
+        return {
+            "k_c": math.sqrt(self.k_c / self.m_eff),
+            "d_c": self.d_c / self.m_eff,
+            "k_s": math.sqrt(self.k_s / self.m_p),
+            "d_s": self.d_s / self.m_p,
+        }
+
+    @model_validator(mode="after")
+    def _resolvable(self) -> Self:
+        """The explicit step must resolve every spring and damper: rate * step <= 0.5, i.e.
+        at least ~6 steps per half period. Chosen: beyond it a 1 m drop gains energy (at
+        k_c 1e5 N/m and 1 ms the ball climbs to 1.16 m); table 3.1's stiffest contact has
+        0.30."""
+        h = self.timestep / self.substeps
+        for name, rate in self._rates().items():
+            if rate * h > MAX_RATE_STEP:
+                need = math.ceil(rate * self.timestep / MAX_RATE_STEP)
+                what = "stiff" if name.startswith("k") else "damped"
+                raise ValueError(
+                    f"{name} = {getattr(self, name):g} is too {what} for a step of {h:g} s "
+                    f"(rate x step {rate * h:.2f} > {MAX_RATE_STEP}); use substeps >= {need}"
+                )
+        return self
 
 
 def xml_number(x: float) -> str:

@@ -34,7 +34,15 @@ import numpy as np
 from pydantic import Field
 
 from app.plant import FloatArray, PlantSpec, PlatformLimits, Truth
-from sim.lumped import PARK_HEIGHT, SOLIMP, G, LumpedParams, LumpedPlantBase, xml_number
+from sim.lumped import (
+    MAX_RATE_STEP,
+    PARK_HEIGHT,
+    SOLIMP,
+    G,
+    LumpedParams,
+    LumpedPlantBase,
+    xml_number,
+)
 
 MODEL_2D = "lumped_2d.xml"
 JOINTS_PLATE = ("plate_x", "plate_z", "plate_ry")
@@ -43,9 +51,10 @@ SENSOR_CONTACT = "contact"
 
 X_LINK_HZ = 100.0
 """Natural frequency of the stiff x link standing in for the thesis's rigid x joint between
-the plates (critically damped). Chosen: it follows a 4 g middle plate acceleration within
-m_p a / k_x = 0.1 mm (0.25 mm measured right after a 4 g acceleration step) and a 10 N
-sideways contact force within 3 um."""
+the plates (critically damped), at most: the explicit step resolves at most a rate of
+MAX_RATE_STEP / step (80 Hz at 1 ms). Chosen: at 80 Hz it follows a 4 g middle plate
+acceleration within m_p a / k_x = 0.16 mm (0.32 mm right after a 4 g acceleration step)
+and a 10 N sideways contact force within 4 um."""
 
 
 class Lumped2DParams(LumpedParams):
@@ -59,6 +68,15 @@ class Lumped2DParams(LumpedParams):
         default=1000.0, gt=0, le=1e7, description="stiffness of each edge spring, N/m"
     )
     d_s: float = Field(default=10.0, ge=0, le=1e5, description="damping of each edge damper, Ns/m")
+
+    def _rates(self) -> dict[str, float]:
+        """As the 1D plant's, with both edge springs in parallel in z (2 k_s / m_p) and in
+        tilt (2 a^2 k_s / I_p = 6 k_s / m_p for the thin plate)."""
+        rates = super()._rates()
+        rates["k_s"] = math.sqrt(6 * self.k_s / self.m_p)
+        rates["d_s"] = 6 * self.d_s / self.m_p
+        return rates
+
     tilt: float = Field(
         default=math.radians(11.5),
         gt=0,
@@ -72,7 +90,7 @@ def model_xml_2d(p: Lumped2DParams) -> str:
     text = resources.files("sim").joinpath("models", MODEL_2D).read_text()
     collision_half = max(p.t_p / 2, 2 * p.r_b)
     a2 = (p.L_p / 2) ** 2
-    w = 2 * math.pi * X_LINK_HZ
+    w = min(2 * math.pi * X_LINK_HZ, MAX_RATE_STEP * p.substeps / p.timestep)
     values = {
         "timestep": xml_number(p.timestep / p.substeps),
         "g": xml_number(G),

@@ -304,6 +304,15 @@ def test_invalid_parameters_name_the_field() -> None:
         p.k_c = 5.0
 
 
+def test_parameters_the_step_cannot_resolve_are_refused() -> None:
+    """sqrt(k_c / m_eff) * step <= 0.5: beyond it a 1 m drop gains energy."""
+    with pytest.raises(ValidationError, match=r"k_c = 100000 is too stiff.*substeps >= 3"):
+        LumpedParams(k_c=1e5)
+    with pytest.raises(ValidationError, match="d_c"):
+        LumpedParams(d_c=50.0)
+    assert LumpedParams(k_c=1e5, substeps=3).k_c == 1e5
+
+
 def test_bad_input_changes_nothing() -> None:
     plant = LumpedPlant1D(lookahead=True)
     with pytest.raises(ValueError, match="drop height"):

@@ -176,6 +176,29 @@ def test_limits_clamp_and_report() -> None:
     plant.close()
 
 
+def test_x_link_follows_the_middle_plate() -> None:
+    """The stiff x link (the thesis's plates do not slide against each other): a 4 g
+    bang-bang move of 0.1 m is followed within 0.5 mm."""
+    plant = LumpedPlant2D(lookahead=True)
+    h = plant.spec.tick
+    t = (np.arange(1, 1001) * h).astype(np.float64)
+    a = 4 * G
+    acc = np.zeros_like(t)
+    acc[(t > 0.1) & (t <= 0.15)] = a
+    acc[(t > 0.15) & (t <= 0.25)] = -a
+    acc[(t > 0.25) & (t <= 0.3)] = a
+    vel = np.cumsum(acc) * h
+    pose = np.zeros((len(t), 6))
+    pose[:, 0] = np.cumsum(vel) * h
+    twist = np.zeros_like(pose)
+    twist[:, 0] = vel
+    plant.command(SetpointHorizon(t, pose, twist))
+    b = plant.read(until=1.0)
+    assert float(np.max(pose[:, 0])) > 0.09
+    assert float(np.max(np.abs(b.q[:, 0] - pose[:, 0]))) < 5e-4
+    assert b.faults == ()
+
+
 def test_rest_at_neutral_and_spec() -> None:
     for lookahead in (False, True):
         plant = LumpedPlant2D(lookahead=lookahead)
