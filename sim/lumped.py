@@ -34,7 +34,7 @@ import math
 import string
 import time
 from importlib import resources
-from typing import Self
+from typing import Any, Self
 
 import mujoco
 import mujoco.rollout
@@ -651,45 +651,47 @@ def bare_steps_per_second(
     return runs * threads * nstep / params.substeps / wall
 
 
+class _TimedRunner:
+    """A rollout runner that adds up the wall time spent in C (for :func:`_benchmark`)."""
+
+    def __init__(self, runner: mujoco.rollout.Rollout) -> None:
+        self.runner = runner
+        self.wall = 0.0
+
+    def rollout(self, *args: Any, **kwargs: Any) -> Any:
+        t0 = time.perf_counter()
+        out = self.runner.rollout(*args, **kwargs)
+        self.wall += time.perf_counter() - t0
+        return out
+
+    def close(self) -> None:
+        self.runner.close()
+
+
 def _benchmark(seconds: float = 3.0) -> None:
-    """Print the lookahead read rate against the bare C rollout (``python -m sim.lumped``)."""
+    """Print the lookahead read rate, its time in C and in Python, and the bare C rollout
+    (``python -m sim.lumped``)."""
     p = LumpedParams()
     for threads in (1, 2):
-        rate = bare_steps_per_second(p, seconds, threads)
+        rate = bare_steps_per_second(p, seconds, threads, min_wall=1.0)
         print(f"bare rollout, {threads} thread(s): {rate:,.0f} steps/s")
-    model = build_model_1d(p)
-    data = mujoco.MjData(model)
-    with mujoco.rollout.Rollout(nthread=0) as runner:
-        for ticks in (1, 10, 100, 250, 1000):
-            plant = LumpedPlant1D(p, lookahead=True, chunk=ticks * p.timestep)
-            plant.drop_ball(1.0)
-            best_read = best_c = math.inf
-            st = np.empty((1, ticks + 1, plant._nstate))
-            se = np.empty((1, ticks + 1, model.nsensordata))
-            ctrl = np.zeros((1, ticks + 1, model.nu))
-            for _ in range(max(5, round(seconds / p.timestep / ticks / 3))):
-                t0 = time.perf_counter()
-                plant.read()
-                best_read = min(best_read, time.perf_counter() - t0)
-                s0 = plant._state()[None, :]
-                t0 = time.perf_counter()
-                runner.rollout(
-                    [model],
-                    [data],
-                    s0,
-                    ctrl,
-                    nstep=ticks + 1,
-                    skip_checks=True,
-                    state=st,
-                    sensordata=se,
-                )
-                best_c = min(best_c, time.perf_counter() - t0)
-            plant.close()
-            print(
-                f"lookahead read of {ticks:4d} ticks: {ticks / best_read:9,.0f} steps/s; "
-                f"C rollout {best_c * 1e6:7.1f} us, Python {1e6 * (best_read - best_c):6.1f} us "
-                "per call (best of repeats)"
-            )
+    for ticks in (1, 10, 100, 250, 1000):
+        plant = LumpedPlant1D(p, lookahead=True, chunk=ticks * p.timestep)
+        assert plant._runner is not None
+        timed = _TimedRunner(plant._runner)
+        plant._runner = timed
+        plant.drop_ball(1.0)
+        calls, n, t0 = 0, 0, time.perf_counter()
+        while time.perf_counter() - t0 < 1.0:
+            n += len(plant.read())
+            calls += 1
+        wall = time.perf_counter() - t0
+        plant.close()
+        print(
+            f"lookahead read of {ticks:4d} ticks: {n / wall:9,.0f} steps/s; per call "
+            f"{1e6 * timed.wall / calls:7.1f} us in C, {1e6 * (wall - timed.wall) / calls:5.1f} us "
+            f"in Python ({n / timed.wall:,.0f} steps/s in C)"
+        )
 
 
 if __name__ == "__main__":
