@@ -21,6 +21,7 @@ import socket
 import sys
 import threading
 import time
+from collections import deque
 from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
@@ -74,9 +75,10 @@ class TargetConfig:
     """Ticks read in one go after a late wake-up; further behind, the target skips
     ahead (counted as an overrun and flagged in the batch)."""
     enabled_at_start: bool = False
-    repeat_samples: int = 2
-    """Samples of the previous batches repeated in each batch: with independent loss p
-    a sample is lost only with p**3 (5 % loss: 1.3e-4) at 2 extra samples (320 B)."""
+    repeat_batches: int = 2
+    """Each batch repeats the new samples of this many previous batches (up to 8 samples
+    in all): with independent loss p a sample is lost with p**3 (5 % loss: 1.3e-4), for
+    320 B more per datagram at one sample a tick."""
 
 
 @dataclass(frozen=True, slots=True)
@@ -155,15 +157,10 @@ class VirtualTarget:
         self._cmd_ack = 0
         self._plant_faults: set[str] = set()
         self._overrun_flag = False
-        self._recent: list[np.ndarray] = self._no_samples()
+        self._recent: deque[tuple[np.ndarray, ...]] = deque(maxlen=self.config.repeat_batches)
         self._c = dict.fromkeys(
             [f.name for f in dataclasses.fields(TargetStats) if f.name not in _STATE_FIELDS], 0
         )
-
-    @staticmethod
-    def _no_samples() -> list[np.ndarray]:
-        z = np.zeros((0, 6))
-        return [np.zeros(0), z, z, z, np.zeros(0, np.uint32)]
 
     # ------------------------------------------------------------------ lifecycle
 
@@ -295,12 +292,11 @@ class VirtualTarget:
                 tau[i : i + MAX_SAMPLES],
                 st[i : i + MAX_SAMPLES],
             )
-            # repeat the last samples already sent (room permitting): a lost datagram's
-            # samples arrive with the next one
-            k = min(len(self._recent[0]), MAX_SAMPLES - len(new[0]))
-            cols = [
-                np.concatenate([r[len(r) - k :], n]) for r, n in zip(self._recent, new, strict=True)
-            ]
+            # repeat the new samples of the previous batches (room permitting, newest
+            # first): a lost datagram's samples arrive with the next one
+            chunks = [*self._recent, new]
+            cols = [np.concatenate([c[j] for c in chunks]) for j in range(5)]
+            cols = [c[max(0, len(c) - MAX_SAMPLES) :] for c in cols]
             msg = SampleBatchMsg(
                 self.clock(),
                 self._ack_time,
@@ -311,8 +307,7 @@ class VirtualTarget:
                 *cols,
             )
             self._send(msg, self._peer)
-            keep = self.config.repeat_samples
-            self._recent = [c[max(0, len(c) - keep) :] if keep else c[:0] for c in cols]
+            self._recent.append(new)
         self._overrun_flag = False
 
     # ------------------------------------------------------------------- state
@@ -427,7 +422,7 @@ class VirtualTarget:
                 self._peer = addr
                 self._peer_rx = now
                 self._last_hid = None  # a (re)started station numbers its horizons anew
-                self._recent = self._no_samples()
+                self._recent.clear()
                 self._send(Spec(self.spec, self.boot, now, self.simulated), addr)
             else:
                 self._c["foreign"] += 1
@@ -526,7 +521,7 @@ class VirtualTarget:
             self._last_hid = None
             self._plant_faults.clear()
             self._last_err.clear()
-            self._recent = self._no_samples()  # a simulator's clock may restart
+            self._recent.clear()  # a simulator's clock may restart
 
 
 # ------------------------------------------------------------------------ entry point
