@@ -445,19 +445,12 @@ class LumpedPlantBase:
     # --- stepping ------------------------------------------------------------------------
     def read(self, until: float | None = None) -> SampleBatch:
         """Paced: one tick. Lookahead: every tick up to ``until`` (default: one chunk) at
-        once, under the current setpoints; an ``until`` not past the last sample gives an
-        empty batch."""
+        once, under the current setpoints; at least one tick, so that a loop whose hint
+        has fallen behind (a contact longer than it expected) still advances."""
         if not self._lookahead:
             return self._read_paced()
         k_end = self._k + self._chunk_ticks if until is None else math.floor(until / self._h + 1e-9)
-        if k_end <= self._k:
-            return self._batch(
-                np.zeros((0, self._m.nq)),
-                np.zeros((0, self._m.nv)),
-                np.zeros((0, self._m.nsensordata)),
-                self._k + 1,
-            )
-        return self._read_ahead(k_end)
+        return self._read_ahead(max(k_end, self._k + 1))
 
     def _read_paced(self) -> SampleBatch:
         k = self._k

@@ -242,6 +242,13 @@ def test_lookahead_equals_paced_with_rewind(substeps: int) -> None:
     assert paced.q[:, 2].min() < -0.02
 
 
+def test_a_stale_hint_still_advances() -> None:
+    plant = LumpedPlant1D(lookahead=True)
+    plant.read(until=0.5)
+    b = plant.read(until=0.2)
+    assert len(b) == 1 and b.t[0] == pytest.approx(0.501)
+
+
 def test_rewind_discards_samples_computed_under_the_old_plan() -> None:
     plant = LumpedPlant1D(lookahead=True)
     hold_neutral(plant)
