@@ -131,7 +131,8 @@ def _hash_normal(seed: int, tick: FloatArray, n_axes: int) -> FloatArray:
     k: Any = np.asarray(tick, dtype=np.uint64)[:, None] * np.uint64(n_axes) + np.arange(
         n_axes, dtype=np.uint64
     )
-    base = np.full(k.shape, np.uint64(seed) * np.uint64(0x9E3779B97F4A7C15), dtype=np.uint64)
+    salt = (seed * 0x9E3779B97F4A7C15 + 0x632BE59BD9B4E019) % (1 << 64)
+    base = np.full(k.shape, salt, dtype=np.uint64)
 
     def mix(z: Any) -> Any:
         z = z + np.uint64(0x9E3779B97F4A7C15)

@@ -13,6 +13,9 @@ Structure (MJCF, world-aligned body frames, all joint angles zero at neutral):
 - ``ball``: a tennis ball, either on a world-fixed vertical slide (the 1D tube; the platform
   moves only vertically in 1D) or free (the open plate); parked by an equality while absent.
 
+Solver warm-start is off: a rewound lookahead rollout then reproduces a paced run bit for
+bit (the warm-start is not part of MuJoCo's physics state); it costs nothing measurable.
+
 Servo: per actuator a PD (``servo{i}``, ``<general>`` affine bias: kp (ref - q) - kd qd) and
 a feedforward motor (``ff{i}``: model torque + kd * ref rate), so the drive's torque is
 ``kp (ref - q) + kd (ref_rate - qd) + tau_ff``.
@@ -163,7 +166,7 @@ def build_mjcf(desc: TFlexDescription, opt: ModelOptions) -> str:
   <compiler angle="radian" autolimits="true"/>
   <option timestep="{opt.timestep}" integrator="Euler" gravity="0 0 -9.81"
           density="{AIR_DENSITY}" viscosity="0" cone="pyramidal">
-    <flag diagexact="enable"/>
+    <flag diagexact="enable" warmstart="disable"/>
   </option>
   <size memory="4M"/>
   <worldbody>
