@@ -338,3 +338,24 @@ def test_a_loop_that_plans_for_100_ms_does_not_trip_the_target(target: VirtualTa
         assert [b for b in batches if len(b)][-1].q[-1, 2] == pytest.approx(0.02)
     finally:
         bp.close()
+
+
+def test_bridge_params_build_the_plant_and_name_bad_addresses(target: VirtualTarget) -> None:
+    from pydantic import ValidationError
+
+    from app.bridge.client import BridgeParams, make_bridge, parse_hostport
+
+    host, port = target.address
+    bp = make_bridge({"target": f"{host}:{port}", "local": "127.0.0.1:0"})
+    try:
+        assert bp.spec.name == "bridge:kinematic" and bp.paces_loop
+    finally:
+        bp.close()
+    assert parse_hostport("robot.local:47600") == ("robot.local", 47600)
+    for bad in ("47600", "robot:", "robot:http", "robot:70000"):
+        with pytest.raises(ValueError, match="target"):
+            parse_hostport(bad)
+    with pytest.raises(ValidationError, match="HOST:PORT"):
+        BridgeParams(target="nowhere")
+    with pytest.raises(ValidationError, match="watchdog"):
+        BridgeParams(target="a:1", watchdog=0.0)

@@ -1,0 +1,11 @@
+"""The hardware bridge to the T-Flex's real-time target (protocol: PROTOCOL.md).
+
+- ``app.bridge.client``: :class:`~app.bridge.client.BridgePlant` (the robot as a Plant
+  over UDP), ``BridgeParams`` / ``make_bridge`` (``tflex serve --plant bridge``),
+  ``BridgeStats`` (for /api/status).
+- ``app.bridge.target``: :class:`~app.bridge.target.VirtualTarget` (any paced Plant
+  served over the protocol) and ``serve_target`` (``tflex target``).
+- ``app.bridge.relay``: a fault-injecting UDP relay for tests and benchmarks.
+- ``app.bridge.bench``: ``python -m app.bridge.bench``, sample arrival to setpoint
+  departure.
+"""

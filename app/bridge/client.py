@@ -22,8 +22,10 @@ import threading
 import time
 from collections import deque
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
+from pydantic import BaseModel, ConfigDict, Field, field_validator
 
 from app.bridge.protocol import (
     ERROR_FAULT_CODES,
@@ -138,6 +140,49 @@ class BridgeStats:
     last_error: str | None
 
 
+def parse_hostport(text: str, what: str = "target") -> tuple[str, int]:
+    """``"HOST:PORT"`` -> ``(host, port)``, with an error naming what is wrong."""
+    host, sep, port = str(text).strip().rpartition(":")
+    if not sep or not host:
+        raise ValueError(f"{what} {text!r}: expected HOST:PORT, e.g. 192.168.10.2:47600")
+    if not port.isdigit() or not 0 <= int(port) < 65536:
+        raise ValueError(f"{what} {text!r}: port must be a number in 0..65535")
+    return host.strip("[]"), int(port)
+
+
+class BridgeParams(BaseModel):
+    """The bridge plant's parameters (``tflex serve --plant bridge --target HOST:PORT``)."""
+
+    model_config = ConfigDict(frozen=True, extra="forbid")
+
+    target: str = Field(description="the robot's real-time target, HOST:PORT")
+    local: str = Field(
+        "0.0.0.0:0", description="local HOST:PORT to bind (0.0.0.0: the interface to the target)"
+    )
+    watchdog: float = Field(0.02, gt=0.0, le=1.0, description="s without a sample: a fault")
+    window: float = Field(0.06, gt=0.0, le=1.0, description="s of plan in each setpoint send")
+    hello_timeout: float = Field(2.0, gt=0.0, le=60.0, description="s to wait for the SPEC")
+
+    @field_validator("target", "local")
+    @classmethod
+    def _hostport(cls, v: str) -> str:
+        parse_hostport(v)
+        return v
+
+    def plant(self) -> BridgePlant:
+        cfg = BridgeConfig(
+            watchdog=self.watchdog, window=self.window, hello_timeout=self.hello_timeout
+        )
+        return BridgePlant(
+            parse_hostport(self.target), parse_hostport(self.local, "local"), config=cfg
+        )
+
+
+def make_bridge(params: dict[str, Any]) -> BridgePlant:
+    """The bridge plant from plain parameters (validated by :class:`BridgeParams`)."""
+    return BridgeParams(**params).plant()
+
+
 class _Pending:
     __slots__ = ("msg", "sent", "tries")
 
@@ -163,7 +208,11 @@ class BridgePlant:
     """The real T-Flex (or a virtual target) as a Plant, over the bridge protocol.
 
     ``spec``: given, or asked from the target (HELLO -> SPEC, ``hello_timeout``).
+    The target is the clock: a loop on this plant should not sleep between iterations
+    (``paces_loop``), :meth:`read` blocks until the next samples arrive.
     """
+
+    paces_loop = True
 
     def __init__(
         self,
