@@ -24,6 +24,7 @@ from __future__ import annotations
 import itertools
 import math
 from dataclasses import dataclass, field
+from typing import Any
 
 import numpy as np
 import pytest
@@ -155,12 +156,136 @@ class BallPlant:
 
 
 @dataclass
+class _IdealState:
+    k: int
+    mode: str  # "none", "free", "contact"
+    t0: float  # launch (free) or contact start (contact)
+    z0: float
+    v0: float
+    J: float  # contact impulse
+    sp_t: FloatArray
+    sp_z: FloatArray
+    sp_v: FloatArray
+
+
+@dataclass
+class IdealCorPlant:
+    """Ball over a prescribed platform with an ideal contact: wherever and whenever the
+    ball's parabola meets the platform (found to 1e-12 s, between samples), it stays in
+    contact for ``T_c`` under a smooth force pulse ``(J/T_c)(1 - cos(2π s/T_c))`` whose
+    impulse makes it leave with exactly ``v_o - V = -e (v_i - V)`` (V: the platform's
+    velocity at the contact start). Samples are exact: the state and the force at ``t_k``
+    (a continuous force sampled, as on the robot), the platform pose and twist at
+    ``t_k``. Its COR does not depend on where the contact falls between two samples."""
+
+    tick: float = 1e-3
+    e: float = 0.72
+    T_c: float = 0.012
+    m_b: float = 0.057
+    g: float = G
+    s: _IdealState = field(init=False)
+
+    def __post_init__(self) -> None:
+        z = np.zeros(1)
+        self.s = _IdealState(0, "none", 0.0, 0.0, 0.0, 0.0, np.array([-1e9]), z.copy(), z.copy())
+
+    @property
+    def t(self) -> float:
+        return self.s.k * self.tick
+
+    def drop(self, height: float, v: float = 0.0) -> float:
+        self.s.mode, self.s.t0, self.s.z0, self.s.v0 = "free", self.t, height, v
+        return self.t
+
+    def command(self, h: SetpointHorizon) -> None:
+        BallPlant.command(self, h)  # type: ignore[arg-type]
+
+    def snapshot(self) -> _IdealState:
+        return _IdealState(**{f: getattr(self.s, f) for f in self.s.__dataclass_fields__})
+
+    def restore(self, snap: _IdealState) -> None:
+        self.s = _IdealState(**{f: getattr(snap, f) for f in snap.__dataclass_fields__})
+
+    def middle(self, t: float) -> tuple[float, float]:
+        s = self.s
+        return float(np.interp(t, s.sp_t, s.sp_z)), float(np.interp(t, s.sp_t, s.sp_v))
+
+    def _ball(self, t: float) -> tuple[float, float, float]:
+        """Ball z, v and contact force at time t in the current mode."""
+        s, g = self.s, self.g
+        d = t - s.t0
+        if s.mode == "free":
+            return s.z0 + s.v0 * d - 0.5 * g * d * d, s.v0 - g * d, 0.0
+        A, T, w = s.J / self.T_c, self.T_c, 2 * math.pi / self.T_c
+        d = min(d, T)
+        f = A * (1 - math.cos(w * d)) if d < T else 0.0
+        imp = A * (d - math.sin(w * d) / w)
+        mom = A * (0.5 * d * d + (math.cos(w * d) - 1) / (w * w))
+        z = s.z0 + s.v0 * d - 0.5 * g * d * d + mom / self.m_b
+        v = s.v0 - g * d + imp / self.m_b
+        return z, v, f
+
+    def _advance(self, t: float) -> None:
+        """Switch modes up to time t (contact starts and ends between samples)."""
+        s = self.s
+        for _ in range(4):
+            if s.mode == "contact" and t >= s.t0 + self.T_c:
+                te = s.t0 + self.T_c
+                z, v, _ = self._ball(te)
+                s.mode, s.t0, s.z0, s.v0 = "free", te, z, v
+                continue
+            if s.mode == "free":
+                t_prev = max(s.t0, t - self.tick)
+                gap_now = self._ball(t)[0] - self.middle(t)[0]
+                gap_prev = self._ball(t_prev)[0] - self.middle(t_prev)[0]
+                if (
+                    gap_now < 0.0
+                    and (gap_prev >= 0.0 or t_prev == s.t0)
+                    and self._ball(t)[1] < self.middle(t)[1]
+                ):
+                    lo, hi = t_prev, t
+                    if gap_prev < 0.0:
+                        break  # launched below the platform: wait until it is above
+                    for _ in range(60):
+                        mid = 0.5 * (lo + hi)
+                        if self._ball(mid)[0] - self.middle(mid)[0] >= 0.0:
+                            lo = mid
+                        else:
+                            hi = mid
+                    ta = 0.5 * (lo + hi)
+                    z, v, _ = self._ball(ta)
+                    V = self.middle(ta)[1]
+                    v_end = V - self.e * (v - V)
+                    J = self.m_b * (v_end - v + self.g * self.T_c)
+                    s.mode, s.t0, s.z0, s.v0, s.J = "contact", ta, z, v, J
+                    continue
+            break
+
+    def run(self, n: int) -> Samples:
+        out = np.zeros((n, 4))
+        pose = np.zeros((n, 6))
+        twist = np.zeros((n, 6))
+        for i in range(n):
+            self.s.k += 1
+            t = self.t
+            self._advance(t)
+            z, v, f = self._ball(t) if self.s.mode != "none" else (2.0, 0.0, 0.0)
+            zp, vp = self.middle(t)
+            out[i] = (t, f, z, v)
+            pose[i, 2] = zp
+            twist[i, 2] = vp
+        wrench = np.zeros((n, 6))
+        wrench[:, 2] = -out[:, 1]
+        return Samples(out[:, 0], pose, twist, wrench, out[:, 2], out[:, 3], out[:, 1])
+
+
+@dataclass
 class Loop:
     """Bouncer and BallPlant in the station loop's pattern: read a batch, step, keep the
     consumed samples (the plant recomputes the rest under the new plan), command."""
 
     bouncer: Bouncer
-    plant: BallPlant
+    plant: BallPlant | IdealCorPlant
     batch: int | None = None  # fixed batch size; None: up to the bouncer's hint
     max_batch: int = 2000
     records: list[Samples] = field(default_factory=list)
@@ -176,7 +301,7 @@ class Loop:
             n = min(self.max_batch, max(1, math.ceil((self.hint - p.t) / p.tick)))
         else:
             n = 1
-        snap = p.snapshot()
+        snap: Any = p.snapshot()
         smp = p.run(n)
         out = self.bouncer.step(smp.states())
         if out.consumed < n:

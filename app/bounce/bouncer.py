@@ -118,6 +118,14 @@ class BounceParams(BaseModel):
         "~0.01 N at the platform) and the noise-free lumped plant allow 1 N, which keeps "
         "low late bounces (peaks of a few N) detectable and the start timing within a tick",
     )
+    onset_level: float = Field(
+        0.2,
+        gt=0.0,
+        le=50.0,
+        description="force level that marks where a detected contact begins and ends, N "
+        "(at most the threshold): 20x the robot's force noise, and a smooth rise crosses "
+        "it within a fraction of a tick of its start",
+    )
     pad: int = Field(5, ge=0, le=100, description="padding samples at both ends (thesis: 5)")
     baseline_samples: int = Field(
         40, ge=1, le=2000, description="samples averaged for the baseline (thesis: 40)"
@@ -283,7 +291,11 @@ class Bouncer:
         self.tick = tick
         self.limits = limits
         v_t = math.inf if p.v_terminal is None else p.v_terminal
-        self.detector = ImpactDetector(p.threshold, p.pad, p.baseline_samples, tick, p.split_ratio)
+        if p.onset_level > p.threshold:
+            raise ValueError(f"onset_level {p.onset_level} N exceeds threshold {p.threshold} N")
+        self.detector = ImpactDetector(
+            p.threshold, p.pad, p.baseline_samples, tick, p.split_ratio, p.onset_level
+        )
         self.backward = BackwardEstimator(p.g, tick, p.sigma_t, v_t, p.drop_rel_sigma)
         self.forward = ForwardEstimator(p.m_b, p.g, p.impulse_rel_sigma, v_t, p.impulse_gain)
         self.cor = CORFilter(p.cor_q, p.cor_gate)

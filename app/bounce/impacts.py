@@ -10,16 +10,20 @@ Output events:
   threshold (the backward estimate needs the contact start at once);
 - :class:`Impact` once the force has stayed below the threshold for ``pad`` samples.
 
-Parameters: ``threshold`` (N), ``pad`` (samples added at both ends, thesis: 5),
+Parameters: ``threshold`` (N), ``onset`` (N), ``pad`` (samples added at both ends, thesis: 5),
 ``baseline_samples`` (thesis: 40; the baseline is their mean, taken just before the
 padded start, and subtracted), ``split_ratio`` (double peak: see below), ``tick`` (s).
 
-Timing: the contact is taken to begin half a tick before the first sample above the
-threshold and to end half a tick after the last one, so ``T = t_end - t_start`` is the
-number of samples above the threshold times the tick, the time base of the impulse sum
-``J = Σ (F - b) h`` (padded). The detector also reports the impulse's first moment
-``∫ (t_end - t) (F - b) dt``: with it the estimator integrates the ball's motion over the
-contact (where the ball leaves the platform, compression included).
+Timing: the threshold detects; the extent comes from a lower ``onset`` level (default a
+fifth of the threshold): the contact is taken to begin half a tick before the first sample
+of the rise above the onset level, and to end half a tick after the last sample above it
+(a sample is the force at its instant: the contact began within the tick before it). A
+smooth rise (a real ball, Hertz-like) crosses a 1 N threshold later than it begins; the
+onset level keeps that delay small. ``T = t_end - t_start`` is the time base of the
+gravity term; the impulse is the padded sum ``J = Σ (F - b) h``. The detector also
+reports the impulse's first moment ``∫ (t_end - t) (F - b) dt``: with it the estimator
+integrates the ball's motion over the contact (where the ball leaves the platform,
+compression included).
 
 Merged bounces (late, low bounces) are never summed silently:
 
@@ -85,8 +89,10 @@ class Impact:
 class _Acc:
     """Accumulators of the contact in progress (copied before every change)."""
 
-    t_first: float
-    t_last: float
+    t_first: float  # first sample over the threshold (reference of s_ft)
+    t_last: float  # last sample over the threshold
+    t_on0: float  # first sample of the contact over the onset level
+    t_on1: float  # last sample over the onset level
     baseline: FloatArray  # (3,) F, Mx, My
     s_f: float = 0.0  # Σ f over every sample of the contact, pads included
     s_ft: float = 0.0  # Σ f (t - t_first)
@@ -150,6 +156,7 @@ class ImpactDetector:
         baseline_samples: int,
         tick: float,
         split_ratio: float = 0.6,
+        onset: float | None = None,
     ) -> None:
         if threshold <= 0 or pad < 0 or baseline_samples < 1 or tick <= 0:
             raise ValueError(
@@ -163,6 +170,9 @@ class ImpactDetector:
         self.B = baseline_samples
         self.h = tick
         self.split_ratio = split_ratio
+        self.onset = threshold / 5.0 if onset is None else onset
+        if not 0.0 < self.onset <= threshold:
+            raise ValueError(f"impact detector: onset {self.onset} N not in (0, threshold]")
         self.H = baseline_samples + pad
 
     # ------------------------------------------------------------------ public
@@ -218,7 +228,7 @@ class ImpactDetector:
                         events.append(self._start_event(acc))
                         break
                 else:
-                    self._add(acc, row, f)
+                    self._add(acc, row, f, states, i)
                     acc.tail = 1
                     phase = _TAIL
                     if acc.tail >= self.pad:
@@ -234,7 +244,7 @@ class ImpactDetector:
                     events.append(self._start_event(acc))
                     phase = _CONTACT
                     break
-                self._add(acc, row, f)
+                self._add(acc, row, f, states, i)
                 acc.tail += 1
                 if acc.tail >= self.pad:
                     events.append(self._close(acc))
@@ -297,13 +307,22 @@ class ImpactDetector:
 
     # ------------------------------------------------------------------ contact
     def _fresh(
-        self, row: FloatArray, b: FloatArray, states: PlatformStates, i: int, merged: bool
+        self,
+        row: FloatArray,
+        b: FloatArray,
+        states: PlatformStates,
+        i: int,
+        merged: bool,
+        t_on0: float | None = None,
     ) -> _Acc:
-        half = 0.5 * self.h
-        pose = states.pose[i] - states.twist[i] * half
+        t_i = float(row[0])
+        t0 = t_i if t_on0 is None else t_on0
+        pose = states.pose[i] - states.twist[i] * (t_i - t0 + 0.5 * self.h)
         return _Acc(
-            t_first=float(row[0]),
-            t_last=float(row[0]),
+            t_first=t_i,
+            t_last=t_i,
+            t_on0=t0,
+            t_on1=t_i,
             baseline=b,
             pose_start=pose,
             twist_start=states.twist[i].copy(),
@@ -322,30 +341,46 @@ class ImpactDetector:
         i: int,
         merged: bool,
     ) -> _Acc:
-        acc = self._fresh(row, b, states, i, merged)
         npre = min(self.pad, n_clean, len(hist))
-        for r in hist[len(hist) - npre :]:
+        pre = hist[len(hist) - npre :]
+        t_on0 = float(row[0])
+        for r in pre[::-1]:  # the rise began where the force last was below the onset
+            if float(r[1] - b[0]) <= self.onset:
+                break
+            t_on0 = float(r[0])
+        acc = self._fresh(row, b, states, i, merged, t_on0)
+        for r in pre:
             self._add(acc, r, float(r[1] - b[0]))
         f = float(row[1] - b[0])
         self._above(acc, row, f, states, i)
         return acc
 
-    def _add(self, acc: _Acc, row: FloatArray, f: float) -> None:
+    def _add(
+        self,
+        acc: _Acc,
+        row: FloatArray,
+        f: float,
+        states: PlatformStates | None = None,
+        i: int = 0,
+    ) -> None:
+        t = float(row[0])
         acc.s_f += f
-        acc.s_ft += f * (float(row[0]) - acc.t_first)
+        acc.s_ft += f * (t - acc.t_first)
+        if states is not None and f > self.onset and t >= acc.t_on1:
+            acc.t_on1 = t
+            acc.pose_end = states.pose[i] + states.twist[i] * (0.5 * self.h)
+            acc.twist_end = states.twist[i].copy()
 
     def _above(
         self, acc: _Acc, row: FloatArray, f: float, states: PlatformStates, i: int
     ) -> tuple[Impact, _Acc] | None:
         """Add a sample over the threshold; returns (first impact, second contact) when
         it confirms a double peak."""
-        self._add(acc, row, f)
+        self._add(acc, row, f, states, i)
         acc.a_f += f
         acc.a_mx += float(row[2] - acc.baseline[1])
         acc.a_my += float(row[3] - acc.baseline[2])
         acc.t_last = float(row[0])
-        acc.pose_end = states.pose[i] + states.twist[i] * (0.5 * self.h)
-        acc.twist_end = states.twist[i].copy()
         if acc.want_next:
             acc.next_pose = states.pose[i] - states.twist[i] * (0.5 * self.h)
             acc.next_twist = states.twist[i].copy()
@@ -380,6 +415,7 @@ class ImpactDetector:
             a_mx=a_mx,
             a_my=a_my,
             t_last=t_v,
+            t_on1=t_v,
             pose_end=acc.valley_pose,
             twist_end=acc.valley_twist,
             merged=True,
@@ -389,6 +425,8 @@ class ImpactDetector:
         second = _Acc(
             t_first=t2,
             t_last=acc.t_last,
+            t_on0=t2,
+            t_on1=acc.t_on1,
             baseline=acc.baseline,
             s_f=sF2,
             s_ft=(acc.s_ft - s_ft) - (t2 - acc.t_first) * sF2,
@@ -406,8 +444,8 @@ class ImpactDetector:
 
     def _close(self, acc: _Acc) -> Impact:
         h = self.h
-        t_start = acc.t_first - 0.5 * h
-        t_end = acc.t_last + 0.5 * h
+        t_start = acc.t_on0 - 0.5 * h
+        t_end = acc.t_on1 + 0.5 * h
         moment = h * ((t_end - acc.t_first) * acc.s_f - acc.s_ft)
         loc = (acc.a_my / acc.a_f, -acc.a_mx / acc.a_f) if acc.a_f > 0 else (0.0, 0.0)
         return Impact(
@@ -427,7 +465,7 @@ class ImpactDetector:
 
     def _start_event(self, acc: _Acc) -> ImpactStart:
         return ImpactStart(
-            t_start=acc.t_first - 0.5 * self.h,
+            t_start=acc.t_on0 - 0.5 * self.h,
             pose=acc.pose_start,
             twist=acc.twist_start,
             baseline=float(acc.baseline[0]),

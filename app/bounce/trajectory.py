@@ -192,7 +192,7 @@ class TrajectoryGenerator:
         traj = Trajectory(1)
         try:
             res = self._otg.calculate(inp, traj)
-        except RuntimeError:
+        except Exception:  # ruckig.RuckigError: input outside its limits
             return None
         if res not in (Result.Working, Result.Finished):
             return None
@@ -206,9 +206,9 @@ class TrajectoryGenerator:
         t4 = req.t_hit + req.after
         z3 = -req.before * v_p
         z4 = req.after * v_p
-        reasons: list[str] = []
         if abs(v_p) > lim.v_max:
-            reasons.append("velocity")
+            return self._fail(req, "velocity")
+        reasons: list[str] = []
         T = t3 - req.t0
         if T <= 0.0:
             return self._fail(req, "time")
