@@ -166,7 +166,8 @@ def test_merged_bounce_reaction() -> None:
     b = Bouncer(BounceParams(), LIMITS, TICK)
     b.arm(1.0)
     s = _merged_states()
-    pos, evs, plans = 0, [], 0
+    pos, plans = 0, 0
+    evs: list[object] = []
     while pos < len(s):
         sub = PlatformStates(s.t[pos:], s.pose[pos:], s.twist[pos:], s.wrench[pos:])
         out = b.step(sub)
@@ -191,6 +192,6 @@ def test_bad_input_changes_nothing() -> None:
     with pytest.raises(ValidationError, match="threshold"):
         BounceParams(threshold=-1.0)
     with pytest.raises(ValidationError, match="k_sigma_typo"):
-        BounceParams(k_sigma_typo=1.0)  # type: ignore[call-arg]
+        BounceParams(**{"k_sigma_typo": 1.0})
     with pytest.raises(ValueError, match="tick"):
         Bouncer(BounceParams(), LIMITS, 0.0)

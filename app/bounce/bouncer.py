@@ -71,18 +71,18 @@ class BounceParams(BaseModel):
     model_config = ConfigDict(frozen=True, extra="forbid")
 
     mode: Literal["1d", "2d", "3d"] = Field(
-        "1d", description="1d: vertical bouncing (thesis ch. 3); 2d/3d: sideways (ch. 4)"
+        default="1d", description="1d: vertical bouncing (thesis ch. 3); 2d/3d: sideways (ch. 4)"
     )
     law: Literal["derived", "thesis"] = Field(
-        "derived",
+        default="derived",
         description="2D/3D impact law: derived (physics.md, reduces to the 1D law) or the "
         "thesis's eqs. 4.16-4.17, kept for comparison; 1D always uses eq. 3.15",
     )
-    m_b: float = Field(0.057, gt=0.001, le=1.0, description="ball mass, kg (tennis ball)")
-    r_b: float = Field(0.0335, gt=0.0, le=0.2, description="ball radius, m (tennis ball)")
-    g: float = Field(9.81, gt=9.0, lt=10.5, description="gravity, m/s²")
+    m_b: float = Field(default=0.057, gt=0.001, le=1.0, description="ball mass, kg (tennis ball)")
+    r_b: float = Field(default=0.0335, gt=0.0, le=0.2, description="ball radius, m (tennis ball)")
+    g: float = Field(default=9.81, gt=9.0, lt=10.5, description="gravity, m/s²")
     a_max: float = Field(
-        20.0,
+        default=20.0,
         gt=0.5,
         le=200.0,
         description="platform acceleration limit of the plan, m/s²; about 2 g reaches the "
@@ -90,27 +90,27 @@ class BounceParams(BaseModel):
         "plant's own limit caps it",
     )
     v_max: float = Field(
-        2.0, gt=0.05, le=10.0, description="platform velocity limit of the plan, m/s"
+        default=2.0, gt=0.05, le=10.0, description="platform velocity limit of the plan, m/s"
     )
     j_max: float = Field(
-        1000.0,
+        default=1000.0,
         gt=1.0,
         le=1e6,
         description="platform jerk limit, m/s³: a_max is reached in 20 ms, slow against "
         "the contact yet gentle on the flexures and the sprung plate",
     )
     sigma: float = Field(
-        0.01,
+        default=0.01,
         gt=0.0,
         le=0.2,
         description="std of the impact-time prediction, s. 0.01 s in simulation (the "
         "prediction error there is a few ms); the thesis measured 0.0501 s on the robot",
     )
     k_sigma: float = Field(
-        2.0, ge=0.0, le=5.0, description="constant-velocity window ±k·σ around the impact"
+        default=2.0, ge=0.0, le=5.0, description="constant-velocity window ±k·σ around the impact"
     )
     threshold: float = Field(
-        1.0,
+        default=1.0,
         gt=0.0,
         le=50.0,
         description="impact threshold on the baseline-corrected force, N. The thesis's "
@@ -119,19 +119,21 @@ class BounceParams(BaseModel):
         "low late bounces (peaks of a few N) detectable and the start timing within a tick",
     )
     onset_level: float = Field(
-        0.2,
+        default=0.2,
         gt=0.0,
         le=50.0,
         description="force level that marks where a detected contact begins and ends, N "
         "(at most the threshold): 20x the robot's force noise, and a smooth rise crosses "
         "it within a fraction of a tick of its start",
     )
-    pad: int = Field(5, ge=0, le=100, description="padding samples at both ends (thesis: 5)")
+    pad: int = Field(
+        default=5, ge=0, le=100, description="padding samples at both ends (thesis: 5)"
+    )
     baseline_samples: int = Field(
-        40, ge=1, le=2000, description="samples averaged for the baseline (thesis: 40)"
+        default=40, ge=1, le=2000, description="samples averaged for the baseline (thesis: 40)"
     )
     split_ratio: float = Field(
-        0.6,
+        default=0.6,
         gt=0.0,
         lt=1.0,
         description="double peak: a valley below this fraction of the first peak followed "
@@ -139,83 +141,91 @@ class BounceParams(BaseModel):
         "has a single peak, so any clear valley is a second contact",
     )
     e_init: float = Field(
-        0.75,
+        default=0.75,
         gt=0.05,
         le=1.0,
         description="COR before the first bounce (ITF type 2 tennis ball 0.728-0.762; "
         "thesis 3.2.1)",
     )
     cor_q: float = Field(
-        0.01, ge=0.0, le=0.5, description="COR random-walk std per bounce (filter forgetting)"
+        default=0.01,
+        ge=0.0,
+        le=0.5,
+        description="COR random-walk std per bounce (filter forgetting)",
     )
-    cor_gate: float = Field(4.0, gt=0.0, description="COR outlier gate, standard deviations")
+    cor_gate: float = Field(
+        default=4.0, gt=0.0, description="COR outlier gate, standard deviations"
+    )
     reference_height: float = Field(
-        0.75, gt=0.05, le=3.0, description="wanted apex above the neutral contact height, m"
+        default=0.75, gt=0.05, le=3.0, description="wanted apex above the neutral contact height, m"
     )
     impulse_gain: float = Field(
-        1.0,
+        default=1.0,
         gt=0.05,
         le=20.0,
         description="measured impulse = gain x true impulse; 1 until a calibration sets it "
         "(the thesis's robot measured 31 % low)",
     )
     impulse_rel_sigma: float = Field(
-        0.01,
+        default=0.01,
         gt=0.0,
         le=1.0,
         description="relative std of the measured impulse (weights the forward prediction "
         "against the flight-time measurement)",
     )
     sigma_t: float = Field(
-        0.0002,
+        default=0.0002,
         ge=0.0,
         le=0.05,
         description="contact-time jitter beyond the tick quantisation, s",
     )
     drop_rel_sigma: float = Field(
-        0.02, gt=0.0, le=1.0, description="relative uncertainty of the operator's drop height"
+        default=0.02,
+        gt=0.0,
+        le=1.0,
+        description="relative uncertainty of the operator's drop height",
     )
     v_terminal: float | None = Field(
-        None,
+        default=None,
         gt=1.0,
         description="terminal speed of the ball for the drag terms, m/s; None: no drag "
         "(free air ~22 m/s; much less in the 1D tube)",
     )
     mass_ratio: float = Field(
-        0.0,
+        default=0.0,
         ge=0.0,
         le=1.0,
         description="m_b / platform mass in the law; 0 because the online (apparent) COR "
         "already contains the platform's reaction (law.py)",
     )
     stroke_margin: float = Field(
-        0.95, gt=0.1, le=1.0, description="fraction of the plant's stroke a plan may use"
+        default=0.95, gt=0.1, le=1.0, description="fraction of the plant's stroke a plan may use"
     )
     lost_margin: float = Field(
-        0.15,
+        default=0.15,
         gt=0.0,
         le=5.0,
         description="no contact this long after the window's end: the ball is lost, s",
     )
     max_flight: float = Field(
-        3.0,
+        default=3.0,
         gt=0.1,
         le=10.0,
         description="a ball landing later than this after leaving "
         "is a new ball, not a late bounce, s",
     )
     contact_time_init: float = Field(
-        0.015, gt=0.0, le=0.2, description="contact duration before one is measured, s"
+        default=0.015, gt=0.0, le=0.2, description="contact duration before one is measured, s"
     )
     min_flight: float = Field(
-        0.004,
+        default=0.004,
         ge=0.0,
         le=0.1,
         description="flights shorter than this (merged bounces) are not timed: the ball "
         "keeps its outgoing velocity",
     )
     hint_margin: float = Field(
-        0.01, ge=0.0, le=1.0, description="added to the expected decision time, s"
+        default=0.01, ge=0.0, le=1.0, description="added to the expected decision time, s"
     )
 
 
