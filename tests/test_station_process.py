@@ -18,7 +18,9 @@ def test_loop_process_arms_drops_bounces_and_closes() -> None:
         lp.start()
         s = OperatorSettings("1d", 0.5, 0.5, 0.0)
         assert lp.submit(Request(Action.SETTINGS, s)).result(timeout=5).accepted
+        assert lp.snapshot().settings == s  # the answer comes after the snapshot showing it
         assert lp.submit(Request(Action.ARM)).result(timeout=5).state is StationState.ARMED
+        assert lp.snapshot().state is StationState.ARMED
         refused = lp.submit(Request(Action.RESET)).result(timeout=5)
         assert not refused.accepted and "armed" in refused.reason
         assert lp.submit(Request(Action.DROP)).result(timeout=5).state is StationState.BOUNCING

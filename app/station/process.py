@@ -163,9 +163,13 @@ class _Publisher:
         self.event_seq = 0
         self.apex_t = -1.0
         self.k = 0
+        self.backlog: list[Any] = []
 
     def on_tick(self, rt: StationRuntime) -> None:
-        for msg in self.inbox.read_available():
+        msgs = self.inbox.read_available()
+        if self.backlog:
+            msgs, self.backlog = self.backlog + msgs, []
+        for msg in msgs:
             kind = msg[0]
             if kind == "request":
                 self.waiting[msg[1]] = rt.submit(msg[2])
@@ -175,12 +179,13 @@ class _Publisher:
                 rt.request_stop()
         if self.inbox.eof:  # the server process is gone
             rt.request_stop()
-        if self.waiting:
-            for rid in [r for r, f in self.waiting.items() if f.done()]:
-                self.outbox.put(("outcome", rid, self.waiting.pop(rid).result()))
+        done = [r for r, f in self.waiting.items() if f.done()] if self.waiting else []
         self.k += 1
-        if self.k % self.every == 0:
+        if done or self.k % self.every == 0:
+            # the frame first: a caller whose request is answered sees its effect
             self.outbox.put(("frame", self.frame(rt)))
+        for rid in done:
+            self.outbox.put(("outcome", rid, self.waiting.pop(rid).result()))
         self.outbox.flush()
 
     def frame(self, rt: StationRuntime) -> _Frame:
@@ -206,20 +211,28 @@ def _child_main(
         loop = build_loop(plant, **loop_kwargs)
         spec = loop.plant.spec
         pub = _Publisher(sock, PUBLISH_EVERY)
-        rt = StationRuntime(loop, spec, on_close=loop.plant.close, on_tick=pub.on_tick, **rt_kwargs)
+        rt = StationRuntime(
+            loop,
+            spec,
+            on_close=loop.plant.close,
+            on_tick=pub.on_tick,
+            snapshot_every=PUBLISH_EVERY,
+            **rt_kwargs,
+        )
     except Exception as exc:
         sock.sendall(_frame(("error", f"{type(exc).__name__}: {exc}")))
         return
     sock.sendall(_frame(("hello", spec, rt.snapshot())))
-    inbox = _Inbox(sock)
-    started = False
-    while not started:
+    inbox = pub.inbox
+    while True:
         msgs = inbox.read_blocking()
         if inbox.eof or any(m[0] == "close" for m in msgs):
             rt.close()
             return
-        started = any(m[0] == "start" for m in msgs)
-    pub.inbox = inbox  # keep bytes already read
+        kinds = [m[0] for m in msgs]
+        if "start" in kinds:
+            pub.backlog = msgs[kinds.index("start") + 1 :]  # requests right behind it
+            break
     gc.collect()
     gc.freeze()  # the start-up objects are never collected: shorter collections later
     sock.setblocking(False)

@@ -282,6 +282,7 @@ class StationRuntime:
         force_trace_s: float = 4.0,
         on_close: Callable[[], None] | None = None,
         on_tick: Callable[[StationRuntime], None] | None = None,
+        snapshot_every: int = 1,
     ) -> None:
         self.loop = loop
         self.spec = spec
@@ -292,6 +293,9 @@ class StationRuntime:
         self._attract_plan = attract if spec.can_drop_ball else None
         self._on_close = on_close
         self._on_tick = on_tick
+        self._snapshot_every = max(1, snapshot_every)
+        """Ticks between snapshots; the loop process publishes every few ticks anyway,
+        so it makes one only for those (and at every state change)."""
 
         self._requests: queue.SimpleQueue[tuple[Request, Future[Outcome]]] = queue.SimpleQueue()
         self._state = StationState.IDLE
@@ -326,6 +330,7 @@ class StationRuntime:
 
         self._thread: threading.Thread | None = None
         self._running = threading.Event()
+        self._dirty = False  # a state change since the last snapshot
         self._snapshot = self._make_snapshot()
 
     # ---- what other threads call -------------------------------------------------
@@ -463,7 +468,9 @@ class StationRuntime:
         self._ticks += 1
         self._take_tick(tick)
         self._attract()
-        self._snapshot = self._make_snapshot()
+        if self._ticks % self._snapshot_every == 0 or self._dirty:
+            self._snapshot = self._make_snapshot()
+            self._dirty = False
 
     def _apply_requests(self) -> None:
         while True:
@@ -478,6 +485,7 @@ class StationRuntime:
                 out = Outcome(False, self._state, f"{req.action} failed: {exc}")
             if not fut.done():
                 fut.set_result(out)
+            self._dirty = True  # whoever asked sees the result in the next snapshot
 
     def _apply(self, req: Request) -> Outcome:
         if req.operator and req.action is not Action.SETTINGS:
@@ -545,6 +553,7 @@ class StationRuntime:
             return
         old = self._state
         self._state = new
+        self._dirty = True
         if new is StationState.IDLE:
             self._idle_since = self._ticks
         self._event("state", {"from": str(old), "to": str(new)})
