@@ -34,7 +34,7 @@ import math
 import string
 import time
 from importlib import resources
-from typing import Any, Self
+from typing import Any, Literal, Self
 
 import mujoco
 import mujoco.rollout
@@ -51,6 +51,7 @@ from app.plant import (
     SetpointHorizon,
     Truth,
 )
+from sim.drive import DriveState, suspension_feedforward
 
 G = 9.81
 """Gravity, m/s^2 (physics.md's notation; MuJoCo's default too)."""
@@ -108,7 +109,29 @@ class LumpedParams(BaseModel):
         "(a fine step, sampled every timestep), COR within 0.3 % of the exact ODE",
     )
     stroke: float = Field(
-        default=0.1, gt=0, le=1, description="middle plate travel +-, m (T-Flex z range)"
+        default=0.1, gt=0, le=1, description="platform (plate) travel +-, m (T-Flex z range)"
+    )
+    drive: Literal["feedforward", "direct"] = Field(
+        default="feedforward",
+        description="how the middle plate follows the platform setpoints. direct: the "
+        "thesis's, the middle plate moves with the setpoint and the sprung plate rings; "
+        "feedforward: the suspension inverted (sim/drive.py), as a servo with model "
+        "feedforward does, so the plate itself follows the setpoint",
+    )
+    drive_travel: float = Field(
+        default=0.3,
+        gt=0,
+        le=2,
+        description="middle plate travel +-, m, with the feedforward drive: it leads the "
+        "plate by m_p a / k_s (0.13 m at 20 m/s^2 on k_s = 1500 N/m)",
+    )
+    drive_omega: float = Field(
+        default=60.0,
+        ge=0,
+        le=500,
+        description="feedforward drive: rate (rad/s) at which each new setpoint horizon "
+        "pulls the plate's actual deviation (the ringing a contact leaves) back to the path, "
+        "critically damped; 0: feedforward only",
     )
     v_limit: float = Field(
         default=2.0,
@@ -540,8 +563,10 @@ class LumpedPlant1D(LumpedPlantBase):
         self.params = params if params is not None else LumpedParams()
         p = self.params
         model = build_model_1d(p)
+        travel = p.drive_travel if p.drive == "feedforward" else p.stroke
+        self._drive = DriveState.at_rest()
         super().__init__(
-            model, p.timestep, p.substeps, np.array([p.stroke]), lookahead, chunk, history
+            model, p.timestep, p.substeps, np.array([travel]), lookahead, chunk, history
         )
         self._jp = model.jnt_qposadr[model.joint(JOINT_PLATE).id]
         self._jb = model.jnt_qposadr[model.joint(JOINT_BALL).id]
@@ -564,6 +589,50 @@ class LumpedPlant1D(LumpedPlantBase):
     @property
     def spec(self) -> PlantSpec:
         return self._spec
+
+    def reset(self) -> None:
+        self._drive = DriveState.at_rest()
+        super().reset()
+
+    def command(self, horizon: SetpointHorizon) -> None:
+        """Platform setpoints; with the feedforward drive the middle plate's motion is
+        derived from them (sim/drive.py) before they are scheduled."""
+        p = self.params
+        if p.drive == "direct" or len(horizon) == 0:
+            super().command(horizon)
+            return
+        z = horizon.pose[:, 2]
+        if np.any(np.abs(z) > p.stroke):
+            self._faults.append(
+                Fault(
+                    "limit.stroke",
+                    f"platform z setpoint {float(np.max(np.abs(z))):.4g} m beyond "
+                    f"+-{p.stroke:.4g} m; clipped",
+                )
+            )
+            pose = horizon.pose.copy()
+            pose[:, 2] = np.clip(z, -p.stroke, p.stroke)
+            horizon = SetpointHorizon(horizon.t, pose, horizon.twist)
+        j = math.ceil(horizon.t[0] / self._h - 1e-9) - 1
+        plate, middle = self._plate_and_middle_at(j)
+        shaped, self._drive = suspension_feedforward(
+            horizon, 2, self._drive, p.k_s, p.d_s, p.m_p, plate, middle, p.drive_omega
+        )
+        super().command(shaped)
+
+    def _plate_and_middle_at(self, j: int) -> tuple[tuple[float, float], float]:
+        """The plate's (z, rate) and the middle plate's z at tick ``j`` (saved states; the
+        current state for a tick not yet stepped)."""
+        qpos, qvel = self._d.qpos, self._d.qvel
+        if j < self._k:
+            for k0, states in self._hist:
+                if k0 <= j < k0 + len(states):
+                    row = states[j - k0]
+                    qpos = row[self._qpos0 : self._qpos0 + self._m.nq]
+                    qvel = row[self._qvel0 : self._qvel0 + self._m.nv]
+                    break
+        middle = float(self._setpoints(j, j)[0][0, 0])
+        return (float(qpos[self._jp]), float(qvel[self._vp])), middle
 
     def _controls(self, u: FloatArray, ud: FloatArray, held: bool) -> FloatArray:
         # actuators: spring (ctrl z_m), damper (ctrl zd_m), holder (1: ball held)

@@ -264,7 +264,7 @@ def test_rewind_discards_samples_computed_under_the_old_plan() -> None:
 
 
 def test_stroke_is_clamped_and_reported() -> None:
-    p = LumpedParams(d_s=300.0)  # well damped: the plate settles within a second
+    p = LumpedParams(d_s=300.0, drive="direct")  # well damped: settles within a second
     for lookahead in (False, True):
         plant = LumpedPlant1D(p, lookahead=lookahead)
         pose = np.zeros((2, 6))
@@ -351,3 +351,34 @@ def test_bad_input_changes_nothing() -> None:
 
 def test_bare_rollout_rate_is_measured() -> None:
     assert bare_steps_per_second(LumpedParams(), seconds=0.05, min_wall=0.01) > 0
+
+
+def test_feedforward_drive_makes_the_sprung_plate_follow_the_setpoint() -> None:
+    """thesis-1d's plate rings at 2.2 Hz on its suspension; the feedforward drive inverts
+    it, so the plate itself tracks a 0.4 s, 40 mm move (jerk-free, smooth-step shaped)."""
+    t = 0.001 * np.arange(1, 1001)
+    s = np.clip((t - 0.1) / 0.4, 0.0, 1.0)
+    z = 0.04 * (10 * s**3 - 15 * s**4 + 6 * s**5)
+    zd = 0.04 * (30 * s**2 - 60 * s**3 + 30 * s**4) / 0.4 * ((t > 0.1) & (t < 0.5))
+    pose = np.zeros((len(t), 6))
+    twist = np.zeros((len(t), 6))
+    pose[:, 2], twist[:, 2] = z, zd
+    errors = {}
+    for drive in ("feedforward", "direct"):
+        plant = LumpedPlant1D(LumpedParams(drive=drive), lookahead=True)
+        plant.command(SetpointHorizon(t, pose, twist))
+        b = read_all(plant, 1.0)
+        errors[drive] = float(np.max(np.abs(b.q[:, 2] - np.interp(b.t, t, z))))
+        plant.close()
+    assert errors["feedforward"] < 0.5e-3
+    assert errors["direct"] > 5e-3  # the thesis's way: the plate lags and rings
+
+
+def test_feedforward_drive_clips_the_platform_stroke() -> None:
+    plant = LumpedPlant1D(LumpedParams(), lookahead=False)
+    pose = np.zeros((2, 6))
+    pose[:, 2] = 0.15
+    plant.command(SetpointHorizon(np.array([0.001, 0.002]), pose))
+    b = read_all(plant, 0.01)
+    assert "limit.stroke" in [f.code for f in b.faults]
+    plant.close()

@@ -13,9 +13,10 @@ Scenario file (TOML)::
     k_c = 2000
     reference_height = 1.0
 
-Sweep file (TOML)::
+Sweep file (TOML); parameters outside the grid hold for every case::
 
     scenario = "thesis-1d"
+    duration = 10.0
     [grid]
     k_c = [2000, 3000]
     drop_height = [0.25, 1.0]
@@ -237,9 +238,13 @@ def load_sweep(ref: str) -> Sweep:
         if not isinstance(grid, dict) or not grid:
             raise ScenarioError(f"{path}: needs a non-empty [grid] table of parameter lists")
         name = str(data.get("name", path.stem))
-        base = load_scenario(str(base_name)) if isinstance(base_name, str) else None
-        if base is None:
+        if not isinstance(base_name, str):
             raise ScenarioError(f"{path}: 'scenario' must be a name, got {base_name!r}")
+        fixed = {k: v for k, v in data.items() if k not in ("scenario", "grid", "name")}
+        for key, value in fixed.items():
+            if isinstance(value, dict | list):
+                raise ScenarioError(f"{path}: parameter {key!r} must be a single value")
+        base = load_scenario(base_name, fixed)
     elif ref in BUILTIN_SWEEPS:
         base_name, grid = BUILTIN_SWEEPS[ref]
         base, name = _builtin(base_name), ref
