@@ -560,13 +560,15 @@ class Bouncer:
 
     # ------------------------------------------------------------------ plans
     def _commanded(self, states: PlatformStates, k: int) -> Kinematics:
-        """Where the current plan has the platform at sample ``k`` (continuity of the
-        setpoints); before any plan, the measured state."""
+        """Where the current plan has the platform at sample ``k``: the new plan continues
+        the setpoint stream in position, velocity and acceleration. Before any plan the
+        station has commanded rest at neutral (the loop's guard starts there), not the
+        measured pose: a plate the ball has just pushed is not where it was sent."""
         t0 = float(states.t[k])
         if self._plan is not None:
             z, v, a = self._plan.sample(np.array([t0]))
             return Kinematics(float(z[0]), float(v[0]), float(a[0]))
-        return Kinematics(float(states.pose[k, 2]), float(states.twist[k, 2]), 0.0)
+        return Kinematics(0.0, 0.0, 0.0)
 
     def _rest_plan(self, states: PlatformStates, k: int) -> SetpointHorizon:
         t0 = float(states.t[k])
@@ -579,7 +581,9 @@ class Bouncer:
         at rest at neutral (at least one setpoint)."""
         h = self.tick
         m = max(1, math.ceil((plan.t_rest - t0) / h - 1e-9))
-        times = t0 + h * np.arange(1, m + 1, dtype=np.float64)
+        # on the tick grid n·h, so that two plans name the same tick by the same float
+        n0 = round(t0 / h)
+        times = h * np.arange(n0 + 1, n0 + m + 1, dtype=np.float64)
         z, v, _a = plan.sample(times)
         pose = np.zeros((m, 6))
         twist = np.zeros((m, 6))
