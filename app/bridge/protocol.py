@@ -477,7 +477,7 @@ def _decode_payload(kind: MsgType, p: bytes) -> Message:
         if not np.isfinite(vals).all():
             raise BadPayloadError("SAMPLE_BATCH: non-finite sample")
         t, q, qd, tau = vals[:, 0], vals[:, 1:7], vals[:, 7:13], vals[:, 13:19]
-        if n > 1 and not np.all(np.diff(t) > 0):
+        if n > 1 and not (t[1:] > t[:-1]).all():
             raise BadPayloadError("SAMPLE_BATCH: sample times must strictly increase")
         st = np.frombuffer(p, "<u4", n * 40, BATCH_S.size).reshape(n, 40)[:, 38].astype(np.uint32)
         return SampleBatchMsg(tt, at, boot, ack, cmd, status, t, q, qd, tau, st)
@@ -499,7 +499,7 @@ def _decode_payload(kind: MsgType, p: bytes) -> Message:
         ok = np.isfinite(t).all() and np.isfinite(pose).all()
         if not ok or (twist is not None and not np.isfinite(twist).all()):
             raise BadPayloadError("SETPOINT_HORIZON: non-finite setpoint")
-        if n > 1 and not np.all(np.diff(t) > 0):
+        if n > 1 and not (t[1:] > t[:-1]).all():
             raise BadPayloadError("SETPOINT_HORIZON: setpoint times must strictly increase")
         return SetpointHorizonMsg(st_, hid, part, parts, t, pose, twist)
     if kind is MsgType.HELLO:
