@@ -7,10 +7,13 @@ the outgoing velocity ``v_out`` (forward estimate), the predicted incoming veloc
 bounce's estimates (no trajectory was prescribed) and each run's last prediction (no next
 bounce to compare with) are discarded, as in the thesis.
 
-Ground truth at a 1 ms sample rate is taken at free-flight samples: the incoming velocity
-is the ball's at the last sample before contact, the outgoing velocity the ball's at the
-first sample after it (at or after the estimator's own ``t_o``), the flight time the time
-between those two free samples of consecutive bounces.
+Ground truth is taken at the true instants of touch and separation, which fall between
+1 ms samples: from the last free sample before a contact the ball's gap to the platform
+closes at the relative speed, so ``t_touch = t_free + gap / |v_rel|`` and the incoming
+velocity is the free flight's there, ``v_in = v_free - g (t_touch - t_free)``; likewise
+backwards from the first free sample after the contact for ``t_sep`` and ``v_out``. The
+flight time is ``t_touch[i+1] - t_sep[i]``. So the figures do not depend on which sample
+an estimator calls the start or end of a contact.
 """
 
 from __future__ import annotations
@@ -102,32 +105,44 @@ def settle_index(heights: FloatArray, reference: float, band_pct: float) -> int 
     return 0 if len(outside) == 0 else int(outside[-1] + 1)
 
 
+def _touch(rec: Record, k: int, direction: int) -> tuple[float, float]:
+    """(time, ball velocity) of the true touch (direction -1: from the free sample ``k``
+    before a contact) or separation (+1: from the free sample ``k`` after it)."""
+    t, z, v = rec.t, rec.ball_z, rec.ball_vz
+    j = k + 1 if direction < 0 else k - 1  # the neighbouring contact sample
+    h = abs(t[j] - t[k])
+    v_plate = (rec.platform_z[j] - rec.platform_z[k]) / (t[j] - t[k])
+    gap = max(z[k] - rec.platform_z[k], 0.0)
+    v_rel = abs(v[k] - v_plate)
+    dt = min(gap / v_rel, h) if v_rel > 1e-9 else 0.0
+    if direction < 0:
+        return t[k] + dt, v[k] - G * dt
+    return t[k] - dt, v[k] + G * dt
+
+
 def estimate_errors(rec: Record, contacts: list[Contact]) -> dict[str, FloatArray]:
     """Relative errors (percent) of each estimate against the truth, thesis discards applied."""
     out: dict[str, list[float]] = {"v_in": [], "v_out": [], "v_in_pred": [], "dt_pred": []}
     if not contacts:
         return {k: np.zeros(0) for k in out}
+    n = len(rec.t)
     starts = np.array([rec.t[c.k0] for c in contacts])
-    t = rec.t
     for est in rec.estimates:
         if est.index == 0:
             continue  # first bounce: altered backward estimate, no trajectory (thesis 3.8.2)
         j = int(np.argmin(np.abs(starts - est.t_i)))
         c = contacts[j]
-        if abs(starts[j] - est.t_i) > 0.02 or c.k0 == 0 or c.k1 + 1 >= len(t):
+        if abs(starts[j] - est.t_i) > 0.02 or c.k0 == 0 or c.k1 + 1 >= n:
             continue
-        v_in_gt = rec.ball_vz[c.k0 - 1]
-        k_o = max(c.k1 + 1, int(np.searchsorted(t, est.t_o - 1e-9)))
-        if k_o >= len(t):
-            continue
-        v_out_gt = rec.ball_vz[k_o]
+        _t_in, v_in_gt = _touch(rec, c.k0 - 1, -1)
+        t_sep, v_out_gt = _touch(rec, c.k1 + 1, +1)
         out["v_in"].append(100.0 * (v_in_gt - est.v_i) / v_in_gt)
         out["v_out"].append(100.0 * (v_out_gt - est.v_o) / v_out_gt)
         if j + 1 < len(contacts):  # the last prediction of a run has nothing to meet
             nxt = contacts[j + 1]
-            v_pred_gt = rec.ball_vz[nxt.k0 - 1]
-            dt_gt = t[nxt.k0 - 1] - t[k_o]
+            t_next, v_pred_gt = _touch(rec, nxt.k0 - 1, -1)
             out["v_in_pred"].append(100.0 * (v_pred_gt - est.v_i_pred) / v_pred_gt)
+            dt_gt = t_next - t_sep
             out["dt_pred"].append(100.0 * (dt_gt - est.dt_pred) / dt_gt)
     return {k: np.asarray(v) for k, v in out.items()}
 
