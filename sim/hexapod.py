@@ -276,7 +276,10 @@ class HexapodPlant:
         self._eq_active = d.eq_active.copy()
         self._ref_j = np.zeros(0, dtype=np.int64)  # theta_ref history (backward differences)
         self._ref_th = np.zeros((0, 6))
-        self._ff_cache: dict[int, FloatArray] = {}
+        z = np.zeros((1, 6))
+        self._ff0 = self._dyn.tau_from_motion(z, z, z)[0][0]  # holding neutral
+        self._ff_j = np.zeros(0, dtype=np.int64)
+        self._ff_v = np.zeros((0, 6))
         self._pending = self._get_state()
         self._pj = 0
         self._samples = _Samples(
@@ -436,36 +439,36 @@ class HexapodPlant:
     def _feedforward(self, js: np.ndarray, pose_ref: FloatArray, hist: FloatArray) -> FloatArray:
         """The nominal model's torque at the reference (the T-Flex's non-adaptive
         feedforward), rates by backward differences of theta_ref; ``hist`` (n + 2, 6)
-        theta_ref at the two ticks before and at each tick. Computed every ``ff_every``
-        ticks and held (a zero-order hold keeps paced and lookahead runs identical)."""
+        theta_ref at the two ticks before and at each tick. Computed at every
+        ``ff_every``-th tick and held until the next (a zero-order hold, so paced and
+        lookahead runs compute the same values)."""
         tick, N = self.params.tick, self.params.ff_every
-        th = hist[2:]
+        idx = np.flatnonzero(js % N == 0)
         out = np.empty((len(js), 6))
-        base = (js // N) * N
-        need = [int(b) for b in np.unique(base) if int(b) not in self._ff_cache]
-        here = [b for b in need if js[0] <= b]
-        if here:
-            idx = np.searchsorted(js, here)
-            thd = (th[idx] - hist[1:-1][idx]) / tick
-            thdd = (th[idx] - 2 * hist[1:-1][idx] + hist[:-2][idx]) / tick**2
+        if len(idx):
+            th = hist[2:][idx]
+            th1 = hist[1:-1][idx]
+            th2 = hist[:-2][idx]
+            thd = (th - th1) / tick
+            thdd = (th - 2 * th1 + th2) / tick**2
             st = legs(self.desc, pose_ref[idx])
             J = jacobian_from_legs(self.desc, st)
             xi = np.asarray(np.linalg.solve(J, thd[..., None])[..., 0], dtype=np.float64)
             tau, _ = self._dyn.tau_from_motion(pose_ref[idx], xi, theta_dd=thdd, st=st)
-            for b, t_ in zip(here, tau, strict=True):
-                self._ff_cache[b] = t_
-        for i, b in enumerate(base):
-            v = self._ff_cache.get(int(b))
-            if v is None:  # the hold tick lies before this chunk and was never computed
-                v = (
-                    self._ff_cache.get(max(self._ff_cache), np.zeros(6))
-                    if self._ff_cache
-                    else np.zeros(6)
-                )
-            out[i] = v
-        if len(self._ff_cache) > 4096:
-            for k in sorted(self._ff_cache)[:2048]:
-                del self._ff_cache[k]
+            # hold each value until the next computed tick; before the first, the last
+            # value of the previous chunk
+            k = np.searchsorted(idx, np.arange(len(js)), side="right") - 1
+            out[k >= 0] = tau[k[k >= 0]]
+            first = int(idx[0])
+        else:
+            tau = np.zeros((0, 6))
+            first = len(js)
+        # the hold from before this chunk (a rewind forgets the values it recomputes)
+        keep = self._ff_j < js[0]
+        if first:
+            out[:first] = self._ff_v[keep][-1] if np.any(keep) else self._ff0
+        self._ff_j = np.concatenate([self._ff_j[keep], js[idx]])[-256:]
+        self._ff_v = np.concatenate([self._ff_v[keep], tau])[-256:]
         return out
 
     def _advance(self, n: int) -> None:
@@ -483,9 +486,6 @@ class HexapodPlant:
                 hist[i + 2] = hist[i + 1]
                 pose_ref[i] = pose_ref[i - 1] if i > 0 else 0.0
             th_ref = hist[2:]
-        # invalidate feedforward holds that a rewind will recompute
-        for k in [k for k in self._ff_cache if k >= js[0]]:
-            del self._ff_cache[k]
         ff = self._feedforward(js, pose_ref, hist)
         thd_ref = (th_ref - hist[1:-1]) / tick
         self._ref_store(js, th_ref)

@@ -166,7 +166,7 @@ def build_mjcf(desc: TFlexDescription, opt: ModelOptions) -> str:
   <compiler angle="radian" autolimits="true"/>
   <option timestep="{opt.timestep}" integrator="Euler" gravity="0 0 -9.81"
           density="{AIR_DENSITY}" viscosity="0" cone="pyramidal">
-    <flag diagexact="enable" warmstart="disable"/>
+    <flag warmstart="disable"/>
   </option>
   <size memory="4M"/>
   <worldbody>

@@ -170,7 +170,8 @@ def test_fault_impulse_gain_scales_only_the_contact(nominal: dict[str, np.ndarra
     a, b = contacts(F)[0]
     J0 = -wrench(nominal)[a - 2 : b + 4, 2].sum()
     J1 = -wrench(r)[a - 2 : b + 4, 2].sum()
-    assert J1 / J0 == pytest.approx(0.69, abs=0.01)
+    ratio = J1 / J0
+    assert ratio == pytest.approx(0.69, abs=0.01)
 
 
 def test_fault_latency_delays_the_sensors_only(nominal: dict[str, np.ndarray]) -> None:

@@ -31,7 +31,11 @@ def cross(a: FloatArray, b: FloatArray) -> FloatArray:
     """a x b over the last axis (broadcasting), faster than np.cross for small arrays."""
     a0, a1, a2 = a[..., 0], a[..., 1], a[..., 2]
     b0, b1, b2 = b[..., 0], b[..., 1], b[..., 2]
-    return np.stack([a1 * b2 - a2 * b1, a2 * b0 - a0 * b2, a0 * b1 - a1 * b0], -1)
+    out = np.empty(np.broadcast_shapes(a.shape, b.shape))
+    np.subtract(a1 * b2, a2 * b1, out=out[..., 0])
+    np.subtract(a2 * b0, a0 * b2, out=out[..., 1])
+    np.subtract(a0 * b1, a1 * b0, out=out[..., 2])
+    return out
 
 
 def dot(a: FloatArray, b: FloatArray) -> FloatArray:
@@ -212,6 +216,54 @@ def fk_legs(
             x = np.where(better[:, None], xn, x)
             err = np.where(better, errn, err)
             st = legs(desc, x)
+    return x, st, err
+
+
+def fk_stream(
+    desc: TFlexDescription,
+    theta: FloatArray,
+    x_prev: FloatArray | None,
+    theta_prev: FloatArray | None,
+    stride: int = 16,
+    tol: float = 1e-10,
+) -> tuple[FloatArray, LegState, FloatArray]:
+    """FK for a time series of crank angles (n, 6), fast: full Newton on every
+    ``stride``-th sample (warm-started by the linear predictor from the previous sample
+    ``x_prev``), then for the others the predictor from the nearest earlier anchor
+    ``x_a + J_a^-1 (theta - theta_a)`` (second-order error, ~1e-9 over 16 ms) and one
+    Newton step; rows still off by more than ``tol`` (rad; the encoders resolve 1.3e-8)
+    get the full damped Newton."""
+    th = _as2d(theta)
+    n = th.shape[0]
+    idx = np.arange(0, n, stride)
+    if len(idx) > stride:  # anchors of anchors: keep every predictor within ~16 ms
+        xa, sta, erra = fk_stream(desc, th[idx], x_prev, theta_prev, stride, tol)
+    else:
+        if x_prev is None or theta_prev is None:
+            guess = None
+        else:
+            J_p = jacobian_from_legs(desc, legs(desc, x_prev))[0]
+            guess = x_prev + np.linalg.solve(J_p, (th[idx] - theta_prev).T).T
+        xa, sta, erra = fk_legs(desc, th[idx], guess)
+    if stride == 1 or n == 1:
+        return xa, sta, erra
+    Ja = jacobian_from_legs(desc, sta)
+    k = np.arange(n) // stride
+    x = xa[k] + np.linalg.solve(Ja[k], (th - th[idx][k])[..., None])[..., 0]
+    st = legs(desc, x)
+    J = jacobian_from_legs(desc, st)
+    step = np.asarray(
+        np.linalg.solve(J, np.nan_to_num(th - st.theta)[..., None])[..., 0], np.float64
+    )
+    x = compose(x, step)
+    st = legs(desc, x)
+    err = np.max(np.abs(th - st.theta), axis=1)
+    bad = ~(err < tol)
+    if np.any(bad):
+        xb, _, eb = fk_legs(desc, th[bad], x[bad] if np.all(np.isfinite(x[bad])) else None)
+        x[bad] = xb
+        err[bad] = eb
+        st = legs(desc, x)
     return x, st, err
 
 

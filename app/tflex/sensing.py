@@ -27,9 +27,14 @@ import numpy as np
 from app.plant import FloatArray, PlatformStates, SampleBatch
 from app.tflex.description import TFLEX, TFlexDescription
 from app.tflex.dynamics import TFlexDynamics, wrench_estimate
-from app.tflex.kinematics import fk_legs, jacobian_from_legs, legs, twist_from_rates
-
-_KEEP = 8
+from app.tflex.kinematics import (
+    LegState,
+    fk_legs,
+    fk_stream,
+    jacobian_from_legs,
+    legs,
+    twist_from_rates,
+)
 
 
 class TFlexSensing:
@@ -38,68 +43,65 @@ class TFlexSensing:
     def __init__(self, desc: TFlexDescription = TFLEX, dynamics: TFlexDynamics | None = None):
         self.desc = desc
         self.dynamics = dynamics if dynamics is not None else TFlexDynamics(desc)
-        self._t = np.zeros(0)
-        self._q = np.zeros((0, 6))
-        self._qd = np.zeros((0, 6))
-        self._pose = np.zeros((0, 6))
-        self._tau = np.zeros((0, 6))
-        self._J = np.zeros((0, 6, 6))
+        # the last batches seen (references, newest last): a rewind starts inside them
+        self._hist: list[tuple[FloatArray, ...]] = []
 
     def reset(self) -> None:
-        self.__init__(self.desc, self.dynamics)  # type: ignore[misc]
+        self._hist = []
+
+    def _previous(self, t0: float) -> tuple[FloatArray, ...] | None:
+        """(t, q, qd, pose, tau, twist, J) of the last sample seen before ``t0``."""
+        for seg in reversed(self._hist):
+            i = int(np.searchsorted(seg[0], t0 - 1e-9)) - 1
+            if i >= 0:
+                return tuple(a[i] for a in seg)
+        return None
 
     def __call__(self, batch: SampleBatch) -> PlatformStates:
         n = len(batch)
         if n == 0:
             z = np.zeros((0, 6))
             return PlatformStates(batch.t, z, z.copy(), z.copy())
-        t, q, qd = batch.t, batch.q, batch.qd
-        # history before this batch (drop what a rewind superseded)
-        keep = self._t < t[0] - 1e-9
-        ht, hq, hqd, hpose = self._t[keep], self._q[keep], self._qd[keep], self._pose[keep]
-        htau = self._tau[keep]
+        t, q, qd, tau = batch.t, batch.q, batch.qd, batch.tau
+        prev = self._previous(float(t[0]))
         # FK, warm-started by the linear predictor from the previous pose
-        if len(ht):
-            q_prev, x_prev = hq[-1], hpose[-1]
-            J_prev = jacobian_from_legs(self.desc, legs(self.desc, x_prev))[0]
-            guess = x_prev + np.linalg.solve(J_prev, (q - q_prev).T).T
-        else:
-            guess = None
-        pose, st, err = fk_legs(self.desc, q, guess)
-        if np.any(err > 1e-9):  # far from the predictor (a jump): from neutral
+        pose, st, err = fk_stream(
+            self.desc, q, None if prev is None else prev[3], None if prev is None else prev[1]
+        )
+        if np.any(err > 1e-9):  # far from any predictor (a jump): from neutral
             bad = err > 1e-9
-            pose[bad], _, _err_b = fk_legs(self.desc, q[bad])
-            pose[bad & (err > 1e-9)] = np.nan
+            pose[bad], _, err_b = fk_legs(self.desc, q[bad])
+            pose[bad] = np.where((err_b > 1e-9)[:, None], np.nan, pose[bad])
             st = legs(self.desc, pose)
         J = jacobian_from_legs(self.desc, st)
         twist = twist_from_rates(J, qd)
-        # the wrench at the previous sample and at every sample but the last
-        if len(ht):
-            tt = np.concatenate([ht[-1:], t])
-            x_all = np.concatenate([hpose[-1:], pose])
-            qd_all = np.concatenate([hqd[-1:], qd])
-            tau_all = np.concatenate([htau[-1:], batch.tau])
-            J_all = np.concatenate([self._J[keep][-1:], J])
+        # the wrench at the previous sample and at every sample of this batch but the last
+        if prev is not None:
+            st_p = legs(self.desc, prev[3])
+            st_m = LegState(
+                *(np.concatenate([getattr(st_p, f), getattr(st, f)[:-1]]) for f in _LEG)
+            )
+            x_m = np.concatenate([prev[3][None], pose[:-1]])
+            xi_m = np.concatenate([prev[5][None], twist[:-1]])
+            J_m = np.concatenate([prev[6][None], J[:-1]])
+            tau_m = np.concatenate([prev[4][None], tau[:-1]])
+            qdd = np.diff(np.concatenate([prev[2][None], qd]), axis=0)
+            qdd /= np.diff(np.concatenate([[prev[0]], t]))[:, None]
+            first = 0
         else:
-            tt, x_all, qd_all, tau_all, J_all = t, pose, qd, batch.tau, J
-        m = len(tt) - 1
+            st_m = LegState(*(getattr(st, f)[:-1] for f in _LEG))
+            x_m, xi_m, J_m, tau_m = pose[:-1], twist[:-1], J[:-1], tau[:-1]
+            qdd = np.diff(qd, axis=0) / np.diff(t)[:, None]
+            first = 1
         wrench = np.zeros((n, 6))
-        if m > 0:
-            dt = np.diff(tt)
-            qdd = (qd_all[1:] - qd_all[:-1]) / dt[:, None]
-            xi = twist_from_rates(J_all[:m], qd_all[:m])
-            st_m = legs(self.desc, x_all[:m])
-            tau_model, _ = self.dynamics.tau_from_motion(x_all[:m], xi, theta_dd=qdd, st=st_m)
-            w = wrench_estimate(J_all[:m], tau_all[:m], tau_model)
-            wrench[n - m :] = w
-        # remember the last samples
-        self._t = np.concatenate([ht, t])[-_KEEP:]
-        self._q = np.concatenate([hq, q])[-_KEEP:]
-        self._qd = np.concatenate([hqd, qd])[-_KEEP:]
-        self._pose = np.concatenate([hpose, pose])[-_KEEP:]
-        self._tau = np.concatenate([htau, batch.tau])[-_KEEP:]
-        self._J = np.concatenate([self._J[keep], J])[-_KEEP:]
+        if len(x_m):
+            tau_model, _ = self.dynamics.tau_from_motion(x_m, xi_m, theta_dd=qdd, st=st_m)
+            wrench[first:] = wrench_estimate(J_m, tau_m, tau_model)
+        self._hist = [*self._hist[-1:], (t, q, qd, pose, tau, twist, J)]
         return PlatformStates(t, pose, twist, wrench)
+
+
+_LEG = ("theta", "R", "anchors", "arms", "tips", "rods")
 
 
 def sense(batch: SampleBatch, desc: TFlexDescription = TFLEX) -> PlatformStates:
