@@ -44,13 +44,14 @@ class Run:
     fault_codes: set[str]
     stats: BridgeStats
     wall: float
+    watchdog_trips: int  # during this run
 
     def require_real_time(self) -> None:
         """Skip (with the figures) when this machine could not keep the target at its
         1 kHz or the station fed: the virtual target then is no real-time target, and
         bouncing says nothing about the bridge. The real target keeps its clock."""
         progressed = float(self.t[-1] - self.t[0]) if len(self.t) else 0.0
-        trips = self.stats.watchdog_trips
+        trips = self.watchdog_trips
         if progressed < 0.95 * self.wall or trips:
             pytest.skip(
                 f"not real time here: {progressed:.2f} s of target time in {self.wall:.2f} s, "
@@ -77,25 +78,32 @@ class Run:
 def _bounce(addr: tuple[str, int], seconds: float, height: float = 0.5) -> Run:
     bp = BridgePlant(addr)
     try:
-        bouncer = Bouncer(BounceParams(), bp.spec.limits, bp.spec.tick)
-        loop = ControlLoop(bp, bouncer)
-        loop.reset()
-        loop.set_reference(height)
-        loop.arm(height)
-        assert loop.drop(), "a simulation target drops the ball over the bridge"
-        ts, fs, lost, codes = [], [], [], set()
-        start = time.monotonic()
-        end = start + seconds
-        while time.monotonic() < end:
-            tick = loop.step()
-            ts.append(tick.batch.t)
-            fs.append(-tick.batch.tau[:, 2])
-            lost += [e for e in tick.events if isinstance(e, Lost)]
-            codes |= {f.code for f in tick.faults}
-        wall = time.monotonic() - start
-        return Run(np.concatenate(ts), np.concatenate(fs), lost, codes, bp.stats(), wall)
+        loop = ControlLoop(bp, Bouncer(BounceParams(), bp.spec.limits, bp.spec.tick))
+        return _bounce_on(loop, bp, seconds, height)
     finally:
         bp.close()
+
+
+def _bounce_on(loop: ControlLoop, bp: BridgePlant, seconds: float, height: float) -> Run:
+    """Reset, arm, drop through the bridge, then run the loop for ``seconds``."""
+    loop.reset()
+    loop.set_reference(height)
+    loop.arm(height)
+    assert loop.drop(), "a simulation target drops the ball over the bridge"
+    ts, fs, lost, codes = [], [], [], set()
+    trips0 = bp.stats().watchdog_trips
+    start = time.monotonic()
+    end = start + seconds
+    while time.monotonic() < end:
+        tick = loop.step()
+        ts.append(tick.batch.t)
+        fs.append(-tick.batch.tau[:, 2])
+        lost += [e for e in tick.events if isinstance(e, Lost)]
+        codes |= {f.code for f in tick.faults}
+    wall = time.monotonic() - start
+    st = bp.stats()
+    trips = st.watchdog_trips - trips0
+    return Run(np.concatenate(ts), np.concatenate(fs), lost, codes, st, wall, trips)
 
 
 def _assert_sustained(run: Run, seconds: float, height: float = 0.5) -> None:
@@ -150,23 +158,22 @@ def test_bouncing_through_a_faulty_link_and_again_after_a_target_restart() -> No
         assert run.stats.garbage > 0 and run.stats.duplicates > 0
         _assert_sustained(run, 10.0)
 
-        _end(target)  # the target restarts mid-run (same address, new boot)
-        target, _ = _spawn_target(port)
-        bp = BridgePlant(addr)  # a station already running sees the restart and resets
+        bp = BridgePlant(addr)  # a station running when the target restarts
         try:
             loop = ControlLoop(bp, Bouncer(BounceParams(), bp.spec.limits, bp.spec.tick))
             seen: set[str] = set()
             for _ in range(200):
                 seen |= {f.code for f in loop.step().faults}
-            _end(target)
+            _end(target)  # the target restarts mid-run: same address, new boot
             target, _ = _spawn_target(port)
             end = time.monotonic() + 5.0
             while "bridge.restart" not in seen and time.monotonic() < end:
                 seen |= {f.code for f in loop.step().faults}
             assert "bridge.restart" in seen and bp.stats().restarts == 1
+            assert "bridge.watchdog" in seen  # while it was away
+            again = _bounce_on(loop, bp, 6.0, 0.5)  # reset, arm, drop: bouncing again
         finally:
             bp.close()
-        again = _bounce(addr, 6.0)  # reset, arm, drop: bouncing again
         _assert_sustained(again, 6.0)
     finally:
         _end(relay)
