@@ -12,6 +12,7 @@ setpoint's ``sendto``. Target: p99 <= 1 ms (issue 6).
 from __future__ import annotations
 
 import argparse
+import os
 import re
 import subprocess
 import sys
@@ -69,6 +70,32 @@ def run_case(
         bp.close()
 
 
+def run_bouncer(target: tuple[str, int], seconds: float) -> tuple[BridgeStats, np.ndarray, int]:
+    """The station's own loop (ControlLoop + Bouncer) bouncing a ball from 0.5 m on a
+    simulation target: a setpoint departs whenever the bouncer issues a plan."""
+    from app.bounce.bouncer import BounceParams, Bouncer
+    from app.station.loop import ControlLoop
+
+    bp = BridgePlant(target)
+    try:
+        loop = ControlLoop(bp, Bouncer(BounceParams(), bp.spec.limits, bp.spec.tick))
+        loop.reset()
+        loop.set_reference(0.5)
+        loop.arm(0.5)
+        loop.drop()
+        bp.clear_response_times()
+        n = 0
+        end = time.monotonic() + seconds
+        while time.monotonic() < end:
+            loop.step()
+            n += 1
+        with bp._lock:
+            resp = np.array(bp._responses)
+        return bp.stats(), resp, n
+    finally:
+        bp.close()
+
+
 def _report(name: str, s: BridgeStats, resp: np.ndarray, n: int) -> None:
     ms = 1e3
     pct = np.percentile(resp, [50, 90, 99, 99.9]) * ms if len(resp) else [np.nan] * 4
@@ -98,7 +125,13 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--loss", type=float, default=0.05)
     ap.add_argument("--delay", type=float, default=0.002)
     ap.add_argument("--no-relay", action="store_true", help="skip the faulty-link case")
+    ap.add_argument(
+        "--bouncer",
+        action="store_true",
+        help="also run the station's loop and bouncer on a lumped 1D target",
+    )
     a = ap.parse_args(argv)
+    print(f"load average {os.getloadavg()[0]:.2f} on {os.cpu_count()} CPUs")
     life = 2 * a.seconds + 30
     tproc, taddr = _spawn(
         "from app.bridge.target import serve_target; "
@@ -123,6 +156,14 @@ def main(argv: list[str] | None = None) -> int:
                 resp,
                 n,
             )
+        if a.bouncer:
+            bproc, baddr = _spawn(
+                "from app.bridge.target import serve_target; "
+                f"serve_target('lumped', '127.0.0.1', 0, duration={life})"
+            )
+            procs.append(bproc)
+            s, resp, n = run_bouncer(baddr, a.seconds)
+            _report("station loop + bouncer, lumped 1D target (plans only)", s, resp, n)
     finally:
         for p in procs:
             p.terminate()
