@@ -236,3 +236,20 @@ def test_force_trace_returns_only_new_samples(scripted_loop: ScriptedLoop) -> No
     run(rt, 5)
     t2, _, cur2 = rt.force_trace.since(cur)
     assert len(t2) == 5 and t2[0] > t[-1] and cur2 == 15
+
+
+def test_latency_histogram_percentiles_match_numpy_within_a_bin() -> None:
+    import numpy as np
+
+    from app.station.runtime import LatencyHistogram
+
+    rng = np.random.default_rng(3)
+    ns = (rng.gamma(20.0, 50_000.0, size=20_000)).astype(np.int64)  # ~1 ms periods
+    h = LatencyHistogram()
+    for x in ns:
+        h.add(int(x))
+    for q in (50, 99):
+        exact = float(np.percentile(ns, q)) / 1e6
+        assert exact - 1e-6 <= h.percentile_ms(q) <= exact + 0.0101
+    assert h.max_ns == ns.max() and h.count == len(ns)
+    assert abs(h.mean_ms() - ns.mean() / 1e6) < 1e-9

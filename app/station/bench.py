@@ -218,6 +218,12 @@ def main(argv: list[str] | None = None) -> int:
         f"p50 {stats.p50_ms:.3f} ms, p99 {stats.p99_ms:.3f} ms, max {stats.max_ms:.3f} ms, "
         f"late ticks {stats.overruns}, tick compute p99 {stats.compute_p99_ms:.3f} ms"
     )
+    for slow in stats.slow[-8:]:
+        print(
+            f"  slow tick at plant t={slow.plant_time:.3f} s ({slow.state}): "
+            f"{slow.total_ms:.1f} ms (control {slow.tick_ms:.1f} ms), "
+            f"{slow.gap_ms:.1f} ms after the previous one"
+        )
     if result:
         ev, age = result["telemetry_event_ms"], result["telemetry_snapshot_age_ms"]
         print(

@@ -133,6 +133,52 @@ class Outcome:
     reason: str = ""
 
 
+class LatencyHistogram:
+    """Durations in 10 µs bins up to 100 ms (the last bin holds everything longer), with
+    the exact count, sum and maximum: O(1) per sample, percentiles in O(bins); a window of
+    any length costs 80 kB."""
+
+    BIN_NS = 10_000
+    BINS = 10_000
+
+    def __init__(self) -> None:
+        self.bins = np.zeros(self.BINS, dtype=np.int64)
+        self.count = 0
+        self.sum_ns = 0
+        self.max_ns = 0
+
+    def add(self, ns: int) -> None:
+        self.bins[min(ns // self.BIN_NS, self.BINS - 1)] += 1
+        self.count += 1
+        self.sum_ns += ns
+        if ns > self.max_ns:
+            self.max_ns = ns
+
+    def mean_ms(self) -> float:
+        return self.sum_ns / self.count / 1e6 if self.count else 0.0
+
+    def percentile_ms(self, q: float) -> float:
+        """Upper edge of the bin holding the q-th percentile (at most 10 µs high)."""
+        if not self.count:
+            return 0.0
+        k = int(np.searchsorted(np.cumsum(self.bins), q / 100.0 * self.count))
+        return min((k + 1) * self.BIN_NS, max(self.max_ns, 1)) / 1e6
+
+
+SLOW_TICK_NS = 5_000_000  # a tick (or a gap between ticks) over 5 ms is recorded
+
+
+@dataclass(frozen=True, slots=True)
+class SlowTick:
+    """A tick that took long, or started long after the previous one ended."""
+
+    plant_time: float
+    total_ms: float
+    tick_ms: float  # of which tick_once (requests, control loop, snapshot)
+    gap_ms: float  # from the end of the previous tick to the start of this one
+    state: str
+
+
 @dataclass(frozen=True, slots=True)
 class PeriodStats:
     """Loop period statistics over the recorded window (ms)."""
@@ -146,6 +192,8 @@ class PeriodStats:
     """Ticks that started more than one period late."""
     compute_p99_ms: float
     scheduling: str
+    slow: tuple[SlowTick, ...] = ()
+    """The most recent slow ticks (diagnosis)."""
 
 
 @dataclass(frozen=True, slots=True)
@@ -278,7 +326,6 @@ class StationRuntime:
         realtime_priority: int = 50,
         attract: AttractPlan | None = None,
         initial: OperatorSettings | None = None,
-        history_s: float = 600.0,
         force_trace_s: float = 4.0,
         on_close: Callable[[], None] | None = None,
         on_tick: Callable[[StationRuntime], None] | None = None,
@@ -321,12 +368,11 @@ class StationRuntime:
         self._events_lock = threading.Lock()
         self.force_trace = ForceTrace(max(16, int(force_trace_s / period_s)))
 
-        cap = max(16, int(history_s / period_s))
-        self._periods = np.zeros(cap, dtype=np.int64)
-        self._compute = np.zeros(cap, dtype=np.int64)
-        self._n_periods = 0
+        self._periods = LatencyHistogram()
+        self._compute = LatencyHistogram()
         self._overruns = 0
         self.scheduling = "not started"
+        self.slow_ticks: deque[SlowTick] = deque(maxlen=20)
 
         self._thread: threading.Thread | None = None
         self._running = threading.Event()
@@ -362,27 +408,25 @@ class StationRuntime:
         return list(self._apexes)
 
     def period_stats(self) -> PeriodStats:
-        n = min(self._n_periods, self._periods.shape[0])
-        if n == 0:
-            return PeriodStats(0, 0.0, 0.0, 0.0, 0.0, self._overruns, 0.0, self.scheduling)
-        p = self._periods[:n] / 1e6
-        c = self._compute[:n] / 1e6
-        p50, p99 = np.percentile(p, [50, 99])
+        p, c = self._periods, self._compute
         return PeriodStats(
-            n,
-            float(p.mean()),
-            float(p50),
-            float(p99),
-            float(p.max()),
+            p.count,
+            p.mean_ms(),
+            p.percentile_ms(50),
+            p.percentile_ms(99),
+            p.max_ns / 1e6,
             self._overruns,
-            float(np.percentile(c, 99)),
+            c.percentile_ms(99),
             self.scheduling,
+            tuple(self.slow_ticks),
         )
 
     def reset_stats(self) -> None:
         """Forget the recorded periods (a benchmark starts its window here)."""
-        self._n_periods = 0
+        self._periods = LatencyHistogram()
+        self._compute = LatencyHistogram()
         self._overruns = 0
+        self.slow_ticks.clear()
 
     def run_here(self) -> None:
         """Run the paced loop in the calling thread until :meth:`request_stop` (the loop
@@ -435,24 +479,33 @@ class StationRuntime:
         tick more than 50 periods behind resynchronises instead of bursting."""
         self._set_scheduling()
         period = round(self.period_s * 1e9)
-        cap = self._periods.shape[0]
         deadline = time.perf_counter_ns()
         last_start = 0
+        last_end = deadline
         while self._running.is_set():
             start = time.perf_counter_ns()
             if last_start:
-                i = self._n_periods % cap
-                self._periods[i] = start - last_start
-                self._n_periods += 1
+                self._periods.add(start - last_start)
                 if start - deadline > period:
                     self._overruns += 1
             last_start = start
             self.tick_once()
+            mid = time.perf_counter_ns()
             if self._on_tick is not None:
                 self._on_tick(self)
             end = time.perf_counter_ns()
-            if self._n_periods:
-                self._compute[(self._n_periods - 1) % cap] = end - start
+            if end - start > SLOW_TICK_NS or start - last_end > SLOW_TICK_NS + period:
+                self.slow_ticks.append(
+                    SlowTick(
+                        self._plant_time,
+                        (end - start) / 1e6,
+                        (mid - start) / 1e6,
+                        (start - last_end) / 1e6,
+                        str(self._state),
+                    )
+                )
+            last_end = end
+            self._compute.add(end - start)
             deadline += period
             if end - deadline > 50 * period:
                 deadline = end
