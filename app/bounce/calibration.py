@@ -1,0 +1,263 @@
+"""Online calibration of the impulse gain and of the ball's effective drag, from the flight
+times alone (physics.md, "The thesis's experimental anomalies").
+
+The thesis measured impulses 31 % below the truth on the robot. The flight times need no
+force measurement: the flight from contact A to contact B gives, by the backward estimate,
+the ball's arrival velocity at B, ``v_i[B]``; the flight from B to C gives its launch
+velocity ``v_o[B]`` (physics.md, corrected thesis eq. 3.8; with drag the closed forms of
+``app.bounce.ballistics``). The force integral over B's (padded) contact window is then
+
+.. math:: J_{true}[B] = m_b (v_o[B] - v_i[B]) + m_b g T[B]
+
+(gravity acts during the contact; the flights are measured between the same padded edges,
+so the padding cancels), and the measured impulse is ``J[B] = k J_true[B]``. The gain is
+the least-squares slope through the origin over a window of bounces,
+
+.. math:: \\hat k = \\frac{\\sum_b x_b y_b}{\\sum_b x_b^2}, \\quad x = J_{true}, \\; y = J
+
+The drag (terminal speed ``v_t``) changes ``x``: a flight of a given duration means a
+faster launch with drag than without, more so for higher flights. Over a window whose
+flights differ in height, the ``v_t`` whose ``x`` are most nearly proportional to the
+measured ``y`` is the drag estimate (a grid, refined by a parabola); with flights of one
+height the drag and the gain cannot be told apart and the prior ``v_t`` is kept.
+
+The first contact after a drop has no previous flight: its arrival velocity follows from
+the known drop height (``fall``), so the very first bounces already count.
+
+Block: :class:`ImpulseGainCalibrator` (pure ``update(state, contact) -> (state,
+estimate)``); :class:`OnlineCalibration` keeps the state, takes the bouncer's ``Impact``
+events and hands the gain to ``Bouncer.set_impulse_gain``.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, replace
+from typing import Any
+
+import numpy as np
+
+from app.bounce.ballistics import fall, launch_from_flight_time
+
+V_T_GRID: tuple[float, ...] = (
+    math.inf,
+    60.0,
+    40.0,
+    30.0,
+    24.0,
+    20.0,
+    17.0,
+    14.5,
+    12.5,
+    11.0,
+    9.5,
+    8.0,
+    7.0,
+    6.0,
+    5.0,
+)
+"""Terminal speeds tried, m/s (free air ~22 m/s; the loose piston in the tube far less)."""
+
+
+@dataclass(frozen=True, slots=True)
+class Contact:
+    """What calibration needs of one detected contact (``app.bounce.impacts.Impact``):
+    padded start and end, measured impulse (N s), platform z at both edges (m)."""
+
+    t_start: float
+    t_end: float
+    impulse: float
+    z_start: float
+    z_end: float
+    merged: bool = False
+
+    @staticmethod
+    def of(impact: Any) -> Contact:
+        return Contact(
+            float(impact.t_start),
+            float(impact.t_end),
+            float(impact.impulse),
+            float(impact.pose_start[2]),
+            float(impact.pose_end[2]),
+            bool(impact.merged),
+        )
+
+
+@dataclass(frozen=True, slots=True)
+class Pair:
+    """One usable contact B: its measured impulse and the true force integral for every
+    terminal speed of the grid."""
+
+    t: float
+    y: float
+    x: tuple[float, ...]
+
+
+@dataclass(frozen=True, slots=True)
+class CalibrationState:
+    drop_height: float | None
+    before: Contact | None  # contact A
+    last: Contact | None  # contact B (waiting for C)
+    first_after_drop: bool  # B is the first contact after the drop
+    pairs: tuple[Pair, ...]
+
+    @staticmethod
+    def initial(drop_height: float | None = None) -> CalibrationState:
+        return CalibrationState(drop_height, None, None, drop_height is not None, ())
+
+
+@dataclass(frozen=True, slots=True)
+class CalibrationEstimate:
+    """Impulse gain (measured = gain x true) with its standard error, the terminal speed
+    used (``inf``: no drag), whether the drag was identified, and the bounces used."""
+
+    gain: float
+    gain_std: float
+    v_terminal: float
+    drag_identified: bool
+    bounces: int
+
+
+@dataclass(frozen=True, slots=True)
+class CalibrationParams:
+    m_b: float = 0.057
+    g: float = 9.81
+    window: int = 20
+    """bounces in the least-squares window (older ones are forgotten)"""
+    min_bounces: int = 3
+    v_terminal_prior: float = 22.0
+    """m/s: free air for a tennis ball (physics.md)"""
+    identify_drag: bool = True
+    height_spread: float = 1.4
+    """identify the drag only when the window's largest true force integral is this many
+    times its smallest (flights of clearly different heights)"""
+    min_flight: float = 0.05
+    max_flight: float = 2.0
+
+
+class ImpulseGainCalibrator:
+    """Impulse gain (and drag) from flight times; see the module docstring.
+
+    Inputs: one :class:`Contact` per detected impact, in order. Output: a
+    :class:`CalibrationEstimate` once ``min_bounces`` usable contacts are in, else None.
+    """
+
+    def __init__(self, params: CalibrationParams | None = None) -> None:
+        self.p = params if params is not None else CalibrationParams()
+        self.grid = tuple(sorted({*V_T_GRID, self.p.v_terminal_prior}, reverse=True))
+
+    def update(
+        self, state: CalibrationState, c: Contact
+    ) -> tuple[CalibrationState, CalibrationEstimate | None]:
+        p = self.p
+        pairs = state.pairs
+        B, A = state.last, state.before
+        if c.merged or not math.isfinite(c.impulse):
+            # a merged double contact breaks the chain of flights
+            return replace(state, before=None, last=None, first_after_drop=False), self.estimate(
+                pairs
+            )
+        if B is not None and not B.merged:
+            dt2 = c.t_start - B.t_end
+            ok2 = p.min_flight <= dt2 <= p.max_flight
+            if ok2 and (A is not None or state.first_after_drop):
+                x = []
+                for v_t in self.grid:
+                    if A is not None:
+                        dt1 = B.t_start - A.t_end
+                        if not (p.min_flight <= dt1 <= p.max_flight):
+                            x = []
+                            break
+                        _, v_i = launch_from_flight_time(A.z_end, B.z_start, dt1, p.g, v_t)
+                    else:
+                        assert state.drop_height is not None
+                        _, v_i = fall(max(state.drop_height - B.z_start, 0.0), p.g, v_t)
+                    v_o, _ = launch_from_flight_time(B.z_end, c.z_start, dt2, p.g, v_t)
+                    T = B.t_end - B.t_start
+                    x.append(p.m_b * (v_o - v_i) + p.m_b * p.g * T)
+                if x and B.impulse > 0 and min(x) > 0:
+                    pairs = (*pairs, Pair(B.t_start, B.impulse, tuple(x)))[-p.window :]
+        new = CalibrationState(state.drop_height, B, c, B is None and state.first_after_drop, pairs)
+        return new, self.estimate(pairs)
+
+    def estimate(self, pairs: tuple[Pair, ...]) -> CalibrationEstimate | None:
+        p = self.p
+        if len(pairs) < p.min_bounces:
+            return None
+        y = np.array([q.y for q in pairs])
+        X = np.array([q.x for q in pairs])  # (n, grid)
+        sxx = np.sum(X * X, axis=0)
+        k = (X * y[:, None]).sum(0) / sxx
+        res = np.sum((y[:, None] - X * k) ** 2, axis=0)
+        i_prior = self.grid.index(p.v_terminal_prior)
+        i = i_prior
+        identified = False
+        spread = float(X[:, i_prior].max() / X[:, i_prior].min())
+        if p.identify_drag and spread >= p.height_spread:
+            j = int(np.argmin(res))
+            if res[j] < 0.8 * res[i_prior]:
+                i, identified = j, True
+        v_t = self.grid[i]
+        gain = float(k[i])
+        if (
+            identified
+            and 0 < i < len(self.grid) - 1
+            and all(map(math.isfinite, self.grid[i - 1 : i + 2]))
+        ):
+            # parabola through the three residuals in 1/v_t^2 (the drag coefficient)
+            u = np.array(
+                [1 / self.grid[i - 1] ** 2, 1 / self.grid[i] ** 2, 1 / self.grid[i + 1] ** 2]
+            )
+            r = res[i - 1 : i + 2]
+            a, b, _ = np.polyfit(u, r, 2)
+            if a > 0:
+                u_min = float(np.clip(-b / (2 * a), u.min(), u.max()))
+                v_t = 1 / math.sqrt(u_min)
+                w = (u_min - u[0]) / (u[2] - u[0]) if u[2] != u[0] else 0.0
+                gain = float((1 - w) * k[i - 1] + w * k[i + 1]) if 0 <= w <= 1 else gain
+        n = len(pairs)
+        sigma2 = float(res[i]) / max(n - 1, 1)
+        std = math.sqrt(sigma2 / float(sxx[i]))
+        return CalibrationEstimate(gain, std, v_t, identified, n)
+
+
+class OnlineCalibration:
+    """The calibrator with its state, fed with the bouncer's events.
+
+    ``observe(events)`` takes every ``Impact`` in the events of a loop tick; with
+    ``bouncer`` given and ``apply`` true, the gain goes to ``bouncer.set_impulse_gain``
+    once it is known to ``max_rel_std``."""
+
+    def __init__(
+        self,
+        params: CalibrationParams | None = None,
+        apply: bool = True,
+        max_rel_std: float = 0.03,
+    ) -> None:
+        self.block = ImpulseGainCalibrator(params)
+        self.state = CalibrationState.initial()
+        self.estimate: CalibrationEstimate | None = None
+        self.apply = apply
+        self.max_rel_std = max_rel_std
+
+    def arm(self, drop_height: float) -> None:
+        """A new drop from ``drop_height`` (m above the neutral contact height)."""
+        self.state = replace(CalibrationState.initial(drop_height), pairs=self.state.pairs)
+
+    def observe(self, events: tuple[object, ...] | list[object], bouncer: Any = None) -> None:
+        from app.bounce.impacts import Impact
+
+        for ev in events:
+            if isinstance(ev, Impact):
+                self.state, est = self.block.update(self.state, Contact.of(ev))
+                if est is not None:
+                    self.estimate = est
+        est = self.estimate
+        if (
+            self.apply
+            and bouncer is not None
+            and est is not None
+            and est.gain > 0
+            and est.gain_std <= self.max_rel_std * est.gain
+        ):
+            bouncer.set_impulse_gain(est.gain)
