@@ -6,6 +6,7 @@ reads is exactly what it commanded, so every fault shows up as a clean differenc
 
 from __future__ import annotations
 
+import itertools
 import socket
 import time
 from collections.abc import Iterator
@@ -143,8 +144,10 @@ def test_relay_faults_are_survived_counted_and_ignored(target: VirtualTarget) ->
     t = _times(batches)
     assert np.all(np.diff(t) > 0)  # in order, no duplicate, whatever the link did
     assert s.batches_lost > 0 and 0.03 < s.loss < 0.3, s
-    # the target repeats its last two samples in every batch: lost batches cost few samples
-    assert s.samples_missing <= s.batches_lost // 3, s
+    # each batch repeats the previous two batches' samples: lost batches cost fewer
+    # samples (none at one sample a batch unless three in a row are lost; a loaded
+    # machine's catch-up batches of several samples are repeated only partly)
+    assert s.samples_missing < s.batches_lost, s
     assert s.stale_samples > 0
     assert s.duplicates > 0 and s.reordered > 0
     assert s.garbage > 0  # injected junk and corrupted datagrams, counted ...
@@ -359,3 +362,23 @@ def test_bridge_params_build_the_plant_and_name_bad_addresses(target: VirtualTar
         BridgeParams(target="nowhere")
     with pytest.raises(ValidationError, match="watchdog"):
         BridgeParams(target="a:1", watchdog=0.0)
+
+
+def test_each_batch_repeats_the_previous_two_batches(target: VirtualTarget) -> None:
+    s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    s.settimeout(1.0)
+    try:
+        s.sendto(pr.encode(pr.Hello(0.0), 1), target.address)
+        batches: list[np.ndarray] = []
+        while len(batches) < 60:
+            m = pr.decode(s.recv(2048)).message
+            if isinstance(m, pr.SampleBatchMsg):
+                batches.append(m.t)
+        new = [batches[0]]  # the samples each batch adds
+        for prev, b in itertools.pairwise(batches):
+            new.append(b[b > prev[-1]])
+        for k in range(3, len(batches)):
+            want = np.concatenate([new[k - 2], new[k - 1], new[k]])[-pr.MAX_SAMPLES :]
+            assert np.array_equal(batches[k], want)
+    finally:
+        s.close()

@@ -157,11 +157,14 @@ class BridgeParams(BaseModel):
 
     target: str = Field(description="the robot's real-time target, HOST:PORT")
     local: str = Field(
-        "0.0.0.0:0", description="local HOST:PORT to bind (0.0.0.0: the interface to the target)"
+        default="0.0.0.0:0",
+        description="local HOST:PORT to bind (0.0.0.0: the interface to the target)",
     )
-    watchdog: float = Field(0.02, gt=0.0, le=1.0, description="s without a sample: a fault")
-    window: float = Field(0.06, gt=0.0, le=1.0, description="s of plan in each setpoint send")
-    hello_timeout: float = Field(2.0, gt=0.0, le=60.0, description="s to wait for the SPEC")
+    watchdog: float = Field(default=0.02, gt=0.0, le=1.0, description="s without a sample: a fault")
+    window: float = Field(
+        default=0.06, gt=0.0, le=1.0, description="s of plan in each setpoint send"
+    )
+    hello_timeout: float = Field(default=2.0, gt=0.0, le=60.0, description="s to wait for the SPEC")
 
     @field_validator("target", "local")
     @classmethod
@@ -268,7 +271,8 @@ class BridgePlant:
         self._wrong_version_v = 0
         self._watchdog_active = False
         self._prev_arrival: tuple[int, float] | None = None
-        self._resp_arrival: int | None = None
+        self._resp_arrival: int | None = None  # oldest arrival in the last batch read
+        self._pending_arrival: int | None = None  # oldest arrival not yet read
         self._responses: deque[float] = deque(maxlen=2000)
         self._c = dict.fromkeys(
             [
@@ -394,6 +398,7 @@ class BridgePlant:
             self._track.clear()
         self._events.clear()
         self._pending.clear()
+        self._pending_arrival = None
         reset_id = self._command(MsgType.RESET)
         if self.config.enable:
             self.enable()
@@ -685,6 +690,7 @@ class BridgePlant:
         with self._io:
             self._track.clear()
         self._pending.clear()
+        self._pending_arrival = None
         self._commands.clear()
         if self.config.enable:
             self.enable()
@@ -743,7 +749,8 @@ class BridgePlant:
             c["missing"] += int(np.sum(np.maximum(np.rint(gaps) - 1, 0)))
         self._last_t = float(msg.t[-1])
         self._last_sample = time.monotonic()
-        self._resp_arrival = arrival
+        if self._pending_arrival is None:
+            self._pending_arrival = arrival
         self._pending.append((msg.t[fresh], msg.q[fresh], msg.qd[fresh], msg.tau[fresh]))
 
     def _ack(self, msg: SampleBatchMsg, arrival: int) -> None:
@@ -752,6 +759,7 @@ class BridgePlant:
             if isinstance(done.msg, Command) and done.msg.kind is MsgType.RESET:
                 self._last_t = -math.inf  # a simulator's clock may restart
                 self._pending.clear()
+                self._pending_arrival = None
             self._pump_commands(time.monotonic())
         sent = self._sent_ns.pop(msg.ack_seq, None)
         if sent is not None:
@@ -767,6 +775,7 @@ class BridgePlant:
         faults = self._faults(now)
         if not pend:
             return SampleBatch.empty(faults)
+        self._resp_arrival, self._pending_arrival = self._pending_arrival, None
         t, q, qd, tau = (np.concatenate(col) for col in zip(*pend, strict=True))
         qmax = self.config.queue_max
         if len(t) > qmax:
