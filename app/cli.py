@@ -110,21 +110,20 @@ def cmd_sweep(args: argparse.Namespace) -> int:
 def cmd_serve(args: argparse.Namespace) -> int:
     from app.station.serve import serve
 
-    serve(
+    return serve(
         plant=args.plant,
         host=args.host,
         port=args.port,
         viser_port=args.viser_port,
         target=args.target,
     )
-    return 0
 
 
 def cmd_target(args: argparse.Namespace) -> int:
     from app.bridge.target import serve_target
 
-    serve_target(args.plant, args.host, args.port)
-    return 0
+    kwargs = {"port": args.port} if args.port is not None else {}
+    return serve_target(args.plant, args.host, **kwargs)
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -134,10 +133,12 @@ def build_parser() -> argparse.ArgumentParser:
     sub = p.add_subparsers(dest="command", required=True)
 
     s = sub.add_parser("serve", help="the demo station: API, kiosk and operator pages, 3D scene")
-    s.add_argument("--plant", default="hexapod", choices=["hexapod", "lumped", "bridge"])
-    s.add_argument("--host", default="127.0.0.1")
-    s.add_argument("--port", type=int, default=8000)
-    s.add_argument("--viser-port", type=int, default=8080)
+    s.add_argument(
+        "--plant", default=None, choices=["hexapod", "lumped", "bridge"], help="default: hexapod"
+    )
+    s.add_argument("--host", default=None, help="listen address (TFLEX_HOST)")
+    s.add_argument("--port", type=int, default=None, help="API and pages (TFLEX_PORT)")
+    s.add_argument("--viser-port", type=int, default=None, help="3D scene (TFLEX_VISER_PORT)")
     s.add_argument("--target", default=None, help="HOST:PORT of the robot's target (bridge)")
     s.set_defaults(func=cmd_serve)
 
@@ -158,7 +159,7 @@ def build_parser() -> argparse.ArgumentParser:
     t = sub.add_parser("target", help="a virtual T-Flex real-time target over UDP (simulator)")
     t.add_argument("--plant", default="hexapod", choices=["hexapod", "lumped"])
     t.add_argument("--host", default="127.0.0.1")
-    t.add_argument("--port", type=int, default=9870)
+    t.add_argument("--port", type=int, default=None, help="UDP port (default: the protocol's)")
     t.set_defaults(func=cmd_target)
     return p
 
