@@ -370,20 +370,20 @@ class BridgePlant:
         rows = window_rows(
             horizon.t, horizon.pose, tw, t_from, cfg.max_parts * MAX_POINTS, t_from + cfg.window
         )
-        departed = self._send_rows(rows)
+        with self._io:  # no re-send of the old plan between this send and the merge
+            departed = self._send_rows(rows)
+            self._track.replace(horizon)
         arrival = self._resp_arrival
         if arrival is not None:
             self._resp_arrival = None
             with self._lock:
                 self._responses.append((departed - arrival) * 1e-9)
-        with self._io:
-            self._track.replace(horizon)
 
     def drop_ball(self, height: float, x: float = 0.0, y: float = 0.0) -> bool:
         """False on the real robot (the operator pulls the tube's pin). A simulation
         target (SPEC says it can drop a ball) gets a DROP_BALL and True is returned."""
-        if not all(math.isfinite(v) for v in (height, x, y)) or height <= 0:
-            raise ValueError(f"drop height {height} m at ({x}, {y}): must be finite, > 0")
+        if not all(math.isfinite(v) for v in (height, x, y)) or height < 0:
+            raise ValueError(f"drop height {height} m at ({x}, {y}): must be finite, >= 0")
         if not self._spec.can_drop_ball:
             return False
         self._cmd_id = (self._cmd_id % 0xFFFFFFFF) + 1
