@@ -30,6 +30,7 @@ sees exactly what a paced run sees.
 
 from __future__ import annotations
 
+import copy
 import math
 import string
 import time
@@ -39,6 +40,7 @@ from typing import Any, Literal, Self
 import mujoco
 import mujoco.rollout
 import numpy as np
+from numpy.typing import NDArray
 from pydantic import BaseModel, ConfigDict, Field, model_validator
 
 from app.plant import (
@@ -56,6 +58,8 @@ from sim.drive import DriveState, suspension_feedforward
 G = 9.81
 """Gravity, m/s^2 (physics.md's notation; MuJoCo's default too)."""
 
+BoolArray = NDArray[np.bool_]
+
 MODEL_1D = "lumped_1d.xml"
 JOINT_PLATE = "plate_z"
 JOINT_BALL = "ball_z"
@@ -70,6 +74,19 @@ PARK_HEIGHT = 2.0
 platform's stroke, held at rest by the holder force, as in the tube above its top pin hole."""
 
 FSTATE = mujoco.mjtState.mjSTATE_FULLPHYSICS.value
+
+NEAR_GAP = 1e-3
+"""The fine-tick predicate's margin, m: a tick is integrated fine when its start state has
+the ball within 2 h max(0, v_approach) + NEAR_GAP of the plate surface (along its normal).
+The 2 h covers the tick and one more; the margin the relative acceleration over a tick
+(a h^2 / 2 = 0.2 mm at 40 g and 1 ms) and leaves the contact's end a little fine tail
+(a ball leaving at 3 m/s clears 1 mm in 0.3 ms). Chosen: contacts never start or end
+inside a coarse tick, and free flight stays coarse."""
+
+FINE_TICKS = 32
+"""Ticks per fine rollout piece: a contact with its margins takes 10-20 ticks (9-15 ms
+contacts of table 3.1), so one piece covers it; a resting ball continues piece by piece.
+Chosen: a longer piece wastes fine steps past the contact's end."""
 
 MAX_RATE_STEP = 0.5
 """The largest sqrt(k/m) * step and d/m * step a parameter set may have (see
@@ -106,7 +123,19 @@ class LumpedParams(BaseModel):
         le=100,
         description="MuJoCo steps per sample. 1: the thesis's 1 ms step, and the impulse sum "
         "is exactly m_b dv + m_b g T; 10: the contact integrated as the thesis's Simscape did "
-        "(a fine step, sampled every timestep), COR within 0.3 % of the exact ODE",
+        "(a fine step, sampled every timestep), COR within 0.3 % of the exact ODE; every tick "
+        "costs N steps",
+    )
+    contact_substeps: int = Field(
+        default=10,
+        ge=1,
+        le=100,
+        description="steps per tick (times substeps) while the ball is in or near contact "
+        "(gap <= 2 h v_approach + 1 mm at the tick's start); free flight stays at one "
+        "step. 10: the contact's COR within 0.5 % of the exact ODE, independent of where "
+        "it starts on the 1 ms grid (at 1: +-3 % scatter from bounce to bounce on k_c 5000, "
+        "d_c 4); the sample's force is then the mean over its steps, so the impulse sum "
+        "stays exactly m_b dv + m_b g T. 1: off, the thesis's 1 ms step throughout",
     )
     stroke: float = Field(
         default=0.1, gt=0, le=1, description="platform (plate) travel +-, m (T-Flex z range)"
@@ -221,6 +250,17 @@ def build_model_1d(p: LumpedParams) -> mujoco.MjModel:
     return mujoco.MjModel.from_xml_string(model_xml_1d(p))
 
 
+def tick_mean(x: FloatArray, n_sub: int) -> FloatArray:
+    """Means of consecutive blocks of ``n_sub`` rows, summed in row order (so that the
+    mean of -x is exactly -(the mean of x), as the wrench's -f and the force)."""
+    blocks = x.reshape(-1, n_sub, x.shape[1])
+    acc = blocks[:, 0].copy()
+    for i in range(1, n_sub):
+        acc += blocks[:, i]
+    result: FloatArray = acc / n_sub
+    return result
+
+
 class LumpedPlantBase:
     """What the lumped plants share: setpoint schedule, limit clamp, paced and lookahead
     stepping, rewind. Subclasses name the prescribed axes and map setpoints to controls
@@ -238,6 +278,7 @@ class LumpedPlantBase:
         model: mujoco.MjModel,
         tick: float,
         substeps: int,
+        contact_substeps: int,
         limit: FloatArray,
         lookahead: bool,
         chunk: float,
@@ -249,15 +290,19 @@ class LumpedPlantBase:
         self._d = mujoco.MjData(model)
         self._h = tick
         self._ns = substeps
+        # the fine model: the same model at a step contact_substeps times shorter
+        self._nf = substeps * contact_substeps
+        self._mf = copy.deepcopy(model)
+        self._mf.opt.timestep = model.opt.timestep / contact_substeps
+        self._df = mujoco.MjData(self._mf)
         self._lookahead = lookahead
         self._chunk_ticks = max(1, round(chunk / tick))
         self._history_ticks = max(2, round(history / tick))
         self._nstate = mujoco.mj_stateSize(model, FSTATE)
         self._qpos0 = 1
         self._qvel0 = 1 + model.nq
-        self._runner: mujoco.rollout.Rollout | None = (
-            mujoco.rollout.Rollout(nthread=0) if lookahead else None
-        )
+        # both modes integrate in C (one tick per read when paced)
+        self._runner: mujoco.rollout.Rollout | None = mujoco.rollout.Rollout(nthread=0)
         self._hi = np.asarray(limit, dtype=np.float64)
         self._lo = -self._hi
         self._k = 0
@@ -275,9 +320,21 @@ class LumpedPlantBase:
     def _controls(self, u: FloatArray, ud: FloatArray, held: bool) -> FloatArray:
         raise NotImplementedError
 
-    def _assemble(
-        self, qpos: FloatArray, qvel: FloatArray, sens: FloatArray
-    ) -> tuple[FloatArray, FloatArray, FloatArray, Truth]:
+    def _kinematics(
+        self, qpos: FloatArray, qvel: FloatArray
+    ) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray]:
+        """Rows of MuJoCo positions and velocities -> platform pose q, twist qd, ball
+        position and velocity (the truth)."""
+        raise NotImplementedError
+
+    def _wrench(self, qpos: FloatArray, sens: FloatArray) -> tuple[FloatArray, FloatArray]:
+        """Rows of positions and the sensors they produce -> the contact wrench on the
+        platform (n, 6) and the contact force (n,)."""
+        raise NotImplementedError
+
+    def _gap(self, qpos: FloatArray, qvel: FloatArray) -> tuple[FloatArray, FloatArray]:
+        """Rows -> the ball's gap to the plate surface along its normal (m, negative in
+        contact) and the approach speed (m/s, positive closing)."""
         raise NotImplementedError
 
     def _park(self) -> None:
@@ -475,69 +532,134 @@ class LumpedPlantBase:
         k_end = self._k + self._chunk_ticks if until is None else math.floor(until / self._h + 1e-9)
         return self._read_ahead(max(k_end, self._k + 1))
 
-    def _read_paced(self) -> SampleBatch:
-        k = self._k
-        u, ud, cl = self._setpoints(k, k + 1)
-        ctrl = self._controls(u, ud, self._held)
-        m, d = self._m, self._d
-        d.ctrl[:] = ctrl[0]
-        mujoco.mj_step(m, d, nstep=self._ns)
-        d.ctrl[:] = ctrl[1]
-        mujoco.mj_forward(m, d)
-        self._k = k + 1
-        self._limit_faults(k + 1, u[1:], cl[1:])
-        return self._batch(
-            d.qpos[None, :].copy(), d.qvel[None, :].copy(), d.sensordata[None, :].copy(), k + 1
-        )
+    def _near(self, states: FloatArray) -> BoolArray:
+        """The fine-tick predicate on full states (rows), see :data:`NEAR_GAP`: gap along
+        the plate normal <= 2 h max(0, approach speed) + NEAR_GAP."""
+        q0, v0 = self._qpos0, self._qvel0
+        gap, approach = self._gap(states[:, q0 : q0 + self._m.nq], states[:, v0 : v0 + self._m.nv])
+        result: BoolArray = gap <= 2 * self._h * np.maximum(approach, 0.0) + NEAR_GAP
+        return result
 
-    def _read_ahead(self, k_end: int) -> SampleBatch:
-        k = self._k
-        n = k_end - k
-        u, ud, cl = self._setpoints(k, k_end)
-        ctrl = self._controls(u, ud, self._held)
+    def _roll(
+        self, fine: bool, s0: FloatArray, ctrl: FloatArray
+    ) -> tuple[FloatArray, FloatArray, FloatArray]:
+        """Integrate the ticks whose controls are the rows of ``ctrl`` from the state
+        ``s0``, in C. Returns the states at the ends of the ticks and each tick's wrench
+        and contact force. Coarse: ``len(ctrl) - 1`` ticks of ``substeps`` steps and one
+        more step for the last state's sensors; each tick's force is the one its start
+        state produces (the sample convention). Fine: ``len(ctrl)`` ticks of ``substeps *
+        contact_substeps`` steps; each tick's force is the mean over its steps."""
         assert self._runner is not None
-        # N = substeps. n N + 1 steps from the state at t_k, each tick's control held over
-        # its N steps: step j ends at t_k + (j + 1) h / N, and its sensors (the force) are
-        # those of the state it starts from. Sample i (tick k + i) pairs the state after
-        # step i N - 1 with the sensors of step i N.
-        N = self._ns
-        nstep = n * N + 1
-        if N == 1:
-            rows = np.ascontiguousarray(ctrl[None, :, :])
+        n = len(ctrl)
+        if fine:
+            N = self._nf
+            m, d = self._mf, self._df
+            nstep = n * N
+            rows = np.repeat(ctrl, N, axis=0)
         else:
-            rows = np.concatenate([np.repeat(ctrl[:-1], N, axis=0), ctrl[-1:]])[None, :, :]
+            N = self._ns
+            m, d = self._m, self._d
+            nstep = (n - 1) * N + 1
+            rows = ctrl if N == 1 else np.concatenate([np.repeat(ctrl[:-1], N, axis=0), ctrl[-1:]])
         states = np.empty((1, nstep, self._nstate))
-        sens = np.empty((1, nstep, self._m.nsensordata))
+        sens = np.empty((1, nstep, m.nsensordata))
         self._runner.rollout(
-            [self._m],
-            [self._d],
-            self._state()[None, :],
-            rows,
+            [m],
+            [d],
+            s0[None, :],
+            np.ascontiguousarray(rows[None, :, :]),
             nstep=nstep,
             skip_checks=True,  # shapes are built here; saves ~50 us per read
             state=states,
             sensordata=sens,
         )
-        st = states[0, N - 1 : n * N : N]
-        se = sens[0, N::N]
-        mujoco.mj_setState(self._m, self._d, st[-1], FSTATE)
+        q0 = self._qpos0
+        nq = m.nq
+        if fine:
+            # step i's sensors are those of the state it starts from: s0, then state i - 1
+            pre = np.concatenate([s0[None, q0 : q0 + nq], states[0, :-1, q0 : q0 + nq]])
+            tau, f = self._wrench(pre, sens[0])
+            tau, f = tick_mean(tau, N), tick_mean(f[:, None], N)[:, 0]
+            return states[0, N - 1 :: N], tau, f
+        ends = states[0, N - 1 : (n - 1) * N : N]
+        pre = np.concatenate([s0[None, q0 : q0 + nq], ends[:, q0 : q0 + nq]])
+        tau, f = self._wrench(pre, sens[0, ::N])
+        return ends, tau, f
+
+    def _advance(self, ctrl: FloatArray) -> tuple[FloatArray, FloatArray, FloatArray]:
+        """From the current state (tick k) to tick k + n, ``ctrl`` the controls of ticks k
+        to k + n (n + 1 rows): the states of ticks k + 1 .. k + n and their wrench and
+        force (each acting over the tick the state starts). A tick whose start state is
+        :meth:`_near` is integrated fine. Coarse stretches are rolled out to the end and
+        cut at the first near state; fine ones in pieces of at most FINE_TICKS, cut at the
+        first state that is no longer near; then the other kind continues from there."""
+        n = len(ctrl) - 1
+        out_s = np.empty((n, self._nstate))
+        out_tau = np.empty((n, 6))
+        out_f = np.empty(n)
+        s = self._state()
+        fine = self._nf > self._ns and bool(self._near(s[None, :])[0])
+        j = 0  # the tick (relative to k) whose start state is s
+        while j <= n:
+            if fine:
+                L = min(n - j + 1, FINE_TICKS)
+                ends, tau, f = self._roll(True, s, ctrl[j : j + L])
+                still = self._near(ends)
+                stay = bool(still.all())  # near to the end of the piece: stays fine
+                stop = j + L if stay else j + 1 + int(np.argmin(still))
+            else:
+                ends, tau, f = self._roll(False, s, ctrl[j:])
+                near = self._near(ends) if self._nf > self._ns else np.zeros(len(ends), bool)
+                stay = False  # a near state ends a coarse stretch
+                stop = j + 1 + int(np.argmax(near)) if near.any() else n + 1
+            # ticks j .. stop - 1 done: forces of ticks j.., states of ticks j + 1 .. stop
+            a = max(j, 1)  # tick 0's sample was handed out before
+            out_tau[a - 1 : stop - 1] = tau[a - j : stop - j]
+            out_f[a - 1 : stop - 1] = f[a - j : stop - j]
+            last = min(stop, n)
+            out_s[j:last] = ends[: last - j]
+            if stop <= n:
+                s = ends[stop - j - 1]
+                fine = stay if fine else True
+            j = stop
+        return out_s, out_tau, out_f
+
+    def _read_paced(self) -> SampleBatch:
+        k = self._k
+        u, ud, cl = self._setpoints(k, k + 1)
+        ctrl = self._controls(u, ud, self._held)
+        states, tau, f = self._advance(ctrl)
+        mujoco.mj_setState(self._m, self._d, states[-1], FSTATE)
+        self._d.ctrl[:] = ctrl[-1]
+        self._k = k + 1
+        self._limit_faults(k + 1, u[1:], cl[1:])
+        return self._batch(states, tau, f, k + 1)
+
+    def _read_ahead(self, k_end: int) -> SampleBatch:
+        k = self._k
+        u, ud, cl = self._setpoints(k, k_end)
+        ctrl = self._controls(u, ud, self._held)
+        states, tau, f = self._advance(ctrl)
+        mujoco.mj_setState(self._m, self._d, states[-1], FSTATE)
         self._d.ctrl[:] = ctrl[-1]
         self._k = k_end
-        self._hist.append((k + 1, st))
+        self._hist.append((k + 1, states))
         while len(self._hist) > 1 and self._hist[1][0] <= k_end - self._history_ticks:
             self._hist.pop(0)
         self._trim()
         self._limit_faults(k + 1, u[1:], cl[1:])
-        q0, v0 = self._qpos0, self._qvel0
-        return self._batch(st[:, q0 : q0 + self._m.nq], st[:, v0 : v0 + self._m.nv], se, k + 1)
+        return self._batch(states, tau, f, k + 1)
 
-    def _batch(self, qpos: FloatArray, qvel: FloatArray, sens: FloatArray, k1: int) -> SampleBatch:
-        n = qpos.shape[0]
+    def _batch(self, states: FloatArray, tau: FloatArray, f: FloatArray, k1: int) -> SampleBatch:
+        n = states.shape[0]
         t = ((k1 + np.arange(n)) * self._h).astype(np.float64)
-        q, qd, tau, truth = self._assemble(qpos, qvel, sens)
+        q0, v0 = self._qpos0, self._qvel0
+        q, qd, ball, ball_v = self._kinematics(
+            states[:, q0 : q0 + self._m.nq], states[:, v0 : v0 + self._m.nv]
+        )
         faults = tuple(self._faults)
         self._faults = []
-        return SampleBatch(t, q, qd, tau, faults, truth)
+        return SampleBatch(t, q, qd, tau, faults, Truth(ball, ball_v, f, q.copy()))
 
 
 class LumpedPlant1D(LumpedPlantBase):
@@ -566,7 +688,14 @@ class LumpedPlant1D(LumpedPlantBase):
         travel = p.drive_travel if p.drive == "feedforward" else p.stroke
         self._drive = DriveState.at_rest()
         super().__init__(
-            model, p.timestep, p.substeps, np.array([travel]), lookahead, chunk, history
+            model,
+            p.timestep,
+            p.substeps,
+            p.contact_substeps,
+            np.array([travel]),
+            lookahead,
+            chunk,
+            history,
         )
         self._jp = model.jnt_qposadr[model.joint(JOINT_PLATE).id]
         self._jb = model.jnt_qposadr[model.joint(JOINT_BALL).id]
@@ -642,22 +771,30 @@ class LumpedPlant1D(LumpedPlantBase):
         c[:, 2] = 1.0 if held else 0.0
         return c
 
-    def _assemble(
-        self, qpos: FloatArray, qvel: FloatArray, sens: FloatArray
-    ) -> tuple[FloatArray, FloatArray, FloatArray, Truth]:
+    def _kinematics(
+        self, qpos: FloatArray, qvel: FloatArray
+    ) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray]:
         n = qpos.shape[0]
         q = np.zeros((n, 6))
         qd = np.zeros((n, 6))
-        tau = np.zeros((n, 6))
         q[:, 2] = qpos[:, self._jp]
         qd[:, 2] = qvel[:, self._vp]
-        f = sens[:, self._sf].copy()
-        tau[:, 2] = -f
         ball = np.zeros((n, 3))
         ball_v = np.zeros((n, 3))
         ball[:, 2] = qpos[:, self._jb]
         ball_v[:, 2] = qvel[:, self._vb]
-        return q, qd, tau, Truth(ball, ball_v, f, q.copy())
+        return q, qd, ball, ball_v
+
+    def _wrench(self, qpos: FloatArray, sens: FloatArray) -> tuple[FloatArray, FloatArray]:
+        f = sens[:, self._sf].copy()
+        tau = np.zeros((len(f), 6))
+        tau[:, 2] = -f
+        return tau, f
+
+    def _gap(self, qpos: FloatArray, qvel: FloatArray) -> tuple[FloatArray, FloatArray]:
+        # the ball joint is its lowest point, the plate joint its surface (both from neutral)
+        gap = qpos[:, self._jb] - qpos[:, self._jp]
+        return gap, qvel[:, self._vp] - qvel[:, self._vb]
 
     def _park(self) -> None:
         self._d.qpos[self._jb] = PARK_HEIGHT

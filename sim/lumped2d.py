@@ -33,7 +33,7 @@ import mujoco
 import numpy as np
 from pydantic import Field
 
-from app.plant import FloatArray, PlantSpec, PlatformLimits, Truth
+from app.plant import FloatArray, PlantSpec, PlatformLimits
 from sim.lumped import (
     MAX_RATE_STEP,
     PARK_HEIGHT,
@@ -145,7 +145,9 @@ class LumpedPlant2D(LumpedPlantBase):
         p = self.params
         model = build_model_2d(p)
         limit = np.array([p.stroke, p.stroke, p.tilt])
-        super().__init__(model, p.timestep, p.substeps, limit, lookahead, chunk, history)
+        super().__init__(
+            model, p.timestep, p.substeps, p.contact_substeps, limit, lookahead, chunk, history
+        )
         self._jp = np.array([model.jnt_qposadr[model.joint(n).id] for n in JOINTS_PLATE])
         self._vp = np.array([model.jnt_dofadr[model.joint(n).id] for n in JOINTS_PLATE])
         self._jb = np.array([model.jnt_qposadr[model.joint(n).id] for n in JOINTS_BALL])
@@ -179,15 +181,24 @@ class LumpedPlant2D(LumpedPlantBase):
         c[:, 6] = 1.0 if held else 0.0
         return c
 
-    def _assemble(
-        self, qpos: FloatArray, qvel: FloatArray, sens: FloatArray
-    ) -> tuple[FloatArray, FloatArray, FloatArray, Truth]:
+    def _kinematics(
+        self, qpos: FloatArray, qvel: FloatArray
+    ) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray]:
         n = qpos.shape[0]
         q = np.zeros((n, 6))
         qd = np.zeros((n, 6))
         for col, jp, vp in zip((0, 2, 4), self._jp, self._vp, strict=True):
             q[:, col] = qpos[:, jp]
             qd[:, col] = qvel[:, vp]
+        ball = np.zeros((n, 3))
+        ball_v = np.zeros((n, 3))
+        ball[:, 0] = qpos[:, self._jb[0]]
+        ball[:, 2] = qpos[:, self._jb[1]]
+        ball_v[:, 0] = qvel[:, self._vb[0]]
+        ball_v[:, 2] = qvel[:, self._vb[1]]
+        return q, qd, ball, ball_v
+
+    def _wrench(self, qpos: FloatArray, sens: FloatArray) -> tuple[FloatArray, FloatArray]:
         c = self._sc
         # contact sensor: found, force (normal, tangential x2), point (3), normal (3), world
         f = np.where(sens[:, c] > 0, sens[:, c + 1], 0.0)
@@ -195,19 +206,29 @@ class LumpedPlant2D(LumpedPlantBase):
         # centre); the plane is x-z, so only My = r_z Fx - r_x Fz remains
         fx = -f * sens[:, c + 7]
         fz = -f * sens[:, c + 9]
-        rx = sens[:, c + 4] - q[:, 0]
-        rz = sens[:, c + 6] - q[:, 2]
-        tau = np.zeros((n, 6))
+        rx = sens[:, c + 4] - qpos[:, self._jp[0]]
+        rz = sens[:, c + 6] - qpos[:, self._jp[1]]
+        tau = np.zeros((len(f), 6))
         tau[:, 0] = fx
         tau[:, 2] = fz
         tau[:, 4] = np.where(f > 0, rz * fx - rx * fz, 0.0)
-        ball = np.zeros((n, 3))
-        ball_v = np.zeros((n, 3))
-        ball[:, 0] = qpos[:, self._jb[0]]
-        ball[:, 2] = qpos[:, self._jb[1]]
-        ball_v[:, 0] = qvel[:, self._vb[0]]
-        ball_v[:, 2] = qvel[:, self._vb[1]]
-        return q, qd, tau, Truth(ball, ball_v, f, q.copy())
+        return tau, f
+
+    def _gap(self, qpos: FloatArray, qvel: FloatArray) -> tuple[FloatArray, FloatArray]:
+        """gap = (c - p) . n - r_b with c the ball centre, p the surface centre, n = (sin th,
+        cos th) the plate normal (x-z plane); its rate (v_c - v_p) . n + (c - p) . n' with
+        n' = th' (cos th, -sin th) (derived)."""
+        r_b = self.params.r_b
+        th = qpos[:, self._jp[2]]
+        s, co = np.sin(th), np.cos(th)
+        rx = qpos[:, self._jb[0]] - qpos[:, self._jp[0]]
+        rz = qpos[:, self._jb[1]] + r_b - qpos[:, self._jp[1]]
+        vx = qvel[:, self._vb[0]] - qvel[:, self._vp[0]]
+        vz = qvel[:, self._vb[1]] - qvel[:, self._vp[1]]
+        thd = qvel[:, self._vp[2]]
+        gap = rx * s + rz * co - r_b
+        rate = vx * s + vz * co + thd * (rx * co - rz * s)
+        return gap, -rate
 
     def _park(self) -> None:
         self._d.qpos[self._jb] = [0.0, PARK_HEIGHT]

@@ -149,8 +149,8 @@ def test_drop_at_the_thesis_step(k_c: float, d_c: float) -> None:
     comes out higher than the ODE's (stack-notes: 0.732 against 0.713). Measured over
     table 3.1's corners and table 4.1's 1500/1: COR +1.0-1.2x that figure, peak force
     +1.5-1.8x; allowed 1.5x and 2.5x plus 0.5 %. The contact time is n samples of 1 ms:
-    within 1.5 samples of the ODE's."""
-    p = LumpedParams(k_c=k_c, d_c=d_c)
+    within 1.5 samples of the ODE's. (Contact substeps off: the 1 ms step throughout.)"""
+    p = LumpedParams(k_c=k_c, d_c=d_c, contact_substeps=1)
     ode = ode_bounce(p, 1.0)
     sim, _, _ = sim_bounce(p, 1.0)
     lag = d_c * p.timestep / (2 * p.m_b)
@@ -166,7 +166,7 @@ def test_drop_with_substeps_as_the_thesis_sampled_it(k_c: float, d_c: float) -> 
     sampled at 1 ms): the COR within 0.3 % of the ODE's (0.26 % measured), the sampled
     peak below the true one by at most the sampling bound 1 - cos(pi h / 2T) (+0.1 %),
     the contact time within one sample."""
-    p = LumpedParams(k_c=k_c, d_c=d_c, substeps=10)
+    p = LumpedParams(k_c=k_c, d_c=d_c, substeps=10, contact_substeps=1)
     ode = ode_bounce(p, 1.0)
     sim, _, _ = sim_bounce(p, 1.0)
     assert sim.cor_apex == pytest.approx(ode.cor_apex, rel=3e-3)
