@@ -7,10 +7,10 @@ commanded setpoints, held within the tick as a 1 kHz controller does), its close
 nominal model's inverse dynamics as feedforward; per physics step MuJoCo applies
 ``kp (theta_ref - q) + kd (theta_ref_dot - qd) + tau_ff``.
 
-A sample ``j`` is ``(t_j, q(t_j), qd(t_j), tau)`` with ``tau`` the torque the drives applied
-during the last physics step before ``t_j`` (what the current loop reports), so sample ``j``
-depends only on setpoints used before ``t_j``: a lookahead run that rewinds to sample ``j``
-and recomputes from there sees exactly what a paced run sees. Sensor noise is a hash of
+A sample ``j`` is ``(t_j, q(t_j), qd(t_j), tau)`` with ``tau`` the drives' torque averaged
+over the tick that starts at ``t_j`` (under the servo command of tick ``j``): sample ``j``
+depends only on setpoints used up to ``t_j``, so a lookahead run that rewinds to sample
+``j`` and recomputes from there sees exactly what a paced run sees. Sensor noise is a hash of
 (seed, tick, axis), so recomputed ticks get the same noise.
 
 Sensors (thesis 5.1): encoders quantised at 13 nrad; torque quantised at 6 Nmm with
@@ -156,8 +156,8 @@ class _Samples:
     state: FloatArray  # MuJoCo full physics state at t_j (the start of interval j)
     q: FloatArray
     qd: FloatArray
-    tau: FloatArray  # true actuator torque at t_j
-    contact: FloatArray  # true normal force ball-plate at t_j
+    tau: FloatArray  # true actuator torque, mean over the tick from t_j
+    contact: FloatArray  # true normal force ball-plate, mean over the tick from t_j
     ball_pos: FloatArray
     ball_vel: FloatArray
     pose: FloatArray
@@ -504,7 +504,10 @@ class HexapodPlant:
         )
         st_after = states[0, self._sub - 1 :: self._sub]  # states at t_{j+1}
         S = np.concatenate([self._pending[None], st_after[:-1]])
-        Y = sens[0, :: self._sub]  # sensors at t_j with tick j's command
+        # torque and contact force averaged over each tick's physics steps (the drive's
+        # current over the sample period); with the forward-difference accelerations of
+        # the sensing both describe the same interval [t_j, t_j+1)
+        Y = sens[0].reshape(n, self._sub, -1).mean(axis=1)
         qpos = S[:, 1 : 1 + m.nq]  # full physics state: time, qpos, qvel, act, ...
         qvel = S[:, 1 + m.nq : 1 + m.nq + m.nv]
         bp, bv, pose = self._ball_and_pose(qpos, qvel)
