@@ -736,22 +736,22 @@ class BridgePlant:
                 dev = (arrival - a0) * 1e-9 - (msg.target_time - t0)
                 self._jitter += (abs(dev) - self._jitter) / 16.0
             self._prev_arrival = (arrival, msg.target_time)
-        fresh = msg.t > self._last_t
-        n_fresh = int(np.count_nonzero(fresh))
-        c["stale"] += len(msg) - n_fresh
+        # samples strictly increase within a batch: the new ones are a suffix
+        i = int(np.searchsorted(msg.t, self._last_t, side="right")) if len(msg) else 0
+        n_fresh = len(msg) - i
+        c["stale"] += i
         if n_fresh == 0:
             return
         c["samples_in"] += n_fresh
-        tick = self._spec_tick()
-        if self._last_t > -math.inf:
-            t_new = msg.t[fresh]
-            gaps = np.diff(np.concatenate([[self._last_t], t_new])) / tick
-            c["missing"] += int(np.sum(np.maximum(np.rint(gaps) - 1, 0)))
-        self._last_t = float(msg.t[-1])
+        t_last = float(msg.t[-1])
+        if self._last_t > -math.inf:  # ticks spanned since the last delivered, less those
+            span = round((t_last - self._last_t) / self._spec_tick())
+            c["missing"] += max(0, span - n_fresh)
+        self._last_t = t_last
         self._last_sample = time.monotonic()
         if self._pending_arrival is None:
             self._pending_arrival = arrival
-        self._pending.append((msg.t[fresh], msg.q[fresh], msg.qd[fresh], msg.tau[fresh]))
+        self._pending.append((msg.t[i:], msg.q[i:], msg.qd[i:], msg.tau[i:]))
 
     def _ack(self, msg: SampleBatchMsg, arrival: int) -> None:
         if self._commands and self._commands[0].msg.cmd_id == msg.cmd_ack:
@@ -776,7 +776,10 @@ class BridgePlant:
         if not pend:
             return SampleBatch.empty(faults)
         self._resp_arrival, self._pending_arrival = self._pending_arrival, None
-        t, q, qd, tau = (np.concatenate(col) for col in zip(*pend, strict=True))
+        if len(pend) == 1:
+            t, q, qd, tau = pend[0]
+        else:
+            t, q, qd, tau = (np.concatenate(col) for col in zip(*pend, strict=True))
         qmax = self.config.queue_max
         if len(t) > qmax:
             self._c["overflow"] += len(t) - qmax

@@ -449,8 +449,10 @@ def decode(data: bytes) -> Datagram:
         kind = MsgType(mtype)
     except ValueError:
         raise UnknownTypeError(f"message type {mtype}") from None
-    payload = bytes(memoryview(data)[HEADER.size : size - CRC.size])
-    return Datagram(seq, _decode_payload(kind, payload))
+    payload = data[HEADER.size : size - CRC.size]
+    return Datagram(
+        seq, _decode_payload(kind, payload if type(payload) is bytes else bytes(payload))
+    )
 
 
 def _need(kind: MsgType, payload: bytes, size: int) -> None:
@@ -472,8 +474,9 @@ def _decode_payload(kind: MsgType, p: bytes) -> Message:
             raise BadPayloadError(f"SAMPLE_BATCH: {n} samples > {MAX_SAMPLES}")
         _need(kind, p, BATCH_S.size + n * SAMPLE_DTYPE.itemsize)
         _finite(kind, tt, at)
-        cols = np.frombuffer(p, "<f8", n * 20, BATCH_S.size).reshape(n, 20)
-        vals = cols[:, :19].astype(np.float64)  # t, q(6), qd(6), tau(6); column 19: status
+        # one copy of the rows, 20 float64 a sample: t, q(6), qd(6), tau(6), status word
+        cols = np.frombuffer(p, "<f8", n * 20, BATCH_S.size).reshape(n, 20).astype(np.float64)
+        vals = cols[:, :19]
         if not np.isfinite(vals).all():
             raise BadPayloadError("SAMPLE_BATCH: non-finite sample")
         t, q, qd, tau = vals[:, 0], vals[:, 1:7], vals[:, 7:13], vals[:, 13:19]
