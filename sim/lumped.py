@@ -127,15 +127,17 @@ class LumpedParams(BaseModel):
         "costs N steps",
     )
     contact_substeps: int = Field(
-        default=10,
+        default=20,
         ge=1,
         le=100,
         description="steps per tick (times substeps) while the ball is in or near contact "
         "(gap <= 2 h v_approach + 1 mm at the tick's start); free flight stays at one "
-        "step. 10: the contact's COR within 0.5 % of the exact ODE, independent of where "
-        "it starts on the 1 ms grid (at 1: +-3 % scatter from bounce to bounce on k_c 5000, "
-        "d_c 4); the sample's force is then the mean over its steps, so the impulse sum "
-        "stays exactly m_b dv + m_b g T. 1: off, the thesis's 1 ms step throughout",
+        "step. The sample's force is then the mean over the tick's steps, so the impulse "
+        "sum stays exactly m_b dv + m_b g T. The COR's dependence on where the contact "
+        "starts on the step grid falls as 1/N: measured max - min over 20 drops of "
+        "0.9-1.0 m on table 3.1's d_c = 4 corners 7 % at 1, 0.7 % at 10, 0.33 % at 20. "
+        "Chosen 20: below 0.5 %, COR within 0.3 % of the exact ODE, ~300 fine steps per "
+        "contact. 1: off, the thesis's 1 ms step throughout",
     )
     stroke: float = Field(
         default=0.1, gt=0, le=1, description="platform (plate) travel +-, m (T-Flex z range)"

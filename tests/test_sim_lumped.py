@@ -175,10 +175,12 @@ def test_drop_with_substeps_as_the_thesis_sampled_it(k_c: float, d_c: float) -> 
     assert abs(sim.contact_time - ode.contact_time) <= p.timestep
 
 
-def test_impulse_equals_momentum_change_plus_gravity() -> None:
+@pytest.mark.parametrize("contact_substeps", [1, 20])
+def test_impulse_equals_momentum_change_plus_gravity(contact_substeps: int) -> None:
     """sum(f h) over a contact = m_b dv + m_b g T_contact (physics.md: gravity during the
-    contact); exact under the sample convention (force at t_k acts from t_k to t_k+1)."""
-    p = LumpedParams()
+    contact); exact under the sample convention (the force of sample k acts from t_k to
+    t_k+1: its start state's, or on a fine tick the mean over the tick's steps)."""
+    p = LumpedParams(contact_substeps=contact_substeps)
     _, b, c = sim_bounce(p, 0.75)
     assert b.truth is not None
     f = b.truth.contact_force
@@ -193,10 +195,14 @@ def test_impulse_equals_momentum_change_plus_gravity() -> None:
     np.testing.assert_array_equal(b.tau[:, [0, 1, 3, 4, 5]], 0.0)
 
 
-def _scripted_run(lookahead: bool, substeps: int = 1) -> SampleBatch:
-    """Drop at 0.05 s, a platform plan, and a new plan issued mid-flight at 0.4 s (the
-    lookahead plant has already computed past it and must rewind)."""
-    plant = LumpedPlant1D(LumpedParams(substeps=substeps), lookahead=lookahead, chunk=0.25)
+def _scripted_run(
+    lookahead: bool, substeps: int = 1, contact_substeps: int = 1, t_cmd: float = 0.4
+) -> SampleBatch:
+    """Drop at 0.05 s, a platform plan, and a new plan issued at ``t_cmd`` (0.4 s: in
+    flight; 0.376 s: inside the first contact, 0.370-0.383 s). The lookahead plant has
+    already computed past it and must rewind."""
+    p = LumpedParams(substeps=substeps, contact_substeps=contact_substeps)
+    plant = LumpedPlant1D(p, lookahead=lookahead, chunk=0.25)
     h = plant.spec.tick
     t1 = (np.arange(1, 1501) * h).astype(np.float64)
     pose1 = np.zeros((len(t1), 6))
@@ -206,7 +212,6 @@ def _scripted_run(lookahead: bool, substeps: int = 1) -> SampleBatch:
     while plant.t < 0.05 - h / 2:
         parts.append(plant.read(until=0.05))
     plant.drop_ball(0.5)
-    t_cmd = 0.4
     while True:
         b = plant.read()
         if b.t[-1] >= t_cmd - h / 2:
@@ -226,10 +231,17 @@ def _scripted_run(lookahead: bool, substeps: int = 1) -> SampleBatch:
     return concat(parts)
 
 
-@pytest.mark.parametrize("substeps", [1, 3])
-def test_lookahead_equals_paced_with_rewind(substeps: int) -> None:
-    paced = _scripted_run(lookahead=False, substeps=substeps)
-    ahead = _scripted_run(lookahead=True, substeps=substeps)
+@pytest.mark.parametrize(
+    ("substeps", "contact_substeps", "t_cmd"),
+    [(1, 1, 0.4), (3, 1, 0.4), (1, 20, 0.4), (1, 10, 0.376), (3, 4, 0.376)],
+)
+def test_lookahead_equals_paced_with_rewind(
+    substeps: int, contact_substeps: int, t_cmd: float
+) -> None:
+    """Paced (one tick per read) and lookahead (chunks in C, coarse and fine stretches,
+    a rewind into a flight or into a contact) give the same samples."""
+    paced = _scripted_run(False, substeps, contact_substeps, t_cmd)
+    ahead = _scripted_run(True, substeps, contact_substeps, t_cmd)
     assert len(paced) == len(ahead) == 1500
     np.testing.assert_allclose(ahead.t, np.arange(1, 1501) * 1e-3, rtol=0, atol=1e-12)
     for name in ("t", "q", "qd", "tau"):
@@ -240,6 +252,42 @@ def test_lookahead_equals_paced_with_rewind(substeps: int) -> None:
     # the run is not trivial: the ball bounced, and the second plan moved the platform
     assert np.count_nonzero(paced.truth.contact_force) > 10
     assert paced.q[:, 2].min() < -0.02
+
+
+CORNERS = [(2000.0, 2.0), (2000.0, 4.0), (5000.0, 2.0), (5000.0, 4.0), (3000.0, 3.0)]
+
+
+def test_contact_substeps_give_the_odes_cor() -> None:
+    """Table 3.1's corner contacts at the default contact substeps (20 steps per 1 ms tick
+    in and near contact, free flight at 1 ms): apex COR within 0.5 % of the exact ODE's
+    (-0.13 to -0.19 % measured at 10 substeps); at 1 ms throughout it is +1.8 to +4 %."""
+    for k_c, d_c in CORNERS:
+        p = LumpedParams(k_c=k_c, d_c=d_c)
+        ode = ode_bounce(p, 1.0)
+        sim, _, _ = sim_bounce(p, 1.0)
+        assert sim.cor_apex == pytest.approx(ode.cor_apex, rel=5e-3), (k_c, d_c)
+        coarse, _, _ = sim_bounce(p.model_copy(update={"contact_substeps": 1}), 1.0)
+        assert coarse.cor_apex / ode.cor_apex - 1 > 1e-2, (k_c, d_c)
+
+
+@pytest.mark.parametrize(("k_c", "d_c"), CORNERS)
+def test_cor_does_not_depend_on_the_contact_phase(k_c: float, d_c: float) -> None:
+    """20 drops of 0.9-1.0 m start their contact at phases spread over the whole 1 ms
+    step grid (the ODE's COR varies by 0.03 % over them): the apex COR's spread (max -
+    min, relative) < 0.5 % with the contact substeps (0.33 % measured on the d_c = 4
+    corners); with them off (1) > 2 % (3.5-7 % measured), the bounce-to-bounce scatter
+    that a closed loop sees."""
+    heights = np.linspace(0.9, 1.0, 20)
+    phase = np.sqrt(2 * heights / G) / 1e-3 % 1.0
+    assert np.ptp(phase) > 0.8  # the touch moments cover the step grid
+
+    def spread(p: LumpedParams) -> float:
+        cors = np.array([sim_bounce(p, h)[0].cor_apex for h in heights])
+        return float(np.ptp(cors) / np.mean(cors))
+
+    p = LumpedParams(k_c=k_c, d_c=d_c)
+    assert spread(p) < 5e-3
+    assert spread(p.model_copy(update={"contact_substeps": 1})) > 2e-2
 
 
 def test_a_stale_hint_still_advances() -> None:
