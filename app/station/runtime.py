@@ -725,7 +725,10 @@ class StationRuntime:
             self.loop.stop()
             self._set_state(StationState.STOPPED)
         if self._state in (StationState.LOST, StationState.STOPPED):
-            self._to_idle()
+            # Between demo runs the platform only returns to neutral: the next drop
+            # places the ball again, and the plant keeps its clock (no full reset).
+            self.loop.stop()
+            self._set_state(StationState.IDLE)
         self._event("attract", {"active": False})
 
     def _to_idle(self) -> None:
