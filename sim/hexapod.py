@@ -71,16 +71,16 @@ class HexapodParams(BaseModel):
         default=0.001, ge=0.0001, le=0.01, description="physics step, s (a divisor of tick)"
     )
     contact_stiffness: float = Field(
-        default=10000.0,
+        default=5000.0,
         gt=100,
         le=1e6,
-        description="ball-plate contact stiffness, N/m (~7 ms contact)",
+        description="ball-plate contact stiffness, N/m: a ~10 ms contact (the thesis's "
+        "Simscape contacts 2000-5000 N/m; 18 ms measured on the robot); stiffer contacts "
+        "need a finer timestep (the contact's onset within a 1 ms step makes the COR "
+        "jitter: std 1.2 % here, 1.7 % at 10 kN/m)",
     )
     contact_damping: float = Field(
-        default=4.3,
-        ge=0,
-        le=100,
-        description="ball-plate contact damping, Ns/m (COR ~0.75 at 1 ms)",
+        default=3.15, ge=0, le=100, description="ball-plate contact damping, Ns/m (COR 0.75)"
     )
     ball_cd: float = Field(
         default=0.55, ge=0, le=5, description="ball drag coefficient in free air"

@@ -47,8 +47,8 @@ class ModelOptions:
 
     timestep: float = 0.0005
     ball: BallMode = "tube"
-    contact_stiffness: float = 15000.0
-    contact_damping: float = 6.0
+    contact_stiffness: float = 5000.0
+    contact_damping: float = 3.15
     ball_cd: float = 0.55
     tube_mass: float = 0.0
     tube_sway_hz: float = 6.0

@@ -108,7 +108,7 @@ def test_ball_bounce_cor_contact_time_and_impulse(nominal: dict[str, np.ndarray]
     v_in, v_out = r["ball_vel"][a - 1, 2], r["ball_vel"][b, 2]
     assert v_in == pytest.approx(-math.sqrt(2 * G * 0.3), rel=0.02)
     assert 0.70 < -v_out / v_in < 0.80
-    assert 5 <= b - a <= 10  # ms
+    assert 5 <= b - a <= 14  # ms: a contact of ~10 ms
     J_true = r["contact_force"][a:b].sum() * 0.001
     assert J_true == pytest.approx(
         BALL_MASS * (v_out - v_in) + BALL_MASS * G * (b - a) * 1e-3, rel=0.05
