@@ -228,3 +228,57 @@ def test_parameters_and_bad_input() -> None:
         plant.drop_ball(1.0, y=0.01)
     b = plant.read()
     assert b.truth is not None and b.truth.ball_pos[0, 2] == PARK_HEIGHT
+
+
+def _normal_speed_at_touch(b: SampleBatch, i: int, r_b: float, after: bool) -> float:
+    """The ball's speed relative to the plate along its normal n = (sin th, cos th) where
+    the gap crosses 0, extrapolated from the free-flight sample ``i`` under gravity (the
+    plate's own acceleration over < 1 ms neglected)."""
+    assert b.truth is not None
+    th = b.q[i, 4]
+    n = np.array([math.sin(th), math.cos(th)])
+    c = np.array([b.truth.ball_pos[i, 0], b.truth.ball_pos[i, 2] + r_b])
+    gap = float((c - b.q[i, [0, 2]]) @ n) - r_b
+    vn = float((b.truth.ball_vel[i, [0, 2]] - b.qd[i, [0, 2]]) @ n)
+    a = -G * math.cos(th)
+    taus = np.roots([a / 2, vn, gap]).real
+    # in: the next crossing; out: the nearest (the force ends with the ball still in
+    # the surface, so the gap may cross 0 just after the sample)
+    tau = taus[np.argmin(np.abs(taus))] if after else taus[taus > 0].min()
+    return vn + a * float(tau)
+
+
+def _tilted_cor(p: Lumped2DParams, drop: float, theta: float) -> float:
+    """Normal COR -v_n,out / v_n,in of a drop on the still plate tilted by ``theta``."""
+    plant = LumpedPlant2D(p, lookahead=True)
+    hold(plant, tilt=theta)
+    read_all(plant, 1.5)  # the plate settles to the tilt
+    plant.drop_ball(drop, x=0.0)
+    b = plant.read(until=plant.t + 0.6)
+    plant.close()
+    c = first_contact(b)
+    v_in = _normal_speed_at_touch(b, c.start - 1, p.r_b, after=False)
+    v_out = _normal_speed_at_touch(b, c.stop, p.r_b, after=True)
+    return -v_out / v_in
+
+
+def test_tilted_contact_cor_does_not_depend_on_the_contact_phase() -> None:
+    """As the 1D plant's test: 20 drops of 0.45-0.55 m on the plate tilted by 0.15 rad
+    (the ball's normal approach differs by 1 % from the 1D drop) touch at phases spread
+    over the 1 ms grid; table 3.1's k_c 5000 / d_c 4 contact. The normal COR's spread
+    < 0.5 % with the contact substeps, > 2 % without; and it is the 1D plant's (same
+    contact, stiff plate) within 0.5 %."""
+    heights = np.linspace(0.45, 0.55, 20)
+    p = Lumped2DParams(k_c=5000.0, d_c=4.0, d_s=100.0)
+    spreads = {}
+    for cs in (20, 1):
+        cors = np.array(
+            [_tilted_cor(p.model_copy(update={"contact_substeps": cs}), h, 0.15) for h in heights]
+        )
+        spreads[cs] = float(np.ptp(cors) / np.mean(cors))
+        if cs == 20:
+            mean_cor = float(np.mean(cors))
+    assert spreads[20] < 5e-3
+    assert spreads[1] > 2e-2
+    flat = _tilted_cor(p, 0.5, 0.0)
+    assert mean_cor == pytest.approx(flat, rel=5e-3)
