@@ -51,11 +51,12 @@ class Run:
         1 kHz or the station fed: the virtual target then is no real-time target, and
         bouncing says nothing about the bridge. The real target keeps its clock."""
         progressed = float(self.t[-1] - self.t[0]) if len(self.t) else 0.0
-        trips = self.watchdog_trips
-        if progressed < 0.95 * self.wall or trips:
+        trips, stall = self.watchdog_trips, self.stats.stall_max
+        if progressed < 0.95 * self.wall or trips or stall > 0.04:
             pytest.skip(
                 f"not real time here: {progressed:.2f} s of target time in {self.wall:.2f} s, "
-                f"{trips} watchdog trips, load average {os.getloadavg()[0]:.1f}"
+                f"{trips} watchdog trips, station unscheduled for up to {stall * 1e3:.0f} ms, "
+                f"load average {os.getloadavg()[0]:.1f}"
             )
 
     def impacts(self) -> np.ndarray:
@@ -90,6 +91,7 @@ def _bounce_on(loop: ControlLoop, bp: BridgePlant, seconds: float, height: float
     loop.set_reference(height)
     loop.arm(height)
     assert loop.drop(), "a simulation target drops the ball over the bridge"
+    bp.clear_response_times()
     ts, fs, lost, codes = [], [], [], set()
     trips0 = bp.stats().watchdog_trips
     start = time.monotonic()

@@ -134,6 +134,9 @@ class BridgeStats:
     response_p99: float | None
     """Sample arrival (kernel timestamp) to the next setpoint's departure (s)."""
     response_count: int
+    stall_max: float
+    """The longest the station process went unscheduled (s), from the re-sending
+    thread's wake-ups: a loaded machine, not the link."""
     setpoint_datagrams: int
     commands_sent: int
     target_errors: int
@@ -297,6 +300,7 @@ class BridgePlant:
             0,
         )
         self._latency: float | None = None
+        self._stall_max = 0.0
         self._rtt_min: float | None = None
         self._jitter = 0.0
         self._last_error: str | None = None
@@ -471,6 +475,7 @@ class BridgePlant:
             response_p50=None if resp is None else float(np.percentile(resp, 50)),
             response_p99=None if resp is None else float(np.percentile(resp, 99)),
             response_count=0 if resp is None else len(resp),
+            stall_max=self._stall_max,
             setpoint_datagrams=c["setpoint_datagrams"],
             commands_sent=c["commands_sent"],
             target_errors=c["target_errors"],
@@ -478,8 +483,10 @@ class BridgePlant:
         )
 
     def clear_response_times(self) -> None:
+        """Forget the response times and the longest stall (a benchmark's warm-up)."""
         with self._lock:
             self._responses.clear()
+        self._stall_max = 0.0
 
     # ---------------------------------------------------------------- sending
 
@@ -542,8 +549,11 @@ class BridgePlant:
 
     def _keepalive_run(self) -> None:
         cfg = self.config
+        last = time.monotonic()
         while not self._closed.wait(cfg.resend_interval / 2):
             now = time.monotonic()
+            self._stall_max = max(self._stall_max, now - last - cfg.resend_interval / 2)
+            last = now
             if now - self._loop_alive > cfg.loop_stall:
                 continue  # the loop is stalled or gone: let the target's timeout act
             with self._io:
