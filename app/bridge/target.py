@@ -13,10 +13,12 @@ platform to neutral and reports it (ERROR message and status bits) until a RESET
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import math
 import secrets
 import select
+import signal
 import socket
 import sys
 import threading
@@ -565,6 +567,8 @@ def serve_target(
         plant.close()
         say(f"tflex target: cannot listen on {host}:{port}: {e}")
         return 1
+    with contextlib.suppress(ValueError):  # only the main thread may set handlers
+        signal.signal(signal.SIGTERM, lambda *_: target._stop.set())  # systemd's stop
     h, p = target.address
     say(
         f"tflex target: {plant.spec.name} ({plant_name}) on udp://{h}:{p}, "
@@ -580,6 +584,7 @@ def serve_target(
         plant.close()
         say(
             f"tflex target: stopped after {s.ticks} ticks, {s.overruns} overruns, "
-            f"{s.timeouts} setpoint timeouts, {s.garbage} garbage, {s.foreign} foreign"
+            f"{s.timeouts} setpoint timeouts, {s.setpoints_late} late setpoints, "
+            f"{s.garbage} garbage, {s.foreign} foreign"
         )
     return 0
