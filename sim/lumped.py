@@ -11,21 +11,33 @@ Model (derived, see ``sim/models/lumped_1d.xml``)::
     m_p z_p'' = -f + k_s (z_m - z_p) + d_s (zd_m - zd_p)          (preload m_p g cancels gravity)
     f = max(0, k_c pen + d_c pen_dot),  pen = z_p - z_b            (z_b: ball centre - r_b)
 
-Sample convention: sample ``k`` is the state at ``t_k = k * timestep`` (the state after the
-``k``-th step) and the contact force at ``t_k``, i.e. the force that the state at ``t_k``
-produces and that acts over the step from ``t_k`` to ``t_{k+1}``. With MuJoCo's
-semi-implicit Euler step this makes ``sum(f) * h == m_b * (v_after - v_before) +
-m_b * g * n * h`` exact over a contact of ``n`` samples. Samples start at ``t_1``.
-With ``substeps`` N > 1 MuJoCo steps ``timestep / N`` and the samples are every N-th
-state (the thesis's Simscape: a fine integration, a force sampled every 1 ms); the
-impulse sum is then a sampled integral, no longer exact.
+Sample convention: sample ``k`` is the state at ``t_k = k * timestep`` and the contact
+force acting over the tick from ``t_k`` to ``t_{k+1}``: on a coarse tick the force that
+the state at ``t_k`` produces (MuJoCo's semi-implicit Euler applies it over the step), on
+a fine tick the mean over the tick's steps. So ``sum(f) * timestep == m_b * (v_after -
+v_before) + m_b * g * n * timestep`` exactly over a contact of ``n`` samples. Samples
+start at ``t_1``, one per ``timestep``.
+
+Steps (derived; measured in the tests): a tick is one MuJoCo step of ``timestep /
+substeps``, ``substeps`` times (coarse), or, when the state at its start has the ball in
+or near contact (gap to the surface along the plate normal <= 2 h max(0, approach speed)
++ 1 mm, :data:`NEAR_GAP`), ``substeps * contact_substeps`` steps of a model copy with the
+step divided by ``contact_substeps`` (fine). Free flight stays at the 1 ms step; the
+contact is integrated fine, so its COR is the exact ODE's within 0.5 % and no longer
+depends on where the contact starts on the 1 ms grid (at 1 ms it scatters by 3.5-7 %
+over 20 drops of 0.9-1.0 m). The predicate depends only on the tick's start state, so
+paced and lookahead runs are identical. With ``substeps`` N > 1 a coarse tick's force is
+the one of its start state only (the thesis's Simscape: a fine integration, a force
+sampled every 1 ms), and the impulse sum is a sampled integral there.
 
 The middle plate follows the setpoint ``z`` (and its twist as ``zd_m``), interpolated
 linearly between setpoints and held after the last; the stroke +-``stroke`` is enforced
 here too (clamped, reported as ``limit.stroke``). In lookahead mode :meth:`read` computes
-many ticks at once in C (``mujoco.rollout``); a command that starts at or before a sample
-already handed out rewinds to the saved state one tick before it, so a lookahead run
-sees exactly what a paced run sees.
+many ticks at once in C (``mujoco.rollout``): coarse to the end of the read, cut at the
+first near start state, from there fine until a start state is no longer near, then
+coarse again. A command that starts at or before a sample already handed out rewinds to
+the saved state one tick before it, so a lookahead run sees exactly what a paced run
+(one tick per read, also in C) sees.
 """
 
 from __future__ import annotations
@@ -822,6 +834,7 @@ def bare_steps_per_second(
 ) -> float:
     """Samples (ticks) per second of a bare C rollout of the same model, all threads
     together; with ``substeps`` 1 (the default) the same as MuJoCo steps per second.
+    The coarse model throughout (``contact_substeps`` not applied): the yardstick.
 
     The ball is dropped from 1 m on the still platform and bounces for ``seconds`` of plant
     time per thread, one trajectory per thread (``mujoco.rollout``, a persistent pool,
@@ -871,27 +884,34 @@ class _TimedRunner:
 
 def _benchmark(seconds: float = 3.0) -> None:
     """Print the lookahead read rate, its time in C and in Python, and the bare C rollout
-    (``python -m sim.lumped``)."""
+    (``python -m sim.lumped``). The ball is dropped from 1 m about once a plant second
+    (its first bounce with its flight), with and without contact substeps."""
     p = LumpedParams()
     for threads in (1, 2):
         rate = bare_steps_per_second(p, seconds, threads, min_wall=1.0)
         print(f"bare rollout, {threads} thread(s): {rate:,.0f} steps/s")
-    for ticks in (1, 10, 100, 250, 1000):
-        plant = LumpedPlant1D(p, lookahead=True, chunk=ticks * p.timestep)
+    runs = [(ticks, p) for ticks in (1, 10, 100, 250, 1000)]
+    runs += [(ticks, p.model_copy(update={"contact_substeps": 1})) for ticks in (1, 250)]
+    for ticks, q in runs:
+        plant = LumpedPlant1D(q, lookahead=True, chunk=ticks * p.timestep)
         assert plant._runner is not None
         timed = _TimedRunner(plant._runner)
         plant._runner = timed
         plant.drop_ball(1.0)
-        calls, n, t0 = 0, 0, time.perf_counter()
+        calls, n, next_drop, t0 = 0, 0, 1.0, time.perf_counter()
         while time.perf_counter() - t0 < 1.0:
             n += len(plant.read())
             calls += 1
+            if plant.t >= next_drop:  # about a drop a second: bouncing, not resting
+                plant.drop_ball(1.0)
+                next_drop = plant.t + 1.0
         wall = time.perf_counter() - t0
         plant.close()
         print(
-            f"lookahead read of {ticks:4d} ticks: {n / wall:9,.0f} steps/s; per call "
+            f"contact substeps {q.contact_substeps:2d}, lookahead read of {ticks:4d} ticks: "
+            f"{n / wall:9,.0f} ticks/s; per call "
             f"{1e6 * timed.wall / calls:7.1f} us in C, {1e6 * (wall - timed.wall) / calls:5.1f} us "
-            f"in Python ({n / timed.wall:,.0f} steps/s in C)"
+            f"in Python ({n / timed.wall:,.0f} ticks/s in C)"
         )
 
 

@@ -18,7 +18,9 @@ world axes about the surface centre (as the T-Flex estimate in ``app.tflex``): t
 Fz``. On the flat plate the impact location is ``x = My / -Fz``; tilted by ``th``,
 ``My = f x'`` with ``x'`` the distance along the plate and ``-Fz = f cos th``.
 
-Sample convention, setpoints, limits, lookahead and rewind: as :mod:`sim.lumped`; the
+Sample convention (the wrench of a fine tick is the mean over its steps), contact
+substeps, setpoints, limits, lookahead and rewind: as :mod:`sim.lumped`; the fine-tick
+predicate takes the gap along the tilted plate's normal (:meth:`LumpedPlant2D._gap`). The
 prescribed axes are x, z (stroke +-``stroke``, ``limit.stroke``) and the tilt ``ry``
 (+-``tilt``, ``limit.tilt``).
 """
