@@ -27,6 +27,7 @@ def closed_loop(
     batch: int | None = None,
     **params: Any,
 ) -> Loop:
+    params.setdefault("force_sample", "instant")  # the numpy plants sample the force
     b = Bouncer(BounceParams(reference_height=ref, **params), LIMITS, TICK)
     p = plant if plant is not None else IdealCorPlant()
     b.arm(drop)
@@ -163,7 +164,7 @@ def _merged_states() -> PlatformStates:
 
 def test_merged_bounce_reaction() -> None:
     """Each half gets its estimate and a plan; the merged half does not move the COR."""
-    b = Bouncer(BounceParams(), LIMITS, TICK)
+    b = Bouncer(BounceParams(force_sample="instant"), LIMITS, TICK)
     b.arm(1.0)
     s = _merged_states()
     pos, plans = 0, 0

@@ -104,7 +104,9 @@ def test_plan_never_violates_limits(
     start: tuple[float, float, float], v_p: float, lead: float, before: float, contact: float
 ) -> None:
     z, v, a = start
-    assume(abs(z) + v * v / (2 * LIM.a_max) + 0.01 < LIM.z_max)  # a start it can stop from
+    # a start it can stop from within the stroke (jerk-limited braking)
+    brake = v * v / (2 * LIM.a_max) + abs(v) * (LIM.a_max + abs(a)) / LIM.j_max
+    assume(abs(z) + brake + 0.01 < LIM.z_max)
     s = Kinematics(z, v, a)
     gen = TrajectoryGenerator(LIM)
     res = gen.step(WindowRequest(1.0, s, 1.0 + lead, v_p, before, before + contact))
@@ -112,7 +114,7 @@ def test_plan_never_violates_limits(
     _check_limits(plan, LIM, s)
     if res.feasible:
         t_hit = 1.0 + lead
-        tw = np.linspace(plan.t3, plan.t4, 7)
+        tw = np.linspace(plan.t3, plan.t4, 8)[:-1]  # the window, its end belongs to the return
         _zw, vw, aw = plan.sample(tw)
         assert np.allclose(vw, res.v_p_commanded, atol=1e-9) and np.allclose(aw, 0.0)
         assert plan.sample(np.array([t_hit]))[0][0] == pytest.approx(0.0, abs=1e-9)

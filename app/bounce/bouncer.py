@@ -33,6 +33,7 @@ same events and plans.
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from dataclasses import dataclass
 from typing import Literal
@@ -53,6 +54,14 @@ from app.bounce.estimator import (
 )
 from app.bounce.impacts import DetectorState, Impact, ImpactDetector, ImpactStart
 from app.bounce.law import Law1D, LawInput
+from app.bounce.law3d import (
+    LandingReference,
+    LandingState,
+    Law3D,
+    Law3DInput,
+    Reference3D,
+    Reference3DInput,
+)
 from app.bounce.reference import Reference, ReferenceInput
 from app.bounce.trajectory import (
     Kinematics,
@@ -62,7 +71,7 @@ from app.bounce.trajectory import (
     TrajectoryResult,
     WindowRequest,
 )
-from app.plant import PlatformLimits, PlatformStates, SetpointHorizon
+from app.plant import FloatArray, PlatformLimits, PlatformStates, SetpointHorizon
 
 
 class BounceParams(BaseModel):
@@ -125,6 +134,13 @@ class BounceParams(BaseModel):
         description="force level that marks where a detected contact begins and ends, N "
         "(at most the threshold): 20x the robot's force noise, and a smooth rise crosses "
         "it within a fraction of a tick of its start",
+    )
+    force_sample: Literal["instant", "next", "previous"] = Field(
+        default="next",
+        description="what one force sample is: the force at its instant (a sampled "
+        "signal; MuJoCo at one step a tick), or the mean over the tick after it (the "
+        "station's simulators: lumped plants with contact substeps, the hexapod) or "
+        "before it; sets where a contact begins and ends between samples",
     )
     pad: int = Field(
         default=5, ge=0, le=100, description="padding samples at both ends (thesis: 5)"
@@ -224,6 +240,43 @@ class BounceParams(BaseModel):
         description="flights shorter than this (merged bounces) are not timed: the ball "
         "keeps its outgoing velocity",
     )
+    tilt_max: float = Field(
+        default=math.radians(11.5),
+        gt=0.0,
+        lt=1.0,
+        description="platform tilt limit for sideways bouncing, rad (thesis table 4.1: "
+        "11.5 deg); the plant's own limit caps it",
+    )
+    tilt_rate_max: float = Field(
+        default=2.0, gt=0.0, le=50.0, description="tilt rate limit, rad/s (11.5 deg in 0.1 s)"
+    )
+    tilt_acc_max: float = Field(
+        default=40.0, gt=0.0, le=5000.0, description="tilt acceleration limit, rad/s²"
+    )
+    tilt_jerk_max: float = Field(
+        default=2000.0, gt=0.0, le=1e6, description="tilt jerk limit, rad/s³ (a_max in 20 ms)"
+    )
+    landing: Literal["alternate", "fixed", "circle"] = Field(
+        default="alternate",
+        description="landing references: alternate (thesis eq. 4.19, ±x_amplitude), a fixed "
+        "point (target_x, target_y), or circle_points points on a circle in turn",
+    )
+    x_amplitude: float = Field(
+        default=0.05, gt=0.0, le=0.2, description="alternating landing points ±x, m (thesis)"
+    )
+    target_x: float = Field(default=0.0, ge=-0.3, le=0.3, description="fixed landing x, m")
+    target_y: float = Field(default=0.0, ge=-0.3, le=0.3, description="fixed landing y, m")
+    circle_radius: float = Field(
+        default=0.04, gt=0.0, le=0.2, description="landing circle radius, m (hexapod-3d)"
+    )
+    circle_points: int = Field(default=5, ge=2, le=36, description="points on the circle")
+    location_sigma: float = Field(
+        default=0.002,
+        gt=0.0,
+        le=0.1,
+        description="std of the impact location from the moments, m (weights the "
+        "horizontal flight-time measurement against the prediction)",
+    )
     hint_margin: float = Field(
         default=0.01, ge=0.0, le=1.0, description="added to the expected decision time, s"
     )
@@ -260,6 +313,26 @@ class BounceEstimate:
     dp: float
     z_o: float
     merged: bool
+    # sideways bouncing (2D/3D; zeros in 1D)
+    v_i_vec: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    v_o_vec: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    v_i_pred_vec: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    landed: tuple[float, float] = (0.0, 0.0)  # where this contact was (ball centre, x y)
+    landing_pred: tuple[float, float] = (0.0, 0.0)  # where the next will be
+    target: tuple[float, float] = (0.0, 0.0)  # where the next flight is sent
+    tilt: tuple[float, float] = (0.0, 0.0)  # commanded (rx, ry) at the next impact
+    tilt_clipped: bool = False
+
+
+@dataclass(frozen=True, slots=True)
+class Flight3:
+    """A 2D/3D flight: launch time, ball-centre position and velocity, variances."""
+
+    t_o: float
+    pos: FloatArray  # (3,)
+    vel: FloatArray  # (3,)
+    var_z: float
+    var_h: float
 
 
 @dataclass(frozen=True, slots=True)
@@ -290,6 +363,39 @@ class BouncerOutput:
 Phase = Literal["idle", "armed", "bouncing", "lost"]
 
 
+def _t3(v: FloatArray) -> tuple[float, float, float]:
+    return (float(v[0]), float(v[1]), float(v[2]))
+
+
+def contact_point(
+    pose: FloatArray,
+    force_sum: tuple[float, float, float],
+    moment_sum: tuple[float, float, float],
+    r_b: float,
+) -> tuple[FloatArray, FloatArray]:
+    """Ball-centre position (station frame) and platform normal at a contact, from the
+    moments (derived): the force on the platform is ``-f n`` at ``r = R (ξ, η, 0)``, so
+    ``R^T M = f (-η, ξ, 0)``; the ball centre is ``p + r + r_b (n - z)`` (its height is
+    zero when touching the neutral platform)."""
+    rot = rotation_matrix(np.asarray(pose[3:6], float))
+    f = float(np.linalg.norm(force_sum))
+    mp = rot.T @ np.asarray(moment_sum, float)
+    xi, eta = (mp[1] / f, -mp[0] / f) if f > 0 else (0.0, 0.0)
+    n = rot[:, 2]
+    centre = np.asarray(pose[:3], float) + rot @ np.array([xi, eta, 0.0]) + r_b * (n - [0, 0, 1])
+    return centre, n
+
+
+def rotation_matrix(rv: FloatArray) -> FloatArray:
+    """Rotation matrix of a rotation vector (Rodrigues)."""
+    ang = float(np.linalg.norm(rv))
+    if ang < 1e-15:
+        return np.eye(3)
+    k = rv / ang
+    K = np.array([[0.0, -k[2], k[1]], [k[2], 0.0, -k[0]], [-k[1], k[0], 0.0]])
+    return np.eye(3) + math.sin(ang) * K + (1.0 - math.cos(ang)) * (K @ K)
+
+
 class Bouncer:
     """The 1D controller of thesis figure 3.4 (see the module docstring)."""
 
@@ -304,7 +410,13 @@ class Bouncer:
         if p.onset_level > p.threshold:
             raise ValueError(f"onset_level {p.onset_level} N exceeds threshold {p.threshold} N")
         self.detector = ImpactDetector(
-            p.threshold, p.pad, p.baseline_samples, tick, p.split_ratio, p.onset_level
+            p.threshold,
+            p.pad,
+            p.baseline_samples,
+            tick,
+            p.split_ratio,
+            p.onset_level,
+            p.force_sample,
         )
         self.backward = BackwardEstimator(p.g, tick, p.sigma_t, v_t, p.drop_rel_sigma)
         self.forward = ForwardEstimator(p.m_b, p.g, p.impulse_rel_sigma, v_t, p.impulse_gain)
@@ -323,6 +435,30 @@ class Bouncer:
             p.j_max,
         )
         self.trajectory = TrajectoryGenerator(self.traj_limits)
+        self.sideways = p.mode != "1d"
+        if self.sideways:
+            if limits.tilt <= 0.0:
+                raise ValueError(f"mode {p.mode} needs a platform that tilts (tilt limit 0)")
+            xlim = limits.stroke[0] * p.stroke_margin
+            self.traj_x = TrajectoryGenerator(
+                TrajectoryLimits(
+                    -xlim, xlim, self.traj_limits.v_max, self.traj_limits.a_max, p.j_max
+                )
+            )
+            tlim = min(p.tilt_max, limits.tilt)
+            self.traj_tilt = TrajectoryGenerator(
+                TrajectoryLimits(-tlim, tlim, p.tilt_rate_max, p.tilt_acc_max, p.tilt_jerk_max)
+            )
+            self.law3 = Law3D(tlim * 0.999, p.law)
+            self.reference3 = Reference3D(p.g, v_t)
+            self.landing_ref = LandingReference(
+                p.landing,
+                p.x_amplitude,
+                (p.target_x, 0.0 if p.mode == "2d" else p.target_y),
+                p.circle_radius,
+                p.circle_points,
+            )
+        self._plans: dict[int, PlatformPlan] = {}
         self._det = DetectorState.initial()
         self._z_ref = p.reference_height
         self._pending_ref: float | None = None
@@ -338,7 +474,8 @@ class Bouncer:
         self._bwd: tuple[BackwardEstimate, ImpactStart] | None = None
         self._deadline: float | None = None
         self._t_hit: float | None = None
-        self._plan: PlatformPlan | None = None
+        self._flight3: Flight3 | None = None
+        self._landing: LandingState | None = None
         self._index = 0
         self._t_contact = self.params.contact_time_init
         self._armed_at: float | None = None
@@ -357,18 +494,14 @@ class Bouncer:
         platform (m). Raises ValueError (and changes nothing) outside (0.02, 5] m."""
         if not (isinstance(drop_height, int | float) and 0.02 < drop_height <= 5.0):
             raise ValueError(f"drop height {drop_height!r} m is outside (0.02, 5] m")
-        plan = self._plan
         self._reset_run()
-        self._plan = plan
         self._drop = float(drop_height)
         self._cor_state = CORFilter.initial(self.params.e_init)
         self._phase = "armed"
 
     def disarm(self) -> None:
         """Stop controlling; impacts are still detected and reported."""
-        plan = self._plan
         self._reset_run()
-        self._plan = plan
         self._phase = "idle"
 
     def set_reference(self, reference_height: float) -> None:
@@ -468,6 +601,8 @@ class Bouncer:
             return None, []
         bwd, _start = self._bwd
         self._bwd = None
+        if self.sideways:
+            return self._on_impact_3d(ev, states, last)
         fwd: ForwardEstimate = self.forward.step(
             ForwardInput(
                 bwd.v_i,
@@ -495,12 +630,10 @@ class Bouncer:
         self._index += 1
         self._phase = "bouncing"
         if not fwd.reaches:
-            plan = self.trajectory.to_rest(t0, start, "ball at rest")
-            self._plan = plan
             self._deadline = None
             self._phase = "lost"
             est = self._estimate(index, bwd, ev, fwd, e, e_meas, math.nan, v_pc, math.nan, None)
-            return self._horizon(plan, t0), [est, Lost(t0, "the ball no longer rises")]
+            return self._rest_plan(states, last), [est, Lost(t0, "the ball no longer rises")]
         # launch height of the next flight: the platform moves on at v_p through the
         # contact, and the ball leaves with the offset measured at this contact's end
         offset = fwd.flight.z_o - float(ev.pose_end[2])
@@ -513,11 +646,166 @@ class Bouncer:
         before = p.k_sigma * p.sigma
         after = p.k_sigma * p.sigma + self._t_contact
         res = self.trajectory.step(WindowRequest(t0, start, t_hit, v_p, before, after))
-        self._plan = res.plan
+        self._plans = {2: res.plan}
         self._t_hit = t_hit
         self._deadline = t_hit + after + p.lost_margin
         est = self._estimate(index, bwd, ev, fwd, e, e_meas, v_ref, v_pc, v_p, res)
-        return self._horizon(res.plan, t0), [est]
+        return self._horizon(t0), [est]
+
+    def _on_impact_3d(
+        self, ev: Impact, states: PlatformStates, last: int
+    ) -> tuple[SetpointHorizon | None, list[object]]:
+        """Sideways bouncing (thesis figure 4.3): the same blocks with vectors, the
+        impact law inverted for the platform normal (law3d), the tilt held over the
+        window, and the landing references."""
+        p = self.params
+        m, g, gain = p.m_b, p.g, self.forward.gain
+        planar = p.mode == "2d"
+        centre, n_c = contact_point(ev.pose_start, ev.force_sum, ev.moment_sum, p.r_b)
+        if planar:
+            centre[1] = 0.0
+        fl3 = self._flight3
+        T = ev.duration
+        # backward: vertical from the flight time (at the ball-centre height on the tilted
+        # plate), horizontal from the distance flown, each fused with the prediction
+        if self._phase == "armed" or fl3 is None:
+            bz = self.backward.step(BackwardInput(ev.t_start, float(centre[2]), None, self._drop))
+            v_h, var_h = np.zeros(2), 1e-6  # dropped straight down
+        else:
+            dt = ev.t_start - fl3.t_o
+            fl_z = Flight(fl3.t_o, float(fl3.pos[2]), float(fl3.vel[2]), fl3.var_z)
+            if ev.merged or dt < p.min_flight:
+                v = float(fl3.vel[2]) - g * dt
+                bz = BackwardEstimate(v, fl3.var_z, v, fl3.var_z, v, fl3.var_z, dt, 0.0, False)
+                v_h, var_h = fl3.vel[:2].copy(), fl3.var_h
+            else:
+                bz = self.backward.step(BackwardInput(ev.t_start, float(centre[2]), fl_z))
+                meas = (centre[:2] - fl3.pos[:2]) / dt
+                var_m = 2.0 * p.location_sigma**2 / (dt * dt)
+                w = (1.0 / var_m) / (1.0 / var_m + 1.0 / fl3.var_h)
+                v_h = w * meas + (1.0 - w) * fl3.vel[:2]
+                var_h = 1.0 / (1.0 / var_m + 1.0 / fl3.var_h)
+        v_i = np.array([v_h[0], v_h[1], bz.v_i])
+        # forward: momentum change and where the ball leaves, in three axes
+        fz = self.forward.step(
+            ForwardInput(
+                bz.v_i,
+                bz.var,
+                ev.t_start,
+                ev.t_end,
+                float(centre[2]),
+                ev.impulse,
+                ev.impulse_moment,
+                0.0,
+            )
+        )
+        j_h = np.array(ev.impulse_xy) / gain
+        v_oh = v_h + j_h / m
+        x_o = centre[:2] + v_h * T + np.array(ev.impulse_moment_xy) / (gain * m)
+        if planar:
+            v_oh[1] = x_o[1] = 0.0
+        v_o = np.array([v_oh[0], v_oh[1], fz.flight.v_o])
+        var_oh = var_h + (p.impulse_rel_sigma * float(np.linalg.norm(j_h)) / m) ** 2 + 1e-10
+        pos_o = np.array([x_o[0], x_o[1], fz.flight.z_o])
+        self._flight3 = Flight3(ev.t_end, pos_o, v_o, fz.flight.var_v_o, var_oh)
+        self._flight = fz.flight
+        if not ev.merged:
+            self._t_contact = ev.duration
+        # COR along the normal, against the platform velocity at the contact start
+        v_pc = np.asarray(ev.twist_start[:3], float)
+        rel = p.impulse_rel_sigma * ev.impulse / (gain * m)
+        e_meas, var_e = CORFilter.measure(
+            float(v_i @ n_c), bz.var, float(v_o @ n_c), rel * rel, float(v_pc @ n_c)
+        )
+        if not ev.merged:
+            self._cor_state, _ok = self.cor.update(self._cor_state, e_meas, var_e)
+        e = self._cor_state.e
+        t0 = float(states.t[last])
+        index = self._index
+        self._index += 1
+        self._phase = "bouncing"
+        landed = (float(centre[0]), float(centre[1]))
+        if self._landing is None:
+            self._landing = self.landing_ref.initial()
+        self._landing = self.landing_ref.step(self._landing, centre[:2])
+        target = self._landing.target.copy()
+        if not fz.reaches:
+            self._deadline = None
+            self._phase = "lost"
+            est = self._estimate(index, bz, ev, fz, e, e_meas, math.nan, v_pc[2], math.nan, None)
+            return self._rest_plan(states, last), [est, Lost(t0, "the ball no longer rises")]
+        landing = x_o + v_oh * fz.tau
+        v_i_pred = np.array([v_oh[0], v_oh[1], fz.v_i_pred])
+        offset = fz.flight.z_o - float(centre[2])
+        z_launch = offset
+        cmd = None
+        v_ref = np.zeros(3)
+        for _ in range(3):  # the launch height depends on the platform speed weakly
+            launch = np.array([landing[0], landing[1], z_launch])
+            v_ref = self.reference3.step(Reference3DInput(self._z_ref, target, launch, 0.0))
+            if planar:
+                v_ref[1] = 0.0
+            cmd = self.law3.step(Law3DInput(v_ref, v_i_pred, e))
+            z_launch = offset + float(cmd.v_p[2]) * self._t_contact
+        assert cmd is not None
+        nrm = cmd.normal
+        # the plate at t_hit is placed so that the contact point under the predicted
+        # landing is at height 0, where the arrival was predicted
+        q_h = landing - p.r_b * nrm[:2]
+        z_hit = float(q_h @ nrm[:2]) / float(nrm[2]) - p.r_b * (float(nrm[2]) - 1.0)
+        t_hit = fz.flight.t_o + fz.tau
+        before = p.k_sigma * p.sigma
+        after = p.k_sigma * p.sigma + self._t_contact
+        res = self.trajectory.step(
+            WindowRequest(
+                t0,
+                self._commanded(states, last, 2),
+                t_hit,
+                float(cmd.v_p[2]),
+                before,
+                after,
+                z_hit,
+            )
+        )
+        plans = {2: res.plan}
+        if abs(float(cmd.v_p[0])) > 0.0:  # the thesis's law moves the plate sideways
+            rx_res = self.traj_x.step(
+                WindowRequest(
+                    t0, self._commanded(states, last, 0), t_hit, float(cmd.v_p[0]), before, after
+                )
+            )
+            plans[0] = rx_res.plan
+        tilt_axes = (4,) if planar else (3, 4)
+        for axis in tilt_axes:
+            tr = self.traj_tilt.step(
+                WindowRequest(
+                    t0,
+                    self._commanded(states, last, axis),
+                    t_hit,
+                    0.0,
+                    before,
+                    after,
+                    float(cmd.tilt[axis - 3]),
+                )
+            )
+            plans[axis] = tr.plan
+        self._plans = plans
+        self._t_hit = t_hit
+        self._deadline = t_hit + after + p.lost_margin
+        est = self._estimate(index, bz, ev, fz, e, e_meas, float(v_ref[2]), v_pc[2], 0.0, res)
+        est = dataclasses.replace(
+            est,
+            v_p_wanted=float(cmd.v_p[2]),
+            v_i_vec=_t3(v_i),
+            v_o_vec=_t3(v_o),
+            v_i_pred_vec=_t3(v_i_pred),
+            landed=landed,
+            landing_pred=(float(landing[0]), float(landing[1])),
+            target=(float(target[0]), float(target[1])),
+            tilt=(float(cmd.tilt[0]), float(cmd.tilt[1])),
+            tilt_clipped=cmd.clipped,
+        )
+        return self._horizon(t0), [est]
 
     def _estimate(
         self,
@@ -559,36 +847,51 @@ class Bouncer:
         )
 
     # ------------------------------------------------------------------ plans
-    def _commanded(self, states: PlatformStates, k: int) -> Kinematics:
-        """Where the current plan has the platform at sample ``k``: the new plan continues
-        the setpoint stream in position, velocity and acceleration. Before any plan the
-        station has commanded rest at neutral (the loop's guard starts there), not the
-        measured pose: a plate the ball has just pushed is not where it was sent."""
+    @property
+    def _plan(self) -> PlatformPlan | None:
+        return self._plans.get(2)
+
+    def _commanded(self, states: PlatformStates, k: int, axis: int = 2) -> Kinematics:
+        """Where the current plan has the platform's ``axis`` (pose column) at sample
+        ``k``: the new plan continues the setpoint stream in position, velocity and
+        acceleration. Before any plan the station has commanded rest at neutral (the
+        loop's guard starts there), not the measured pose: a plate the ball has just
+        pushed is not where it was sent."""
         t0 = float(states.t[k])
-        if self._plan is not None:
-            z, v, a = self._plan.sample(np.array([t0]))
+        plan = self._plans.get(axis)
+        if plan is not None:
+            z, v, a = plan.sample(np.array([t0]))
             return Kinematics(float(z[0]), float(v[0]), float(a[0]))
         return Kinematics(0.0, 0.0, 0.0)
 
+    def _generator(self, axis: int) -> TrajectoryGenerator:
+        if axis == 2:
+            return self.trajectory
+        return self.traj_tilt if axis in (3, 4) else self.traj_x
+
     def _rest_plan(self, states: PlatformStates, k: int) -> SetpointHorizon:
         t0 = float(states.t[k])
-        plan = self.trajectory.to_rest(t0, self._commanded(states, k), "lost")
-        self._plan = plan
-        return self._horizon(plan, t0)
+        axes = set(self._plans) | {2}
+        self._plans = {
+            a: self._generator(a).to_rest(t0, self._commanded(states, k, a), "lost") for a in axes
+        }
+        return self._horizon(t0)
 
-    def _horizon(self, plan: PlatformPlan, t0: float) -> SetpointHorizon:
-        """Setpoints at the plant tick from one tick after ``t0`` until the platform is
-        at rest at neutral (at least one setpoint)."""
+    def _horizon(self, t0: float) -> SetpointHorizon:
+        """Setpoints at the plant tick from one tick after ``t0`` until every axis is at
+        rest at neutral (at least one setpoint)."""
         h = self.tick
-        m = max(1, math.ceil((plan.t_rest - t0) / h - 1e-9))
+        t_rest = max(pl.t_rest for pl in self._plans.values())
+        m = max(1, math.ceil((t_rest - t0) / h - 1e-9))
         # on the tick grid n·h, so that two plans name the same tick by the same float
         n0 = round(t0 / h)
         times = h * np.arange(n0 + 1, n0 + m + 1, dtype=np.float64)
-        z, v, _a = plan.sample(times)
         pose = np.zeros((m, 6))
         twist = np.zeros((m, 6))
-        pose[:, 2] = z
-        twist[:, 2] = v
+        for axis, plan in self._plans.items():
+            z, v, _a = plan.sample(times)
+            pose[:, axis] = z
+            twist[:, axis] = v
         return SetpointHorizon(times, pose, twist)
 
     def _hint(self) -> float | None:

@@ -161,7 +161,7 @@ class ImpulseGainCalibrator:
             dt2 = c.t_start - B.t_end
             ok2 = p.min_flight <= dt2 <= p.max_flight
             if ok2 and (A is not None or state.first_after_drop):
-                x = []
+                x: list[float] = []
                 for v_t in self.grid:
                     if A is not None:
                         dt1 = B.t_start - A.t_end

@@ -15,15 +15,17 @@ Parameters: ``threshold`` (N), ``onset`` (N), ``pad`` (samples added at both end
 padded start, and subtracted), ``split_ratio`` (double peak: see below), ``tick`` (s).
 
 Timing: the threshold detects; the extent comes from a lower ``onset`` level (default a
-fifth of the threshold): the contact is taken to begin half a tick before the first sample
-of the rise above the onset level, and to end half a tick after the last sample above it
-(a sample is the force at its instant: the contact began within the tick before it). A
-smooth rise (a real ball, Hertz-like) crosses a 1 N threshold later than it begins; the
-onset level keeps that delay small. ``T = t_end - t_start`` is the time base of the
-gravity term; the impulse is the padded sum ``J = Σ (F - b) h``. The detector also
-reports the impulse's first moment ``∫ (t_end - t) (F - b) dt``: with it the estimator
-integrates the ball's motion over the contact (where the ball leaves the platform,
-compression included).
+fifth of the threshold): with ``sample_interval="instant"`` (a sampled force: the contact
+began within the tick before the first sample above the onset level and ended within the
+tick after the last) the contact is taken to begin half a tick before the first and to
+end half a tick after the last; with ``"next"`` (each sample the mean force over the tick
+after it, as the simulators deliver it) both lie within that sample's tick, half a tick
+after it; ``"previous"`` likewise before it. A smooth rise (a real ball, Hertz-like)
+crosses a 1 N threshold later than it begins; the onset level keeps that delay small.
+``T = t_end - t_start`` is the time base of the gravity term; the impulse is the padded
+sum ``J = Σ (F - b) h``. The detector also reports the impulse's first moment
+``∫ (t_end - t) (F - b) dt``: with it the estimator integrates the ball's motion over the
+contact (where the ball leaves the platform, compression included).
 
 Merged bounces (late, low bounces) are never summed silently:
 
@@ -44,6 +46,7 @@ from __future__ import annotations
 import dataclasses
 import math
 from dataclasses import dataclass, field
+from typing import Literal
 
 import numpy as np
 
@@ -79,6 +82,10 @@ class Impact:
     twist_end: FloatArray
     merged: bool
     baseline: float
+    impulse_xy: tuple[float, float] = (0.0, 0.0)  # padded Σ of the ball's Fx, Fy times h
+    impulse_moment_xy: tuple[float, float] = (0.0, 0.0)  # ∫ (t_end - t) F_x,y dt
+    force_sum: tuple[float, float, float] = (0.0, 0.0, 1.0)  # Σ ball force over threshold
+    moment_sum: tuple[float, float, float] = (0.0, 0.0, 0.0)  # Σ (Mx, My, Mz) over it
 
     @property
     def duration(self) -> float:
@@ -99,6 +106,15 @@ class _Acc:
     a_f: float = 0.0  # Σ f over the samples above the threshold
     a_mx: float = 0.0
     a_my: float = 0.0
+    # sideways (2D/3D): the ball's horizontal force, padded sums and first moments, and the
+    # above-threshold sums of the horizontal force and of Mz (for the location on a tilt)
+    s_fx: float = 0.0
+    s_fy: float = 0.0
+    s_fxt: float = 0.0
+    s_fyt: float = 0.0
+    a_fx: float = 0.0
+    a_fy: float = 0.0
+    a_mz: float = 0.0
     peak: float = 0.0
     pose_start: FloatArray = field(default_factory=lambda: np.zeros(6))
     twist_start: FloatArray = field(default_factory=lambda: np.zeros(6))
@@ -121,16 +137,16 @@ class _Acc:
 class DetectorState:
     """Everything the detector carries from one batch to the next."""
 
-    hist: FloatArray  # (<= baseline_samples + pad, 4) last samples: t, F, Mx, My
+    hist: FloatArray  # (<= baseline_samples + pad, 7): t, F, Mx, My, Fx, Fy (ball's), Mz
     n_clean: int  # trailing samples of ``hist`` that belong to no contact
     phase: int
-    last_baseline: FloatArray  # (3,) used when too few clean samples precede a contact
+    last_baseline: FloatArray  # (6,) used when too few clean samples precede a contact
     acc: _Acc | None
     warm: bool = False  # a full baseline window has been seen (before it: no detection)
 
     @staticmethod
     def initial() -> DetectorState:
-        return DetectorState(np.zeros((0, 4)), 0, _IDLE, np.zeros(3), None, False)
+        return DetectorState(np.zeros((0, 7)), 0, _IDLE, np.zeros(6), None, False)
 
     @property
     def in_contact(self) -> bool:
@@ -157,6 +173,7 @@ class ImpactDetector:
         tick: float,
         split_ratio: float = 0.6,
         onset: float | None = None,
+        sample_interval: Literal["instant", "next", "previous"] = "instant",
     ) -> None:
         if threshold <= 0 or pad < 0 or baseline_samples < 1 or tick <= 0:
             raise ValueError(
@@ -174,6 +191,17 @@ class ImpactDetector:
         if not 0.0 < self.onset <= threshold:
             raise ValueError(f"impact detector: onset {self.onset} N not in (0, threshold]")
         self.H = baseline_samples + pad
+        # what a force sample stands for: the force at its instant (a sampled signal, or
+        # MuJoCo's single step: the force of the state at t_k, kicked in over the next
+        # step), or the mean over the tick after (the simulators: t_k to t_k + h) or
+        # before it. Offsets of the contact start and end from the first and last
+        # sample over the onset, and the centre of each sample's impulse:
+        h = tick
+        self._off0, self._off1, self._c = {
+            "instant": (-0.5 * h, 0.5 * h, 0.0),
+            "next": (0.5 * h, 0.5 * h, 0.5 * h),
+            "previous": (-0.5 * h, -0.5 * h, -0.5 * h),
+        }[sample_interval]
 
     # ------------------------------------------------------------------ public
     def step(
@@ -185,7 +213,9 @@ class ImpactDetector:
         t = states.t
         w = states.wrench
         seg = slice(start, stop)
-        sig = np.column_stack((t[seg], -w[seg, 2], w[seg, 3], w[seg, 4]))
+        sig = np.column_stack(
+            (t[seg], -w[seg, 2], w[seg, 3], w[seg, 4], -w[seg, 0], -w[seg, 1], w[seg, 5])
+        )
         events: list[ImpactStart | Impact] = []
         hist = state.hist
         n_clean = state.n_clean
@@ -303,7 +333,7 @@ class ImpactDetector:
             return last_b.copy()
         e = H - self.pad
         seg = hist[e - L : e]
-        return np.array([math.fsum(seg[:, c]) / L for c in (1, 2, 3)])
+        return np.array([math.fsum(seg[:, c]) / L for c in range(1, 7)])
 
     # ------------------------------------------------------------------ contact
     def _fresh(
@@ -317,7 +347,7 @@ class ImpactDetector:
     ) -> _Acc:
         t_i = float(row[0])
         t0 = t_i if t_on0 is None else t_on0
-        pose = states.pose[i] - states.twist[i] * (t_i - t0 + 0.5 * self.h)
+        pose = states.pose[i] + states.twist[i] * (t0 + self._off0 - t_i)
         return _Acc(
             t_first=t_i,
             t_last=t_i,
@@ -366,9 +396,15 @@ class ImpactDetector:
         t = float(row[0])
         acc.s_f += f
         acc.s_ft += f * (t - acc.t_first)
+        fx = float(row[4] - acc.baseline[3])
+        fy = float(row[5] - acc.baseline[4])
+        acc.s_fx += fx
+        acc.s_fy += fy
+        acc.s_fxt += fx * (t - acc.t_first)
+        acc.s_fyt += fy * (t - acc.t_first)
         if states is not None and f > self.onset and t >= acc.t_on1:
             acc.t_on1 = t
-            acc.pose_end = states.pose[i] + states.twist[i] * (0.5 * self.h)
+            acc.pose_end = states.pose[i] + states.twist[i] * self._off1
             acc.twist_end = states.twist[i].copy()
 
     def _above(
@@ -380,9 +416,12 @@ class ImpactDetector:
         acc.a_f += f
         acc.a_mx += float(row[2] - acc.baseline[1])
         acc.a_my += float(row[3] - acc.baseline[2])
+        acc.a_fx += float(row[4] - acc.baseline[3])
+        acc.a_fy += float(row[5] - acc.baseline[4])
+        acc.a_mz += float(row[6] - acc.baseline[5])
         acc.t_last = float(row[0])
         if acc.want_next:
-            acc.next_pose = states.pose[i] - states.twist[i] * (0.5 * self.h)
+            acc.next_pose = states.pose[i] + states.twist[i] * self._off0
             acc.next_twist = states.twist[i].copy()
             acc.want_next = False
         if f > acc.peak:
@@ -391,7 +430,21 @@ class ImpactDetector:
             return None
         if f < acc.valley:
             acc.valley = f
-            acc.valley_snap = (acc.s_f, acc.s_ft, acc.a_f, acc.a_mx, acc.a_my, acc.t_last)
+            acc.valley_snap = (
+                acc.s_f,
+                acc.s_ft,
+                acc.a_f,
+                acc.a_mx,
+                acc.a_my,
+                acc.t_last,
+                acc.s_fx,
+                acc.s_fy,
+                acc.s_fxt,
+                acc.s_fyt,
+                acc.a_fx,
+                acc.a_fy,
+                acc.a_mz,
+            )
             acc.valley_pose = acc.pose_end
             acc.valley_twist = acc.twist_end
             acc.after_valley_max = 0.0
@@ -404,7 +457,9 @@ class ImpactDetector:
         return None
 
     def _split(self, acc: _Acc) -> tuple[Impact, _Acc]:
-        s_f, s_ft, a_f, a_mx, a_my, t_v = acc.valley_snap
+        s_f, s_ft, a_f, a_mx, a_my, t_v, s_fx, s_fy, s_fxt, s_fyt, a_fx, a_fy, a_mz = (
+            acc.valley_snap
+        )
         assert acc.valley_pose is not None and acc.valley_twist is not None
         assert acc.next_pose is not None and acc.next_twist is not None
         first = dataclasses.replace(
@@ -414,6 +469,13 @@ class ImpactDetector:
             a_f=a_f,
             a_mx=a_mx,
             a_my=a_my,
+            s_fx=s_fx,
+            s_fy=s_fy,
+            s_fxt=s_fxt,
+            s_fyt=s_fyt,
+            a_fx=a_fx,
+            a_fy=a_fy,
+            a_mz=a_mz,
             t_last=t_v,
             t_on1=t_v,
             pose_end=acc.valley_pose,
@@ -433,6 +495,13 @@ class ImpactDetector:
             a_f=acc.a_f - a_f,
             a_mx=acc.a_mx - a_mx,
             a_my=acc.a_my - a_my,
+            s_fx=acc.s_fx - s_fx,
+            s_fy=acc.s_fy - s_fy,
+            s_fxt=(acc.s_fxt - s_fxt) - (t2 - acc.t_first) * (acc.s_fx - s_fx),
+            s_fyt=(acc.s_fyt - s_fyt) - (t2 - acc.t_first) * (acc.s_fy - s_fy),
+            a_fx=acc.a_fx - a_fx,
+            a_fy=acc.a_fy - a_fy,
+            a_mz=acc.a_mz - a_mz,
             peak=acc.after_valley_max,
             pose_start=acc.next_pose,
             twist_start=acc.next_twist,
@@ -444,9 +513,10 @@ class ImpactDetector:
 
     def _close(self, acc: _Acc) -> Impact:
         h = self.h
-        t_start = acc.t_on0 - 0.5 * h
-        t_end = acc.t_on1 + 0.5 * h
-        moment = h * ((t_end - acc.t_first) * acc.s_f - acc.s_ft)
+        t_start = acc.t_on0 + self._off0
+        t_end = acc.t_on1 + self._off1
+        c = self._c
+        moment = h * ((t_end - acc.t_first - c) * acc.s_f - acc.s_ft)
         loc = (acc.a_my / acc.a_f, -acc.a_mx / acc.a_f) if acc.a_f > 0 else (0.0, 0.0)
         return Impact(
             t_start=t_start,
@@ -461,11 +531,18 @@ class ImpactDetector:
             twist_end=acc.twist_end,
             merged=acc.merged,
             baseline=float(acc.baseline[0]),
+            impulse_xy=(h * acc.s_fx, h * acc.s_fy),
+            impulse_moment_xy=(
+                h * ((t_end - acc.t_first - c) * acc.s_fx - acc.s_fxt),
+                h * ((t_end - acc.t_first - c) * acc.s_fy - acc.s_fyt),
+            ),
+            force_sum=(acc.a_fx, acc.a_fy, acc.a_f),
+            moment_sum=(acc.a_mx, acc.a_my, acc.a_mz),
         )
 
     def _start_event(self, acc: _Acc) -> ImpactStart:
         return ImpactStart(
-            t_start=acc.t_on0 - 0.5 * self.h,
+            t_start=acc.t_on0 + self._off0,
             pose=acc.pose_start,
             twist=acc.twist_start,
             baseline=float(acc.baseline[0]),

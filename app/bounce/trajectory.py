@@ -68,6 +68,7 @@ class WindowRequest:
     v_p: float  # wanted platform velocity at the impact
     before: float  # window before t_hit, s (k σ)
     after: float  # window after t_hit, s (k σ + contact time)
+    z_hit: float = 0.0  # where the window passes at t_hit (0: neutral; a held tilt angle)
 
 
 @dataclass(frozen=True, slots=True)
@@ -204,8 +205,8 @@ class TrajectoryGenerator:
         v_p = req.v_p
         t3 = req.t_hit - req.before
         t4 = req.t_hit + req.after
-        z3 = -req.before * v_p
-        z4 = req.after * v_p
+        z3 = req.z_hit - req.before * v_p
+        z4 = req.z_hit + req.after * v_p
         if abs(v_p) > lim.v_max:
             return self._fail(req, "velocity")
         reasons: list[str] = []
@@ -256,11 +257,14 @@ class TrajectoryGenerator:
 
     def step(self, req: WindowRequest) -> TrajectoryResult:
         """The plan for the wanted ``v_p``, saturated to the largest feasible magnitude
-        (same sign) when needed; never returns nothing."""
+        (same sign) when needed; never returns nothing. A window that only holds a
+        position (``v_p = 0``, e.g. a tilt) is saturated on ``z_hit`` instead."""
         plan = self.build(req)
         if plan.feasible:
             return TrajectoryResult(plan, req.v_p, req.v_p, False, True, "")
         reason = plan.reason
+        if req.v_p == 0.0 and req.z_hit != 0.0:
+            return self._saturate_hold(req, reason)
         zero = self.build(_with_v(req, 0.0))
         if not zero.feasible:
             fb = self.to_rest(req.t0, req.start, reason)
@@ -275,9 +279,29 @@ class TrajectoryGenerator:
                 hi = mid
         return TrajectoryResult(best, req.v_p, best.v_p, True, True, reason)
 
+    def _saturate_hold(self, req: WindowRequest, reason: str) -> TrajectoryResult:
+        """Largest fraction of ``z_hit`` that can be held over the window."""
+        zero = self.build(_with_z(req, 0.0))
+        if not zero.feasible:
+            fb = self.to_rest(req.t0, req.start, reason)
+            return TrajectoryResult(fb, 0.0, 0.0, True, False, reason)
+        lo, hi, best = 0.0, 1.0, zero
+        for _ in range(self.iterations):
+            mid = 0.5 * (lo + hi)
+            cand = self.build(_with_z(req, mid * req.z_hit))
+            if cand.feasible:
+                lo, best = mid, cand
+            else:
+                hi = mid
+        return TrajectoryResult(best, 0.0, 0.0, True, True, reason)
+
 
 def _with_v(req: WindowRequest, v_p: float) -> WindowRequest:
-    return WindowRequest(req.t0, req.start, req.t_hit, v_p, req.before, req.after)
+    return WindowRequest(req.t0, req.start, req.t_hit, v_p, req.before, req.after, req.z_hit)
+
+
+def _with_z(req: WindowRequest, z_hit: float) -> WindowRequest:
+    return WindowRequest(req.t0, req.start, req.t_hit, req.v_p, req.before, req.after, z_hit)
 
 
 # ---------------------------------------------------------------------- thesis profile
