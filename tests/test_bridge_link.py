@@ -163,10 +163,10 @@ def test_wrong_protocol_version_is_a_fault_and_ignored(target: VirtualTarget) ->
     with FaultRelay(target.address) as relay:
         bp = BridgePlant(relay.address, config=cfg)
         try:
-            _pump(bp, 0.1)
+            _pump(bp, 0.1, z=0.01)
             n_before = bp.stats().samples_in
             relay.set_faults(to_station=LinkFaults(wrong_version=1.0))
-            bad = _pump(bp, 0.15)
+            bad = _pump(bp, 0.15, z=0.01)
             assert sum(len(b) for b in bad) <= 8  # at most what was already on its way
             assert {"bridge.version", "bridge.watchdog"} <= _codes(bad)
             s = bp.stats()
@@ -178,6 +178,13 @@ def test_wrong_protocol_version_is_a_fault_and_ignored(target: VirtualTarget) ->
             assert "bridge.version" not in _codes(good)
             assert "bridge.watchdog" not in _codes(good[1:])
             assert sum(len(b) for b in good) > 10
+            # blind, the station stopped steering: the target timed out and went to neutral
+            assert "bridge.setpoint_timeout" in _codes(good)
+            assert target.stats().timeouts == 1
+            assert [b for b in good if len(b)][-1].q[-1, 2] == 0.0
+            bp.reset()
+            after = _pump(bp, 0.15, z=0.01)
+            assert [b for b in after if len(b)][-1].q[-1, 2] == pytest.approx(0.01)
         finally:
             bp.close()
 

@@ -92,7 +92,8 @@ class BridgeConfig:
     keepalive: bool = True
     """Re-send the plan window from a thread of its own too, so that a loop iteration
     that plans for tens of ms does not starve the target; only while the loop has read
-    within ``loop_stall``: a stalled or dead loop still trips the target's 50 ms."""
+    within ``loop_stall`` and samples arrive (no watchdog): a stalled or dead loop, or a
+    robot the station cannot see, still trips the target's 50 ms and its ramp."""
     loop_stall: float = 0.15
 
 
@@ -554,8 +555,8 @@ class BridgePlant:
             now = time.monotonic()
             self._stall_max = max(self._stall_max, now - last - cfg.resend_interval / 2)
             last = now
-            if now - self._loop_alive > cfg.loop_stall:
-                continue  # the loop is stalled or gone: let the target's timeout act
+            if now - self._loop_alive > cfg.loop_stall or self._watchdog_active:
+                continue  # loop stalled, or the robot unseen: let the target's timeout act
             with self._io:
                 if now - self._last_send_sp >= cfg.resend_interval:
                     self._send_window(self._last_t + self._spec.tick)
@@ -590,7 +591,11 @@ class BridgePlant:
             self._send(Heartbeat(self._station_time(), 1 if cfg.enable else 0))
         self._pump_commands(now)
         with self._io:
-            if len(self._track) and now - self._last_send_sp >= cfg.resend_interval:
+            if (
+                len(self._track)
+                and now - self._last_send_sp >= cfg.resend_interval
+                and not self._watchdog_active  # never steer the robot blind
+            ):
                 self._send_window(self._last_t + self._spec_tick())
 
     def _spec_tick(self) -> float:
