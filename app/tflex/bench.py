@@ -14,6 +14,7 @@ from __future__ import annotations
 import argparse
 import time
 
+from app.plant import SampleBatch
 from app.tflex.sensing import TFlexSensing
 
 
@@ -60,9 +61,7 @@ def bench(seconds: float = 20.0) -> dict[str, float]:
     return out
 
 
-def _row(b, i):  # type: ignore[no-untyped-def]
-    from app.plant import SampleBatch
-
+def _row(b: SampleBatch, i: int) -> SampleBatch:
     s = slice(i, i + 1)
     return SampleBatch(b.t[s], b.q[s], b.qd[s], b.tau[s])
 

@@ -26,21 +26,18 @@ import numpy as np
 from app.plant import FloatArray
 from app.tflex.description import TFLEX, TFlexDescription
 
+_P = np.array([1, 2, 0])
+_Q = np.array([2, 0, 1])
+
 
 def cross(a: FloatArray, b: FloatArray) -> FloatArray:
     """a x b over the last axis (broadcasting), faster than np.cross for small arrays."""
-    a0, a1, a2 = a[..., 0], a[..., 1], a[..., 2]
-    b0, b1, b2 = b[..., 0], b[..., 1], b[..., 2]
-    out = np.empty(np.broadcast_shapes(a.shape, b.shape))
-    np.subtract(a1 * b2, a2 * b1, out=out[..., 0])
-    np.subtract(a2 * b0, a0 * b2, out=out[..., 1])
-    np.subtract(a0 * b1, a1 * b0, out=out[..., 2])
-    return out
+    return np.asarray(a[..., _P] * b[..., _Q] - a[..., _Q] * b[..., _P])
 
 
 def dot(a: FloatArray, b: FloatArray) -> FloatArray:
     """a . b over the last axis (broadcasting)."""
-    return np.asarray(a[..., 0] * b[..., 0] + a[..., 1] * b[..., 1] + a[..., 2] * b[..., 2])
+    return np.asarray((a * b).sum(-1))
 
 
 def skew(v: FloatArray) -> FloatArray:
@@ -226,6 +223,7 @@ def fk_stream(
     theta_prev: FloatArray | None,
     stride: int = 16,
     tol: float = 1e-10,
+    J_prev: FloatArray | None = None,
 ) -> tuple[FloatArray, LegState, FloatArray]:
     """FK for a time series of crank angles (n, 6), fast: full Newton on every
     ``stride``-th sample (warm-started by the linear predictor from the previous sample
@@ -235,14 +233,26 @@ def fk_stream(
     get the full damped Newton."""
     th = _as2d(theta)
     n = th.shape[0]
+    if n == 1 and x_prev is not None and theta_prev is not None and J_prev is not None:
+        # the live path (one sample a tick): predictor and one Newton step
+        x = _as2d(x_prev + np.linalg.solve(J_prev, th[0] - theta_prev))
+        st = legs(desc, x)
+        r = th - st.theta
+        if np.all(np.abs(r) < 1e-7):
+            J1 = jacobian_from_legs(desc, st)[0]
+            x = compose(x, _as2d(np.linalg.solve(J1, r[0])))
+            st = legs(desc, x)
+            err = np.max(np.abs(th - st.theta), axis=1)
+            if err[0] < tol:
+                return x, st, err
     idx = np.arange(0, n, stride)
     if len(idx) > stride:  # anchors of anchors: keep every predictor within ~16 ms
-        xa, sta, erra = fk_stream(desc, th[idx], x_prev, theta_prev, stride, tol)
+        xa, sta, erra = fk_stream(desc, th[idx], x_prev, theta_prev, stride, tol, J_prev)
     else:
         if x_prev is None or theta_prev is None:
             guess = None
         else:
-            J_p = jacobian_from_legs(desc, legs(desc, x_prev))[0]
+            J_p = jacobian_from_legs(desc, legs(desc, x_prev))[0] if J_prev is None else J_prev
             guess = x_prev + np.linalg.solve(J_p, (th[idx] - theta_prev).T).T
         xa, sta, erra = fk_legs(desc, th[idx], guess)
     if stride == 1 or n == 1:

@@ -22,6 +22,8 @@ samples it saw by time and restarts the differences from the right one.
 
 from __future__ import annotations
 
+from typing import Any
+
 import numpy as np
 
 from app.plant import FloatArray, PlatformStates, SampleBatch
@@ -44,17 +46,20 @@ class TFlexSensing:
         self.desc = desc
         self.dynamics = dynamics if dynamics is not None else TFlexDynamics(desc)
         # the last batches seen (references, newest last): a rewind starts inside them
-        self._hist: list[tuple[FloatArray, ...]] = []
+        self._hist: list[tuple[Any, ...]] = []
 
     def reset(self) -> None:
         self._hist = []
 
-    def _previous(self, t0: float) -> tuple[FloatArray, ...] | None:
-        """(t, q, qd, pose, tau, twist, J) of the last sample seen before ``t0``."""
+    def _previous(self, t0: float) -> tuple[Any, ...] | None:
+        """(t, q, qd, pose, tau, twist, J, legs (1 row)) of the last sample seen before
+        ``t0``."""
         for seg in reversed(self._hist):
             i = int(np.searchsorted(seg[0], t0 - 1e-9)) - 1
             if i >= 0:
-                return tuple(a[i] for a in seg)
+                st: LegState = seg[7]
+                row = LegState(*(getattr(st, f)[i : i + 1] for f in _LEG))
+                return (*(a[i] for a in seg[:7]), row)
         return None
 
     def __call__(self, batch: SampleBatch) -> PlatformStates:
@@ -66,7 +71,11 @@ class TFlexSensing:
         prev = self._previous(float(t[0]))
         # FK, warm-started by the linear predictor from the previous pose
         pose, st, err = fk_stream(
-            self.desc, q, None if prev is None else prev[3], None if prev is None else prev[1]
+            self.desc,
+            q,
+            None if prev is None else prev[3],
+            None if prev is None else prev[1],
+            J_prev=None if prev is None else prev[6],
         )
         if np.any(err > 1e-9):  # far from any predictor (a jump): from neutral
             bad = err > 1e-9
@@ -77,7 +86,7 @@ class TFlexSensing:
         twist = twist_from_rates(J, qd)
         # the wrench at the previous sample and at every sample of this batch but the last
         if prev is not None:
-            st_p = legs(self.desc, prev[3])
+            st_p = prev[7]
             st_m = LegState(
                 *(np.concatenate([getattr(st_p, f), getattr(st, f)[:-1]]) for f in _LEG)
             )
@@ -97,7 +106,7 @@ class TFlexSensing:
         if len(x_m):
             tau_model, _ = self.dynamics.tau_from_motion(x_m, xi_m, theta_dd=qdd, st=st_m)
             wrench[first:] = wrench_estimate(J_m, tau_m, tau_model)
-        self._hist = [*self._hist[-1:], (t, q, qd, pose, tau, twist, J)]
+        self._hist = [*self._hist[-1:], (t, q, qd, pose, tau, twist, J, st)]
         return PlatformStates(t, pose, twist, wrench)
 
 
