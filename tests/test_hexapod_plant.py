@@ -229,3 +229,22 @@ def test_reset_returns_to_the_start() -> None:
     again = p.read()
     assert np.array_equal(first.t, again.t) and np.array_equal(first.tau, again.tau)
     assert again.truth.ball_pos[0, 2] > 2.0  # parked, no ball
+
+
+def test_open_plate_impact_location_from_the_moments() -> None:
+    """A ball on the open plate at (40, -30) mm: the location from the sensed moments."""
+    from app.tflex.dynamics import impact_location
+
+    plant = HexapodPlant(HexapodParams(ball="plate", torque_noise=0.0), lookahead=True)
+    sens = TFlexSensing()
+    sens(plant.read(until=0.1))
+    plant.drop_ball(0.4, x=0.04, y=-0.03)
+    b = plant.read(until=0.6)
+    s = sens(b)
+    k = np.flatnonzero(b.truth.contact_force > 0)
+    assert len(k) >= 5
+    w = s.wrench[k[0] + 1 : k[-1] + 2].sum(0)  # the estimate lags one tick
+    x, y = impact_location(w)
+    assert math.hypot(x - 0.04, y + 0.03) < 5e-4
+    with pytest.raises(ValueError, match="outside the plate"):
+        plant.drop_ball(0.4, x=0.2, y=0.0)
