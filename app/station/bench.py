@@ -4,9 +4,10 @@
 
 This process runs the station as ``tflex serve`` does (loop thread with SCHED_FIFO when
 permitted, FastAPI, viser, attract mode keeping the ball bouncing). A second process plays
-the booth: Debian's chromium (through Playwright) with the kiosk page and a logged-in
-operator page open, ``--rate`` API requests per second (status, info, and a reference
-change every tenth), and a WebSocket client timing the telemetry. Printed at the end:
+the booth at niceness ``--booth-nice`` (10, as the kiosk unit runs Chromium): Debian's
+chromium (through Playwright) with the kiosk page and a logged-in operator page open,
+and ``--rate`` API requests per second (status, info, and a reference change every
+tenth); a third process, at normal priority, times the telemetry over a WebSocket. Printed at the end:
 
 - loop period p50 / p99 / max over the measured window, late ticks, scheduling;
 - telemetry latency: event (stamped by the loop when it happens) to its arrival at the
@@ -58,10 +59,14 @@ def _ws_client(url: str, stop: threading.Event, out: dict[str, list[float]]) -> 
 
     ws_url = url.replace("http://", "ws://") + "/api/telemetry"
     with connect(ws_url, max_size=None) as ws:
+        first = True
         while not stop.is_set():
             msg = json.loads(ws.recv(timeout=5))
             now = time.time()
             out["snapshot_age_ms"].append((now - msg["wall_time"]) * 1e3)
+            if first:  # the first message repeats recent events for a new client
+                first = False
+                continue
             for ev in msg["events"]:
                 if "wall_time" in ev:
                     out["event_ms"].append((now - ev["wall_time"]) * 1e3)
@@ -97,13 +102,16 @@ def _http_load(
             time.sleep(max(0.0, t_next - time.monotonic()))
 
 
-def booth_client(url: str, pin: str, seconds: float, rate: float, browser: bool) -> None:
-    """Open the pages, load the API, time the telemetry; print one JSON line."""
+def booth_client(url: str, pin: str, seconds: float, rate: float, role: str) -> None:
+    """One side of the booth: ``pages`` (chromium with the kiosk and a logged-in operator
+    page, and the API load) or ``ws`` (the telemetry timing client, a process of its own
+    so that nothing else in it delays the arrival times). Prints READY, waits for GO on
+    stdin, runs ``seconds``, prints one RESULT line of JSON."""
     import httpx
 
     token = httpx.post(f"{url}/api/login", json={"pin": pin}).json()["token"]
     pw = ctx = None
-    if browser:
+    if role == "pages":
         from playwright.sync_api import sync_playwright
 
         pw = sync_playwright().start()
@@ -119,32 +127,37 @@ def booth_client(url: str, pin: str, seconds: float, rate: float, browser: bool)
     stop = threading.Event()
     ws_out: dict[str, list[float]] = {"snapshot_age_ms": [], "event_ms": [], "messages": []}
     http_out: dict[str, Any] = {"codes": {}, "errors": [], "latency_ms": []}
-    threads = [
-        threading.Thread(target=_ws_client, args=(url, stop, ws_out), daemon=True),
-        threading.Thread(target=_http_load, args=(url, token, rate, stop, http_out), daemon=True),
-    ]
-    for t in threads:
-        t.start()
+    if role == "ws":
+        work = threading.Thread(target=_ws_client, args=(url, stop, ws_out), daemon=True)
+    else:
+        work = threading.Thread(
+            target=_http_load, args=(url, token, rate, stop, http_out), daemon=True
+        )
     print("READY", flush=True)
+    sys.stdin.readline()  # GO
+    work.start()
     t_end = time.monotonic() + seconds
     while time.monotonic() < t_end:
         time.sleep(0.5)
     stop.set()
-    for t in threads:
-        t.join(timeout=10)
+    work.join(timeout=10)
     if ctx is not None and pw is not None:
         ctx.close()
         pw.stop()
-    msgs = ws_out["messages"]
-    result = {
-        "telemetry_event_ms": _pct(ws_out["event_ms"]),
-        "telemetry_snapshot_age_ms": _pct(ws_out["snapshot_age_ms"]),
-        "telemetry_rate_hz": (len(msgs) - 1) / (msgs[-1] - msgs[0]) if len(msgs) > 1 else 0.0,
-        "http_latency_ms": _pct(http_out["latency_ms"]),
-        "http_codes": http_out["codes"],
-        "http_errors": len(http_out["errors"]),
-        "http_rate": len(http_out["latency_ms"]) / seconds,
-    }
+    if role == "ws":
+        msgs = ws_out["messages"]
+        result: dict[str, Any] = {
+            "telemetry_event_ms": _pct(ws_out["event_ms"]),
+            "telemetry_snapshot_age_ms": _pct(ws_out["snapshot_age_ms"]),
+            "telemetry_rate_hz": (len(msgs) - 1) / (msgs[-1] - msgs[0]) if len(msgs) > 1 else 0.0,
+        }
+    else:
+        result = {
+            "http_latency_ms": _pct(http_out["latency_ms"]),
+            "http_codes": http_out["codes"],
+            "http_errors": len(http_out["errors"]),
+            "http_rate": len(http_out["latency_ms"]) / seconds,
+        }
     print("RESULT " + json.dumps(result), flush=True)
 
 
@@ -156,20 +169,24 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--rate", type=float, default=20.0, help="API requests per second")
     ap.add_argument("--no-browser", action="store_true", help="skip the chromium pages")
     ap.add_argument("--no-realtime", action="store_true", help="do not ask for SCHED_FIFO")
-    ap.add_argument("--nice", type=int, default=0, help="station process niceness change")
+    ap.add_argument(
+        "--booth-nice",
+        type=int,
+        default=10,
+        help="niceness of the booth side (browser, load): the kiosk unit runs Chromium at 10",
+    )
     ap.add_argument("--client", help=argparse.SUPPRESS)  # URL: run the booth side
     ap.add_argument("--pin", help=argparse.SUPPRESS)
+    ap.add_argument("--role", default="pages", help=argparse.SUPPRESS)
     args = ap.parse_args(argv)
     seconds = args.minutes * 60.0
     if args.client:
-        booth_client(args.client, args.pin, seconds, args.rate, not args.no_browser)
+        booth_client(args.client, args.pin, seconds, args.rate, args.role)
         return 0
 
     from app.station.serve import GIL_SWITCH_INTERVAL_S, BackgroundServer, build_station
     from app.station.settings import StationSettings
 
-    if args.nice:
-        os.nice(args.nice)  # before any thread starts: every station thread inherits it
     pin = f"{int.from_bytes(os.urandom(3), 'big') % 10**6:06d}"
     settings = StationSettings.without_env_file(
         plant=args.plant,
@@ -186,31 +203,47 @@ def main(argv: list[str] | None = None) -> int:
     server = BackgroundServer(station).start()
     rt = station.runtime
     print(f"station {server.url} ({args.plant}); booth load for {args.minutes} min ...")
-    cmd = [sys.executable, "-m", "app.station.bench", "--client", server.url, "--pin", pin]
-    cmd += ["--minutes", str(args.minutes), "--rate", str(args.rate)]
-    if args.no_browser:
-        cmd.append("--no-browser")
+    base = [sys.executable, "-m", "app.station.bench", "--client", server.url, "--pin", pin]
+    base += ["--minutes", str(args.minutes), "--rate", str(args.rate)]
+    roles = ["ws", "http" if args.no_browser else "pages"]  # pages: browser + API load
     result: dict[str, Any] = {}
     bounces_at_start = 0
+    children: list[subprocess.Popen[str]] = []
     try:
-        restore = -args.nice
-        with subprocess.Popen(
-            cmd,
-            stdout=subprocess.PIPE,
-            text=True,
-            preexec_fn=(lambda: os.nice(restore)) if restore else None,  # the booth's own
-        ) as child:
-            assert child.stdout is not None
-            for line in child.stdout:
-                if line.startswith("READY"):
-                    rt.reset_stats()
-                    bounces_at_start = rt.snapshot().bounces
-                elif line.startswith("RESULT "):
-                    result = json.loads(line[7:])
-            stats = rt.period_stats()
-            if child.wait() != 0:
-                print(f"booth client failed with status {child.returncode}")
+        for role in roles:
+            nice = 0 if role == "ws" else args.booth_nice  # ws: a remote client's view
+            children.append(
+                subprocess.Popen(
+                    [*base, "--role", role],
+                    stdin=subprocess.PIPE,
+                    stdout=subprocess.PIPE,
+                    text=True,
+                    preexec_fn=(lambda n=nice: os.nice(n)) if nice else None,
+                )
+            )
+        for ch in children:
+            assert ch.stdout is not None
+            while not ch.stdout.readline().startswith("READY"):
+                pass
+        rt.reset_stats()
+        bounces_at_start = rt.snapshot().bounces
+        for ch in children:
+            assert ch.stdin is not None
+            ch.stdin.write("GO\n")
+            ch.stdin.flush()
+        for ch in children:
+            assert ch.stdout is not None
+            for line in ch.stdout:
+                if line.startswith("RESULT "):
+                    result.update(json.loads(line[7:]))
+        stats = rt.period_stats()
+        for ch in children:
+            if ch.wait() != 0:
+                print(f"booth client failed with status {ch.returncode}")
     finally:
+        for ch in children:
+            if ch.poll() is None:
+                ch.kill()
         server.stop()
     print(f"loop scheduling: {stats.scheduling}")
     print(
