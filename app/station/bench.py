@@ -7,7 +7,8 @@ permitted, FastAPI, viser, attract mode keeping the ball bouncing). A second pro
 the booth at niceness ``--booth-nice`` (10, as the kiosk unit runs Chromium): Debian's
 chromium (through Playwright) with the kiosk page and a logged-in operator page open,
 and ``--rate`` API requests per second (status, info, and a reference change every
-tenth); a third process, at normal priority, times the telemetry over a WebSocket. Printed at the end:
+tenth); a third process, at normal priority, times the telemetry over a WebSocket.
+Printed at the end:
 
 - loop period p50 / p99 / max over the measured window, late ticks, scheduling;
 - telemetry latency: event (stamped by the loop when it happens) to its arrival at the
