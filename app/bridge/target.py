@@ -158,6 +158,7 @@ class VirtualTarget:
         self._last_part = 0
         self._cmd_ack = 0
         self._plant_faults: set[str] = set()
+        self._plant_error = False  # an error/estop fault of the plant is active
         self._overrun_flag = False
         self._recent: deque[tuple[np.ndarray, ...]] = deque(maxlen=self.config.repeat_batches)
         self._c = dict.fromkeys(
@@ -330,7 +331,7 @@ class VirtualTarget:
             s |= Status.AT_NEUTRAL
         if self._estop:
             s |= Status.ESTOP
-        if self._plant_faults:
+        if self._plant_error:
             s |= Status.FAULT
         if self.simulated:
             s |= Status.SIMULATED
@@ -376,6 +377,7 @@ class VirtualTarget:
                 self._report(ErrorCode.PLANT, f.code, f.message, f.severity)
                 self._plant_faults.add(f.code)
         self._plant_faults &= codes
+        self._plant_error = any(f.severity in ("error", "estop") for f in faults)
 
     # --------------------------------------------------------------- datagrams
 
@@ -522,6 +524,7 @@ class VirtualTarget:
             self._ramp_end = None
             self._last_hid = None
             self._plant_faults.clear()
+            self._plant_error = False
             self._last_err.clear()
             self._recent.clear()  # a simulator's clock may restart
 
