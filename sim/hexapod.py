@@ -119,7 +119,7 @@ class HexapodParams(BaseModel):
     servo_bandwidth_hz: float = Field(default=60.0, gt=1, le=300, description="servo PD bandwidth")
     seed: int = Field(default=0, ge=0, description="sensor-noise seed")
     ff_every: int = Field(
-        default=4, ge=1, le=50, description="servo feedforward computed every this many ticks"
+        default=10, ge=1, le=50, description="servo feedforward computed every this many ticks"
     )
     lookahead_max: float = Field(
         default=0.5, gt=0, le=10, description="lookahead: most time computed per read, s"
@@ -280,6 +280,7 @@ class HexapodPlant:
         self._ff0 = self._dyn.tau_from_motion(z, z, z)[0][0]  # holding neutral
         self._ff_j = np.zeros(0, dtype=np.int64)
         self._ff_v = np.zeros((0, 6))
+        self._last_ref: tuple[FloatArray, FloatArray] | None = None
         self._pending = self._get_state()
         self._pj = 0
         self._samples = _Samples(
@@ -331,12 +332,26 @@ class HexapodPlant:
             return
         t0 = float(horizon.t[0])
         keep = self._sp_t < t0 - 1e-12
+        # forget setpoints no interpolation can reach any more (one before the oldest
+        # tick a rewind can return to stays)
+        oldest = (self._samples.j[0] if len(self._samples) else self._pj) * self.params.tick
+        keep[: max(int(np.searchsorted(self._sp_t, oldest)) - 1, 0)] = False
         self._sp_t = np.concatenate([self._sp_t[keep], horizon.t])
         self._sp_pose = np.concatenate([self._sp_pose[keep], horizon.pose])
         # keep samples at t <= t0 - tick; the interval after the last one is recomputed
         j_keep = math.floor(t0 / self.params.tick - 1.0 + 1e-6)
         s = self._samples
-        if len(s) and j_keep + 1 <= int(s.j[-1]):
+        if not self._spec.lookahead and j_keep + 1 < self._pj:
+            self._faults = (
+                *self._faults,
+                Fault(
+                    "command.late",
+                    f"setpoints from t={t0:.4f} s start before t={self._pj * self.params.tick:.4f}"
+                    " s, the earliest this paced plant can still change; applied from there",
+                    "warning",
+                ),
+            )
+        elif len(s) and j_keep + 1 <= int(s.j[-1]):
             i = int(np.searchsorted(s.j, j_keep + 1))
             if i < len(s) and int(s.j[i]) == j_keep + 1:
                 self._pending = s.state[i].copy()
@@ -443,6 +458,8 @@ class HexapodPlant:
         ``ff_every``-th tick and held until the next (a zero-order hold, so paced and
         lookahead runs compute the same values)."""
         tick, N = self.params.tick, self.params.ff_every
+        if len(js) == 1 and js[0] % N and len(self._ff_j) and self._ff_j[-1] < js[0]:
+            return self._ff_v[-1:]  # a paced tick inside a hold
         idx = np.flatnonzero(js % N == 0)
         out = np.empty((len(js), 6))
         if len(idx):
@@ -477,7 +494,11 @@ class HexapodPlant:
         js = np.arange(self._pj, self._pj + n)
         tick = p.tick
         pose_ref = self._reference((js * tick).astype(np.float64))
-        th_ref = legs(self.desc, pose_ref).theta
+        if n == 1 and self._last_ref is not None and np.array_equal(pose_ref, self._last_ref[0]):
+            th_ref = self._last_ref[1]  # holding a pose: same IK
+        else:
+            th_ref = legs(self.desc, pose_ref).theta
+        self._last_ref = (pose_ref[-1:], th_ref[-1:])
         bad = ~np.all(np.isfinite(th_ref), axis=1)
         hist = np.concatenate([self._ref_before(int(js[0])), th_ref])
         if np.any(bad):
@@ -499,9 +520,21 @@ class HexapodPlant:
         ctrl[:, nu + 6 * m.nbody :] = self._eq_active
         if self._sub > 1:
             ctrl = np.repeat(ctrl, self._sub, axis=0)
-        states, sens = mujoco.rollout.rollout(
-            m, d, self._pending, ctrl, control_spec=self._spec_ctrl
-        )
+        if len(ctrl) <= 4:
+            # a paced tick: stepping from Python is cheaper than a rollout call, and the
+            # same computation (mj_setState of the controls, mj_step, state and sensors)
+            self._set_state(self._pending)
+            states = np.empty((1, len(ctrl), self._nstate))
+            sens = np.empty((1, len(ctrl), m.nsensordata))
+            for i, row in enumerate(ctrl):
+                mujoco.mj_setState(m, d, row, self._spec_ctrl)
+                mujoco.mj_step(m, d)
+                sens[0, i] = d.sensordata
+                mujoco.mj_getState(m, d, states[0, i], self._spec_state)
+        else:
+            states, sens = mujoco.rollout.rollout(
+                m, d, self._pending, ctrl, control_spec=self._spec_ctrl
+            )
         st_after = states[0, self._sub - 1 :: self._sub]  # states at t_{j+1}
         S = np.concatenate([self._pending[None], st_after[:-1]])
         # torque and contact force averaged over each tick's physics steps (the drive's
@@ -527,9 +560,13 @@ class HexapodPlant:
         self._pj = int(js[-1]) + 1
 
     def _ref_store(self, js: np.ndarray, th: FloatArray) -> None:
+        """theta_ref per tick, kept as far back as a rewind can reach."""
+        back = 4 + (
+            round(self.params.lookahead_max / self.params.tick) if self._spec.lookahead else 0
+        )
         keep = self._ref_j < js[0]
-        self._ref_j = np.concatenate([self._ref_j[keep], js])[-4096:]
-        self._ref_th = np.concatenate([self._ref_th[keep], th])[-4096:]
+        self._ref_j = np.concatenate([self._ref_j[keep], js])[-back - len(js) :]
+        self._ref_th = np.concatenate([self._ref_th[keep], th])[-back - len(js) :]
 
     def _ref_before(self, j: int) -> FloatArray:
         """theta_ref at ticks j-2, j-1 (zeros = neutral before the first tick)."""
@@ -569,7 +606,9 @@ class HexapodPlant:
         """Keep what a rewind or the latency line can still need."""
         s = self._samples
         need = self._latency_ticks + 2
-        back = round(self.params.lookahead_max / self.params.tick) + need
+        back = need
+        if self._spec.lookahead:
+            back += round(self.params.lookahead_max / self.params.tick)
         i0 = int(np.searchsorted(s.j, self._next_read - back))
         if i0 > 0:
             self._samples = s.take(slice(i0, None))
