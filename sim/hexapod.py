@@ -526,11 +526,11 @@ class HexapodPlant:
             self._set_state(self._pending)
             states = np.empty((1, len(ctrl), self._nstate))
             sens = np.empty((1, len(ctrl), m.nsensordata))
-            for i, row in enumerate(ctrl):
-                mujoco.mj_setState(m, d, row, self._spec_ctrl)
+            for k in range(len(ctrl)):
+                mujoco.mj_setState(m, d, ctrl[k], self._spec_ctrl)
                 mujoco.mj_step(m, d)
-                sens[0, i] = d.sensordata
-                mujoco.mj_getState(m, d, states[0, i], self._spec_state)
+                sens[0, k] = d.sensordata
+                mujoco.mj_getState(m, d, states[0, k], self._spec_state)
         else:
             states, sens = mujoco.rollout.rollout(
                 m, d, self._pending, ctrl, control_spec=self._spec_ctrl
