@@ -185,7 +185,12 @@ def main(argv: list[str] | None = None) -> int:
         booth_client(args.client, args.pin, seconds, args.rate, args.role)
         return 0
 
-    from app.station.serve import GIL_SWITCH_INTERVAL_S, BackgroundServer, build_station
+    from app.station.serve import (
+        GIL_SWITCH_INTERVAL_S,
+        BackgroundServer,
+        apply_process_nice,
+        build_station,
+    )
     from app.station.settings import StationSettings
 
     pin = f"{int.from_bytes(os.urandom(3), 'big') % 10**6:06d}"
@@ -199,11 +204,12 @@ def main(argv: list[str] | None = None) -> int:
         attract_idle_s=1.0,  # keep the ball bouncing through the whole window
         attract_run_s=30.0,
     )
+    nice = apply_process_nice(settings)  # as tflex serve does
     station = build_station(settings)
     sys.setswitchinterval(GIL_SWITCH_INTERVAL_S)
     server = BackgroundServer(station).start()
     rt = station.runtime
-    print(f"station {server.url} ({args.plant}); booth load for {args.minutes} min ...")
+    print(f"station {server.url} ({args.plant}, {nice}); booth load for {args.minutes} min")
     base = [sys.executable, "-m", "app.station.bench", "--client", server.url, "--pin", pin]
     base += ["--minutes", str(args.minutes), "--rate", str(args.rate)]
     roles = ["ws", "http" if args.no_browser else "pages"]  # pages: browser + API load
@@ -212,14 +218,14 @@ def main(argv: list[str] | None = None) -> int:
     children: list[subprocess.Popen[str]] = []
     try:
         for role in roles:
-            nice = 0 if role == "ws" else args.booth_nice  # ws: a remote client's view
+            target = 0 if role == "ws" else args.booth_nice  # ws: a remote client's view
             children.append(
                 subprocess.Popen(
                     [*base, "--role", role],
                     stdin=subprocess.PIPE,
                     stdout=subprocess.PIPE,
                     text=True,
-                    preexec_fn=(lambda n=nice: os.nice(n)) if nice else None,
+                    preexec_fn=lambda n=target: os.nice(n - os.nice(0)),  # absolute
                 )
             )
         for ch in children:

@@ -51,8 +51,9 @@ from app.station.runtime import (
 )
 
 _HEADER = struct.Struct("!I")
-PUBLISH_EVERY = 5
-"""Ticks between frames (200 Hz at 1 kHz): adds at most 5 ms to the telemetry latency."""
+PUBLISH_EVERY = 10
+"""Ticks between frames (100 Hz at 1 kHz): adds at most 10 ms to the telemetry latency
+(a frame is also sent at once with every answer to a request)."""
 STATS_EVERY = 500  # ticks between period statistics in the frames
 PENDING_CAP = 8 << 20
 """Bytes the child keeps for a parent that does not read (frozen): beyond it, frames not

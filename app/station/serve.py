@@ -7,6 +7,7 @@ use it); :func:`serve` builds, prints the addresses, the PIN and the settings, a
 
 from __future__ import annotations
 
+import os
 import socket
 import sys
 from collections.abc import Callable
@@ -139,6 +140,18 @@ def _shown_host(host: str) -> str:
     return host
 
 
+def apply_process_nice(settings: StationSettings) -> str:
+    """Set the server process's niceness (before its threads start: they inherit it)."""
+    if settings.process_nice == 0:
+        return "niceness 0"
+    try:
+        now = os.nice(0)
+        os.nice(settings.process_nice - now)
+        return f"niceness {os.nice(0)}"
+    except PermissionError:
+        return f"niceness {os.nice(0)} (lowering to {settings.process_nice} not permitted)"
+
+
 def serve(
     plant: PlantName | None = None,
     host: str | None = None,
@@ -151,6 +164,7 @@ def serve(
     given["target"] = target
     overrides: dict[str, Any] = {k: v for k, v in given.items() if v is not None}
     settings = StationSettings(**overrides)
+    nice = apply_process_nice(settings)
     station = build_station(settings)
     shown = _shown_host(settings.host)
     vport = station.viser_server.get_port()
@@ -164,6 +178,7 @@ def serve(
         print(f"  operator PIN (random, set TFLEX_OPERATOR_PIN to fix it): {station.pin}")
     else:
         print("  operator PIN from TFLEX_OPERATOR_PIN")
+    print(f"  server    {nice}; loop in its own process: {settings.loop_process}")
     print("settings:")
     print(settings.describe())
     sys.stdout.flush()

@@ -38,6 +38,10 @@ class StationSettings(BaseSettings):
     """Ask for SCHED_FIFO for the loop thread (needs root or CAP_SYS_NICE)."""
     realtime_priority: int = Field(50, ge=1, le=99)
 
+    process_nice: int = Field(-5, ge=-20, le=19)
+    """Niceness of the station's server process (API, telemetry, scene): ahead of the
+    kiosk browser (Nice=10 in its unit) and other work on the booth PC. Lowering it needs
+    CAP_SYS_NICE (the station unit grants it); without, the station runs at 0."""
     telemetry_hz: float = Field(50.0, ge=20.0, le=100.0)  # 20 ms: half the latency budget
     scene_hz: float = Field(30.0, ge=10.0, le=60.0)
 
