@@ -19,6 +19,7 @@ Printed at the end:
 from __future__ import annotations
 
 import argparse
+import functools
 import json
 import os
 import subprocess
@@ -162,6 +163,11 @@ def booth_client(url: str, pin: str, seconds: float, rate: float, role: str) -> 
     print("RESULT " + json.dumps(result), flush=True)
 
 
+def _set_nice(target: int) -> None:
+    """Absolute niceness for a booth-side process (it inherits the station's)."""
+    os.nice(target - os.nice(0))
+
+
 # ---- the station side ----------------------------------------------------------------
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(prog="python -m app.station.bench", description=__doc__)
@@ -225,7 +231,7 @@ def main(argv: list[str] | None = None) -> int:
                     stdin=subprocess.PIPE,
                     stdout=subprocess.PIPE,
                     text=True,
-                    preexec_fn=lambda n=target: os.nice(n - os.nice(0)),  # absolute
+                    preexec_fn=functools.partial(_set_nice, target),
                 )
             )
         for ch in children:
