@@ -26,7 +26,7 @@ import numpy as np
 
 from app.bounce.bouncer import BounceEstimate
 from app.headless.scenarios import Scenario
-from app.plant import FloatArray, SampleBatch
+from app.plant import FloatArray, PlatformStates, SampleBatch
 from app.station.loop import build_loop
 
 G = 9.81
@@ -151,10 +151,10 @@ def _median(x: FloatArray) -> float | None:
     return float(np.median(x)) if len(x) else None
 
 
-def _append(parts: dict[str, list[FloatArray]], batch: SampleBatch) -> None:
+def _append(parts: dict[str, list[FloatArray]], batch: SampleBatch, states: PlatformStates) -> None:
     tr = batch.truth
     parts["t"].append(batch.t)
-    parts["force_measured"].append(-batch.tau[:, 2] if batch.tau.shape[1] > 2 else batch.tau[:, 0])
+    parts["force_measured"].append(-states.wrench[:, 2])  # the ball's push, as sensed
     if tr is not None:
         parts["ball_z"].append(tr.ball_pos[:, 2])
         parts["ball_x"].append(tr.ball_pos[:, 0])
@@ -190,7 +190,7 @@ def run_scenario(scenario: Scenario, progress: Any = None) -> RunResult:
             if empty_reads > 100:
                 raise RuntimeError(f"plant {scenario.plant} returned no samples")
             continue
-        _append(parts, tick.batch)
+        _append(parts, tick.batch, tick.states)
         for ev in tick.events:
             if isinstance(ev, BounceEstimate):
                 estimates.append(ev)
