@@ -22,13 +22,18 @@ Steps (derived; measured in the tests): a tick is one MuJoCo step of ``timestep 
 substeps``, ``substeps`` times (coarse), or, when the state at its start has the ball in
 or near contact (gap to the surface along the plate normal <= 2 h max(0, approach speed)
 + 1 mm, :data:`NEAR_GAP`), ``substeps * contact_substeps`` steps of a model copy with the
-step divided by ``contact_substeps`` (fine). Free flight stays at the 1 ms step; the
-contact is integrated fine, so its COR is the exact ODE's within 0.5 % and no longer
-depends on where the contact starts on the 1 ms grid (at 1 ms it scatters by 3.5-7 %
-over 20 drops of 0.9-1.0 m). The predicate depends only on the tick's start state, so
-paced and lookahead runs are identical. With ``substeps`` N > 1 a coarse tick's force is
-the one of its start state only (the thesis's Simscape: a fine integration, a force
-sampled every 1 ms), and the impulse sum is a sampled integral there.
+step divided by ``contact_substeps`` (fine). In the tick where the ball reaches the
+surface, the step that reaches it is shortened to end just inside (:data:`TOUCH_DEPTH`)
+and the rest of the tick split evenly, so the contact starts on a step boundary and its
+damping force misses no fraction of a step. Free flight stays at the 1 ms step; the
+contact's COR is the exact ODE's within 0.5 % and independent of where the contact
+starts on the 1 ms grid (at 1 ms throughout it scatters by 3.5-7 % over 20 drops of
+0.9-1.0 m). The 1 ms flight itself (semi-implicit Euler) lowers the apex COR
+sqrt(apex / drop) by g h (1/v_in + 1/v_out) / 2, 0.27 % for a 1 m drop (derived). The
+predicate and the shortened step depend only on the tick's start state, so paced and
+lookahead runs are identical. With ``substeps`` N > 1 a coarse tick's force is the one
+of its start state only (the thesis's Simscape: a fine integration, a force sampled
+every 1 ms), and the impulse sum is a sampled integral there.
 
 The middle plate follows the setpoint ``z`` (and its twist as ``zd_m``), interpolated
 linearly between setpoints and held after the last; the stroke +-``stroke`` is enforced
@@ -95,6 +100,11 @@ The 2 h covers the tick and one more; the margin the relative acceleration over 
 (a ball leaving at 3 m/s clears 1 mm in 0.3 ms). Chosen: contacts never start or end
 inside a coarse tick, and free flight stays coarse."""
 
+TOUCH_DEPTH = 1e-6
+"""How far inside the surface (m) the shortened step at a contact's start ends: deep enough
+that the contact is found despite the < 1e-8 m error of the step's prediction, shallow
+enough that the contact impulse it misses, d_c TOUCH_DEPTH, is 1e-5 of a bounce's."""
+
 FINE_TICKS = 32
 """Ticks per fine rollout piece: a contact with its margins takes 10-20 ticks (9-15 ms
 contacts of table 3.1), so one piece covers it; a resting ball continues piece by piece.
@@ -139,17 +149,18 @@ class LumpedParams(BaseModel):
         "costs N steps",
     )
     contact_substeps: int = Field(
-        default=20,
+        default=10,
         ge=1,
         le=100,
         description="steps per tick (times substeps) while the ball is in or near contact "
         "(gap <= 2 h v_approach + 1 mm at the tick's start); free flight stays at one "
-        "step. The sample's force is then the mean over the tick's steps, so the impulse "
-        "sum stays exactly m_b dv + m_b g T. The COR's dependence on where the contact "
-        "starts on the step grid falls as 1/N: measured max - min over 20 drops of "
-        "0.9-1.0 m on table 3.1's d_c = 4 corners 7 % at 1, 0.7 % at 10, 0.33 % at 20. "
-        "Chosen 20: below 0.5 %, COR within 0.3 % of the exact ODE, ~300 fine steps per "
-        "contact. 1: off, the thesis's 1 ms step throughout",
+        "step, and the contact starts on a step boundary (the step reaching the surface "
+        "shortened). The sample's force is then the mean over the tick's steps, so the "
+        "impulse sum stays exactly m_b dv + m_b g T. Measured on table 3.1's corners: the "
+        "contact's COR -0.17 to -0.40 % from the exact ODE's at 10 (-0.08 to -0.20 % at "
+        "20, +2 to +4 % at 1), its spread over 20 drops of 0.9-1.0 m (the contact starting "
+        "anywhere on the 1 ms grid) <= 0.09 % (3.5-7 % at 1). Chosen 10: ~150 fine steps "
+        "per contact. 1: off, the thesis's 1 ms step throughout",
     )
     stroke: float = Field(
         default=0.1, gt=0, le=1, description="platform (plate) travel +-, m (T-Flex z range)"
@@ -275,6 +286,15 @@ def tick_mean(x: FloatArray, n_sub: int) -> FloatArray:
     return result
 
 
+def weighted_sum(x: FloatArray, w: FloatArray) -> FloatArray:
+    """sum_i w_i x_i over the rows, as one row, summed in row order (as :func:`tick_mean`)."""
+    acc = x[0] * w[0]
+    for i in range(1, len(w)):
+        acc = acc + x[i] * w[i]
+    result: FloatArray = acc[None, :]
+    return result
+
+
 class LumpedPlantBase:
     """What the lumped plants share: setpoint schedule, limit clamp, paced and lookahead
     stepping, rewind. Subclasses name the prescribed axes and map setpoints to controls
@@ -309,6 +329,7 @@ class LumpedPlantBase:
         self._mf = copy.deepcopy(model)
         self._mf.opt.timestep = model.opt.timestep / contact_substeps
         self._df = mujoco.MjData(self._mf)
+        self._ma = copy.deepcopy(self._mf)  # for the shortened steps at a contact's start
         self._lookahead = lookahead
         self._chunk_ticks = max(1, round(chunk / tick))
         self._history_ticks = max(2, round(history / tick))
@@ -554,27 +575,13 @@ class LumpedPlantBase:
         result: BoolArray = gap <= 2 * self._h * np.maximum(approach, 0.0) + NEAR_GAP
         return result
 
-    def _roll(
-        self, fine: bool, s0: FloatArray, ctrl: FloatArray
-    ) -> tuple[FloatArray, FloatArray, FloatArray]:
-        """Integrate the ticks whose controls are the rows of ``ctrl`` from the state
-        ``s0``, in C. Returns the states at the ends of the ticks and each tick's wrench
-        and contact force. Coarse: ``len(ctrl) - 1`` ticks of ``substeps`` steps and one
-        more step for the last state's sensors; each tick's force is the one its start
-        state produces (the sample convention). Fine: ``len(ctrl)`` ticks of ``substeps *
-        contact_substeps`` steps; each tick's force is the mean over its steps."""
+    def _raw(
+        self, m: mujoco.MjModel, d: mujoco.MjData, s0: FloatArray, rows: FloatArray
+    ) -> tuple[FloatArray, FloatArray]:
+        """One rollout in C from the state ``s0``, a step per control row: the states after
+        the steps and each step's sensors (those of the state it starts from)."""
         assert self._runner is not None
-        n = len(ctrl)
-        if fine:
-            N = self._nf
-            m, d = self._mf, self._df
-            nstep = n * N
-            rows = np.repeat(ctrl, N, axis=0)
-        else:
-            N = self._ns
-            m, d = self._m, self._d
-            nstep = (n - 1) * N + 1
-            rows = ctrl if N == 1 else np.concatenate([np.repeat(ctrl[:-1], N, axis=0), ctrl[-1:]])
+        nstep = len(rows)
         states = np.empty((1, nstep, self._nstate))
         sens = np.empty((1, nstep, m.nsensordata))
         self._runner.rollout(
@@ -587,17 +594,76 @@ class LumpedPlantBase:
             state=states,
             sensordata=sens,
         )
-        q0 = self._qpos0
-        nq = m.nq
+        return states[0], sens[0]
+
+    def _roll(
+        self, fine: bool, s0: FloatArray, ctrl: FloatArray
+    ) -> tuple[FloatArray, FloatArray, FloatArray]:
+        """Integrate the ticks whose controls are the rows of ``ctrl`` from the state
+        ``s0``, in C. Returns the states at the ends of the ticks and each tick's wrench
+        and contact force. Coarse: ``len(ctrl) - 1`` ticks of ``substeps`` steps and one
+        more step for the last state's sensors; each tick's force is the one its start
+        state produces (the sample convention). Fine: see :meth:`_roll_fine`."""
         if fine:
-            # step i's sensors are those of the state it starts from: s0, then state i - 1
-            pre = np.concatenate([s0[None, q0 : q0 + nq], states[0, :-1, q0 : q0 + nq]])
-            tau, f = self._wrench(pre, sens[0])
-            tau, f = tick_mean(tau, N), tick_mean(f[:, None], N)[:, 0]
-            return states[0, N - 1 :: N], tau, f
-        ends = states[0, N - 1 : (n - 1) * N : N]
+            return self._roll_fine(s0, ctrl)
+        n = len(ctrl)
+        N = self._ns
+        rows = ctrl if N == 1 else np.concatenate([np.repeat(ctrl[:-1], N, axis=0), ctrl[-1:]])
+        states, sens = self._raw(self._m, self._d, s0, rows)
+        q0, nq = self._qpos0, self._m.nq
+        ends = states[N - 1 : (n - 1) * N : N]
         pre = np.concatenate([s0[None, q0 : q0 + nq], ends[:, q0 : q0 + nq]])
-        tau, f = self._wrench(pre, sens[0, ::N])
+        tau, f = self._wrench(pre, sens[::N])
+        return ends, tau, f
+
+    def _roll_fine(
+        self, s0: FloatArray, ctrl: FloatArray
+    ) -> tuple[FloatArray, FloatArray, FloatArray]:
+        """Up to ``len(ctrl)`` fine ticks of ``substeps * contact_substeps`` steps dt; each
+        tick's wrench and force the mean over its steps (weighted by their lengths).
+
+        The tick in which the ball first reaches the surface (a step from a state with a
+        gap > 0 to one with a gap <= 0) is redone with the step from the last free state
+        shortened to end just inside the surface (:data:`TOUCH_DEPTH`) and the rest of the
+        tick in equal steps <= dt, and the piece ends with it: the contact then starts on
+        a step boundary, so that its damping force d_c v (on from the first instant)
+        misses no fraction of a step (that fraction, uniform in [0, dt), is the COR's
+        dependence on where the contact starts). Everything depends on the tick's start
+        state only: any cut of the ticks into pieces gives the same result."""
+        N = self._nf
+        dt = float(self._mf.opt.timestep)
+        q0, v0, nq, nv = self._qpos0, self._qvel0, self._m.nq, self._m.nv
+        states, sens = self._raw(self._mf, self._df, s0, np.repeat(ctrl, N, axis=0))
+        pre = np.concatenate([s0[None, :], states[:-1]])  # the state each step starts from
+        gap, approach = self._gap(
+            np.concatenate([pre[:1, q0 : q0 + nq], states[:, q0 : q0 + nq]]),
+            np.concatenate([pre[:1, v0 : v0 + nv], states[:, v0 : v0 + nv]]),
+        )
+        cross = (gap[:-1] > 0) & (gap[1:] <= 0)
+        if not cross.any():
+            tau, f = self._wrench(pre[:, q0 : q0 + nq], sens)
+            return states[N - 1 :: N], tick_mean(tau, N), tick_mean(f[:, None], N)[:, 0]
+        p = int(np.argmax(cross))  # the step from pre[p] reaches the surface
+        T, a = divmod(p, N)  # in tick T, after a steps
+        # the shortened step: gap g0 + r tau + a_n tau^2 = -TOUCH_DEPTH after a
+        # semi-implicit Euler step, a_n = -g (the ball's fall; the rest is < 1e-8 m)
+        c = float(gap[p]) + TOUCH_DEPTH
+        r = -float(approach[p])
+        tau1 = min(dt, 2 * c / (-r + math.sqrt(max(r * r + 4 * G * c, 0.0))))
+        b = N - a
+        rest = (b * dt - tau1) / b
+        self._ma.opt.timestep = tau1
+        st1, se1 = self._raw(self._ma, self._df, pre[p], ctrl[T][None, :])
+        self._ma.opt.timestep = rest
+        st2, se2 = self._raw(self._ma, self._df, st1[-1], np.repeat(ctrl[T][None, :], b, axis=0))
+        pre_t = np.concatenate([pre[T * N : p + 1], st1, st2[:-1]])[:, q0 : q0 + nq]
+        sens_t = np.concatenate([sens[T * N : p], se1, se2])
+        w = np.concatenate([np.full(a, dt), [tau1], np.full(b, rest)]) / (N * dt)
+        tau_t, f_t = self._wrench(pre_t, sens_t)
+        tau_b, f_b = self._wrench(pre[: T * N, q0 : q0 + nq], sens[: T * N])
+        ends = np.concatenate([states[N - 1 : T * N : N], st2[-1:]])
+        tau = np.concatenate([tick_mean(tau_b, N), weighted_sum(tau_t, w)])
+        f = np.concatenate([tick_mean(f_b[:, None], N)[:, 0], weighted_sum(f_t[:, None], w)[:, 0]])
         return ends, tau, f
 
     def _advance(self, ctrl: FloatArray) -> tuple[FloatArray, FloatArray, FloatArray]:
@@ -620,7 +686,7 @@ class LumpedPlantBase:
                 ends, tau, f = self._roll(True, s, ctrl[j : j + L])
                 still = self._near(ends)
                 stay = bool(still.all())  # near to the end of the piece: stays fine
-                stop = j + L if stay else j + 1 + int(np.argmin(still))
+                stop = j + len(ends) if stay else j + 1 + int(np.argmin(still))
             else:
                 ends, tau, f = self._roll(False, s, ctrl[j:])
                 near = self._near(ends) if self._nf > self._ns else np.zeros(len(ends), bool)

@@ -24,6 +24,7 @@ class Bounce:
     contact_time: float  # s
     cor_apex: float  # sqrt(apex after / drop height)
     cor: float = math.nan  # -(v_b - v_p)_out / (v_b - v_p)_in, ODE only
+    cor_gap: float = math.nan  # the same, "out" where the gap opens (after the force ends)
 
 
 def ode_bounce(p: LumpedParams, drop: float, fixed_plate: bool = False) -> Bounce:
@@ -46,7 +47,10 @@ def ode_bounce(p: LumpedParams, drop: float, fixed_plate: bool = False) -> Bounc
     def apex(t: float, y: np.ndarray, contact: bool) -> float:
         return float(y[1])
 
-    for ev, direction in ((touch, 1), (release, -1), (apex, -1)):
+    def leave(t: float, y: np.ndarray, contact: bool) -> float:
+        return float(y[2] - y[0])
+
+    for ev, direction in ((touch, 1), (release, -1), (apex, -1), (leave, -1)):
         ev.terminal = True  # type: ignore[attr-defined]
         ev.direction = direction  # type: ignore[attr-defined]
     kw = {"method": "DOP853", "rtol": 1e-11, "atol": 1e-13, "dense_output": True}
@@ -59,7 +63,11 @@ def ode_bounce(p: LumpedParams, drop: float, fixed_plate: bool = False) -> Bounc
     rise = solve_ivp(rhs, (t1, t1 + 5), y1, events=apex, args=(False,), **kw)
     z_apex = rise.y_events[0][0][0]
     cor = -(y1[1] - y1[3]) / (y0[1] - y0[3])
-    return Bounce(float(force.max()), float(t1 - t0), math.sqrt(z_apex / drop), float(cor))
+    gone = solve_ivp(rhs, (t1, t1 + 1), y1, events=leave, args=(False,), **kw).y_events[0][0]
+    cor_gap = -(gone[1] - gone[3]) / (y0[1] - y0[3])
+    return Bounce(
+        float(force.max()), float(t1 - t0), math.sqrt(z_apex / drop), float(cor), float(cor_gap)
+    )
 
 
 def read_all(plant: LumpedPlant1D, until: float) -> SampleBatch:
@@ -108,6 +116,26 @@ def sim_bounce(p: LumpedParams, drop: float) -> tuple[Bounce, SampleBatch, slice
     apex = float(b.truth.ball_pos[i1:nxt, 2].max())  # sampled at v ~ 0: error < g h^2 / 8
     plant.close()
     return Bounce(float(f.max()), (i1 - i0) * p.timestep, math.sqrt(apex / drop)), b, slice(i0, i1)
+
+
+def speed_at_gap_crossing(b: SampleBatch, i: int, after: bool) -> float:
+    """The ball's speed relative to the plate where the gap z_b - z_p crosses 0,
+    extrapolated under gravity from the free-flight sample ``i`` (the plate's own
+    acceleration, < 0.3 m/s^2, over < 1 ms neglected): in, the next crossing; out, the
+    nearest (the force ends with the ball still in the surface)."""
+    assert b.truth is not None
+    gap = float(b.truth.ball_pos[i, 2] - b.q[i, 2])
+    v = float(b.truth.ball_vel[i, 2] - b.qd[i, 2])
+    taus = np.roots([-G / 2, v, gap]).real
+    tau = taus[np.argmin(np.abs(taus))] if after else taus[taus > 0].min()
+    return v - G * float(tau)
+
+
+def contact_cor(b: SampleBatch, c: slice) -> float:
+    """-v_out / v_in of the contact ``c`` at the gap crossings: the contact's COR, free of
+    the 1 ms flight's own error (semi-implicit Euler: the apex COR sqrt(apex / drop) is
+    g h (1/v_in + 1/v_out) / 2 = 0.27 % low for a 1 m drop, derived)."""
+    return -speed_at_gap_crossing(b, c.stop, True) / speed_at_gap_crossing(b, c.start - 1, False)
 
 
 CASES = [(3000.0, 3.0), (2000.0, 2.0), (2000.0, 4.0), (5000.0, 2.0), (5000.0, 4.0), (1500.0, 1.0)]
@@ -175,7 +203,7 @@ def test_drop_with_substeps_as_the_thesis_sampled_it(k_c: float, d_c: float) -> 
     assert abs(sim.contact_time - ode.contact_time) <= p.timestep
 
 
-@pytest.mark.parametrize("contact_substeps", [1, 20])
+@pytest.mark.parametrize("contact_substeps", [1, 10])
 def test_impulse_equals_momentum_change_plus_gravity(contact_substeps: int) -> None:
     """sum(f h) over a contact = m_b dv + m_b g T_contact (physics.md: gravity during the
     contact); exact under the sample convention (the force of sample k acts from t_k to
@@ -233,7 +261,7 @@ def _scripted_run(
 
 @pytest.mark.parametrize(
     ("substeps", "contact_substeps", "t_cmd"),
-    [(1, 1, 0.4), (3, 1, 0.4), (1, 20, 0.4), (1, 10, 0.376), (3, 4, 0.376)],
+    [(1, 1, 0.4), (3, 1, 0.4), (1, 10, 0.4), (1, 10, 0.376), (3, 4, 0.376)],
 )
 def test_lookahead_equals_paced_with_rewind(
     substeps: int, contact_substeps: int, t_cmd: float
@@ -258,25 +286,29 @@ CORNERS = [(2000.0, 2.0), (2000.0, 4.0), (5000.0, 2.0), (5000.0, 4.0), (3000.0, 
 
 
 def test_contact_substeps_give_the_odes_cor() -> None:
-    """Table 3.1's corner contacts at the default contact substeps (20 steps per 1 ms tick
-    in and near contact, free flight at 1 ms): apex COR within 0.5 % of the exact ODE's
-    (-0.13 to -0.19 % measured at 10 substeps); at 1 ms throughout it is +1.8 to +4 %."""
+    """Table 3.1's corner contacts at the default contact substeps (10 steps per 1 ms tick
+    in and near contact, free flight at 1 ms): the contact's COR (relative speeds where
+    the gap crosses 0) within 0.5 % of the exact ODE's (-0.17 to -0.40 % measured, first
+    order in the fine step); at 1 ms throughout +2 to +4 %. The apex COR also carries the
+    1 ms flight's -0.27 % (derived in sim/lumped.py)."""
     for k_c, d_c in CORNERS:
         p = LumpedParams(k_c=k_c, d_c=d_c)
         ode = ode_bounce(p, 1.0)
-        sim, _, _ = sim_bounce(p, 1.0)
-        assert sim.cor_apex == pytest.approx(ode.cor_apex, rel=5e-3), (k_c, d_c)
-        coarse, _, _ = sim_bounce(p.model_copy(update={"contact_substeps": 1}), 1.0)
-        assert coarse.cor_apex / ode.cor_apex - 1 > 1e-2, (k_c, d_c)
+        _, b, c = sim_bounce(p, 1.0)
+        assert contact_cor(b, c) == pytest.approx(ode.cor_gap, rel=5e-3), (k_c, d_c)
+        sim_apex = sim_bounce(p, 1.0)[0].cor_apex
+        assert sim_apex == pytest.approx(ode.cor_apex, rel=8e-3), (k_c, d_c)
+        _, b1, c1 = sim_bounce(p.model_copy(update={"contact_substeps": 1}), 1.0)
+        assert contact_cor(b1, c1) / ode.cor_gap - 1 > 1e-2, (k_c, d_c)
 
 
 @pytest.mark.parametrize(("k_c", "d_c"), CORNERS)
 def test_cor_does_not_depend_on_the_contact_phase(k_c: float, d_c: float) -> None:
     """20 drops of 0.9-1.0 m start their contact at phases spread over the whole 1 ms
     step grid (the ODE's COR varies by 0.03 % over them): the apex COR's spread (max -
-    min, relative) < 0.5 % with the contact substeps (0.33 % measured on the d_c = 4
-    corners); with them off (1) > 2 % (3.5-7 % measured), the bounce-to-bounce scatter
-    that a closed loop sees."""
+    min, relative) < 0.2 % with the contact substeps (<= 0.09 % measured; 0.35-0.7 %
+    with 10 even steps without the shortened first step); with them off (1) > 2 %
+    (3.5-7 % measured), the bounce-to-bounce scatter that a closed loop sees."""
     heights = np.linspace(0.9, 1.0, 20)
     phase = np.sqrt(2 * heights / G) / 1e-3 % 1.0
     assert np.ptp(phase) > 0.8  # the touch moments cover the step grid
@@ -286,7 +318,7 @@ def test_cor_does_not_depend_on_the_contact_phase(k_c: float, d_c: float) -> Non
         return float(np.ptp(cors) / np.mean(cors))
 
     p = LumpedParams(k_c=k_c, d_c=d_c)
-    assert spread(p) < 5e-3
+    assert spread(p) < 2e-3
     assert spread(p.model_copy(update={"contact_substeps": 1})) > 2e-2
 
 

@@ -266,19 +266,20 @@ def test_tilted_contact_cor_does_not_depend_on_the_contact_phase() -> None:
     """As the 1D plant's test: 20 drops of 0.45-0.55 m on the plate tilted by 0.15 rad
     (the ball's normal approach differs by 1 % from the 1D drop) touch at phases spread
     over the 1 ms grid; table 3.1's k_c 5000 / d_c 4 contact. The normal COR's spread
-    < 0.5 % with the contact substeps, > 2 % without; and it is the 1D plant's (same
-    contact, stiff plate) within 0.5 %."""
+    < 0.2 % with the contact substeps, > 2 % without (measured 0.09 % and 7.1 %); the
+    mean equals the flat plate's normal COR within 0.5 % (frictionless: the tilt changes
+    only the approach speed along the normal)."""
     heights = np.linspace(0.45, 0.55, 20)
     p = Lumped2DParams(k_c=5000.0, d_c=4.0, d_s=100.0)
     spreads = {}
-    for cs in (20, 1):
+    for cs in (10, 1):
         cors = np.array(
             [_tilted_cor(p.model_copy(update={"contact_substeps": cs}), h, 0.15) for h in heights]
         )
         spreads[cs] = float(np.ptp(cors) / np.mean(cors))
-        if cs == 20:
+        if cs == 10:
             mean_cor = float(np.mean(cors))
-    assert spreads[20] < 5e-3
+    assert spreads[10] < 2e-3
     assert spreads[1] > 2e-2
     flat = _tilted_cor(p, 0.5, 0.0)
     assert mean_cor == pytest.approx(flat, rel=5e-3)
