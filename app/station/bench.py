@@ -26,6 +26,7 @@ import subprocess
 import sys
 import threading
 import time
+from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -104,6 +105,36 @@ def _http_load(
             time.sleep(max(0.0, t_next - time.monotonic()))
 
 
+def _hold_nice(stop: threading.Event, target: int) -> None:
+    """Keep every thread of this process's descendants (the browser) at ``target``.
+    Run as root, chromium raises its GPU process to -8; the kiosk unit's unprivileged
+    user cannot, so the benchmark puts it back where the booth has it."""
+    me = os.getpid()
+    while not stop.is_set():
+        for task in Path("/proc").glob("[0-9]*/task/[0-9]*"):
+            try:
+                stat = (task / "stat").read_text()
+                ppid = int(stat.rsplit(")", 1)[1].split()[1])
+                nice = int(stat.rsplit(")", 1)[1].split()[16])
+                if nice < target and _descends_from(int(task.parent.parent.name), me, ppid):
+                    os.setpriority(os.PRIO_PROCESS, int(task.name), target)
+            except (OSError, ValueError, IndexError):
+                continue
+        stop.wait(1.0)
+
+
+def _descends_from(pid: int, ancestor: int, ppid: int) -> bool:
+    while ppid > 1:
+        if ppid == ancestor or pid == ancestor:
+            return True
+        try:
+            stat = Path(f"/proc/{ppid}/stat").read_text()
+        except OSError:
+            return False
+        pid, ppid = ppid, int(stat.rsplit(")", 1)[1].split()[1])
+    return False
+
+
 def booth_client(url: str, pin: str, seconds: float, rate: float, role: str) -> None:
     """One side of the booth: ``pages`` (chromium with the kiosk and a logged-in operator
     page, and the API load) or ``ws`` (the telemetry timing client, a process of its own
@@ -113,8 +144,11 @@ def booth_client(url: str, pin: str, seconds: float, rate: float, role: str) -> 
 
     token = httpx.post(f"{url}/api/login", json={"pin": pin}).json()["token"]
     pw = ctx = None
+    stop = threading.Event()
     if role == "pages":
         from playwright.sync_api import sync_playwright
+
+        threading.Thread(target=_hold_nice, args=(stop, os.nice(0)), daemon=True).start()
 
         pw = sync_playwright().start()
         ctx = pw.chromium.launch(executable_path=CHROMIUM, args=CHROMIUM_ARGS)
@@ -126,7 +160,6 @@ def booth_client(url: str, pin: str, seconds: float, rate: float, role: str) -> 
         op.fill("#pin", pin)
         op.click("#login-button")
         op.locator("#controls").wait_for(timeout=20_000)
-    stop = threading.Event()
     ws_out: dict[str, list[float]] = {"snapshot_age_ms": [], "event_ms": [], "messages": []}
     http_out: dict[str, Any] = {"codes": {}, "errors": [], "latency_ms": []}
     if role == "ws":
