@@ -52,6 +52,7 @@ class Record:
     force_measured: FloatArray
     platform_z: FloatArray
     platform_x: FloatArray
+    ball_y: FloatArray = field(default_factory=lambda: np.zeros(0))
     estimates: list[BounceEstimate] = field(default_factory=list)
     fault_counts: dict[str, int] = field(default_factory=dict)
 
@@ -147,6 +148,33 @@ def estimate_errors(rec: Record, contacts: list[Contact]) -> dict[str, FloatArra
     return {k: np.asarray(v) for k, v in out.items()}
 
 
+INTERMEDIATE_MM = 25.0
+"""A landing further than this from its wanted point is an intermediate bounce: a quarter
+of the 100 mm between the thesis's alternating points (section 4.x, figure 4.7)."""
+
+
+def landing_errors(rec: Record, contacts: list[Contact]) -> tuple[FloatArray, FloatArray]:
+    """Per contact from the third on: (true landing point (n, 2), error to the point the
+    previous bounce aimed at (n,), mm). The landing point is the ball centre's (x, y) at
+    the first sample of contact."""
+    if not rec.estimates or len(rec.ball_y) != len(rec.t):
+        return np.zeros((0, 2)), np.zeros(0)
+    est_t = np.array([e.t_i for e in rec.estimates])
+    points, errs = [], []
+    for j, c in enumerate(contacts):
+        if j < 2:
+            continue  # the drop and the first controlled flight: no aimed landing yet
+        prev = contacts[j - 1]
+        i = int(np.argmin(np.abs(est_t - rec.t[prev.k0])))
+        if abs(est_t[i] - rec.t[prev.k0]) > 0.02:
+            continue
+        aim = np.asarray(rec.estimates[i].target)
+        xy = np.array([rec.ball_x[c.k0], rec.ball_y[c.k0]])
+        points.append(xy)
+        errs.append(1e3 * float(np.linalg.norm(xy - aim)))
+    return np.asarray(points).reshape(-1, 2), np.asarray(errs)
+
+
 def _median(x: FloatArray) -> float | None:
     return float(np.median(x)) if len(x) else None
 
@@ -158,6 +186,7 @@ def _append(parts: dict[str, list[FloatArray]], batch: SampleBatch, states: Plat
     if tr is not None:
         parts["ball_z"].append(tr.ball_pos[:, 2])
         parts["ball_x"].append(tr.ball_pos[:, 0])
+        parts["ball_y"].append(tr.ball_pos[:, 1])
         parts["ball_vz"].append(tr.ball_vel[:, 2])
         parts["force_true"].append(tr.contact_force)
         parts["platform_z"].append(tr.platform_pose[:, 2])
@@ -178,7 +207,9 @@ def run_scenario(scenario: Scenario, progress: Any = None) -> RunResult:
     if not loop.plant.drop_ball(rs.drop_height, rs.drop_x, rs.drop_y):
         raise RuntimeError(f"plant {scenario.plant} cannot drop a ball")
     keys = ("t", "ball_z", "ball_x", "ball_vz", "force_true", "force_measured")
-    parts: dict[str, list[FloatArray]] = {k: [] for k in (*keys, "platform_z", "platform_x")}
+    parts: dict[str, list[FloatArray]] = {
+        k: [] for k in (*keys, "platform_z", "platform_x", "ball_y")
+    }
     estimates: list[BounceEstimate] = []
     fault_counts: dict[str, int] = {}
     wall0 = time.perf_counter()
@@ -220,6 +251,18 @@ def run_scenario(scenario: Scenario, progress: Any = None) -> RunResult:
         and np.all(apex_h[-3:] >= 0.25 * ref)
     )
     steps = len(rec.t)
+    mode = str(scenario.controller.get("mode", "1d"))
+    sideways: dict[str, Any] = {}
+    if mode != "1d":
+        pts, lerr = landing_errors(rec, contacts)
+        sideways = {
+            "mode": mode,
+            "landing_error_median_mm": _median(lerr),
+            "intermediate_bounces": int(np.sum(lerr > INTERMEDIATE_MM)),
+            "landings": [[round(float(x), 5), round(float(y), 5)] for x, y in pts],
+            "landing_errors_mm": [round(float(e), 2) for e in lerr],
+            "tilt_clipped_bounces": sum(1 for e in estimates if e.tilt_clipped),
+        }
     summary: dict[str, Any] = {
         "scenario": scenario.name,
         "plant": scenario.plant,
@@ -242,5 +285,6 @@ def run_scenario(scenario: Scenario, progress: Any = None) -> RunResult:
         "wall_seconds": wall,
         "steps_per_second": steps / wall if wall > 0 else None,
         "realtime_factor": (float(rec.t[-1]) / wall) if wall > 0 and steps else None,
+        **sideways,
     }
     return RunResult(summary, rec, errors)

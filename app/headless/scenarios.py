@@ -84,6 +84,30 @@ BUILTIN_SCENARIOS: dict[str, Scenario] = {
         plant_params={"ball": "tube"},
         description="tennis ball in the tube on the simulated T-Flex, sensed through the motors",
     ),
+    "thesis-2d": Scenario(
+        name="thesis-2d",
+        plant="lumped-2d",
+        run=RunSettings(duration=30.0, drop_height=1.5, reference_height=0.75, drop_x=0.1),
+        plant_params={"k_c": 1500.0, "d_c": 1.0, "k_s": 1000.0, "d_s": 10.0},
+        controller={"mode": "2d", "landing": "alternate", "x_amplitude": 0.05},
+        description="thesis table 4.1: sideways between x = -0.05 and +0.05 m (eq. 4.19)",
+    ),
+    "hexapod-2d": Scenario(
+        name="hexapod-2d",
+        plant="hexapod",
+        run=RunSettings(duration=60.0, drop_height=0.5, reference_height=0.5, drop_x=0.05),
+        plant_params={"ball": "plate"},
+        controller={"mode": "2d", "landing": "alternate", "x_amplitude": 0.05},
+        description="tennis ball on the open plate of the simulated T-Flex, +-50 mm in x",
+    ),
+    "hexapod-3d": Scenario(
+        name="hexapod-3d",
+        plant="hexapod",
+        run=RunSettings(duration=60.0, drop_height=0.5, reference_height=0.5, drop_x=0.04),
+        plant_params={"ball": "plate"},
+        controller={"mode": "3d", "landing": "circle", "circle_radius": 0.04, "circle_points": 5},
+        description="the ball visits five points on a 40 mm circle in turn, sensed in 3D",
+    ),
     "weights": Scenario(
         name="weights",
         kind="weights",
@@ -102,8 +126,17 @@ THESIS_1D_GRID: dict[str, list[Any]] = {
     "reference_height": [0.5, 0.75, 1.0],
 }
 
+THESIS_2D_GRID: dict[str, list[Any]] = {
+    "k_c": [1500.0, 3000.0, 5000.0],
+    "d_c": [1.0, 2.0, 3.0],
+    "drop_height": [0.75, 1.5],
+    "reference_height": [0.5, 0.75],
+    "x_amplitude": [0.03, 0.05],
+}
+
 BUILTIN_SWEEPS: dict[str, tuple[str, dict[str, list[Any]]]] = {
     "thesis-1d": ("thesis-1d", THESIS_1D_GRID),
+    "thesis-2d": ("thesis-2d", THESIS_2D_GRID),
 }
 
 

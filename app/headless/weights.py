@@ -6,8 +6,8 @@ Sequence per location (thesis: "first in two of the corners, then the middle and
 the last corner"; here the four corners and the centre): the 200 g weight is placed, after
 ``hold`` seconds the 100 g weight next to it, then the 100 g is removed, then the 200 g.
 Each step is measured differentially (the thesis's reading: the force estimate drifts
-slowly, steps are trustworthy): the mean wrench over a window after the step minus the
-mean over a window before it, so a slow drift of the model cancels to first order.
+slowly, steps are trustworthy): one least-squares fit over the whole record of a slow
+polynomial (the drift) plus a jump at every step (``step_changes``).
 
 Mass of a step: ``m = -dFz / g`` (placing a weight pushes down: Fz < 0). Location of the
 weight of a step from the moments about the surface centre: ``x = -dMy / dFz``,
@@ -70,6 +70,25 @@ def schedule(t0: float = 1.0, hold: float = HOLD) -> list[Step]:
     return steps
 
 
+def step_changes(t: np.ndarray, w: np.ndarray, t_steps: list[float]) -> np.ndarray:
+    """The wrench's jump at every step, (n_steps, 6): one least-squares fit over the whole
+    record of ``w(t) = a + b t + c t^2 + sum_k dw_k H(t - t_k)`` per axis, leaving out
+    ``SETTLE`` after each step (the hand and the servo). The slow polynomial absorbs a
+    drift of the model (the thesis's Dahl-hysteresis offset); with 60 s of data it costs
+    the steps almost nothing in noise."""
+    ts = np.asarray(t_steps)
+    keep = np.ones(len(t), dtype=bool)
+    for tk in ts:
+        keep &= ~((t >= tk - 0.05) & (t < tk + SETTLE))
+    tt = t[keep]
+    span = max(float(tt.max() - tt.min()), 1e-9)
+    u = (tt - tt.min()) / span
+    cols = [np.ones_like(u), u, u * u] + [(tt >= tk).astype(float) for tk in ts]
+    A = np.stack(cols, axis=1)
+    coef, *_ = np.linalg.lstsq(A, w[keep], rcond=None)
+    return np.asarray(coef[3:])
+
+
 def run_weights(params: dict[str, Any] | None = None) -> dict[str, Any]:
     """Run the weights scenario on the MuJoCo T-Flex; ``params`` are ``HexapodParams``
     fields. Returns mass_abs_error_pct {"100g", "200g"} (mean over the steps),
@@ -105,10 +124,8 @@ def run_weights(params: dict[str, Any] | None = None) -> dict[str, Any]:
     t_all = np.concatenate(ts)
     w_all = np.concatenate(ws)
     rows = []
-    for st in steps:
-        before = (t_all > st.t - HOLD + SETTLE) & (t_all < st.t - 0.05)
-        after = (t_all > st.t + SETTLE) & (t_all < st.t + HOLD - 0.05)
-        dw = w_all[after].mean(0) - w_all[before].mean(0)
+    jumps = step_changes(t_all, w_all, [st.t for st in steps])
+    for st, dw in zip(steps, jumps, strict=True):
         sign = 1.0 if st.mass > 0 else -1.0
         m_est = -sign * dw[2] / G
         loc = impact_location(dw * sign, min_force=0.1)
