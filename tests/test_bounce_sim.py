@@ -45,6 +45,7 @@ class Samples:
     ball_z: FloatArray
     ball_v: FloatArray
     force: FloatArray
+    ball_xy: FloatArray = field(default_factory=lambda: np.zeros((0, 2)))
 
     def states(self) -> PlatformStates:
         return PlatformStates(self.t, self.pose, self.twist, self.wrench)
@@ -279,13 +280,187 @@ class IdealCorPlant:
         return Samples(out[:, 0], pose, twist, wrench, out[:, 2], out[:, 3], out[:, 1])
 
 
+def _rot(rv: FloatArray) -> FloatArray:
+    ang = float(np.linalg.norm(rv))
+    if ang < 1e-15:
+        return np.eye(3)
+    k = rv / ang
+    K = np.array([[0.0, -k[2], k[1]], [k[2], 0.0, -k[0]], [-k[1], k[0], 0.0]])
+    return np.eye(3) + math.sin(ang) * K + (1.0 - math.cos(ang)) * (K @ K)
+
+
+@dataclass
+class _State3:
+    k: int
+    mode: str
+    t0: float
+    b0: FloatArray  # ball centre (station frame) at t0
+    v0: FloatArray
+    J: float
+    n: FloatArray  # contact normal
+    r: FloatArray  # contact point relative to the surface centre
+    sp_t: FloatArray
+    sp_pose: FloatArray
+    sp_twist: FloatArray
+
+
+@dataclass
+class IdealCorPlant3D:
+    """:class:`IdealCorPlant` in three dimensions: the platform follows the commanded
+    pose (x, y, z and the tilt rx, ry) exactly; the ball meets the tilted plane where its
+    centre comes within ``r_b`` of it, then a smooth pulse along the normal restitutes
+    the normal velocity relative to the platform with COR ``e`` (frictionless: the
+    tangential velocity is kept). The wrench is the force ``-F n`` on the platform at the
+    contact point, moments about the surface centre."""
+
+    tick: float = 1e-3
+    e: float = 0.72
+    T_c: float = 0.012
+    m_b: float = 0.057
+    r_b: float = 0.0335
+    g: float = G
+    s: _State3 = field(init=False)
+
+    def __post_init__(self) -> None:
+        z3 = np.zeros(3)
+        self.s = _State3(
+            0,
+            "none",
+            0.0,
+            z3,
+            z3,
+            0.0,
+            z3,
+            z3,
+            np.array([-1e9]),
+            np.zeros((1, 6)),
+            np.zeros((1, 6)),
+        )
+
+    @property
+    def t(self) -> float:
+        return self.s.k * self.tick
+
+    def drop(self, height: float, x: float = 0.0, y: float = 0.0) -> float:
+        self.s.mode, self.s.t0 = "free", self.t
+        self.s.b0, self.s.v0 = np.array([x, y, height]), np.zeros(3)
+        return self.t
+
+    def command(self, h: SetpointHorizon) -> None:
+        s = self.s
+        keep = s.sp_t < h.t[0]
+        tw = h.twist if len(h.twist) else np.zeros((len(h), 6))
+        s.sp_t = np.concatenate((s.sp_t[keep], h.t))
+        s.sp_pose = np.vstack((s.sp_pose[keep], h.pose))
+        s.sp_twist = np.vstack((s.sp_twist[keep], tw))
+
+    def snapshot(self) -> _State3:
+        return _State3(**{f: getattr(self.s, f) for f in self.s.__dataclass_fields__})
+
+    def restore(self, snap: _State3) -> None:
+        self.s = _State3(**{f: getattr(snap, f) for f in snap.__dataclass_fields__})
+
+    def platform(self, t: float) -> tuple[FloatArray, FloatArray]:
+        """Setpoints interpolated linearly, held after the last (as np.interp)."""
+        s = self.s
+        k = int(np.searchsorted(s.sp_t, t, side="right"))
+        if k >= len(s.sp_t):
+            return s.sp_pose[-1].copy(), s.sp_twist[-1].copy()
+        if k == 0:
+            return s.sp_pose[0].copy(), s.sp_twist[0].copy()
+        w = (t - s.sp_t[k - 1]) / (s.sp_t[k] - s.sp_t[k - 1])
+        return (
+            s.sp_pose[k - 1] + w * (s.sp_pose[k] - s.sp_pose[k - 1]),
+            s.sp_twist[k - 1] + w * (s.sp_twist[k] - s.sp_twist[k - 1]),
+        )
+
+    def _gap(self, t: float) -> float:
+        """Distance from the ball to the plane minus r_b (the ball's real centre is r_b
+        above the station frame's zero)."""
+        b = self._ball(t)[0]
+        pose, _ = self.platform(t)
+        n = _rot(pose[3:6])[:, 2]
+        return float((b + np.array([0.0, 0.0, self.r_b]) - pose[:3]) @ n) - self.r_b
+
+    def _ball(self, t: float) -> tuple[FloatArray, FloatArray, float]:
+        s, g = self.s, self.g
+        d = t - s.t0
+        gz = np.array([0.0, 0.0, g])
+        if s.mode == "free":
+            return s.b0 + s.v0 * d - 0.5 * gz * d * d, s.v0 - gz * d, 0.0
+        A, T, w = s.J / self.T_c, self.T_c, 2 * math.pi / self.T_c
+        d = min(d, T)
+        f = A * (1 - math.cos(w * d)) if d < T else 0.0
+        imp = A * (d - math.sin(w * d) / w)
+        mom = A * (0.5 * d * d + (math.cos(w * d) - 1) / (w * w))
+        b = s.b0 + s.v0 * d - 0.5 * gz * d * d + s.n * mom / self.m_b
+        v = s.v0 - gz * d + s.n * imp / self.m_b
+        return b, v, f
+
+    def _advance(self, t: float) -> None:
+        s = self.s
+        for _ in range(4):
+            if s.mode == "contact" and t >= s.t0 + self.T_c:
+                te = s.t0 + self.T_c
+                b, v, _ = self._ball(te)
+                s.mode, s.t0, s.b0, s.v0 = "free", te, b, v
+                continue
+            if s.mode == "free":
+                t_prev = max(s.t0, t - self.tick)
+                if self._ball(t)[0][2] > 0.2:  # far above anything the platform reaches
+                    break
+                if self._gap(t) < 0.0 <= self._gap(t_prev):
+                    lo, hi = t_prev, t
+                    for _ in range(60):
+                        mid = 0.5 * (lo + hi)
+                        if self._gap(mid) >= 0.0:
+                            lo = mid
+                        else:
+                            hi = mid
+                    ta = 0.5 * (lo + hi)
+                    b, v, _ = self._ball(ta)
+                    pose, tw = self.platform(ta)
+                    n = _rot(pose[3:6])[:, 2]
+                    rel = float((v - tw[:3]) @ n)
+                    if rel < 0.0:
+                        J = self.m_b * (-(1 + self.e) * rel + self.g * self.T_c * n[2])
+                        r = b + np.array([0.0, 0.0, self.r_b]) - self.r_b * n - pose[:3]
+                        s.mode, s.t0, s.b0, s.v0, s.J, s.n, s.r = "contact", ta, b, v, J, n, r
+                        continue
+            break
+
+    def run(self, n: int) -> Samples:
+        out = np.zeros((n, 4))
+        pose = np.zeros((n, 6))
+        twist = np.zeros((n, 6))
+        wrench = np.zeros((n, 6))
+        ball = np.zeros((n, 3))
+        for i in range(n):
+            self.s.k += 1
+            t = self.t
+            self._advance(t)
+            if self.s.mode == "none":
+                b, v, f = np.array([0.0, 0.0, 2.0]), np.zeros(3), 0.0
+            else:
+                b, v, f = self._ball(t)
+            pz, tw = self.platform(t)
+            fp = -f * self.s.n  # on the platform
+            wrench[i, :3] = fp
+            wrench[i, 3:] = np.cross(self.s.r, fp) if f > 0 else 0.0
+            out[i] = (t, f, b[2], v[2])
+            ball[i] = b
+            pose[i] = pz
+            twist[i] = tw
+        return Samples(out[:, 0], pose, twist, wrench, out[:, 2], out[:, 3], out[:, 1], ball[:, :2])
+
+
 @dataclass
 class Loop:
     """Bouncer and BallPlant in the station loop's pattern: read a batch, step, keep the
     consumed samples (the plant recomputes the rest under the new plan), command."""
 
     bouncer: Bouncer
-    plant: BallPlant | IdealCorPlant
+    plant: BallPlant | IdealCorPlant | IdealCorPlant3D
     batch: int | None = None  # fixed batch size; None: up to the bouncer's hint
     max_batch: int = 2000
     records: list[Samples] = field(default_factory=list)

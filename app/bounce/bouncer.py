@@ -725,16 +725,21 @@ class Bouncer:
         self._index += 1
         self._phase = "bouncing"
         landed = (float(centre[0]), float(centre[1]))
-        if self._landing is None:
-            self._landing = self.landing_ref.initial()
-        self._landing = self.landing_ref.step(self._landing, centre[:2])
-        target = self._landing.target.copy()
         if not fz.reaches:
             self._deadline = None
             self._phase = "lost"
-            est = self._estimate(index, bz, ev, fz, e, e_meas, math.nan, v_pc[2], math.nan, None)
+            est = self._estimate(
+                index, bz, ev, fz, e, e_meas, math.nan, float(v_pc[2]), math.nan, None
+            )
             return self._rest_plan(states, last), [est, Lost(t0, "the ball no longer rises")]
         landing = x_o + v_oh * fz.tau
+        # the landing references look at the NEXT contact (thesis eq. 4.19 with the
+        # predicted impact location): the flight after it is the one being planned. With
+        # the contact just made instead, every target would be aimed at twice.
+        if self._landing is None:
+            self._landing = self.landing_ref.initial()
+        self._landing = self.landing_ref.step(self._landing, landing)
+        target = self._landing.target.copy()
         v_i_pred = np.array([v_oh[0], v_oh[1], fz.v_i_pred])
         offset = fz.flight.z_o - float(centre[2])
         z_launch = offset
@@ -792,7 +797,9 @@ class Bouncer:
         self._plans = plans
         self._t_hit = t_hit
         self._deadline = t_hit + after + p.lost_margin
-        est = self._estimate(index, bz, ev, fz, e, e_meas, float(v_ref[2]), v_pc[2], 0.0, res)
+        est = self._estimate(
+            index, bz, ev, fz, e, e_meas, float(v_ref[2]), float(v_pc[2]), 0.0, res
+        )
         est = dataclasses.replace(
             est,
             v_p_wanted=float(cmd.v_p[2]),

@@ -25,8 +25,10 @@ point of the disc nearest the wanted one, so the ball lands as near the target a
 reachable command with the wanted apex can make it.
 
 The thesis's 2D law (eqs. 4.16-4.18), selectable for comparison: ``|v_p| = |v_o|/e -
-|v_i|``, ``θ = (γ + β - π)/2``, ``v_p = |v_p| (sin θ, cos θ)`` in the x-z plane. It does
-not reduce to the 1D law (physics.md).
+|v_i|``, ``θ = (γ + β - π)/2``, the platform moving at ``|v_p|`` along its normal
+``(-sin θ, cos θ)`` in the x-z plane (the thesis's eq. 4.4 has a sign slip in one of its
+two directions; this is the sign with which its equal-angle rule aims at the target). It
+does not reduce to the 1D law (physics.md).
 """
 
 from __future__ import annotations
@@ -127,8 +129,12 @@ class Law3D:
         theta = (gamma + beta - math.pi) / 2  # eq. 4.17
         clipped = abs(theta) > self.tilt_max
         theta = max(-self.tilt_max, min(self.tilt_max, theta))
-        v_p = np.array([speed * math.sin(theta), 0.0, speed * math.cos(theta)])  # eq. 4.18
-        n = np.array([math.sin(theta), 0.0, math.cos(theta)])
+        # eq. 4.4's two platform directions, (sin θ, cos θ) and (cos θ, sin θ), are not
+        # perpendicular; the equal-angle rule reflects towards the target only with the
+        # normal (-sin θ, cos θ) (θ > 0 tilts it towards -x). Eq. 4.18 moves the platform
+        # along that normal.
+        n = np.array([-math.sin(theta), 0.0, math.cos(theta)])
+        v_p = speed * n  # eq. 4.18, |v_p| along the normal
         out = impact_outgoing(v_i, v_p, n, e)
         return ImpactCommand(n, rotation_to(n), v_p, float(v_p @ n), out, clipped)
 

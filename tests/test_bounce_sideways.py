@@ -1,0 +1,101 @@
+"""Sideways bouncing (modes 2d and 3d) in closed loop with the ideal-COR 3D ball plant of
+``test_bounce_sim``: landings on target, apex on reference, the tilt within its limit; the
+thesis's 2D law on the same case for comparison."""
+
+from __future__ import annotations
+
+import itertools
+import math
+from typing import Any, Literal
+
+import numpy as np
+import pytest
+
+from app.bounce.bouncer import BounceEstimate, BounceParams, Bouncer, Lost
+from app.plant import PlatformLimits
+from tests.test_bounce_sim import IdealCorPlant3D, Loop, true_contacts
+
+TILT = math.radians(11.5)
+LIMITS = PlatformLimits(stroke=(0.1, 0.1, 0.1), tilt=TILT, velocity=2.0, acceleration=39.0)
+
+
+def run(mode: Literal["2d", "3d"], drop_x: float, duration: float = 8.0, **params: Any) -> Loop:
+    b = Bouncer(
+        BounceParams(mode=mode, force_sample="instant", reference_height=0.75, **params),
+        LIMITS,
+        1e-3,
+    )
+    p = IdealCorPlant3D()
+    b.arm(1.0)
+    p.drop(1.0, drop_x, 0.0)
+    loop = Loop(b, p)
+    loop.run_until(duration)
+    return loop
+
+
+def landings(loop: Loop) -> tuple[np.ndarray, np.ndarray, list[BounceEstimate]]:
+    """True landing points and apexes, and the estimates (the target set at contact k is
+    for the landing at contact k + 2: the flight after the next contact)."""
+    smp = loop.joined()
+    cs = true_contacts(smp.force)
+    lands = np.array([smp.ball_xy[a] for a, _ in cs])
+    apex = np.array([smp.ball_z[a[1] + 1 : b[0]].max() for a, b in itertools.pairwise(cs)])
+    est = [e for e in loop.events if isinstance(e, BounceEstimate)]
+    return lands, apex, est
+
+
+def landing_errors(lands: np.ndarray, est: list[BounceEstimate]) -> np.ndarray:
+    return np.array(
+        [
+            np.linalg.norm(lands[k + 2] - np.array(e.target))
+            for k, e in enumerate(est)
+            if k + 2 < len(lands)
+        ]
+    )
+
+
+def test_2d_alternating_landings() -> None:
+    """Table 4.1's pattern: dropped at x = 0.1 m, then ±0.05 m in turn (eq. 4.19)."""
+    loop = run("2d", 0.1)
+    lands, apex, est = landings(loop)
+    assert not any(isinstance(e, Lost) for e in loop.events)
+    err = landing_errors(lands, est)
+    assert len(err) >= 8
+    assert np.median(err[1:]) <= 0.005
+    assert np.all(err[1:] <= 0.01)  # no intermediate bounces
+    xs = lands[3:, 0]
+    assert np.all(np.abs(np.abs(xs) - 0.05) < 0.01) and np.all(xs[:-1] * xs[1:] < 0)
+    assert np.all(np.abs(apex[2:] - 0.75) <= 0.05 * 0.75)
+    for pl in loop.plans:
+        assert np.all(np.abs(pl.pose[:, 4]) <= TILT + 1e-9) and np.all(pl.pose[:, 3] == 0.0)
+        assert np.all(pl.pose[:, 0] == 0.0)  # the derived law moves the plate vertically
+
+
+def test_3d_circle_of_landings() -> None:
+    """Five points on a 40 mm circle in turn, the location from both moments."""
+    loop = run("3d", 0.0, landing="circle", circle_radius=0.04, circle_points=5)
+    lands, apex, est = landings(loop)
+    assert not any(isinstance(e, Lost) for e in loop.events)
+    err = landing_errors(lands, est)
+    assert np.median(err[1:]) <= 0.005
+    assert np.all(np.abs(np.linalg.norm(lands[3:], axis=1) - 0.04) < 0.005)
+    assert np.all(np.abs(apex[2:] - 0.75) <= 0.05 * 0.75)
+    for pl in loop.plans:
+        assert np.all(np.linalg.norm(pl.pose[:, 3:5], axis=1) <= TILT * 1.01)
+
+
+def test_thesis_law_overshoots_where_the_derived_law_lands() -> None:
+    """The same case with the thesis's eqs. 4.16-4.18: the apex overshoots and the ball
+    misses its landing points (physics.md; the thesis's figure 4.7)."""
+    derived = run("2d", 0.1, duration=8.0)
+    thesis = run("2d", 0.1, duration=8.0, law="thesis")
+    ld, ad, ed = landings(derived)
+    lt, at, et = landings(thesis)
+    assert np.median(landing_errors(lt, et)[1:]) > 5 * np.median(landing_errors(ld, ed)[1:])
+    assert np.median(at[2:]) > 1.1 * 0.75 > np.median(ad[2:]) * 1.02
+
+
+def test_sideways_needs_a_tilting_plant() -> None:
+    flat = PlatformLimits(stroke=(0.0, 0.0, 0.1), tilt=0.0, velocity=2.0, acceleration=39.0)
+    with pytest.raises(ValueError, match="tilts"):
+        Bouncer(BounceParams(mode="2d"), flat, 1e-3)
