@@ -223,15 +223,21 @@ def test_wrong_protocol_version_is_a_fault_and_ignored(target: VirtualTarget) ->
             bp.close()
 
 
-def test_target_restart_is_detected_and_the_link_resumes(target: VirtualTarget) -> None:
+@pytest.mark.parametrize("same_boot", [False, True], ids=["new-boot", "sequence-reset"])
+def test_target_restart_is_detected_and_the_link_resumes(
+    target: VirtualTarget, same_boot: bool
+) -> None:
+    """A restarted target: a new boot id, or (a target without one) only its sequence
+    numbers starting again."""
     host, port = target.address
     bp = BridgePlant((host, port))
     try:
         _until(bp, _at(0.01), z=0.01)
+        _until(bp, lambda bs: sum(len(b) for b in bs) > 100)  # sequence well past 64
         boot = bp.stats().boot
         target.stop()
         time.sleep(0.03)
-        with VirtualTarget(KinematicPlant(), host, port) as t2:
+        with VirtualTarget(KinematicPlant(), host, port, boot=boot if same_boot else None) as t2:
             batches = _until(
                 bp,
                 lambda bs: (
@@ -241,7 +247,8 @@ def test_target_restart_is_detected_and_the_link_resumes(target: VirtualTarget) 
                 ),
             )
             s = bp.stats()
-            assert s.restarts == 1 and s.boot == t2.boot != boot
+            assert s.restarts == 1 and s.boot == t2.boot
+            assert (t2.boot == boot) is same_boot
             # the new target's clock restarted: the samples after the restart are kept
             assert _times(batches)[-1] < 2.0
     finally:
