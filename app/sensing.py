@@ -10,7 +10,7 @@ from __future__ import annotations
 
 from typing import Protocol
 
-from app.plant import PlatformStates, PlantSpec, SampleBatch
+from app.plant import PlantSpec, PlatformStates, SampleBatch
 
 
 class SensingBlock(Protocol):

@@ -8,10 +8,10 @@ from typing import Any
 import matplotlib
 
 matplotlib.use("Agg")
-import matplotlib.pyplot as plt  # noqa: E402
-import numpy as np  # noqa: E402
+import matplotlib.pyplot as plt
+import numpy as np
 
-from app.headless.run import RunResult  # noqa: E402
+from app.headless.run import RunResult
 
 _LABELS = {
     "v_in": "incoming velocity $v_b^i$",

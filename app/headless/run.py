@@ -18,6 +18,7 @@ an estimator calls the start or end of a contact.
 
 from __future__ import annotations
 
+import itertools
 import time
 from dataclasses import dataclass, field
 from typing import Any
@@ -79,7 +80,7 @@ def true_contacts(force: FloatArray) -> list[Contact]:
 def apexes(rec: Record, contacts: list[Contact]) -> tuple[FloatArray, FloatArray]:
     """Apex times and heights of every complete flight after the first contact."""
     ts, hs = [], []
-    for a, b in zip(contacts[:-1], contacts[1:], strict=True):
+    for a, b in itertools.pairwise(contacts):
         seg = slice(a.k1 + 1, b.k0)
         if seg.stop - seg.start < 3:
             continue

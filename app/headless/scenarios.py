@@ -43,12 +43,12 @@ class RunSettings(BaseModel):
 
     model_config = ConfigDict(frozen=True, extra="forbid")
 
-    duration: float = Field(15.0, gt=0, le=3600, description="simulated time, s")
-    drop_height: float = Field(1.0, gt=0, le=3, description="ball's release height, m")
-    reference_height: float = Field(0.75, gt=0, le=3, description="wanted apex, m")
-    drop_x: float = Field(0.0, ge=-0.1, le=0.1, description="release point x, m")
-    drop_y: float = Field(0.0, ge=-0.1, le=0.1, description="release point y, m")
-    settle_band: float = Field(5.0, gt=0, le=50, description="apex band for settling, %")
+    duration: float = Field(default=15.0, gt=0, le=3600, description="simulated time, s")
+    drop_height: float = Field(default=1.0, gt=0, le=3, description="ball's release height, m")
+    reference_height: float = Field(default=0.75, gt=0, le=3, description="wanted apex, m")
+    drop_x: float = Field(default=0.0, ge=-0.1, le=0.1, description="release point x, m")
+    drop_y: float = Field(default=0.0, ge=-0.1, le=0.1, description="release point y, m")
+    settle_band: float = Field(default=5.0, gt=0, le=50, description="apex band for settling, %")
 
 
 class Scenario(BaseModel):

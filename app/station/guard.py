@@ -157,7 +157,7 @@ class SetpointGuard:
         s = np.linspace(0.0, 1.0, steps + 1)[1:]
         smooth = s * s * (3.0 - 2.0 * s)  # zero velocity at both ends
         pose = state.pose[None, :] * (1.0 - smooth[:, None])
-        t = state.t + self.tick * np.arange(1, steps + 1)
+        t = state.t + self.tick * np.arange(1, steps + 1, dtype=np.float64)
         return SetpointHorizon(t, pose)
 
 
