@@ -106,9 +106,12 @@ that the contact is found despite the < 1e-8 m error of the step's prediction, s
 enough that the contact impulse it misses, d_c TOUCH_DEPTH, is 1e-5 of a bounce's."""
 
 FINE_TICKS = 32
-"""Ticks per fine rollout piece: a contact with its margins takes 10-20 ticks (9-15 ms
-contacts of table 3.1), so one piece covers it; a resting ball continues piece by piece.
-Chosen: a longer piece wastes fine steps past the contact's end."""
+"""The most ticks of one fine rollout piece. A piece is sized to what it likely covers:
+from a free state up to the tick of the predicted touch (gap / approach speed), in
+contact the contact's half period pi sqrt(m_eff / k_c) plus 2 ticks (9-15 ms of table
+3.1); a resting ball continues piece by piece. Results do not depend on the sizes (each
+tick depends on its start state only), the cost does: fine steps past the piece's use are
+thrown away."""
 
 MAX_RATE_STEP = 0.5
 """The largest sqrt(k/m) * step and d/m * step a parameter set may have (see
@@ -313,6 +316,7 @@ class LumpedPlantBase:
         tick: float,
         substeps: int,
         contact_substeps: int,
+        contact_time: float,
         limit: FloatArray,
         lookahead: bool,
         chunk: float,
@@ -330,6 +334,7 @@ class LumpedPlantBase:
         self._mf.opt.timestep = model.opt.timestep / contact_substeps
         self._df = mujoco.MjData(self._mf)
         self._ma = copy.deepcopy(self._mf)  # for the shortened steps at a contact's start
+        self._contact_ticks = min(FINE_TICKS, math.ceil(contact_time / tick) + 2)
         self._lookahead = lookahead
         self._chunk_ticks = max(1, round(chunk / tick))
         self._history_ticks = max(2, round(history / tick))
@@ -666,6 +671,17 @@ class LumpedPlantBase:
         f = np.concatenate([tick_mean(f_b[:, None], N)[:, 0], weighted_sum(f_t[:, None], w)[:, 0]])
         return ends, tau, f
 
+    def _piece_ticks(self, s: FloatArray) -> int:
+        """The size of a fine piece from the state ``s`` (see :data:`FINE_TICKS`)."""
+        q0, v0 = self._qpos0, self._qvel0
+        gap, approach = self._gap(s[None, q0 : q0 + self._m.nq], s[None, v0 : v0 + self._m.nv])
+        g, v = float(gap[0]), float(approach[0])
+        if g <= 0:
+            return self._contact_ticks
+        if v <= 0:
+            return 1
+        return min(FINE_TICKS, int(g / (v * self._h)) + 1)
+
     def _advance(self, ctrl: FloatArray) -> tuple[FloatArray, FloatArray, FloatArray]:
         """From the current state (tick k) to tick k + n, ``ctrl`` the controls of ticks k
         to k + n (n + 1 rows): the states of ticks k + 1 .. k + n and their wrench and
@@ -682,7 +698,7 @@ class LumpedPlantBase:
         j = 0  # the tick (relative to k) whose start state is s
         while j <= n:
             if fine:
-                L = min(n - j + 1, FINE_TICKS)
+                L = min(n - j + 1, self._piece_ticks(s))
                 ends, tau, f = self._roll(True, s, ctrl[j : j + L])
                 still = self._near(ends)
                 stay = bool(still.all())  # near to the end of the piece: stays fine
@@ -772,6 +788,7 @@ class LumpedPlant1D(LumpedPlantBase):
             p.timestep,
             p.substeps,
             p.contact_substeps,
+            math.pi * math.sqrt(p.m_eff / p.k_c),
             np.array([travel]),
             lookahead,
             chunk,

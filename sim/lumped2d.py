@@ -148,7 +148,15 @@ class LumpedPlant2D(LumpedPlantBase):
         model = build_model_2d(p)
         limit = np.array([p.stroke, p.stroke, p.tilt])
         super().__init__(
-            model, p.timestep, p.substeps, p.contact_substeps, limit, lookahead, chunk, history
+            model,
+            p.timestep,
+            p.substeps,
+            p.contact_substeps,
+            math.pi * math.sqrt(p.m_eff / p.k_c),  # the contact's half period
+            limit,
+            lookahead,
+            chunk,
+            history,
         )
         self._jp = np.array([model.jnt_qposadr[model.joint(n).id] for n in JOINTS_PLATE])
         self._vp = np.array([model.jnt_dofadr[model.joint(n).id] for n in JOINTS_PLATE])
