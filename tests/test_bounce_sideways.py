@@ -99,3 +99,25 @@ def test_sideways_needs_a_tilting_plant() -> None:
     flat = PlatformLimits(stroke=(0.0, 0.0, 0.1), tilt=0.0, velocity=2.0, acceleration=39.0)
     with pytest.raises(ValueError, match="tilts"):
         Bouncer(BounceParams(mode="2d"), flat, 1e-3)
+
+
+def test_2d_batch_size_changes_nothing() -> None:
+    def sig(loop: Loop) -> tuple[list[Any], list[Any]]:
+        est = [
+            (e.t_i, e.v_i_vec, e.v_o_vec, e.target, e.tilt)
+            for e in loop.events
+            if isinstance(e, BounceEstimate)
+        ]
+        return est, [(p.t.tolist(), p.pose.tolist()) for p in loop.plans]
+
+    runs = []
+    for batch in (1, None):
+        b = Bouncer(BounceParams(mode="2d", force_sample="instant"), LIMITS, 1e-3)
+        p = IdealCorPlant3D()
+        b.arm(1.0)
+        p.drop(1.0, 0.1, 0.0)
+        loop = Loop(b, p, batch=batch)
+        loop.run_until(2.4)
+        runs.append(sig(loop))
+    (e1, p1), (e2, p2) = runs
+    assert len(e1) >= 3 and e2[: len(e1)] == e1 and p2[: len(p1)] == p1

@@ -397,7 +397,16 @@ def rotation_matrix(rv: FloatArray) -> FloatArray:
 
 
 class Bouncer:
-    """The 1D controller of thesis figure 3.4 (see the module docstring)."""
+    """The controller of thesis figure 3.4 (mode ``1d``) and figure 4.3 (``2d``: x, z
+    and the tilt about y; ``3d``: x, y, z and both tilts), see the module docstring.
+
+    Sideways, the same blocks work on vectors: the impact location from the moments
+    (:func:`contact_point`), the horizontal velocity from the distance flown fused with
+    the prediction, the impulse in three axes, the COR along the platform normal, the
+    wanted outgoing velocity from the apex and the landing target (``law3d``), and the
+    impact law inverted for the platform normal and its speed along it; the tilt is held
+    over the window while z passes the height that puts the contact point at the
+    predicted landing at zero."""
 
     def __init__(self, params: BounceParams, limits: PlatformLimits, tick: float) -> None:
         if tick <= 0:
