@@ -91,9 +91,22 @@ class ChainState:
     twist_rate: FloatArray  # (n, 6)
 
 
-def _rotate(u: FloatArray, v: FloatArray, c: FloatArray, s: FloatArray) -> FloatArray:
-    """v turned about the unit axis u by the angle with cosine c, sine s (Rodrigues)."""
-    return np.asarray(v * c + cross(u, v) * s + u * (dot(u, v)[..., None] * (1.0 - c)))
+_FRAMES: dict[TFlexDescription, tuple[FloatArray, FloatArray, FloatArray]] = {}
+
+
+def _crank_frame(desc: TFlexDescription) -> tuple[FloatArray, FloatArray, FloatArray]:
+    """Per leg the vectors a1, a2, n0 (6, 3, 3) and K v, K^2 v with K = [u]x (cached per
+    description: constants of the geometry)."""
+    key = desc
+    hit = _FRAMES.get(key)
+    if hit is None:
+        a1, a2 = desc.flex_axes
+        V = np.stack([a1, a2, desc.rod_dirs0], 1)
+        u = desc.hinge_axes[:, None, :]
+        KV = cross(u, V)
+        hit = (V, KV, cross(u, KV))
+        _FRAMES[key] = hit
+    return hit
 
 
 def chain_state(
@@ -114,24 +127,23 @@ def chain_state(
     if st is None:
         st = legs(desc, pose)
     J = jacobian_from_legs(desc, st)
-    a1, a2 = desc.flex_axes
     u = desc.hinge_axes
-    n0 = desc.rod_dirs0
-    c = np.cos(st.theta)[..., None]
-    s = np.sin(st.theta)[..., None]
-    a1w = _rotate(u, a1, c, s)
-    a2c = _rotate(u, a2, c, s)
-    n0w = _rotate(u, n0, c, s)
+    V, KV, KKV = _crank_frame(desc)
+    # a1, a2, n0 turned with the crank (Rodrigues: v + sin K v + (1 - cos) K^2 v)
+    c = np.cos(st.theta)[..., None, None]
+    s = np.sin(st.theta)[..., None, None]
+    W = V + s * KV + (1.0 - c) * KKV  # (n, 6, 3 vectors, 3)
+    a1w, a2c, n0w = W[..., 0, :], W[..., 1, :], W[..., 2, :]
     nrm = st.rods
-    beta = np.arcsin(np.clip(dot(nrm, a1w), -1.0, 1.0))
-    alpha = np.arctan2(-dot(nrm, a2c), dot(nrm, n0w))
+    proj = (W @ nrm[..., None])[..., 0]  # n . (a1w, a2c, n0w)
+    beta = np.arcsin(np.clip(proj[..., 0], -1.0, 1.0))
+    alpha = np.arctan2(-proj[..., 1], proj[..., 2])
     a2w = a2c * np.cos(alpha)[..., None] + n0w * np.sin(alpha)[..., None]
     ln = desc.rod_length * nrm
     c0 = cross(u, st.anchors - desc.base_points)
     c1 = cross(a1w, ln)
     c2 = cross(a2w, ln)
-    det = dot(c0, cross(c1, c2))[..., None]
-    rows = np.stack([cross(c1, c2) / det, cross(c2, c0) / det, cross(c0, c1) / det], -2)
+    rows = np.linalg.inv(np.stack([c0, c1, c2], -1))
     xi = np.asarray(twist, dtype=np.float64).reshape(-1, 6)
     v, w = xi[:, None, :3], xi[:, None, 3:]
     va = v + cross(w, st.arms)
