@@ -180,6 +180,16 @@ class TFlexDescription:
         a2 = np.cross(n0, a1)
         return a1, a2
 
+    @cached_property
+    def crank_frames(self) -> tuple[FloatArray, FloatArray, FloatArray]:
+        """Per leg the vectors a1, a2, n0 stacked (6, 3, 3), and K v, K^2 v with
+        K = [u]x: a vector fixed to crank i turns to ``v + sin th K v + (1 - cos th) K^2 v``."""
+        a1, a2 = self.flex_axes
+        V = np.stack([a1, a2, self.rod_dirs0], 1)
+        u = self.hinge_axes[:, None, :]
+        KV = np.cross(u, V)
+        return V, KV, np.cross(u, KV)
+
     # ------------------------------------------------------------------ bodies
     def crank_com(self) -> FloatArray:
         """Crank COM relative to its hinge (world, neutral), (6, 3): a uniform bar."""

@@ -91,24 +91,6 @@ class ChainState:
     twist_rate: FloatArray  # (n, 6)
 
 
-_FRAMES: dict[TFlexDescription, tuple[FloatArray, FloatArray, FloatArray]] = {}
-
-
-def _crank_frame(desc: TFlexDescription) -> tuple[FloatArray, FloatArray, FloatArray]:
-    """Per leg the vectors a1, a2, n0 (6, 3, 3) and K v, K^2 v with K = [u]x (cached per
-    description: constants of the geometry)."""
-    key = desc
-    hit = _FRAMES.get(key)
-    if hit is None:
-        a1, a2 = desc.flex_axes
-        V = np.stack([a1, a2, desc.rod_dirs0], 1)
-        u = desc.hinge_axes[:, None, :]
-        KV = cross(u, V)
-        hit = (V, KV, cross(u, KV))
-        _FRAMES[key] = hit
-    return hit
-
-
 def chain_state(
     desc: TFlexDescription,
     pose: FloatArray,
@@ -128,7 +110,7 @@ def chain_state(
         st = legs(desc, pose)
     J = jacobian_from_legs(desc, st)
     u = desc.hinge_axes
-    V, KV, KKV = _crank_frame(desc)
+    V, KV, KKV = desc.crank_frames
     # a1, a2, n0 turned with the crank (Rodrigues: v + sin K v + (1 - cos) K^2 v)
     c = np.cos(st.theta)[..., None, None]
     s = np.sin(st.theta)[..., None, None]
