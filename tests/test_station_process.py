@@ -39,7 +39,7 @@ def test_loop_process_arms_drops_bounces_and_closes() -> None:
     finally:
         lp.close()
     assert not lp.running
-    assert not lp._proc.is_alive()
+    assert not lp.alive
     out = lp.submit(Request(Action.RESET)).result(timeout=1)
     assert not out.accepted and "not running" in out.reason
 

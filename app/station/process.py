@@ -23,10 +23,11 @@ from __future__ import annotations
 
 import contextlib
 import gc
-import multiprocessing
 import pickle
 import socket
 import struct
+import subprocess
+import sys
 import threading
 import time
 from collections import deque
@@ -202,10 +203,13 @@ class _Publisher:
         return _Frame(rt.snapshot(), events, t, f, apexes, stats)
 
 
-def _child_main(
-    sock: socket.socket, plant: str, loop_kwargs: dict[str, Any], rt_kwargs: dict[str, Any]
-) -> None:
-    """The loop process: build the loop, say hello, wait for start, run, close."""
+def _child_main(sock: socket.socket) -> None:
+    """The loop process: take the configuration, build the loop, say hello, wait for
+    start, run, close."""
+    first = _Inbox(sock).read_blocking()
+    if not first or first[0][0] != "config":
+        return
+    _, plant, loop_kwargs, rt_kwargs = first[0]
     try:
         from app.station.loop import build_loop
 
@@ -272,7 +276,6 @@ class LoopProcess:
         loop_kwargs: dict[str, Any] | None = None,
         startup_timeout: float = 60.0,
     ) -> None:
-        ctx = multiprocessing.get_context("spawn")  # no copy of the server's threads
         parent, child = socket.socketpair()
         rt_kwargs = {
             "period_s": period_s,
@@ -281,14 +284,14 @@ class LoopProcess:
             "attract": attract,
             "initial": initial,
         }
-        self._proc = ctx.Process(
-            target=_child_main,
-            args=(child, plant, loop_kwargs or {}, rt_kwargs),
-            name="station-loop",
-            daemon=True,
+        # A fresh interpreter (not fork: no copy of the server's threads; not
+        # multiprocessing's spawn: that re-runs the server's __main__), the socket as fd.
+        fd = child.fileno()
+        self._proc = subprocess.Popen(
+            [sys.executable, "-m", "app.station.process", str(fd)], pass_fds=(fd,)
         )
-        self._proc.start()
         child.close()
+        parent.sendall(_frame(("config", plant, loop_kwargs or {}, rt_kwargs)))
         self._sock = parent
         self._inbox = _Inbox(parent)
         parent.settimeout(startup_timeout)
@@ -302,7 +305,7 @@ class LoopProcess:
             ) from exc
         parent.settimeout(None)
         if not msgs or msgs[0][0] != "hello":
-            self._proc.join(timeout=5)
+            self._wait(5.0)
             parent.close()
             why = msgs[0][1] if msgs and msgs[0][0] == "error" else "it ended"
             raise RuntimeError(f"the loop process failed to start: {why}")
@@ -383,13 +386,24 @@ class LoopProcess:
             self._send(("close",))
         if self._reader is not None:
             self._reader.join(timeout=timeout)
-        self._proc.join(timeout=timeout)
-        if self._proc.is_alive():
+        if not self._wait(timeout):
             self._proc.kill()
-            self._proc.join(timeout=2)
+            self._wait(2.0)
         self._running = False
         self._sock.close()
         self._fail_waiting("the loop process ended")
+
+    @property
+    def alive(self) -> bool:
+        """The loop process has not ended."""
+        return self._proc.poll() is None
+
+    def _wait(self, timeout: float) -> bool:
+        try:
+            self._proc.wait(timeout=timeout)
+            return True
+        except subprocess.TimeoutExpired:
+            return False
 
     def _send(self, msg: object) -> None:
         try:
@@ -402,6 +416,9 @@ class LoopProcess:
             try:
                 msgs = self._inbox.read_blocking()
             except OSError:
+                break
+            except Exception as exc:  # a frame that does not unpickle: a bug, say so
+                print(f"station: loop link failed: {type(exc).__name__}: {exc}", file=sys.stderr)
                 break
             if self._inbox.eof:
                 break
@@ -445,3 +462,10 @@ def wait_for_state(rt: LoopProcess | StationRuntime, state: StationState, timeou
             return True
         time.sleep(0.01)
     return False
+
+
+if __name__ == "__main__":  # the loop process: python -m app.station.process FD
+    # through the imported module, so that what it pickles names app.station.process
+    from app.station import process
+
+    process._child_main(socket.socket(fileno=int(sys.argv[1])))
