@@ -34,8 +34,8 @@ def run(mode: Literal["2d", "3d"], drop_x: float, duration: float = 8.0, **param
 
 
 def landings(loop: Loop) -> tuple[np.ndarray, np.ndarray, list[BounceEstimate]]:
-    """True landing points and apexes, and the estimates (the target set at contact k is
-    for the landing at contact k + 2: the flight after the next contact)."""
+    """True landing points and apexes, and the estimates (an estimate's ``target`` is where
+    the next landing was aimed; ``target_after`` the aim chosen at it)."""
     smp = loop.joined()
     cs = true_contacts(smp.force)
     lands = np.array([smp.ball_xy[a] for a, _ in cs])
@@ -45,11 +45,13 @@ def landings(loop: Loop) -> tuple[np.ndarray, np.ndarray, list[BounceEstimate]]:
 
 
 def landing_errors(lands: np.ndarray, est: list[BounceEstimate]) -> np.ndarray:
+    for k in range(len(est) - 1):
+        assert est[k + 1].target == est[k].target_after
     return np.array(
         [
-            np.linalg.norm(lands[k + 2] - np.array(e.target))
+            np.linalg.norm(lands[k + 1] - np.array(e.target))
             for k, e in enumerate(est)
-            if k + 2 < len(lands)
+            if k >= 1 and k + 1 < len(lands)
         ]
     )
 
@@ -104,7 +106,7 @@ def test_sideways_needs_a_tilting_plant() -> None:
 def test_2d_batch_size_changes_nothing() -> None:
     def sig(loop: Loop) -> tuple[list[Any], list[Any]]:
         est = [
-            (e.t_i, e.v_i_vec, e.v_o_vec, e.target, e.tilt)
+            (e.t_i, e.v_i_vec, e.v_o_vec, e.target_after, e.tilt)
             for e in loop.events
             if isinstance(e, BounceEstimate)
         ]

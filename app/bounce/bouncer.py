@@ -319,7 +319,11 @@ class BounceEstimate:
     v_i_pred_vec: tuple[float, float, float] = (0.0, 0.0, 0.0)
     landed: tuple[float, float] = (0.0, 0.0)  # where this contact was (ball centre, x y)
     landing_pred: tuple[float, float] = (0.0, 0.0)  # where the next will be
-    target: tuple[float, float] = (0.0, 0.0)  # where the next flight is sent
+    target: tuple[float, float] = (0.0, 0.0)
+    """Where the next landing was aimed (chosen at the previous contact; before any aim,
+    the predicted landing): compare it with the next contact's location."""
+    target_after: tuple[float, float] = (0.0, 0.0)
+    """The aim chosen now, for the landing after the next (the next contact's tilt)."""
     tilt: tuple[float, float] = (0.0, 0.0)  # commanded (rx, ry) at the next impact
     tilt_clipped: bool = False
 
@@ -485,6 +489,7 @@ class Bouncer:
         self._t_hit: float | None = None
         self._flight3: Flight3 | None = None
         self._landing: LandingState | None = None
+        self._aim: FloatArray | None = None
         self._index = 0
         self._t_contact = self.params.contact_time_init
         self._armed_at: float | None = None
@@ -749,6 +754,8 @@ class Bouncer:
             self._landing = self.landing_ref.initial()
         self._landing = self.landing_ref.step(self._landing, landing)
         target = self._landing.target.copy()
+        aim = landing.copy() if self._aim is None else self._aim
+        self._aim = target
         v_i_pred = np.array([v_oh[0], v_oh[1], fz.v_i_pred])
         offset = fz.flight.z_o - float(centre[2])
         z_launch = offset
@@ -817,7 +824,8 @@ class Bouncer:
             v_i_pred_vec=_t3(v_i_pred),
             landed=landed,
             landing_pred=(float(landing[0]), float(landing[1])),
-            target=(float(target[0]), float(target[1])),
+            target=(float(aim[0]), float(aim[1])),
+            target_after=(float(target[0]), float(target[1])),
             tilt=(float(cmd.tilt[0]), float(cmd.tilt[1])),
             tilt_clipped=cmd.clipped,
         )
