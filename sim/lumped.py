@@ -645,16 +645,19 @@ class LumpedPlantBase:
             np.concatenate([pre[:1, v0 : v0 + nv], states[:, v0 : v0 + nv]]),
         )
         cross = (gap[:-1] > 0) & (gap[1:] <= 0)
-        if not cross.any():
+        tau1 = math.inf
+        if cross.any():
+            p = int(np.argmax(cross))  # the step from pre[p] reaches the surface
+            # the shortened step: gap g0 + r tau + a_n tau^2 = -TOUCH_DEPTH after a
+            # semi-implicit Euler step, a_n = -g (the ball's fall; a plate acceleration of
+            # 4 g moves the end by < 4e-7 m in the <= 0.1 ms step, inside TOUCH_DEPTH)
+            c = float(gap[p]) + TOUCH_DEPTH
+            r = -float(approach[p])
+            tau1 = 2 * c / (-r + math.sqrt(r * r + 4 * G * c))
+        if not tau1 < dt:  # no contact start, or one the full step just reaches: as is
             tau, f = self._wrench(pre[:, q0 : q0 + nq], sens)
             return states[N - 1 :: N], tick_mean(tau, N), tick_mean(f[:, None], N)[:, 0]
-        p = int(np.argmax(cross))  # the step from pre[p] reaches the surface
         T, a = divmod(p, N)  # in tick T, after a steps
-        # the shortened step: gap g0 + r tau + a_n tau^2 = -TOUCH_DEPTH after a
-        # semi-implicit Euler step, a_n = -g (the ball's fall; the rest is < 1e-8 m)
-        c = float(gap[p]) + TOUCH_DEPTH
-        r = -float(approach[p])
-        tau1 = min(dt, 2 * c / (-r + math.sqrt(max(r * r + 4 * G * c, 0.0))))
         b = N - a
         rest = (b * dt - tau1) / b
         self._ma.opt.timestep = tau1
@@ -680,7 +683,7 @@ class LumpedPlantBase:
             return self._contact_ticks
         if v <= 0:
             return 1
-        return min(FINE_TICKS, int(g / (v * self._h)) + 1)
+        return int(min(g / (v * self._h), FINE_TICKS - 1)) + 1
 
     def _advance(self, ctrl: FloatArray) -> tuple[FloatArray, FloatArray, FloatArray]:
         """From the current state (tick k) to tick k + n, ``ctrl`` the controls of ticks k

@@ -227,7 +227,7 @@ class LumpedPlant2D(LumpedPlantBase):
     def _gap(self, qpos: FloatArray, qvel: FloatArray) -> tuple[FloatArray, FloatArray]:
         """gap = (c - p) . n - r_b with c the ball centre, p the surface centre, n = (sin th,
         cos th) the plate normal (x-z plane); its rate (v_c - v_p) . n + (c - p) . n' with
-        n' = th' (cos th, -sin th) (derived)."""
+        n' = th' (cos th, -sin th) (derived); an infinite gap beyond the plate's ends."""
         r_b = self.params.r_b
         th = qpos[:, self._jp[2]]
         s, co = np.sin(th), np.cos(th)
@@ -238,7 +238,10 @@ class LumpedPlant2D(LumpedPlantBase):
         thd = qvel[:, self._vp[2]]
         gap = rx * s + rz * co - r_b
         rate = vx * s + vz * co + thd * (rx * co - rz * s)
-        return gap, -rate
+        # beyond the plate's ends (along it) no contact: a ball that left the plate stays
+        # coarse
+        off = np.abs(rx * co - rz * s) > self.params.L_p / 2 + r_b
+        return np.where(off, np.inf, gap), -rate
 
     def _park(self) -> None:
         self._d.qpos[self._jb] = [0.0, PARK_HEIGHT]
