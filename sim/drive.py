@@ -17,8 +17,14 @@ For a wanted plate path ``r(t)`` the middle plate's lead ``w = z_m - r`` obeys
 
 a first-order low-pass of ``m_p r'' / k_s`` with time constant ``d_s / k_s`` (10 ms for
 ``k_s = 2000, d_s = 20``), stable for every positive ``k_s, d_s``. It is integrated exactly
-for an input held over each tick. The drive needs no measurement: the ball's own push on
-the plate is not compensated (the controller sees it as platform motion).
+for an input held over each tick.
+
+The ball's push during a contact leaves the plate ringing (a 0.4 Ns impulse on 10 kg:
+0.04 m/s, 3 mm), which feedforward alone would carry into the next impact. So at each new
+horizon the drive, like a servo re-initialising its reference, starts the wanted path from
+the plate's actual state and lets the deviation ``e`` decay critically damped,
+``e(s) = (e0 + (ed0 + omega_c e0) s) exp(-omega_c s)``, ``s = t - t0``, then inverts the
+suspension for ``r + e``. With ``omega_c = 0`` the deviation is left alone.
 """
 
 from __future__ import annotations
@@ -52,6 +58,19 @@ class DriveState:
         if d_s <= 0.0:
             return 0.0
         return float(self.w[-1] * math.exp(-(t - self.t[-1]) * k_s / d_s))
+
+
+def _first_order(u: FloatArray, w0: float, alpha: float) -> FloatArray:
+    """``w[k] = alpha w[k-1] + (1 - alpha) u[k-1]`` (``u[-1] := u[0]``, ``w[-1] = w0``):
+    the exact step response of ``d_s w' + k_s w = k_s u`` for ``u`` held per tick, as a
+    convolution truncated where ``alpha^K < 1e-12``."""
+    n = len(u)
+    src = np.concatenate(([u[0]], u[:-1]))
+    k_len = min(n, max(1, math.ceil(math.log(1e-12) / math.log(alpha)))) if alpha > 0 else 1
+    kernel = (1.0 - alpha) * alpha ** np.arange(k_len)
+    w = np.convolve(src, kernel)[:n]
+    w += w0 * alpha ** np.arange(1, n + 1)
+    return w
 
 
 def suspension_feedforward(
@@ -99,16 +118,9 @@ def suspension_feedforward(
     if n > 1:
         rdd[:-1] = np.diff(rd) / np.diff(t)
     target = m_p * rdd / k_s
-    w = np.empty(n)
     w_prev = state.lead_at(float(t[0]) - h, k_s, d_s)
-    if d_s <= 0.0:
-        w[:] = target
-    else:
-        alpha = math.exp(-h * k_s / d_s)
-        # w[k] = alpha w[k-1] + (1 - alpha) target[k-1]: exact for an input held per tick
-        for k in range(n):
-            w_prev = alpha * w_prev + (1.0 - alpha) * (target[k - 1] if k > 0 else target[0])
-            w[k] = w_prev
+    alpha = math.exp(-h * k_s / d_s) if d_s > 0.0 else 0.0
+    w = _first_order(target, w_prev, alpha) if d_s > 0.0 else target.copy()
     wd = (m_p * rdd - k_s * w) / d_s if d_s > 0.0 else np.gradient(w, h)
     pose = horizon.pose.copy()
     pose[:, axis] = r + w

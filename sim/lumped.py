@@ -183,10 +183,11 @@ class LumpedParams(BaseModel):
         "plate by m_p a / k_s (0.13 m at 20 m/s^2 on k_s = 1500 N/m)",
     )
     drive_omega: float = Field(
-        default=60.0,
+        default=20.0,
         ge=0,
         le=500,
-        description="feedforward drive: rate (rad/s) at which each new setpoint horizon "
+        description="feedforward drive: rate (rad/s; 20 leaves the least ringing 0.3 s "
+        "later, tests/test_sim_drive.py) at which each new setpoint horizon "
         "pulls the plate's actual deviation (the ringing a contact leaves) back to the path, "
         "critically damped; 0: feedforward only",
     )

@@ -1,0 +1,99 @@
+"""The lumped plants' feedforward drive (sim/drive.py) against an independent integration."""
+
+from __future__ import annotations
+
+import numpy as np
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from app.plant import SetpointHorizon
+from sim.drive import DriveState, _first_order, suspension_feedforward
+
+H = 1e-3
+
+
+@settings(max_examples=30, deadline=None)
+@given(st.floats(0.3, 0.999), st.floats(-1, 1), st.integers(1, 1500))
+def test_convolution_equals_the_recursion(alpha: float, w0: float, n: int) -> None:
+    u = np.sin(np.arange(n) * 0.05) + 0.3
+    w_loop = np.empty(n)
+    prev = w0
+    for k in range(n):
+        prev = alpha * prev + (1 - alpha) * (u[k - 1] if k else u[0])
+        w_loop[k] = prev
+    np.testing.assert_allclose(_first_order(u, w0, alpha), w_loop, atol=1e-10)
+
+
+def _plate(
+    zm: np.ndarray,
+    zmd: np.ndarray,
+    k_s: float,
+    d_s: float,
+    m_p: float,
+    z0: float = 0.0,
+    v0: float = 0.0,
+    sub: int = 50,
+) -> np.ndarray:
+    """m_p z'' = k_s (z_m - z) + d_s (z_m' - z'), middle plate held per tick, fine RK4."""
+    z, v = z0, v0
+    out = np.empty(len(zm))
+    dt = H / sub
+    for k in range(len(zm)):
+        f0 = k_s * float(zm[k]) + d_s * float(zmd[k])
+
+        def acc(zz: float, vv: float, f0: float = f0) -> float:
+            return (f0 - k_s * zz - d_s * vv) / m_p
+
+        for _ in range(sub):
+            k1z, k1v = v, acc(z, v)
+            k2z, k2v = v + 0.5 * dt * k1v, acc(z + 0.5 * dt * k1z, v + 0.5 * dt * k1v)
+            k3z, k3v = v + 0.5 * dt * k2v, acc(z + 0.5 * dt * k2z, v + 0.5 * dt * k2v)
+            k4z, k4v = v + dt * k3v, acc(z + dt * k3z, v + dt * k3v)
+            z += dt * (k1z + 2 * k2z + 2 * k3z + k4z) / 6
+            v += dt * (k1v + 2 * k2v + 2 * k3v + k4v) / 6
+        out[k] = z
+    return out
+
+
+def _smooth_move(n: int = 600) -> SetpointHorizon:
+    t = H * np.arange(1, n + 1)
+    s = np.clip((t - 0.05) / 0.3, 0, 1)
+    z = 0.03 * (10 * s**3 - 15 * s**4 + 6 * s**5)
+    zd = 0.03 * (30 * s**2 - 60 * s**3 + 30 * s**4) / 0.3 * ((t > 0.05) & (t < 0.35))
+    pose, twist = np.zeros((n, 6)), np.zeros((n, 6))
+    pose[:, 2], twist[:, 2] = z, zd
+    return SetpointHorizon(t, pose, twist)
+
+
+def test_inverted_suspension_makes_the_plate_track() -> None:
+    k_s, d_s, m_p = 1500.0, 10.0, 10.0  # table 3.1's softest, least damped corner
+    hz = _smooth_move()
+    mid, _ = suspension_feedforward(hz, 2, DriveState.at_rest(), k_s, d_s, m_p)
+    z = _plate(mid.pose[:, 2], mid.twist[:, 2], k_s, d_s, m_p)
+    direct = _plate(hz.pose[:, 2], hz.twist[:, 2], k_s, d_s, m_p)
+    err = np.abs(z - hz.pose[:, 2]).max()
+    assert err < 2e-4
+    assert np.abs(direct - hz.pose[:, 2]).max() > 20 * err
+
+
+def test_deviation_is_pulled_back_critically_damped() -> None:
+    k_s, d_s, m_p, omega = 2000.0, 20.0, 10.0, 20.0
+    n = 400
+    t = H * np.arange(1, n + 1)
+    hz = SetpointHorizon(t, np.zeros((n, 6)), np.zeros((n, 6)))
+    z0, v0 = -0.003, -0.04  # what a contact leaves behind
+    mid, _ = suspension_feedforward(
+        hz, 2, DriveState.at_rest(), k_s, d_s, m_p, plate=(z0, v0), middle=0.0, omega_c=omega
+    )
+    z = _plate(mid.pose[:, 2], mid.twist[:, 2], k_s, d_s, m_p, z0, v0)
+    s = t
+    c1 = v0 + omega * z0
+    expected = (z0 + c1 * s) * np.exp(-omega * s)
+    # the first 20 ms follow the critically damped decay; by the next impact (>= 0.3 s)
+    # what is left is a small fraction of the ringing the contact would leave
+    first = t <= 0.02
+    assert np.abs(z[first] - expected[first]).max() < 0.15 * abs(z0)
+    after = t > 0.3
+    ringing = _plate(np.zeros(n), np.zeros(n), k_s, d_s, m_p, z0, v0)
+    residual, left_alone = np.abs(z[after]).max(), np.abs(ringing[after]).max()
+    assert residual < 0.1 * left_alone
