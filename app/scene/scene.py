@@ -76,7 +76,8 @@ class StationScene:
         sc = self.server.scene
         self.server.gui.configure_theme(show_logo=False, show_share_button=False)
         cam = self.server.initial_camera
-        cam.position = (1.1, -1.5, 1.0)
+        # from the front, a little above the platform: the robot and a 1 m bounce in view
+        cam.position = (0.95, -1.35, 0.75)
         cam.look_at = (0.0, 0.0, self.neutral_height + 0.35)
         cam.up = (0.0, 0.0, 1.0)
         sc.set_up_direction("+z")
