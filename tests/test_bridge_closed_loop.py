@@ -46,18 +46,19 @@ class Run:
     wall: float
     watchdog_trips: int  # during this run
 
-    def require_real_time(self) -> None:
-        """Skip (with the figures) when this machine could not keep the target at its
-        1 kHz or the station fed: the virtual target then is no real-time target, and
-        bouncing says nothing about the bridge. The real target keeps its clock."""
+    def real_time_problem(self) -> str | None:
+        """Why this machine did not keep the target at its 1 kHz or the station fed
+        (then the virtual target is no real-time target and a lost ball says nothing
+        about the bridge; the real target keeps its clock), or None."""
         progressed = float(self.t[-1] - self.t[0]) if len(self.t) else 0.0
         trips, stall = self.watchdog_trips, self.stats.stall_max
         if progressed < 0.95 * self.wall or trips or stall > 0.04:
-            pytest.skip(
+            return (
                 f"not real time here: {progressed:.2f} s of target time in {self.wall:.2f} s, "
                 f"{trips} watchdog trips, station unscheduled for up to {stall * 1e3:.0f} ms, "
                 f"load average {os.getloadavg()[0]:.1f}"
             )
+        return None
 
     def impacts(self) -> np.ndarray:
         """Contact onsets: the force rises above CONTACT_N after >= 50 ms without."""
@@ -109,17 +110,24 @@ def _bounce_on(loop: ControlLoop, bp: BridgePlant, seconds: float, height: float
 
 
 def _assert_sustained(run: Run, seconds: float, height: float = 0.5) -> None:
-    run.require_real_time()
-    t_imp = run.impacts()
-    period = 2.0 * np.sqrt(2.0 * height / G)  # flight time of a bounce to `height`
-    assert not run.lost, f"ball lost: {run.lost}"
-    assert len(t_imp) >= 0.7 * seconds / period, f"{len(t_imp)} impacts in {seconds} s"
-    assert run.t[-1] - t_imp[-1] < 2.0 * period, "the bouncing stopped"
-    late = run.apexes()[-10:]
-    assert abs(float(np.median(late)) - height) < 0.3 * height, f"apexes {late}"
-    assert not {"bridge.watchdog", "bridge.setpoint_timeout", "bridge.restart"} & (
-        run.fault_codes
-    ), run.fault_codes
+    """Bouncing went on to the end near the reference; a failure on a machine that
+    could not keep real time is a skip that names the figures."""
+    try:
+        t_imp = run.impacts()
+        period = 2.0 * np.sqrt(2.0 * height / G)  # flight time of a bounce to `height`
+        assert not run.lost, f"ball lost: {run.lost}"
+        assert len(t_imp) >= 0.7 * seconds / period, f"{len(t_imp)} impacts in {seconds} s"
+        assert run.t[-1] - t_imp[-1] < 2.0 * period, "the bouncing stopped"
+        late = run.apexes()[-10:]
+        assert abs(float(np.median(late)) - height) < 0.3 * height, f"apexes {late}"
+        assert not {"bridge.watchdog", "bridge.setpoint_timeout", "bridge.restart"} & (
+            run.fault_codes
+        ), run.fault_codes
+    except AssertionError as e:
+        why = run.real_time_problem()
+        if why is None:
+            raise
+        pytest.skip(f"{why}; and then: {str(e).splitlines()[0]}")
 
 
 def test_bouncing_1d_through_the_bridge_for_30_s(lumped_target: tuple[str, int]) -> None:
