@@ -43,6 +43,7 @@ from app.plant import (
 from app.tflex.description import TFLEX, TFlexDescription
 from app.tflex.dynamics import TFlexDynamics
 from app.tflex.kinematics import (
+    LegState,
     jacobian,
     jacobian_from_legs,
     legs,
@@ -119,7 +120,11 @@ class HexapodParams(BaseModel):
     servo_bandwidth_hz: float = Field(default=60.0, gt=1, le=300, description="servo PD bandwidth")
     seed: int = Field(default=0, ge=0, description="sensor-noise seed")
     ff_every: int = Field(
-        default=10, ge=1, le=50, description="servo feedforward computed every this many ticks"
+        default=20,
+        ge=1,
+        le=100,
+        description="servo feedforward: joint inertia and bias from the model every this "
+        "many ticks (the reference acceleration enters every tick)",
     )
     lookahead_max: float = Field(
         default=0.5, gt=0, le=10, description="lookahead: most time computed per read, s"
@@ -276,10 +281,12 @@ class HexapodPlant:
         self._eq_active = d.eq_active.copy()
         self._ref_j = np.zeros(0, dtype=np.int64)  # theta_ref history (backward differences)
         self._ref_th = np.zeros((0, 6))
-        z = np.zeros((1, 6))
-        self._ff0 = self._dyn.tau_from_motion(z, z, z)[0][0]  # holding neutral
+        z7 = np.zeros((7, 6))
+        t7, _ = self._dyn.tau_from_motion(z7, z7, theta_dd=np.vstack([np.zeros(6), np.eye(6)]))
+        self._ff0 = ((t7[1:] - t7[:1]).T, t7[0])  # A and b holding neutral
         self._ff_j = np.zeros(0, dtype=np.int64)
-        self._ff_v = np.zeros((0, 6))
+        self._ff_A = np.zeros((0, 6, 6))
+        self._ff_b = np.zeros((0, 6))
         self._last_ref: tuple[FloatArray, FloatArray] | None = None
         self._pending = self._get_state()
         self._pj = 0
@@ -453,40 +460,53 @@ class HexapodPlant:
 
     def _feedforward(self, js: np.ndarray, pose_ref: FloatArray, hist: FloatArray) -> FloatArray:
         """The nominal model's torque at the reference (the T-Flex's non-adaptive
-        feedforward), rates by backward differences of theta_ref; ``hist`` (n + 2, 6)
-        theta_ref at the two ticks before and at each tick. Computed at every
-        ``ff_every``-th tick and held until the next (a zero-order hold, so paced and
-        lookahead runs compute the same values)."""
+        feedforward): ``tau_ff = A theta_ref_dd + b`` with the joint-space inertia ``A``
+        and the bias ``b`` (gravity, flexures, velocity terms) of the inverse dynamics at
+        every ``ff_every``-th tick (from 7 rows: zero and unit accelerations), held until
+        the next, while the reference acceleration is applied every tick (it changes in
+        milliseconds, A and b with the configuration). Rates by backward differences of
+        theta_ref; ``hist`` (n + 2, 6): theta_ref at the two ticks before and at each
+        tick. Deterministic per tick, so paced and lookahead runs compute the same."""
         tick, N = self.params.tick, self.params.ff_every
-        if len(js) == 1 and js[0] % N and len(self._ff_j) and self._ff_j[-1] < js[0]:
-            return self._ff_v[-1:]  # a paced tick inside a hold
+        th = hist[2:]
+        th1 = hist[1:-1]
+        thdd = (th - 2 * th1 + hist[:-2]) / tick**2
         idx = np.flatnonzero(js % N == 0)
-        out = np.empty((len(js), 6))
+        keep = self._ff_j < js[0]
         if len(idx):
-            th = hist[2:][idx]
-            th1 = hist[1:-1][idx]
-            th2 = hist[:-2][idx]
-            thd = (th - th1) / tick
-            thdd = (th - 2 * th1 + th2) / tick**2
+            m = len(idx)
+            thd = (th[idx] - th1[idx]) / tick
             st = legs(self.desc, pose_ref[idx])
             J = jacobian_from_legs(self.desc, st)
             xi = np.asarray(np.linalg.solve(J, thd[..., None])[..., 0], dtype=np.float64)
-            tau, _ = self._dyn.tau_from_motion(pose_ref[idx], xi, theta_dd=thdd, st=st)
-            # hold each value until the next computed tick; before the first, the last
-            # value of the previous chunk
-            k = np.searchsorted(idx, np.arange(len(js)), side="right") - 1
-            out[k >= 0] = tau[k[k >= 0]]
-            first = int(idx[0])
+            acc = np.zeros((m, 7, 6))
+            acc[:, 1:, :] = np.eye(6)
+            rep = np.repeat(np.arange(m), 7)
+            st7 = LegState(*(getattr(st, f)[rep] for f in _LEG_FIELDS))
+            tau, _ = self._dyn.tau_from_motion(
+                pose_ref[idx][rep], xi[rep], theta_dd=acc.reshape(-1, 6), st=st7
+            )
+            tau = tau.reshape(m, 7, 6)
+            b_new = tau[:, 0]
+            A_new = np.swapaxes(tau[:, 1:] - tau[:, :1], 1, 2)  # column i: unit accel i
+            self._ff_j = np.concatenate([self._ff_j[keep], js[idx]])[-64:]
+            self._ff_A = np.concatenate([self._ff_A[keep], A_new])[-64:]
+            self._ff_b = np.concatenate([self._ff_b[keep], b_new])[-64:]
+        elif not np.all(keep):
+            self._ff_j, self._ff_A, self._ff_b = (
+                self._ff_j[keep],
+                self._ff_A[keep],
+                self._ff_b[keep],
+            )
+        # the hold for each tick: the last A, b computed at or before it
+        k = np.searchsorted(self._ff_j, js, side="right") - 1
+        if np.any(k < 0):  # before any (the start): holding neutral
+            A0, b0 = self._ff0
+            A = np.where((k < 0)[:, None, None], A0, self._ff_A[np.maximum(k, 0)])
+            b = np.where((k < 0)[:, None], b0, self._ff_b[np.maximum(k, 0)])
         else:
-            tau = np.zeros((0, 6))
-            first = len(js)
-        # the hold from before this chunk (a rewind forgets the values it recomputes)
-        keep = self._ff_j < js[0]
-        if first:
-            out[:first] = self._ff_v[keep][-1] if np.any(keep) else self._ff0
-        self._ff_j = np.concatenate([self._ff_j[keep], js[idx]])[-256:]
-        self._ff_v = np.concatenate([self._ff_v[keep], tau])[-256:]
-        return out
+            A, b = self._ff_A[k], self._ff_b[k]
+        return np.asarray((A @ thdd[..., None])[..., 0] + b)
 
     def _advance(self, n: int) -> None:
         """Complete samples pj .. pj+n-1 in one C rollout from the pending state."""
@@ -652,6 +672,9 @@ class HexapodPlant:
         if p.model_drift != 0.0:
             tau = tau + (p.model_drift * s.j * p.tick)[:, None] * self._drift_tau
         return tau
+
+
+_LEG_FIELDS = ("theta", "R", "anchors", "arms", "tips", "rods")
 
 
 def _quat_to_rotvec(q: FloatArray) -> FloatArray:
