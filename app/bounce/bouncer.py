@@ -270,6 +270,13 @@ class BounceParams(BaseModel):
         default=0.04, gt=0.0, le=0.2, description="landing circle radius, m (hexapod-3d)"
     )
     circle_points: int = Field(default=5, ge=2, le=36, description="points on the circle")
+    sideways_impulse: Literal["normal", "measured"] = Field(
+        default="normal",
+        description="horizontal impulse of a sideways bounce: along the platform normal "
+        "from the vertical impulse (frictionless contact; the normal is known from the "
+        "encoders, the vertical impulse is the large, well-measured part), or the "
+        "measured horizontal forces",
+    )
     location_sigma: float = Field(
         default=0.002,
         gt=0.0,
@@ -713,9 +720,17 @@ class Bouncer:
                 0.0,
             )
         )
-        j_h = np.array(ev.impulse_xy) / gain
+        if p.sideways_impulse == "normal":
+            # frictionless: the impulse is along the platform normal, known from the
+            # encoders; its size from the large, well-measured vertical component
+            ratio = n_c[:2] / max(float(n_c[2]), 1e-6)
+            j_h = ratio * ev.impulse / gain
+            mom_h = ratio * ev.impulse_moment / gain
+        else:
+            j_h = np.array(ev.impulse_xy) / gain
+            mom_h = np.array(ev.impulse_moment_xy) / gain
         v_oh = v_h + j_h / m
-        x_o = centre[:2] + v_h * T + np.array(ev.impulse_moment_xy) / (gain * m)
+        x_o = centre[:2] + v_h * T + mom_h / m
         if planar:
             v_oh[1] = x_o[1] = 0.0
         v_o = np.array([v_oh[0], v_oh[1], fz.flight.v_o])
