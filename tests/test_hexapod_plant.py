@@ -248,3 +248,17 @@ def test_open_plate_impact_location_from_the_moments() -> None:
     assert math.hypot(x - 0.04, y + 0.03) < 5e-4
     with pytest.raises(ValueError, match="outside the plate"):
         plant.drop_ball(0.4, x=0.2, y=0.0)
+
+
+def test_servo_tracks_a_fast_motion_with_the_model_feedforward() -> None:
+    """3 Hz, 40 mm peak to peak (7 m/s^2): the feedforward keeps the error to tens of um."""
+    plant = HexapodPlant(HexapodParams(), lookahead=True)
+    t = np.arange(0.0, 1.0, 0.001)
+    pose = np.zeros((len(t), 6))
+    pose[:, 2] = 0.02 * (1 - np.cos(2 * np.pi * 3 * t))
+    plant.command(SetpointHorizon(t, pose))
+    got = np.concatenate(
+        [plant.read(until=0.5).truth.platform_pose, plant.read(until=0.999).truth.platform_pose]
+    )
+    assert np.abs(got[100:, 2] - pose[100:, 2]).max() < 50e-6
+    assert np.abs(got[:, [0, 1]]).max() < 5e-6  # and nothing else moves
