@@ -725,12 +725,28 @@ class LumpedPlantBase:
         return out_s, out_tau, out_f
 
     def _read_paced(self) -> SampleBatch:
+        """One tick: as :meth:`_advance` (the same steps, so the same samples), a coarse
+        tick stepped in place, the cheaper way for a real-time loop."""
         k = self._k
         u, ud, cl = self._setpoints(k, k + 1)
         ctrl = self._controls(u, ud, self._held)
-        states, tau, f = self._advance(ctrl)
-        mujoco.mj_setState(self._m, self._d, states[-1], FSTATE)
-        self._d.ctrl[:] = ctrl[-1]
+        m, d = self._m, self._d
+        fine = self._nf > self._ns
+        if fine and self._near(self._state()[None, :])[0]:
+            states, tau, f = self._advance(ctrl)
+        else:
+            d.ctrl[:] = ctrl[0]
+            mujoco.mj_step(m, d, nstep=self._ns)
+            states = self._state()[None, :]
+            if fine and self._near(states)[0]:  # the next tick is fine: its mean force
+                _, tau, f = self._roll_fine(states[0], ctrl[1:])
+            else:
+                d.ctrl[:] = ctrl[1]
+                mujoco.mj_forward(m, d)
+                q0 = self._qpos0
+                tau, f = self._wrench(states[:, q0 : q0 + m.nq], d.sensordata[None, :].copy())
+        mujoco.mj_setState(m, d, states[-1], FSTATE)
+        d.ctrl[:] = ctrl[-1]
         self._k = k + 1
         self._limit_faults(k + 1, u[1:], cl[1:])
         return self._batch(states, tau, f, k + 1)
