@@ -141,3 +141,52 @@ def test_operator_drops_and_kiosk_counts_bounces(station_url: str) -> None:
             expect(op.locator("#state")).to_have_text("idle", timeout=5000)
         finally:
             browser.close()
+
+
+def test_kiosk_comes_back_by_itself_after_a_station_restart() -> None:
+    """Stop the station and start a new one on the same port while the kiosk window is
+    in the background: the kiosk reloads the scene for the new station by itself."""
+    from playwright.sync_api import expect, sync_playwright
+
+    from app.station.serve import BackgroundServer, build_station, free_port
+    from app.station.settings import StationSettings
+
+    port = free_port()
+
+    def start() -> BackgroundServer:
+        settings = StationSettings.without_env_file(
+            plant="lumped",
+            operator_pin=PIN,
+            viser_host="127.0.0.1",
+            viser_port=0,
+            attract=False,
+            realtime=False,
+        )
+        return BackgroundServer(build_station(settings), port=port).start()
+
+    server = start()
+    with sync_playwright() as pw:
+        browser = pw.chromium.launch(executable_path=str(CHROMIUM), args=CHROMIUM_ARGS)
+        try:
+            kiosk = browser.new_page(viewport={"width": 640, "height": 360})  # fast to render
+            kiosk.goto(f"{server.url}/kiosk")
+            expect(kiosk.locator("#conn")).to_have_text("live", timeout=20_000)
+            first_src = kiosk.eval_on_selector("#scene", "e => e.src")
+            other = browser.new_page()
+            other.goto("about:blank")
+            other.bring_to_front()  # the kiosk window loses focus
+
+            server.stop()
+            expect(kiosk.locator("#conn")).to_have_text("reconnecting…", timeout=15_000)
+            server = start()
+            expect(kiosk.locator("#conn")).to_have_text("live", timeout=30_000)
+            kiosk.wait_for_function(f"document.getElementById('scene').src !== {first_src!r}")
+            kiosk.frame_locator("#scene").locator("canvas").first.wait_for(timeout=30_000)
+            kiosk.bring_to_front()  # only to take the picture
+            deadline = time.monotonic() + 30
+            while not canvas_is_drawn(kiosk.screenshot()) and time.monotonic() < deadline:
+                time.sleep(0.5)
+            assert canvas_is_drawn(kiosk.screenshot())
+        finally:
+            browser.close()
+            server.stop()
