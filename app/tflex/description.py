@@ -166,6 +166,16 @@ class TFlexDescription:
         return float(lengths[0])
 
     @cached_property
+    def ik_branch(self) -> FloatArray:
+        """Per leg +1 or -1: the IK solution ``atan2(B, A) +- acos(C / rho)`` that passes
+        through neutral (theta = 0), i.e. the sign of ``-atan2(B, A)`` there."""
+        w = self.neutral_position + self.platform_anchors - self.base_points
+        a = self.crank_length
+        A = 2 * a * np.sum(w * self.crank_e1, 1)
+        B = 2 * a * np.sum(w * self.crank_e2, 1)
+        return np.where(np.arctan2(B, A) <= 0, 1.0, -1.0)
+
+    @cached_property
     def rod_dirs0(self) -> FloatArray:
         d = self.neutral_position + self.platform_anchors - self.crank_tips0
         return d / np.linalg.norm(d, axis=1, keepdims=True)

@@ -60,16 +60,26 @@ def axis_rotation(axis: FloatArray, angle: FloatArray) -> FloatArray:
     return np.asarray(np.eye(3) + s * K + c * (K @ K))
 
 
+_SKEW_IDX = np.array([[0, 2, 1], [2, 0, 0], [1, 0, 0]])
+_SKEW_SGN = np.array([[0.0, -1.0, 1.0], [1.0, 0.0, -1.0], [-1.0, 1.0, 0.0]])
+
+
 def rotvec_to_matrix(rv: FloatArray) -> FloatArray:
-    """Rodrigues: (..., 3) -> (..., 3, 3)."""
-    th2 = dot(rv, rv)
+    """Rodrigues: (..., 3) -> (..., 3, 3),
+    ``R = (1 - c th^2) I + s [v]x + c v v^T`` with ``s = sin th / th``,
+    ``c = (1 - cos th) / th^2`` (series below 1e-6 rad)."""
+    th2 = (rv * rv).sum(-1)
     th = np.sqrt(th2)
     small = th < 1e-6
     ths = np.where(small, 1.0, th)
     s = np.where(small, 1.0 - th2 / 6.0, np.sin(ths) / ths)[..., None, None]
     c = np.where(small, 0.5 - th2 / 24.0, (1.0 - np.cos(ths)) / (ths * ths))[..., None, None]
-    K = skew(rv)
-    return np.asarray(np.eye(3) + s * K + c * (K @ K))
+    K = rv[..., _SKEW_IDX] * _SKEW_SGN
+    return np.asarray(
+        (1.0 - c * th2[..., None, None]) * np.eye(3)
+        + s * K
+        + c * (rv[..., :, None] * rv[..., None, :])
+    )
 
 
 def matrix_to_rotvec(R: FloatArray) -> FloatArray:
@@ -117,10 +127,10 @@ def legs(desc: TFlexDescription, pose: FloatArray) -> LegState:
     rho = np.sqrt(A * A + B * B)
     with np.errstate(invalid="ignore"):
         ac = np.arccos(C / rho)
-    phi = np.arctan2(B, A)
-    t1 = (phi + ac + np.pi) % (2 * np.pi) - np.pi
-    t2 = (phi - ac + np.pi) % (2 * np.pi) - np.pi
-    theta = np.where(np.abs(t1) < np.abs(t2), t1, t2)
+    # the branch through neutral (its sign is a constant of the geometry)
+    theta = np.arctan2(B, A) + desc.ik_branch * ac
+    theta = np.where(theta > np.pi, theta - 2 * np.pi, theta)
+    theta = np.where(theta <= -np.pi, theta + 2 * np.pi, theta)
     ct, st = np.cos(theta)[..., None], np.sin(theta)[..., None]
     tips = desc.base_points + a * (ct * desc.crank_e1 + st * desc.crank_e2)
     rods = (P - tips) / L
