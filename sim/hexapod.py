@@ -4,8 +4,16 @@
 Per control tick (1 ms) the servo takes the setpoint pose (linear interpolation of the
 commanded setpoints, held within the tick as a 1 kHz controller does), its closed-form IK
 ``theta_ref``, backward differences for the reference rate and acceleration, and the
-nominal model's inverse dynamics as feedforward; per physics step MuJoCo applies
-``kp (theta_ref - q) + kd (theta_ref_dot - qd) + tau_ff``.
+nominal model's inverse dynamics as feedforward (``A theta_ref_dd + b``, see
+``_feedforward``); per physics step MuJoCo applies
+``kp (theta_ref - q) + kd (theta_ref_dot - qd) + tau_ff`` (PD gains from the servo
+bandwidth on the joint inertia at neutral, ``TFlexDescription.servo_gains_at``).
+
+Ball: ``ball="tube"`` puts it on a world-fixed vertical slide (the 1D tube; in 1D the
+platform moves only vertically, so the guide's lateral reaction on the platform is left
+out), ``ball="plate"`` frees it on the open plate (frictionless contact). Drag: MuJoCo's
+ellipsoid fluid model on the ball with ``C_d = ball_cd`` (+ ``tube_drag_cd`` in the tube);
+the robot's bodies carry no fluid force.
 
 A sample ``j`` is ``(t_j, q(t_j), qd(t_j), tau)`` with ``tau`` the drives' torque averaged
 over the tick that starts at ``t_j`` (under the servo command of tick ``j``): sample ``j``
@@ -47,7 +55,6 @@ from app.tflex.kinematics import (
     jacobian,
     jacobian_from_legs,
     legs,
-    matrix_to_rotvec,
     rotvec_to_matrix,
 )
 from sim.hexapod_model import (
@@ -687,4 +694,4 @@ def _quat_to_rotvec(q: FloatArray) -> FloatArray:
     return np.asarray(v * f[:, None])
 
 
-__all__ = ["HexapodParams", "HexapodPlant", "matrix_to_rotvec"]
+__all__ = ["HexapodParams", "HexapodPlant"]
