@@ -10,6 +10,13 @@ Jacobian's condition number over it). What is taken from the thesis (section 5.1
 end-effector mass 0.91 kg, the neutral pose 0.29 m above the base centre, the actuators'
 torque resolution (6 Nmm), noise (18.5 Nmm) and encoder resolution (13 nrad).
 
+What the sensors mean at the end-effector for this stand-in (J = d theta / d x at
+neutral, |dtheta/dz| = 4.6 rad/m per actuator): 6 Nmm on one actuator is 0.028 N of Fz;
+18.5 Nmm RMS of independent noise on all six is 0.21 N RMS of Fz per sample (0.005 N over
+2 s of averaging). The thesis quotes 0.00314 N and 0.00968 N for its robot, which would
+need ~2 m of lever per actuator; the sensed forces here are noisier per sample than the
+thesis's figures suggest, and the weights scenario averages accordingly.
+
 Frames: world z up, origin at the base centre (the thesis's frame F). The platform frame
 (the thesis's F') sits at the centre of the end-effector's top surface; at neutral it is at
 ``(0, 0, neutral_height)`` with no rotation. Leg i: hinge at ``b_i`` with axis ``u_i``;
