@@ -44,6 +44,13 @@ class ApexEvent:
 
 
 @dataclass(frozen=True)
+class BounceEstimate:
+    t_o: float
+    z_o: float
+    v_o: float
+
+
+@dataclass(frozen=True)
 class LostEvent:
     t: float
     reason: str
@@ -109,6 +116,7 @@ class ScriptedLoop:
                 impulse = 0.057 * (v_o - self.v)
                 force = impulse / 0.015
                 events.append(ImpactEvent(self.t - 0.015, self.t, impulse, force))
+                events.append(BounceEstimate(self.t, 0.0, v_o))
                 self.z, self.v = 0.0, v_o
                 if self.lose_after is not None and self.bounces >= self.lose_after:
                     events.append(LostEvent(self.t, "scripted"))

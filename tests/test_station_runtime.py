@@ -52,7 +52,10 @@ def test_full_cycle_idle_armed_bouncing_stopped_idle(scripted_loop: ScriptedLoop
     assert snap.bounces == scripted_loop.bounces >= 3
     assert len(snap.last_apexes) >= 2
     assert snap.last_apexes[-1] == pytest.approx(0.5, abs=0.01)
+    t_o, z_o, v_o = snap.ball_flight or (0.0, 1.0, 0.0)
+    assert z_o == 0.0 and v_o == pytest.approx((2 * 9.81 * 0.5) ** 0.5) and t_o <= 2.5
     assert ask(rt, Action.STOP).state is S.STOPPED
+    assert rt.snapshot().ball_flight is None  # no flight to show once stopped
     assert ask(rt, Action.RESET).state is S.IDLE
     kinds = [e["kind"] for e in rt.events_since(0)[0]]
     assert {"impact", "apex", "state"} <= set(kinds)

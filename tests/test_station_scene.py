@@ -98,3 +98,33 @@ def test_scene_creates_nodes_once_and_moves_them() -> None:
     finally:
         server.stop()
         server2.stop()
+
+
+def test_estimated_flight_rises_to_its_apex_and_rests_on_the_surface() -> None:
+    from app.scene.geometry import G, flight_position
+
+    v_o = 3.0
+    t_apex = v_o / G
+    apex = flight_position((1.0, 0.0, v_o), 1.0 + t_apex)[2]
+    assert abs(apex - v_o**2 / (2 * G)) < 1e-12  # energy: v_o^2 / 2g
+    assert flight_position((1.0, 0.0, v_o), 1.0 + 3 * t_apex)[2] == 0.0
+    assert flight_position((1.0, 0.02, v_o), 0.5)[2] == 0.02  # before launch: at z_o
+
+
+def test_scene_shows_the_estimated_ball_without_simulator_truth() -> None:
+    loop = ScriptedLoop(lumped_like_spec())
+    rt = StationRuntime(loop, loop.spec)
+    server = viser.ViserServer(host="127.0.0.1", port=0, verbose=False)
+    try:
+        scene = StationScene(server, rt, HexapodShape())
+        rt.tick_once()
+        snap = dataclasses.replace(
+            rt.snapshot(), ball_position=None, ball_flight=(0.0, 0.0, 2.0), plant_time=0.1
+        )
+        scene.update(snap)
+        expected = TFLEX.neutral_height + BALL_RADIUS + 2.0 * 0.1 - 0.5 * 9.81 * 0.01
+        assert scene._ball.visible and abs(float(scene._ball.position[2]) - expected) < 1e-6
+        scene.update(dataclasses.replace(snap, ball_flight=None))
+        assert not scene._ball.visible
+    finally:
+        server.stop()

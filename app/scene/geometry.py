@@ -38,6 +38,18 @@ def ball_world(ball: FloatArray, neutral_height: float) -> FloatArray:
     return np.array([ball[0], ball[1], neutral_height + BALL_RADIUS + ball[2]])
 
 
+G = 9.81
+
+
+def flight_position(flight: tuple[float, float, float], t: float) -> FloatArray:
+    """Ball centre on the estimated flight at plant time ``t``: z = z_o + v_o tau - g tau^2/2,
+    tau = t - t_o (drag-free, physics.md "Estimation"), held at the surface (z = 0) once
+    it would be below it, until the next contact's estimate arrives."""
+    t_o, z_o, v_o = flight
+    tau = max(0.0, t - t_o)
+    return np.array([0.0, 0.0, max(0.0, z_o + v_o * tau - 0.5 * G * tau * tau)])
+
+
 def hexapod_segments(
     desc: TFlexDescription, pose: FloatArray, joints: FloatArray
 ) -> tuple[FloatArray, FloatArray]:

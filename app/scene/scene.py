@@ -19,6 +19,7 @@ import viser
 from app.scene.geometry import (
     BALL_RADIUS,
     ball_world,
+    flight_position,
     hexapod_segments,
     platform_world,
     rotvec_to_wxyz,
@@ -182,8 +183,13 @@ class StationScene:
                 )
                 self._cranks.points = cranks.astype(np.float32)
                 self._rods.points = rods.astype(np.float32)
+            ball = None
             if snap.ball_position is not None and snap.ball_position[2] > -0.5:
-                b = ball_world(np.asarray(snap.ball_position), h)
+                ball = np.asarray(snap.ball_position)  # the simulator's truth
+            elif snap.ball_flight is not None:
+                ball = flight_position(snap.ball_flight, snap.plant_time)  # the estimate
+            if ball is not None:
+                b = ball_world(ball, h)
                 self._ball.position = b
                 self._ball.visible = True
                 self._trail.append(b)

@@ -212,6 +212,10 @@ class Snapshot:
     """Simulators: the true ball centre relative to its contact point at neutral."""
     joints: tuple[float, ...] | None
     """Joint-sensing plants: the six actuator angles (rad) of the latest sample."""
+    ball_flight: tuple[float, float, float] | None
+    """The controller's estimate of the current flight, (t_o, z_o, v_o) of the last
+    bounce (ball centre as in ``ball_position``): what the scene shows where no
+    simulator truth exists (the real robot)."""
     contact_force: float
     """Normal contact force, N, positive while the ball presses on the platform."""
     faults: tuple[Fault, ...]
@@ -362,6 +366,7 @@ class StationRuntime:
         self._pose: tuple[float, ...] = (0.0,) * 6
         self._ball: tuple[float, float, float] | None = None
         self._joints: tuple[float, ...] | None = None
+        self._flight: tuple[float, float, float] | None = None
         self._force = 0.0
         self._events: deque[tuple[int, dict[str, Any]]] = deque(maxlen=512)
         self._event_seq = 0
@@ -604,6 +609,8 @@ class StationRuntime:
     def _set_state(self, new: StationState) -> None:
         if new is self._state:
             return
+        if new is not StationState.BOUNCING:
+            self._flight = None
         old = self._state
         self._state = new
         self._dirty = True
@@ -667,6 +674,13 @@ class StationRuntime:
                 apex = _apex_of(rec)
                 if apex is not None:
                     self._apexes.append((self._plant_time, apex, self._settings.reference_height))
+            elif kind == "bounceestimate":
+                t_o, z_o, v_o = rec.get("t_o"), rec.get("z_o"), rec.get("v_o")
+                num = float | int
+                if isinstance(t_o, num) and isinstance(z_o, num) and isinstance(v_o, num):
+                    self._flight = (float(t_o), float(z_o), float(v_o))
+                else:  # NaN (not finite) arrives as None: no estimate to show
+                    self._flight = None
             elif kind == "lost" and self._state is StationState.BOUNCING:
                 self.loop.stop()
                 self._set_state(StationState.LOST)
@@ -761,6 +775,7 @@ class StationRuntime:
             platform_pose=self._pose,
             ball_position=self._ball,
             joints=self._joints,
+            ball_flight=self._flight,
             contact_force=self._force,
             faults=faults,
             attract=self._attract_active,
