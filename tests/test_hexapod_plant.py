@@ -192,11 +192,34 @@ def test_fault_model_drift_moves_the_sensed_force_slowly(nominal: dict[str, np.n
     assert slope == pytest.approx(0.2, rel=0.03)
 
 
-def test_fault_tube_mass_is_an_unmodelled_load() -> None:
+def test_fault_tube_mass_is_an_unmodelled_load_the_tare_absorbs() -> None:
     r, _ = run({**QUIET, "tube_mass": 0.3}, T=0.8)
-    w = wrench(r)[r["t"] > 0.5]
-    assert -w[:, 2].mean() / G == pytest.approx(0.3, rel=0.02)
+    b = SampleBatch(r["t"], r["q"], r["qd"], r["tau"])
+    raw = TFlexSensing(tare=0.0)(b).wrench[r["t"] > 0.5]
+    assert -raw[:, 2].mean() / G == pytest.approx(0.3, rel=0.02)  # the model does not know it
     assert np.abs(r["platform_pose"][r["t"] > 0.5, :3]).max() < 3e-5  # servo still holds
+    sens = TFlexSensing()
+    w = sens(b).wrench[r["t"] > 0.5]
+    assert sens.payload_mass == pytest.approx(0.3, rel=0.02)
+    assert np.abs(w[:, 2].mean()) < 0.01
+
+
+def test_tare_removes_the_mounted_mass_under_acceleration() -> None:
+    """A 0.3 kg tube on the platform moving at up to 7 m/s^2: the raw estimate shows
+    m a (2 N), the tared one only the tube's sway."""
+    plant = HexapodPlant(HexapodParams(**QUIET, tube_mass=0.3), lookahead=True)
+    t = np.arange(0.2, 1.2, 0.001)
+    pose = np.zeros((len(t), 6))
+    pose[:, 2] = 0.02 * (1 - np.cos(2 * np.pi * 3 * (t - 0.2)))
+    plant.command(SetpointHorizon(t, pose))
+    bs = [plant.read(until=0.499), plant.read(until=0.999), plant.read(until=1.199)]
+    r = cat(bs)
+    b = SampleBatch(r["t"], r["q"], r["qd"], r["tau"])
+    late = r["t"] > 0.4
+    raw = TFlexSensing(tare=0.0)(b).wrench[late, 2]
+    tared = TFlexSensing()(b).wrench[late, 2]
+    assert np.ptp(raw) > 3.0
+    assert np.abs(tared).max() < 0.3 * np.abs(raw - raw.mean()).max()
 
 
 def test_bad_input_is_refused_and_changes_nothing() -> None:

@@ -174,6 +174,18 @@ class TFlexDynamics:
     ) -> tuple[FloatArray, FloatArray]:
         """Actuator torques (n, 6) of the nominal robot for the platform motion, and J.
         ``J^T tau = G^T (rnea + K q)`` (module docstring)."""
+        tau, J, _ = self.inverse_dynamics(pose, twist, twist_rate, theta_dd, st)
+        return tau, J
+
+    def inverse_dynamics(
+        self,
+        pose: FloatArray,
+        twist: FloatArray,
+        twist_rate: FloatArray | None = None,
+        theta_dd: FloatArray | None = None,
+        st: LegState | None = None,
+    ) -> tuple[FloatArray, FloatArray, FloatArray]:
+        """As :meth:`tau_from_motion`, also returning the platform's twist rate (n, 6)."""
         cs = chain_state(self.desc, pose, twist, twist_rate, theta_dd, st)
         xid = cs.twist_rate
         n = cs.q.shape[0]
@@ -200,7 +212,7 @@ class TFlexDynamics:
         Fxi[:, :3] += (R @ F[:, 18:21, None])[..., 0]
         Fxi[:, 3:] += (R @ F[:, 21:24, None])[..., 0]
         tau = np.linalg.solve(np.swapaxes(cs.J, 1, 2), Fxi[..., None])[..., 0]
-        return tau, cs.J
+        return tau, cs.J, xid
 
     def tau_model(
         self, q: FloatArray, qd: FloatArray, qdd: FloatArray, guess: FloatArray | None = None

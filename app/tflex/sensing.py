@@ -18,6 +18,14 @@ Per sample k (vectorised over a batch):
 
 A lookahead plant may hand over samples again after a rewind: the block keeps the last
 samples it saw by time and restarts the differences from the right one.
+
+Tare (the thesis's compensation of the tube and flange, thesis 5.5.2, done online): over
+the first ``tare`` seconds of a run (the platform at rest, nothing on it but what is
+mounted) the mean wrench is the static load the model does not know (a tube, a flange,
+a model offset). From then on it is removed, and its vertical force, read as a mass
+``m_p = -Fz / g``, is also removed under acceleration: the mounted load pushes with
+``m_p (g - a)``, so ``w = w_raw - w_static + m_p a`` (force; ``a`` the platform's
+acceleration from the encoders). A swaying (not rigid) load leaves its sway.
 """
 
 from __future__ import annotations
@@ -42,14 +50,29 @@ from app.tflex.kinematics import (
 class TFlexSensing:
     """``SampleBatch -> PlatformStates`` for a plant with ``sensing == "joint"``."""
 
-    def __init__(self, desc: TFlexDescription = TFLEX, dynamics: TFlexDynamics | None = None):
+    def __init__(
+        self,
+        desc: TFlexDescription = TFLEX,
+        dynamics: TFlexDynamics | None = None,
+        tare: float = 0.1,
+    ):
+        if not (0.0 <= tare <= 10.0):
+            raise ValueError(f"tare time {tare!r} s outside [0, 10]")
         self.desc = desc
         self.dynamics = dynamics if dynamics is not None else TFlexDynamics(desc)
-        # the last batches seen (references, newest last): a rewind starts inside them
-        self._hist: list[tuple[Any, ...]] = []
+        self.tare = tare
+        self.reset()
 
     def reset(self) -> None:
-        self._hist = []
+        # the last batches seen (references, newest last): a rewind starts inside them
+        self._hist: list[tuple[Any, ...]] = []
+        self._t_start: float | None = None
+        self._tare_sum = np.zeros(6)
+        self._tare_n = 0
+        self.static_wrench = np.zeros(6)
+        """the tare: static wrench of what is mounted (and model offsets), N, Nm"""
+        self.payload_mass = 0.0
+        """kg, from the tare's vertical force"""
 
     def _previous(self, t0: float) -> tuple[Any, ...] | None:
         """(t, q, qd, pose, tau, twist, J, legs (1 row)) of the last sample seen before
@@ -68,6 +91,10 @@ class TFlexSensing:
             z = np.zeros((0, 6))
             return PlatformStates(batch.t, z, z.copy(), z.copy())
         t, q, qd, tau = batch.t, batch.q, batch.qd, batch.tau
+        if self._t_start is not None and self._hist and t[0] < self._hist[-1][0][0] - 0.5:
+            self.reset()  # the plant started over (time went back)
+        if self._t_start is None:
+            self._t_start = float(t[0])
         prev = self._previous(float(t[0]))
         # FK, warm-started by the linear predictor from the previous pose
         pose, st, err = fk_stream(
@@ -104,11 +131,38 @@ class TFlexSensing:
             first = 1
         wrench = np.zeros((n, 6))
         if len(x_m):
-            tau_model, _ = self.dynamics.tau_from_motion(x_m, xi_m, theta_dd=qdd, st=st_m)
-            wrench[first:] = wrench_estimate(J_m, tau_m, tau_model)
+            tau_model, _, acc = self.dynamics.inverse_dynamics(x_m, xi_m, theta_dd=qdd, st=st_m)
+            raw = wrench_estimate(J_m, tau_m, tau_model)
+            wrench[first:] = self._tared(
+                raw, acc, np.concatenate([[prev[0]], t[:-1]]) if prev is not None else t[:-1]
+            )
         self._hist = [*self._hist[-1:], (t, q, qd, pose, tau, twist, J, st)]
         return PlatformStates(t, pose, twist, wrench)
 
+    def _tared(self, raw: FloatArray, acc: FloatArray, t: FloatArray) -> FloatArray:
+        """Collect the tare over its window, then remove it (module docstring)."""
+        assert self._t_start is not None
+        end = self._t_start + self.tare
+        inside = t < end - 1e-9
+        if np.any(inside):
+            self._tare_sum += raw[inside].sum(0)
+            self._tare_n += int(inside.sum())
+            self.static_wrench = self._tare_sum / self._tare_n
+            self.payload_mass = max(0.0, -float(self.static_wrench[2]) / G)
+            out = raw.copy()
+            out[~inside] = self._compensate(raw[~inside], acc[~inside])
+            return out
+        if self._tare_n == 0:
+            return raw
+        return self._compensate(raw, acc)
+
+    def _compensate(self, raw: FloatArray, acc: FloatArray) -> FloatArray:
+        out = raw - self.static_wrench
+        out[:, :3] += self.payload_mass * acc[:, :3]
+        return out
+
+
+G = 9.81
 
 _LEG = ("theta", "R", "anchors", "arms", "tips", "rods")
 
