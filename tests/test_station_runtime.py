@@ -256,3 +256,23 @@ def test_latency_histogram_percentiles_match_numpy_within_a_bin() -> None:
         assert exact - 1e-6 <= h.percentile_ms(q) <= exact + 0.0101
     assert h.max_ns == ns.max() and h.count == len(ns)
     assert abs(h.mean_ms() - ns.mean() / 1e6) < 1e-9
+
+
+def test_a_loop_that_cannot_keep_up_is_reported() -> None:
+    class SlowLoop(ScriptedLoop):
+        def step(self):  # type: ignore[no-untyped-def]
+            time.sleep(0.003)  # 3 ms per 1 ms tick
+            return super().step()
+
+    loop = SlowLoop(lumped_like_spec())
+    rt = StationRuntime(loop, loop.spec, realtime=False)
+    rt.start()
+    try:
+        deadline = time.monotonic() + 5
+        while time.monotonic() < deadline and not rt.snapshot().faults:
+            time.sleep(0.02)
+    finally:
+        rt.close()
+    codes = [f.code for f in rt.snapshot().faults]
+    assert codes == ["loop.late"] and rt.snapshot().state is S.IDLE
+    assert rt.period_stats().overruns > 0

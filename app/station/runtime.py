@@ -513,7 +513,16 @@ class StationRuntime:
             self._compute.add(end - start)
             deadline += period
             if end - deadline > 50 * period:
+                behind_ms = (end - deadline) / 1e6
                 deadline = end
+                self._note(
+                    Fault(
+                        "loop.late",
+                        f"the control loop fell {behind_ms:.0f} ms behind its "
+                        f"{1 / self.period_s:.0f} Hz schedule and skipped ahead",
+                        "warning",
+                    )
+                )
             delay = deadline - time.perf_counter_ns()
             if delay > 0:
                 time.sleep(delay / 1e9)
