@@ -137,9 +137,11 @@ def test_bouncing_1d_through_the_bridge_for_30_s(lumped_target: tuple[str, int])
 
 
 def _spawn_target(port: int = 0) -> tuple[subprocess.Popen[str], tuple[str, int]]:
+    """The virtual target in a process of its own, SCHED_FIFO where permitted (a real
+    target's servo task is real-time; it uses a fifth of a core)."""
     return _spawn(
         "from app.bridge.target import serve_target; "
-        f"serve_target('lumped', '127.0.0.1', {port}, duration=120)"
+        f"serve_target('lumped', '127.0.0.1', {port}, duration=120, realtime_priority=40)"
     )
 
 
@@ -160,7 +162,7 @@ def test_bouncing_through_a_faulty_link_and_again_after_a_target_restart() -> No
         "from app.bridge.relay import main; "
         f"main(['--target', '{host}:{port}', '--loss', '0.05', '--delay', '0.002', "
         "'--reorder', '0.01', '--duplicate', '0.01', '--garbage', '0.01', "
-        "'--seed', '3', '--lifetime', '90'])"
+        "'--seed', '3', '--lifetime', '90', '--realtime-priority', '40'])"
     )
     try:
         run = _bounce(addr, 10.0)

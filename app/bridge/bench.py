@@ -21,6 +21,7 @@ import time
 import numpy as np
 
 from app.bridge.client import BridgePlant, BridgeStats
+from app.bridge.target import set_realtime
 from app.plant import SetpointHorizon
 
 
@@ -126,29 +127,51 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--delay", type=float, default=0.002)
     ap.add_argument("--no-relay", action="store_true", help="skip the faulty-link case")
     ap.add_argument(
+        "--no-realtime",
+        action="store_true",
+        help="do not ask for SCHED_FIFO (asked by default, as the booth's station loop does)",
+    )
+    ap.add_argument(
         "--bouncer",
         action="store_true",
         help="also run the station's loop and bouncer on a lumped 1D target",
     )
     a = ap.parse_args(argv)
-    print(f"load average {os.getloadavg()[0]:.2f} on {os.cpu_count()} CPUs")
-    life = 2 * a.seconds + 30
-    tproc, taddr = _spawn(
-        "from app.bridge.target import serve_target; "
-        f"serve_target({a.plant!r}, '127.0.0.1', 0, duration={life})"
-    )
-    procs = [tproc]
+    prio = None if a.no_realtime else 50
+    life = 3 * a.seconds + 30
+    procs: list[subprocess.Popen[str]] = []
     try:
-        print(f"virtual target ({a.plant}) at {taddr[0]}:{taddr[1]}, {a.seconds:g} s a case")
-        s, resp, n = run_case(taddr, a.seconds)
-        _report("direct (loopback UDP)", s, resp, n)
+        # every child first, so that none inherits this process's SCHED_FIFO at start-up
+        tproc, taddr = _spawn(
+            "from app.bridge.target import serve_target; "
+            f"serve_target({a.plant!r}, '127.0.0.1', 0, duration={life}, "
+            f"realtime_priority={prio})"
+        )
+        procs.append(tproc)
         if not a.no_relay:
             rproc, raddr = _spawn(
                 "from app.bridge.relay import main; "
                 f"main(['--target', '{taddr[0]}:{taddr[1]}', '--loss', '{a.loss}', "
-                f"'--delay', '{a.delay}', '--lifetime', '{life}'])"
+                f"'--delay', '{a.delay}', '--lifetime', '{life}'"
+                + (f", '--realtime-priority', '{prio}'])" if prio else "])")
             )
             procs.append(rproc)
+        if a.bouncer:
+            bproc, baddr = _spawn(
+                "from app.bridge.target import serve_target; "
+                f"serve_target('lumped', '127.0.0.1', 0, duration={life}, "
+                f"realtime_priority={prio})"
+            )
+            procs.append(bproc)
+        rt = set_realtime(prio)
+        print(
+            f"load average {os.getloadavg()[0]:.2f} on {os.cpu_count()} CPUs; SCHED_FIFO "
+            f"{'on' if rt else 'off'} (station, target and relay processes); "
+            f"virtual target ({a.plant}), {a.seconds:g} s a case"
+        )
+        s, resp, n = run_case(taddr, a.seconds)
+        _report("direct (loopback UDP)", s, resp, n)
+        if not a.no_relay:
             s, resp, n = run_case(raddr, a.seconds)
             _report(
                 f"through the relay: {a.loss * 100:g} % loss, {a.delay * 1e3:g} ms delay each way",
@@ -157,11 +180,6 @@ def main(argv: list[str] | None = None) -> int:
                 n,
             )
         if a.bouncer:
-            bproc, baddr = _spawn(
-                "from app.bridge.target import serve_target; "
-                f"serve_target('lumped', '127.0.0.1', 0, duration={life})"
-            )
-            procs.append(bproc)
             s, resp, n = run_bouncer(baddr, a.seconds)
             _report("station loop + bouncer, lumped 1D target (plans only)", s, resp, n)
     finally:

@@ -277,7 +277,7 @@ class BridgePlant:
         self._prev_arrival: tuple[int, float] | None = None
         self._resp_arrival: int | None = None  # oldest arrival in the last batch read
         self._pending_arrival: int | None = None  # oldest arrival not yet read
-        self._responses: deque[float] = deque(maxlen=2000)
+        self._responses: deque[float] = deque(maxlen=20_000)
         self._c = dict.fromkeys(
             [
                 "datagrams_in",

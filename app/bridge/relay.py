@@ -268,7 +268,12 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--wrong-version", type=float, default=0.0)
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--lifetime", type=float, default=120.0)
+    ap.add_argument("--realtime-priority", type=int, default=None, help="SCHED_FIFO priority")
     a = ap.parse_args(argv)
+    if a.realtime_priority:
+        from app.bridge.target import set_realtime
+
+        set_realtime(a.realtime_priority)
     try:
         lf = LinkFaults(
             a.loss,

@@ -16,6 +16,7 @@ from __future__ import annotations
 import contextlib
 import dataclasses
 import math
+import os
 import secrets
 import select
 import signal
@@ -77,6 +78,9 @@ class TargetConfig:
     """Ticks read in one go after a late wake-up; further behind, the target skips
     ahead (counted as an overrun and flagged in the batch)."""
     enabled_at_start: bool = False
+    realtime_priority: int | None = None
+    """SCHED_FIFO priority for the serving thread (1..99) where permitted, as a real
+    target's servo task has; None: the normal scheduler."""
     repeat_batches: int = 2
     """Each batch repeats the new samples of this many previous batches (up to 8 samples
     in all): with independent loss p a sample is lost with p**3 (5 % loss: 1.3e-4), for
@@ -104,6 +108,18 @@ class TargetStats:
 
 
 _STATE_FIELDS = ("boot", "peer", "status")
+
+
+def set_realtime(priority: int | None) -> bool:
+    """Ask SCHED_FIFO at ``priority`` for the calling thread; False where not permitted
+    (not root, no CAP_SYS_NICE) or not asked. Threads it starts inherit it."""
+    if not priority:
+        return False
+    try:
+        os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(int(priority)))
+    except (AttributeError, OSError, ValueError):
+        return False
+    return True
 
 
 def _newer(a: int, b: int) -> bool:
@@ -138,6 +154,7 @@ class VirtualTarget:
         self._sock.setblocking(False)
         self._stop = threading.Event()
         self._thread: threading.Thread | None = None
+        self.realtime = False
         self._t_start = time.monotonic()
         self._seq = 0
         self._peer: tuple[str, int] | None = None
@@ -205,6 +222,7 @@ class VirtualTarget:
         is due at ``start + k * tick``; waiting is done in ``select`` on the socket so
         that datagrams are applied as they arrive."""
         tick = self.spec.tick
+        self.realtime = set_realtime(self.config.realtime_priority)
         t0 = time.monotonic()
         k = 0
         end = math.inf if duration is None else t0 + duration
@@ -556,6 +574,7 @@ def serve_target(
     port: int = DEFAULT_PORT,
     *,
     plant_params: dict[str, Any] | None = None,
+    realtime_priority: int | None = None,
     duration: float | None = None,
     config: TargetConfig | None = None,
     log: Callable[[str], None] | None = None,
@@ -565,7 +584,10 @@ def serve_target(
     say = log or (lambda s: print(s, file=sys.stderr, flush=True))
     plant = make_plant(plant_name, plant_params)
     try:
-        target = VirtualTarget(plant, host, port, config=config)
+        cfg = config or TargetConfig()
+        if realtime_priority is not None:
+            cfg = dataclasses.replace(cfg, realtime_priority=realtime_priority)
+        target = VirtualTarget(plant, host, port, config=cfg)
     except OSError as e:
         plant.close()
         say(f"tflex target: cannot listen on {host}:{port}: {e}")
