@@ -78,10 +78,10 @@ def test_every_write_needs_a_session(client: TestClient) -> None:
     writes = [("post", f"/api/{a}") for a in ("arm", "drop", "stop", "estop", "reset")]
     writes.append(("put", "/api/settings"))
     for method, path in writes:
-        kw = {"json": {"reference_height": 0.6}} if method == "put" else {}
-        r = client.request(method, path, **kw)
+        body = {"reference_height": 0.6} if method == "put" else None
+        r = client.request(method, path, json=body)
         assert r.status_code == 401, path
-        r = client.request(method, path, headers={"Authorization": "Bearer nope"}, **kw)
+        r = client.request(method, path, headers={"Authorization": "Bearer nope"}, json=body)
         assert r.status_code == 401, path
     assert client.get("/api/status").json()["state"] == "idle"
 

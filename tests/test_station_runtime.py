@@ -260,7 +260,7 @@ def test_latency_histogram_percentiles_match_numpy_within_a_bin() -> None:
 
 def test_a_loop_that_cannot_keep_up_is_reported() -> None:
     class SlowLoop(ScriptedLoop):
-        def step(self):  # type: ignore[no-untyped-def]
+        def step(self):
             time.sleep(0.003)  # 3 ms per 1 ms tick
             return super().step()
 
