@@ -355,17 +355,19 @@ class HexapodPlant:
         # keep samples at t <= t0 - tick; the interval after the last one is recomputed
         j_keep = math.floor(t0 / self.params.tick - 1.0 + 1e-6)
         s = self._samples
-        if not self._spec.lookahead and j_keep + 1 < self._pj:
+        earliest = self._pj if not self._spec.lookahead or not len(s) else int(s.j[0])
+        if j_keep + 1 < earliest:
             self._faults = (
                 *self._faults,
                 Fault(
                     "command.late",
-                    f"setpoints from t={t0:.4f} s start before t={self._pj * self.params.tick:.4f}"
-                    " s, the earliest this paced plant can still change; applied from there",
+                    f"setpoints from t={t0:.4f} s start before t={earliest * self.params.tick:.4f}"
+                    " s, the earliest the plant can still change; applied from there",
                     "warning",
                 ),
             )
-        elif len(s) and j_keep + 1 <= int(s.j[-1]):
+            j_keep = earliest - 1
+        if self._spec.lookahead and len(s) and j_keep + 1 <= int(s.j[-1]):
             i = int(np.searchsorted(s.j, j_keep + 1))
             if i < len(s) and int(s.j[i]) == j_keep + 1:
                 self._pending = s.state[i].copy()

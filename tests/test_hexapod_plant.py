@@ -285,3 +285,16 @@ def test_servo_tracks_a_fast_motion_with_the_model_feedforward() -> None:
     )
     assert np.abs(got[100:, 2] - pose[100:, 2]).max() < 50e-6
     assert np.abs(got[:, [0, 1]]).max() < 5e-6  # and nothing else moves
+
+
+def test_late_setpoints_are_reported_not_silently_dropped() -> None:
+    paced = HexapodPlant()
+    for _ in range(20):
+        paced.read()
+    paced.command(SetpointHorizon(np.array([0.005, 0.05]), np.zeros((2, 6))))
+    assert any(f.code == "command.late" for f in paced.read().faults)
+    ahead = HexapodPlant(HexapodParams(lookahead_max=0.1), lookahead=True)
+    for k in range(1, 5):
+        ahead.read(until=0.1 * k)
+    ahead.command(SetpointHorizon(np.array([0.01, 0.5]), np.zeros((2, 6))))
+    assert any(f.code == "command.late" for f in ahead.read(until=0.5).faults)
