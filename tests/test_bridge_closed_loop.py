@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import os
 import subprocess
+import threading
 import time
 from collections.abc import Iterator
 from dataclasses import dataclass
@@ -177,10 +178,14 @@ def test_bouncing_through_a_faulty_link_and_again_after_a_target_restart() -> No
             for _ in range(200):
                 seen |= {f.code for f in loop.step().faults}
             _end(target)  # the target restarts mid-run: same address, new boot
-            target, _ = _spawn_target(port)
-            end = time.monotonic() + 5.0
-            while "bridge.restart" not in seen and time.monotonic() < end:
+            box: list[subprocess.Popen[str]] = []
+            spawner = threading.Thread(target=lambda: box.append(_spawn_target(port)[0]))
+            spawner.start()  # the station's loop runs on meanwhile
+            end = time.monotonic() + 20.0
+            while (spawner.is_alive() or "bridge.restart" not in seen) and (time.monotonic() < end):
                 seen |= {f.code for f in loop.step().faults}
+            spawner.join()
+            target = box[0]
             assert "bridge.restart" in seen and bp.stats().restarts == 1
             assert "bridge.watchdog" in seen  # while it was away
             again = _bounce_on(loop, bp, 6.0, 0.5)  # reset, arm, drop: bouncing again

@@ -1,13 +1,13 @@
 """A fault-injecting UDP relay between station and target, for tests and benchmarks.
 
 The station talks to the relay's address as if it were the target; the relay forwards
-to the target from its own socket and back to the station (the first address that
-sent to it). Each direction has its own :class:`LinkFaults`: loss, fixed delay and
-jitter, reordering (some datagrams held back), duplicates, injected garbage, corrupted
-bytes (CRC errors), a rewritten protocol version (valid CRC), and copies sent from a
-third socket (foreign address). The randomness is a seeded ``random.Random``; the
-pending queue is bounded; the relay stops by itself after ``lifetime`` seconds or
-``idle_timeout`` without traffic.
+to the target from its own socket and back to the station (the address that sent to
+it first, or last after 0.5 s of silence). Each direction has its own
+:class:`LinkFaults`: loss, fixed delay and jitter, reordering (some datagrams held
+back), duplicates, injected garbage, corrupted bytes (CRC errors), a rewritten protocol
+version (valid CRC), and copies sent from a third socket (foreign address). The
+randomness is a seeded ``random.Random``; the pending queue is bounded; the relay stops
+by itself after ``lifetime`` seconds or ``idle_timeout`` without traffic.
 
 ``python -m app.bridge.relay --target HOST:PORT --loss 0.05 --delay 0.002`` runs one.
 """
@@ -66,6 +66,8 @@ class RelayConfig:
     max_pending: int = 4096
     lifetime: float = 120.0
     idle_timeout: float = 10.0
+    station_silence: float = 0.5
+    """s a station must be silent before another address becomes the station."""
 
 
 @dataclass(frozen=True, slots=True)
@@ -113,6 +115,7 @@ class FaultRelay:
         self._faults = {"t": self.config.to_target, "s": self.config.to_station}
         self._rng = random.Random(self.config.seed)
         self._station: tuple[str, int] | None = None
+        self._station_rx = 0.0
         self._heap: list[tuple[float, int, socket.socket, bytes, tuple[str, int]]] = []
         self._n = 0
         self._stop = threading.Event()
@@ -183,11 +186,12 @@ class FaultRelay:
 
     def _on(self, s: socket.socket, data: bytes, addr: tuple[str, int], now: float) -> None:
         if s is self._front:
-            if self._station is None:
-                self._station = addr
+            if self._station is None or now - self._station_rx > self.config.station_silence:
+                self._station = addr  # the first station, or a new one after silence
             if addr != self._station:
                 self._c["ignored"] += 1
                 return
+            self._station_rx = now
             self._relay(data, "t", self._back, self.target, now)
         else:
             if addr != self.target or self._station is None:
