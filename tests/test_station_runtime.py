@@ -215,6 +215,7 @@ def test_paced_thread_ticks_at_the_period_and_reports_statistics(
     scripted_loop: ScriptedLoop,
 ) -> None:
     rt = StationRuntime(scripted_loop, scripted_loop.spec, realtime=False)
+    t0 = time.monotonic()
     rt.start()
     try:
         fut = rt.submit(Request(Action.ARM))
@@ -224,9 +225,12 @@ def test_paced_thread_ticks_at_the_period_and_reports_statistics(
             time.sleep(0.01)
     finally:
         rt.close()
+    elapsed = time.monotonic() - t0
     st = rt.period_stats()
     assert st.count >= 199
-    assert st.p50_ms > 0.5  # paced, not free-running
+    # paced on absolute deadlines: never more ticks than periods elapsed (a free-running
+    # loop would do thousands in this time)
+    assert rt.snapshot().seq <= elapsed / scripted_loop.spec.tick + 1
     assert st.scheduling.startswith("normal")
     assert "stop" in scripted_loop.calls  # closing sends the platform to neutral
 
