@@ -108,18 +108,28 @@ def settle_index(heights: FloatArray, reference: float, band_pct: float) -> int 
 
 
 def _touch(rec: Record, k: int, direction: int) -> tuple[float, float]:
-    """(time, ball velocity) of the true touch (direction -1: from the free sample ``k``
-    before a contact) or separation (+1: from the free sample ``k`` after it)."""
-    t, z, v = rec.t, rec.ball_z, rec.ball_vz
-    j = k + 1 if direction < 0 else k - 1  # the neighbouring contact sample
-    h = abs(t[j] - t[k])
-    v_plate = (rec.platform_z[j] - rec.platform_z[k]) / (t[j] - t[k])
-    gap = max(z[k] - rec.platform_z[k], 0.0)
-    v_rel = abs(v[k] - v_plate)
+    """(time, ball velocity) of the true touch (direction -1, ``k`` the contact's first
+    sample) or separation (+1, ``k`` its last sample).
+
+    A sample's contact force may be the mean over the tick after its state (the lumped
+    plants, the hexapod), so the state at a contact's first sample can still be free:
+    the free state next to the contact is whichever of ``k`` and its neighbour outside
+    the contact still has the ball clear of the platform.
+    """
+    t, z, v, zp = rec.t, rec.ball_z, rec.ball_vz, rec.platform_z
+    out = k - 1 if direction < 0 else k + 1
+    free = k if direction < 0 and z[k] - zp[k] >= 0.0 else out
+    if direction > 0 and z[k] - zp[k] >= 0.0 and k + 1 < len(t):
+        free = k + 1
+    nb = free + 1 if direction < 0 else free - 1  # the neighbour towards the contact
+    v_plate = (zp[nb] - zp[free]) / (t[nb] - t[free])
+    gap = max(z[free] - zp[free], 0.0)
+    v_rel = abs(v[free] - v_plate)
+    h = abs(t[nb] - t[free])
     dt = min(gap / v_rel, h) if v_rel > 1e-9 else 0.0
     if direction < 0:
-        return t[k] + dt, v[k] - G * dt
-    return t[k] - dt, v[k] + G * dt
+        return t[free] + dt, v[free] - G * dt
+    return t[free] - dt, v[free] + G * dt
 
 
 def estimate_errors(rec: Record, contacts: list[Contact]) -> dict[str, FloatArray]:
@@ -134,15 +144,15 @@ def estimate_errors(rec: Record, contacts: list[Contact]) -> dict[str, FloatArra
             continue  # first bounce: altered backward estimate, no trajectory (thesis 3.8.2)
         j = int(np.argmin(np.abs(starts - est.t_i)))
         c = contacts[j]
-        if abs(starts[j] - est.t_i) > 0.02 or c.k0 == 0 or c.k1 + 1 >= n:
+        if abs(starts[j] - est.t_i) > 0.02 or c.k0 == 0 or c.k1 + 2 >= n:
             continue
-        _t_in, v_in_gt = _touch(rec, c.k0 - 1, -1)
-        t_sep, v_out_gt = _touch(rec, c.k1 + 1, +1)
+        _t_in, v_in_gt = _touch(rec, c.k0, -1)
+        t_sep, v_out_gt = _touch(rec, c.k1, +1)
         out["v_in"].append(100.0 * (v_in_gt - est.v_i) / v_in_gt)
         out["v_out"].append(100.0 * (v_out_gt - est.v_o) / v_out_gt)
         if j + 1 < len(contacts):  # the last prediction of a run has nothing to meet
             nxt = contacts[j + 1]
-            t_next, v_pred_gt = _touch(rec, nxt.k0 - 1, -1)
+            t_next, v_pred_gt = _touch(rec, nxt.k0, -1)
             out["v_in_pred"].append(100.0 * (v_pred_gt - est.v_i_pred) / v_pred_gt)
             dt_gt = t_next - t_sep
             out["dt_pred"].append(100.0 * (dt_gt - est.dt_pred) / dt_gt)

@@ -148,8 +148,9 @@ class ControlLoop:
         plan = self._plan
         if plan is None:
             return GuardState(t0 - tick, self._guard_state.pose.copy(), np.zeros(3))
-        k = int(np.clip(np.searchsorted(plan.t, t0) - 1, 0, len(plan) - 1))
-        moving = plan.t[0] < t0 <= plan.t[-1] and len(plan.twist) > 0
+        # the setpoint one tick before t0 (half a tick of slack: plan times carry rounding)
+        k = int(np.clip(np.searchsorted(plan.t, t0 - 0.5 * tick) - 1, 0, len(plan) - 1))
+        moving = plan.t[0] < t0 - 0.5 * tick <= plan.t[-1] and len(plan.twist) > 0
         vel = plan.twist[k, :3].copy() if moving else np.zeros(3)
         return GuardState(t0 - tick, plan.pose[k].copy(), vel)
 
