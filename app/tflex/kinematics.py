@@ -247,14 +247,16 @@ def fk_stream(
         # the live path (one sample a tick): predictor and one Newton step
         x = _as2d(x_prev + np.linalg.solve(J_prev, th[0] - theta_prev))
         st = legs(desc, x)
-        r = th - st.theta
-        if np.all(np.abs(r) < 1e-7):
-            J1 = jacobian_from_legs(desc, st)[0]
-            x = compose(x, _as2d(np.linalg.solve(J1, r[0])))
-            st = legs(desc, x)
-            err = np.max(np.abs(th - st.theta), axis=1)
+        for _ in range(3):
+            r = th - st.theta
+            err = np.max(np.abs(r), axis=1)
             if err[0] < tol:
                 return x, st, err
+            if not err[0] < 1e-3:
+                break
+            # the Jacobian of the previous sample is close enough for a Newton step
+            x = compose(x, _as2d(np.linalg.solve(J_prev, r[0])))
+            st = legs(desc, x)
     idx = np.arange(0, n, stride)
     if len(idx) > stride:  # anchors of anchors: keep every predictor within ~16 ms
         xa, sta, erra = fk_stream(desc, th[idx], x_prev, theta_prev, stride, tol, J_prev)
