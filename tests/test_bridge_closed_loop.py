@@ -9,6 +9,7 @@ bounces are judged from what crossed the bridge: the contact force in the sample
 
 from __future__ import annotations
 
+import contextlib
 import os
 import subprocess
 import threading
@@ -22,12 +23,26 @@ import pytest
 from app.bounce.bouncer import BounceParams, Bouncer, Lost
 from app.bridge.bench import _spawn
 from app.bridge.client import BridgePlant, BridgeStats
+from app.bridge.target import set_realtime
 from app.station.loop import ControlLoop
 
 pytestmark = pytest.mark.slow
 
 G = 9.81
 CONTACT_N = 1.0  # N: a contact in the sampled force (the bouncer's own threshold)
+
+
+@pytest.fixture(autouse=True)
+def realtime_station() -> Iterator[None]:
+    """The station's loop thread at SCHED_FIFO where permitted, as at the booth
+    (app.station's loop process asks for it too); the normal scheduler again after."""
+    before = os.sched_getscheduler(0), os.sched_getparam(0)
+    set_realtime(30)
+    try:
+        yield
+    finally:
+        with contextlib.suppress(OSError):
+            os.sched_setscheduler(0, before[0], before[1])
 
 
 @pytest.fixture

@@ -112,11 +112,13 @@ _STATE_FIELDS = ("boot", "peer", "status")
 
 def set_realtime(priority: int | None) -> bool:
     """Ask SCHED_FIFO at ``priority`` for the calling thread; False where not permitted
-    (not root, no CAP_SYS_NICE) or not asked. Threads it starts inherit it."""
+    (not root, no CAP_SYS_NICE) or not asked. Threads it starts inherit it; processes it
+    starts do not (SCHED_RESET_ON_FORK)."""
     if not priority:
         return False
     try:
-        os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(int(priority)))
+        policy = os.SCHED_FIFO | getattr(os, "SCHED_RESET_ON_FORK", 0)
+        os.sched_setscheduler(0, policy, os.sched_param(int(priority)))
     except (AttributeError, OSError, ValueError):
         return False
     return True
