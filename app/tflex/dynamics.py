@@ -130,14 +130,25 @@ def chain_state(
     v, w = xi[:, None, :3], xi[:, None, 3:]
     va = v + cross(w, st.arms)
     qd = (rows @ va[..., None])[..., 0]
-    # velocity-product acceleration of the rod tip (q_dd = 0), derived in the docstring
-    w1 = qd[..., 0:1] * u
-    w2 = w1 + qd[..., 1:2] * a1w
-    w3 = w2 + qd[..., 2:3] * a2w
+    # velocity-product acceleration of the rod tip (q_dd = 0), derived in the docstring:
+    # w1 x (w1 x cb) = -th_dot^2 cb (u is a unit vector normal to the crank), and the
+    # cross products of the turned frame vectors follow from those of the fixed ones:
+    # u x (Rc v) = Rc (u x v) = cos K v + sin K^2 v, a1 x a2 = n0, a1 x n0 = -a2
+    td, ad, bd = qd[..., 0:1], qd[..., 1:2], qd[..., 2:3]
+    UW = c * KV + s * KKV  # u x (a1w, a2c, n0w)
+    ca, sa = np.cos(alpha)[..., None], np.sin(alpha)[..., None]
+    u_a2w = ca * UW[..., 1, :] + sa * UW[..., 2, :]
+    a1w_a2w = ca * n0w - sa * a2c
+    wdot3 = ad * td * UW[..., 0, :] + bd * (td * u_a2w + ad * a1w_a2w)
+    w3 = td * u + ad * a1w + bd * a2w
     cb = st.tips - desc.base_points
-    wdot3 = qd[..., 1:2] * cross(w1, a1w) + qd[..., 2:3] * cross(w2, a2w)
-    bias = cross(w1, cross(w1, cb)) + cross(wdot3, ln) + cross(w3, cross(w3, ln))
-    centripetal = cross(w, cross(w, st.arms))
+    bias = (
+        -(td * td) * cb
+        + cross(wdot3, ln)
+        + w3 * dot(w3, ln)[..., None]
+        - ln * dot(w3, w3)[..., None]
+    )
+    centripetal = w * dot(w, st.arms)[..., None] - st.arms * dot(w, w)[..., None]
     if twist_rate is None:
         if theta_dd is None:
             raise ValueError("chain_state: give twist_rate or theta_dd")
