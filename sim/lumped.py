@@ -426,6 +426,7 @@ class LumpedPlantBase:
     def reset(self) -> None:
         """Platform at neutral, ball parked at rest away from the plate, time 0, no faults."""
         mujoco.mj_resetData(self._m, self._d)
+        self._drives: dict[int, DriveState] = {}
         self._k = 0
         self._held = True
         self._faults = []
@@ -458,6 +459,80 @@ class LumpedPlantBase:
             cl[a - k_from : b - k_from + 1] = self._clamped[i:j]
         return u, ud, cl
 
+    # --- the drive: platform setpoints -> middle plate (sim/drive.py) -----------------
+    def _suspension(self) -> dict[int, tuple[float, float, float]]:
+        """Pose axis -> (stiffness, damping, inertia) of the plate's suspension along it,
+        for the feedforward drive; empty: the middle plate follows the setpoints."""
+        return {}
+
+    def _plate_dof(self, axis: int) -> tuple[int, int]:
+        """qpos and qvel addresses of the plate's joint along a pose axis."""
+        raise NotImplementedError
+
+    def _platform_limits(self) -> dict[int, tuple[float, str]]:
+        """Pose axis -> (limit, fault code) of the platform itself."""
+        lim = self.spec.limits
+        out: dict[int, tuple[float, str]] = {}
+        for axis in self._axes:
+            if axis < 3:
+                out[axis] = (float(lim.stroke[axis]), "limit.stroke")
+            else:
+                out[axis] = (float(lim.tilt), "limit.tilt")
+        return out
+
+    def _feedforward(self, horizon: SetpointHorizon) -> SetpointHorizon:
+        """The middle plate's horizon that makes the sprung plate follow ``horizon``: the
+        platform's own limits clipped (reported), then per suspended axis the suspension
+        inverted from the plate's actual state at the tick before (sim/drive.py)."""
+        susp = self._suspension()
+        if not susp or len(horizon) == 0:
+            return horizon
+        p = self.params  # type: ignore[attr-defined]
+        pose = horizon.pose.copy()
+        for axis, (limit, code) in self._platform_limits().items():
+            col = pose[:, axis]
+            if np.any(np.abs(col) > limit + 1e-12):
+                self._faults.append(
+                    Fault(
+                        code,
+                        f"platform {POSE_AXES[axis]} setpoint {float(np.max(np.abs(col))):.4g} "
+                        f"beyond +-{limit:.4g}; clipped",
+                    )
+                )
+                pose[:, axis] = np.clip(col, -limit, limit)
+        shaped = SetpointHorizon(horizon.t, pose, horizon.twist)
+        j = math.ceil(horizon.t[0] / self._h - 1e-9) - 1
+        qpos, qvel = self._state_at(j)
+        middle = self._setpoints(j, j)[0][0]
+        for axis, (k, d, m) in susp.items():
+            qa, va = self._plate_dof(axis)
+            i = self._axes.index(axis)
+            shaped, self._drives[axis] = suspension_feedforward(
+                shaped,
+                axis,
+                self._drives.get(axis, DriveState.at_rest()),
+                k,
+                d,
+                m,
+                (float(qpos[qa]), float(qvel[va])),
+                float(middle[i]),
+                p.drive_omega,
+            )
+        return shaped
+
+    def _state_at(self, j: int) -> tuple[FloatArray, FloatArray]:
+        """qpos and qvel at tick ``j`` (saved states; the current state for a tick not yet
+        stepped)."""
+        if j < self._k:
+            for k0, states in self._hist:
+                if k0 <= j < k0 + len(states):
+                    row = states[j - k0]
+                    nq = self._m.nq
+                    return row[self._qpos0 : self._qpos0 + nq], row[
+                        self._qvel0 : self._qvel0 + self._m.nv
+                    ]
+        return self._d.qpos, self._d.qvel
+
     def command(self, horizon: SetpointHorizon) -> None:
         """Replace the setpoints from ``horizon.t[0]`` on (see the module docstring).
 
@@ -469,6 +544,7 @@ class LumpedPlantBase:
         nothing."""
         if len(horizon) == 0:
             return
+        horizon = self._feedforward(horizon)
         tw_given = len(horizon.twist) > 0
         if not (
             np.all(np.isfinite(horizon.t))
@@ -802,7 +878,6 @@ class LumpedPlant1D(LumpedPlantBase):
         p = self.params
         model = build_model_1d(p)
         travel = p.drive_travel if p.drive == "feedforward" else p.stroke
-        self._drive = DriveState.at_rest()
         super().__init__(
             model,
             p.timestep,
@@ -836,49 +911,12 @@ class LumpedPlant1D(LumpedPlantBase):
     def spec(self) -> PlantSpec:
         return self._spec
 
-    def reset(self) -> None:
-        self._drive = DriveState.at_rest()
-        super().reset()
-
-    def command(self, horizon: SetpointHorizon) -> None:
-        """Platform setpoints; with the feedforward drive the middle plate's motion is
-        derived from them (sim/drive.py) before they are scheduled."""
+    def _suspension(self) -> dict[int, tuple[float, float, float]]:
         p = self.params
-        if p.drive == "direct" or len(horizon) == 0:
-            super().command(horizon)
-            return
-        z = horizon.pose[:, 2]
-        if np.any(np.abs(z) > p.stroke):
-            self._faults.append(
-                Fault(
-                    "limit.stroke",
-                    f"platform z setpoint {float(np.max(np.abs(z))):.4g} m beyond "
-                    f"+-{p.stroke:.4g} m; clipped",
-                )
-            )
-            pose = horizon.pose.copy()
-            pose[:, 2] = np.clip(z, -p.stroke, p.stroke)
-            horizon = SetpointHorizon(horizon.t, pose, horizon.twist)
-        j = math.ceil(horizon.t[0] / self._h - 1e-9) - 1
-        plate, middle = self._plate_and_middle_at(j)
-        shaped, self._drive = suspension_feedforward(
-            horizon, 2, self._drive, p.k_s, p.d_s, p.m_p, plate, middle, p.drive_omega
-        )
-        super().command(shaped)
+        return {} if p.drive == "direct" else {2: (p.k_s, p.d_s, p.m_p)}
 
-    def _plate_and_middle_at(self, j: int) -> tuple[tuple[float, float], float]:
-        """The plate's (z, rate) and the middle plate's z at tick ``j`` (saved states; the
-        current state for a tick not yet stepped)."""
-        qpos, qvel = self._d.qpos, self._d.qvel
-        if j < self._k:
-            for k0, states in self._hist:
-                if k0 <= j < k0 + len(states):
-                    row = states[j - k0]
-                    qpos = row[self._qpos0 : self._qpos0 + self._m.nq]
-                    qvel = row[self._qvel0 : self._qvel0 + self._m.nv]
-                    break
-        middle = float(self._setpoints(j, j)[0][0, 0])
-        return (float(qpos[self._jp]), float(qvel[self._vp])), middle
+    def _plate_dof(self, axis: int) -> tuple[int, int]:
+        return int(self._jp), int(self._vp)
 
     def _controls(self, u: FloatArray, ud: FloatArray, held: bool) -> FloatArray:
         # actuators: spring (ctrl z_m), damper (ctrl zd_m), holder (1: ball held)

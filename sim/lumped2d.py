@@ -146,7 +146,11 @@ class LumpedPlant2D(LumpedPlantBase):
         self.params = params if params is not None else Lumped2DParams()
         p = self.params
         model = build_model_2d(p)
-        limit = np.array([p.stroke, p.stroke, p.tilt])
+        # the middle plate leads the sprung plate in z and tilt under the feedforward drive
+        ff = p.drive == "feedforward"
+        limit = np.array(
+            [p.stroke, p.drive_travel if ff else p.stroke, 3 * p.tilt if ff else p.tilt]
+        )
         super().__init__(
             model,
             p.timestep,
@@ -182,6 +186,20 @@ class LumpedPlant2D(LumpedPlantBase):
     @property
     def spec(self) -> PlantSpec:
         return self._spec
+
+    def _suspension(self) -> dict[int, tuple[float, float, float]]:
+        """z: both edge springs in parallel on the plate's mass; tilt: 2 a^2 k_s, 2 a^2 d_s
+        on its inertia about y (module docstring). x is held by the stiff link."""
+        p = self.params
+        if p.drive == "direct":
+            return {}
+        a2 = (p.L_p / 2) ** 2
+        i_y = float(self._m.body_inertia[self._m.body("plate").id][1])
+        return {2: (2 * p.k_s, 2 * p.d_s, p.m_p), 4: (2 * a2 * p.k_s, 2 * a2 * p.d_s, i_y)}
+
+    def _plate_dof(self, axis: int) -> tuple[int, int]:
+        i = (0, 2, 4).index(axis)
+        return int(self._jp[i]), int(self._vp[i])
 
     def _controls(self, u: FloatArray, ud: FloatArray, held: bool) -> FloatArray:
         # actuators: link_x, link_xd, spring_z, damper_z, spring_ry, damper_ry, holder
