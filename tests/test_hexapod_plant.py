@@ -298,3 +298,21 @@ def test_late_setpoints_are_reported_not_silently_dropped() -> None:
         ahead.read(until=0.1 * k)
     ahead.command(SetpointHorizon(np.array([0.01, 0.5]), np.zeros((2, 6))))
     assert any(f.code == "command.late" for f in ahead.read(until=0.5).faults)
+
+
+def test_sensing_follows_a_rewind_and_a_reset_like_one_fresh_stream() -> None:
+    """Overlapping batches (a lookahead rewind) and a plant reset give the same states
+    as a fresh block on the same samples."""
+    plant = HexapodPlant(HexapodParams(seed=5), lookahead=True)
+    plant.drop_ball(0.3)
+    a = plant.read(until=0.4)
+    ref = TFlexSensing()(a)
+    sens = TFlexSensing()
+    sens(a)  # everything once, then again from t = 0.25 (a rewind's overlap)
+    k = int(np.searchsorted(a.t, 0.25))
+    again = sens(SampleBatch(a.t[k:], a.q[k:], a.qd[k:], a.tau[k:]))
+    assert np.allclose(again.wrench, ref.wrench[k:], atol=1e-9)
+    assert np.allclose(again.pose, ref.pose[k:], atol=1e-12)
+    plant.reset()
+    b = plant.read(until=0.2)
+    assert np.allclose(sens(b).wrench, TFlexSensing()(b).wrench, atol=1e-9)

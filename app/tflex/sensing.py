@@ -91,8 +91,8 @@ class TFlexSensing:
             z = np.zeros((0, 6))
             return PlatformStates(batch.t, z, z.copy(), z.copy())
         t, q, qd, tau = batch.t, batch.q, batch.qd, batch.tau
-        if self._t_start is not None and self._hist and t[0] < self._hist[-1][0][0] - 0.5:
-            self.reset()  # the plant started over (time went back)
+        if self._hist and t[0] < self._hist[0][0][0] - 1e-9:
+            self.reset()  # the plant started over: time went back past any rewind
         if self._t_start is None:
             self._t_start = float(t[0])
         prev = self._previous(float(t[0]))
