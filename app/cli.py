@@ -20,9 +20,13 @@ class CliError(Exception):
     """A one-line error for the operator or engineer at the command line."""
 
 
-def _parse_sets(items: list[str]) -> dict[str, Any]:
-    from app.headless.scenarios import parse_value
+def parse_value(text: str) -> Any:
+    from app.headless.scenarios import parse_value as parse
 
+    return parse(text)
+
+
+def _parse_sets(items: list[str]) -> dict[str, Any]:
     out: dict[str, Any] = {}
     for item in items:
         name, sep, value = item.partition("=")
@@ -92,17 +96,47 @@ def cmd_run(args: argparse.Namespace) -> int:
 
 def cmd_sweep(args: argparse.Namespace) -> int:
     from app.headless.report import plot_sweep
-    from app.headless.scenarios import load_sweep
+    from app.headless.scenarios import load_sweep, with_params
     from app.headless.sweep import run_sweep
 
     sweep = load_sweep(args.sweep)
-    result = run_sweep(sweep, workers=args.workers)
-    shown = {k: v for k, v in result.items() if not k.startswith("_") and k != "failed"}
-    shown["failed"] = len(result["failed"])
-    _print_run({"scenario": f"sweep {sweep.name}", **shown})
-    _write_json(args.json, result)
+    fixed = _parse_sets(args.set)
+    if fixed:
+        sweep = sweep.model_copy(update={"base": with_params(sweep.base, fixed)})
+    variants: list[tuple[str, Any]] = [("", sweep)]
+    if args.compare:
+        name, sep, values = args.compare.partition("=")
+        options = [v for v in values.split(",") if v.strip()]
+        if not sep or len(options) < 2:
+            raise CliError(f"--compare expects NAME=V1,V2[,...], got {args.compare!r}")
+        variants = [
+            (
+                f"{name}={v}",
+                sweep.model_copy(update={"base": with_params(sweep.base, {name: parse_value(v)})}),
+            )
+            for v in options
+        ]
+    results: dict[str, dict[str, Any]] = {}
+    for label, sw in variants:
+        result = run_sweep(sw, workers=args.workers)
+        shown = {k: v for k, v in result.items() if not k.startswith("_") and k != "failed"}
+        shown["failed"] = len(result["failed"])
+        _print_run({"scenario": f"sweep {sweep.name} {label}".strip(), **shown})
+        results[label] = result
+    if len(results) == 1:
+        _write_json(args.json, results[""])
+        if args.plot:
+            plot_sweep(results[""], Path(args.plot))
+            print(f"plot: {args.plot}")
+        return 0
+    public = {
+        k: {kk: vv for kk, vv in r.items() if not kk.startswith("_")} for k, r in results.items()
+    }
+    _write_json(args.json, {"sweep": sweep.name, "compare": public})
     if args.plot:
-        plot_sweep(result, Path(args.plot))
+        from app.headless.report import plot_compare
+
+        plot_compare(results, Path(args.plot))
         print(f"plot: {args.plot}")
     return 0
 
@@ -154,6 +188,12 @@ def build_parser() -> argparse.ArgumentParser:
     w.add_argument("--json", metavar="FILE")
     w.add_argument("--plot", metavar="FILE.png")
     w.add_argument("--workers", type=int, default=None)
+    w.add_argument("--set", action="append", default=[], metavar="NAME=VALUE", help="every case")
+    w.add_argument(
+        "--compare",
+        metavar="NAME=V1,V2",
+        help="run the sweep once per value and report them side by side (e.g. law=derived,thesis)",
+    )
     w.set_defaults(func=cmd_sweep)
 
     t = sub.add_parser("target", help="a virtual T-Flex real-time target over UDP (simulator)")

@@ -141,3 +141,39 @@ def _plot_sideways(result: RunResult, path: Path) -> None:
     fig.tight_layout()
     fig.savefig(path, dpi=110)
     plt.close(fig)
+
+
+def plot_compare(results: dict[str, dict[str, Any]], path: Path) -> None:
+    """The same sweep under two or more settings side by side: sustained cases, apexes
+    within 5 %, landing errors and intermediate bounces per case."""
+    labels = list(results)
+    fig, axes = plt.subplots(1, 3, figsize=(14, 4.5))
+    x = np.arange(len(labels))
+    sus = [results[k]["sustained"] / results[k]["cases"] for k in labels]
+    within = [results[k]["apex_within_5pct"] for k in labels]
+    axes[0].bar(x - 0.2, sus, 0.4, label="sustained")
+    axes[0].bar(x + 0.2, within, 0.4, label="last 5 apexes within ±5 %")
+    axes[0].set_xticks(x, labels)
+    axes[0].set_ylim(0, 1.05)
+    axes[0].set_title("fraction of cases")
+    axes[0].legend(fontsize=8)
+    for k in labels:
+        land = [
+            r["summary"].get("landing_error_median_mm")
+            for _, r in results[k]["_cases"]
+            if r["summary"].get("landing_error_median_mm") is not None
+        ]
+        inter = [r["summary"].get("intermediate_bounces", 0) for _, r in results[k]["_cases"]]
+        if land:
+            axes[1].hist(np.clip(land, 0, 100), bins=40, range=(0, 100), alpha=0.6, label=k)
+        axes[2].hist(inter, bins=np.arange(0, max([*inter, 1]) + 2) - 0.5, alpha=0.6, label=k)
+    axes[1].set_title("landing error median per case (mm)")
+    axes[1].axvline(5.0, color="k", ls="--", lw=0.8)
+    axes[1].legend(fontsize=8)
+    axes[2].set_title("intermediate bounces per case")
+    axes[2].legend(fontsize=8)
+    name = next(iter(results.values()))["sweep"]
+    fig.suptitle(f"sweep {name}: " + " vs ".join(labels))
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)

@@ -74,6 +74,23 @@ def run_sweep(
         if r["summary"]["apex_rel_error_median"] is not None
     ]
     bare = bare_rate(sweep.base, workers)
+    sideways: dict[str, Any] = {}
+    if str(sweep.base.controller.get("mode", "1d")) != "1d":
+        landing = [
+            r["summary"]["landing_error_median_mm"]
+            for _, r in sustained
+            if r["summary"].get("landing_error_median_mm") is not None
+        ]
+        sideways = {
+            "landing_error_median_mm": float(np.median(landing)) if landing else None,
+            "landing_error_worst_case_mm": float(np.max(landing)) if landing else None,
+            "cases_with_intermediate_bounces": sum(
+                1 for _, r in done if r["summary"].get("intermediate_bounces", 0) > 0
+            ),
+            "intermediate_bounces": sum(
+                r["summary"].get("intermediate_bounces", 0) for _, r in done
+            ),
+        }
     return {
         "sweep": sweep.name,
         "cases": len(cases),
@@ -89,6 +106,7 @@ def run_sweep(
         "steps": steps,
         "steps_per_second": steps / wall if wall > 0 else None,
         "bare_steps_per_second": bare,
+        **sideways,
         "_errors": errs,
         "_cases": done,
     }
