@@ -316,3 +316,18 @@ def test_sensing_follows_a_rewind_and_a_reset_like_one_fresh_stream() -> None:
     plant.reset()
     b = plant.read(until=0.2)
     assert np.allclose(sens(b).wrench, TFlexSensing()(b).wrench, atol=1e-9)
+
+
+def test_sensing_one_sample_at_a_time_equals_batches() -> None:
+    """The live path (one sample a call) and the headless path (batches) agree."""
+    plant = HexapodPlant(HexapodParams(), lookahead=True)
+    plant.drop_ball(0.3)
+    b = plant.read(until=0.45)
+    ref = TFlexSensing()(b)
+    sens = TFlexSensing()
+    rows = [
+        sens(SampleBatch(b.t[i : i + 1], b.q[i : i + 1], b.qd[i : i + 1], b.tau[i : i + 1]))
+        for i in range(len(b))
+    ]
+    assert np.abs(np.concatenate([r.wrench for r in rows]) - ref.wrench).max() < 1e-6
+    assert np.abs(np.concatenate([r.pose for r in rows]) - ref.pose).max() < 1e-9

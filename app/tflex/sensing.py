@@ -112,7 +112,12 @@ class TFlexSensing:
         J = jacobian_from_legs(self.desc, st)
         twist = twist_from_rates(J, qd)
         # the wrench at the previous sample and at every sample of this batch but the last
-        if prev is not None:
+        if prev is not None and n == 1:  # the live path: the previous sample alone
+            st_m = prev[7]
+            x_m, xi_m, J_m, tau_m = prev[3][None], prev[5][None], prev[6][None], prev[4][None]
+            qdd = (qd - prev[2]) / (t[0] - prev[0])
+            first = 0
+        elif prev is not None:
             st_p = prev[7]
             st_m = LegState(
                 *(np.concatenate([getattr(st_p, f), getattr(st, f)[:-1]]) for f in _LEG)
