@@ -7,6 +7,9 @@
   batches, and per sample when fed one sample at a time (the live 1 kHz path);
 - the closed loop ``hexapod-1d`` (plant, sensing, bouncer, guard), if the station loop is
   importable, against real time.
+
+``python -m app.tflex.bench --bounce --seconds 60 [--set impulse_gain=0.69]`` runs the
+closed loop with the online impulse-gain calibration applied and prints its figures.
 """
 
 from __future__ import annotations
@@ -66,10 +69,70 @@ def _row(b: SampleBatch, i: int) -> SampleBatch:
     return SampleBatch(b.t[s], b.q[s], b.qd[s], b.tau[s])
 
 
+def bounce(
+    seconds: float, plant_params: dict[str, object], drop: float = 0.5, reference: float = 0.5
+) -> dict[str, object]:
+    """hexapod-1d closed loop with the online impulse-gain calibration applied (what the
+    station's run adds once it wires ``OnlineCalibration``): gain estimate, apexes."""
+    import numpy as np
+
+    from app.bounce.calibration import OnlineCalibration
+    from app.station.loop import build_loop
+
+    loop = build_loop("hexapod", {"ball": "tube", **plant_params}, {}, lookahead=True)
+    cal = OnlineCalibration()
+    loop.set_reference(reference)
+    loop.arm(drop)
+    cal.arm(drop)
+    loop.plant.drop_ball(drop)
+    z, f = [], []
+    t0 = time.process_time()
+    while loop.t < seconds:
+        tick = loop.step()
+        cal.observe(tick.events, loop.bouncer)
+        if len(tick.batch) and tick.batch.truth is not None:
+            z.append(tick.batch.truth.ball_pos[:, 2])
+            f.append(tick.batch.truth.contact_force)
+    cpu = time.process_time() - t0
+    zz, ff = np.concatenate(z), np.concatenate(f)
+    edges = np.flatnonzero(np.diff((ff > 0).astype(int)))
+    apex = np.array([zz[a:b].max() for a, b in zip(edges[1::2], edges[2::2], strict=False)])
+    est = cal.estimate
+    return {
+        "bounces": len(apex) + 1,
+        "apex_median_after_10": float(np.median(apex[10:])) if len(apex) > 10 else float("nan"),
+        "apex_rel_error_pct": float(100 * (np.median(apex[10:]) - reference) / reference)
+        if len(apex) > 10
+        else float("nan"),
+        "impulse_gain_estimate": None if est is None else est.gain,
+        "impulse_gain_std": None if est is None else est.gain_std,
+        "realtime_factor": loop.t / cpu,
+    }
+
+
 def main(argv: list[str] | None = None) -> int:
+    from app.headless.scenarios import parse_value
+
     ap = argparse.ArgumentParser(description="speed of the simulated T-Flex")
     ap.add_argument("--seconds", type=float, default=20.0, help="simulated seconds")
+    ap.add_argument(
+        "--bounce", action="store_true", help="closed loop with the online calibration instead"
+    )
+    ap.add_argument("--reference", type=float, default=0.5)
+    ap.add_argument("--drop", type=float, default=0.5)
+    ap.add_argument("--set", action="append", default=[], metavar="NAME=VALUE")
     args = ap.parse_args(argv)
+    if args.bounce:
+        params = {}
+        for item in args.set:
+            name, sep, value = item.partition("=")
+            if not sep:
+                ap.error(f"--set {item!r}: expected NAME=VALUE")
+            params[name] = parse_value(value)
+        res = bounce(args.seconds, params, args.drop, args.reference)
+        for key, v in res.items():
+            print(f"{key:32s} {v}")
+        return 0
     for key, value in bench(args.seconds).items():
         print(f"{key:32s} {value:10.2f}")
     return 0
