@@ -152,7 +152,7 @@ def main(argv: list[str] | None = None) -> int:
             rproc, raddr = _spawn(
                 "from app.bridge.relay import main; "
                 f"main(['--target', '{taddr[0]}:{taddr[1]}', '--loss', '{a.loss}', "
-                f"'--delay', '{a.delay}', '--lifetime', '{life}'"
+                f"'--delay', '{a.delay}', '--lifetime', '{life}', '--idle', '{life}'"
                 + (f", '--realtime-priority', '{prio}'])" if prio else "])")
             )
             procs.append(rproc)

@@ -271,7 +271,8 @@ def main(argv: list[str] | None = None) -> int:
         ap.add_argument(f"--{name}", type=float, default=0.0)
     ap.add_argument("--wrong-version", type=float, default=0.0)
     ap.add_argument("--seed", type=int, default=0)
-    ap.add_argument("--lifetime", type=float, default=120.0)
+    ap.add_argument("--lifetime", type=float, default=120.0, help="s before it stops")
+    ap.add_argument("--idle", type=float, default=10.0, help="s without traffic: it stops")
     ap.add_argument("--realtime-priority", type=int, default=None, help="SCHED_FIFO priority")
     a = ap.parse_args(argv)
     if a.realtime_priority:
@@ -292,7 +293,8 @@ def main(argv: list[str] | None = None) -> int:
         )
     except ValueError as e:
         ap.error(str(e))
-    relay = FaultRelay(a.target, a.listen, RelayConfig(lf, lf, a.seed, lifetime=a.lifetime))
+    cfg = RelayConfig(lf, lf, a.seed, lifetime=a.lifetime, idle_timeout=a.idle)
+    relay = FaultRelay(a.target, a.listen, cfg)
     h, p = relay.address
     print(f"relay: udp://{h}:{p} -> {a.target[0]}:{a.target[1]}", file=sys.stderr, flush=True)
     try:
