@@ -188,3 +188,21 @@ def test_cli_run_writes_json_and_plot(tmp_path: Path) -> None:
         assert key in data
     assert set(data["rel_error_median"]) == {"v_in", "v_out", "v_in_pred", "dt_pred"}
     assert png.stat().st_size > 10_000
+
+
+def test_a_reset_plant_runs_a_case_exactly_as_a_new_one() -> None:
+    """Sweeps reuse one plant for the cases that share its parameters."""
+    from app.headless.plants import make_plant
+
+    a = load_scenario("thesis-1d", {"duration": 3.0, "reference_height": 0.5})
+    b = load_scenario("thesis-1d", {"duration": 3.0, "drop_height": 0.5})
+    fresh = run_scenario(b)
+    plant = make_plant(a.plant, a.plant_params, lookahead=True)
+    try:
+        run_scenario(a, plant=plant)
+        reused = run_scenario(b, plant=plant)
+    finally:
+        plant.close()
+    np.testing.assert_array_equal(reused.record.ball_z, fresh.record.ball_z)
+    np.testing.assert_array_equal(reused.record.force_measured, fresh.record.force_measured)
+    assert reused.summary["apexes"] == fresh.summary["apexes"]

@@ -27,7 +27,7 @@ import numpy as np
 
 from app.bounce.bouncer import BounceEstimate
 from app.headless.scenarios import Scenario
-from app.plant import FloatArray, PlatformStates, SampleBatch
+from app.plant import FloatArray, Plant, PlatformStates, SampleBatch
 from app.station.loop import build_loop
 
 G = 9.81
@@ -204,15 +204,20 @@ def _append(parts: dict[str, list[FloatArray]], batch: SampleBatch, states: Plat
         parts["platform_x"].append(tr.platform_pose[:, 0])
 
 
-def run_scenario(scenario: Scenario, progress: Any = None) -> RunResult:
+def run_scenario(scenario: Scenario, progress: Any = None, plant: Plant | None = None) -> RunResult:
     """Run one bouncing scenario headless (lookahead plant) and score it.
 
-    ``progress``: optional callable ``progress(sim_time, duration)``.
+    ``progress``: optional callable ``progress(sim_time, duration)``. ``plant``: a
+    lookahead plant built from the same plant parameters, reused (it is reset first and
+    left open for the caller); a sweep's cases that differ only in the run and controller
+    parameters share one.
     """
     if scenario.kind == "weights":
         raise ValueError("the weights scenario is run by run_weights, not run_scenario")
     rs = scenario.run
-    loop = build_loop(scenario.plant, scenario.plant_params, scenario.controller, lookahead=True)
+    loop = build_loop(
+        scenario.plant, scenario.plant_params, scenario.controller, lookahead=True, plant=plant
+    )
     loop.set_reference(rs.reference_height)
     loop.arm(rs.drop_height)
     if not loop.plant.drop_ball(rs.drop_height, rs.drop_x, rs.drop_y):
@@ -241,7 +246,8 @@ def run_scenario(scenario: Scenario, progress: Any = None) -> RunResult:
         if progress is not None:
             progress(loop.t, rs.duration)
     wall = time.perf_counter() - wall0
-    loop.plant.close()
+    if plant is None:
+        loop.plant.close()
 
     cat = {k: np.concatenate(v) if v else np.zeros(0) for k, v in parts.items()}
     keep = cat["t"] <= rs.duration + 1e-9

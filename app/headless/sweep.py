@@ -21,9 +21,38 @@ from app.headless.run import run_scenario
 from app.headless.scenarios import Scenario, Sweep, with_params
 
 
-def _run_case(base: Scenario, case: dict[str, Any]) -> tuple[dict[str, Any], dict[str, Any]]:
-    result = run_scenario(with_params(base, case))
-    return case, {"summary": result.summary, "errors": result.errors}
+def _run_group(
+    base: Scenario, cases: list[dict[str, Any]]
+) -> list[tuple[dict[str, Any], dict[str, Any] | str]]:
+    """Cases that share their plant parameters, on one plant (reset between cases:
+    building the MuJoCo model costs more than a short case's own Python)."""
+    from app.headless.plants import make_plant
+
+    out: list[tuple[dict[str, Any], dict[str, Any] | str]] = []
+    first = with_params(base, cases[0])
+    plant = make_plant(first.plant, first.plant_params, lookahead=True)
+    try:
+        for case in cases:
+            try:
+                result = run_scenario(with_params(base, case), plant=plant)
+                out.append((case, {"summary": result.summary, "errors": result.errors}))
+            except Exception as exc:  # a case that crashed is a result, not the end
+                out.append((case, f"{type(exc).__name__}: {exc}"))
+    finally:
+        plant.close()
+    return out
+
+
+def group_by_plant(base: Scenario, cases: list[dict[str, Any]]) -> list[list[dict[str, Any]]]:
+    """Cases grouped by the values of their plant parameters, in grid order."""
+    from app.headless.plants import params_model
+
+    plant_fields = set(params_model(base.plant).model_fields)
+    groups: dict[tuple[Any, ...], list[dict[str, Any]]] = {}
+    for case in cases:
+        key = tuple(sorted((k, v) for k, v in case.items() if k in plant_fields))
+        groups.setdefault(key, []).append(case)
+    return list(groups.values())
 
 
 def bare_rate(base: Scenario, workers: int, seconds: float = 3.0) -> float | None:
@@ -49,16 +78,22 @@ def run_sweep(
         MofNCompleteColumn(),
         TimeElapsedColumn(),
     )
+    groups = group_by_plant(sweep.base, cases)
     with Progress(*columns, disable=not show_progress) as bar:
         task = bar.add_task("cases", total=len(cases))
         with ProcessPoolExecutor(max_workers=workers) as pool:
-            futures = {pool.submit(_run_case, sweep.base, c): c for c in cases}
+            futures = {pool.submit(_run_group, sweep.base, g): g for g in groups}
             for fut in as_completed(futures):
                 try:
-                    done.append(fut.result())
-                except Exception as exc:  # a case that crashed is a result, not the end
-                    failed_to_run.append({**futures[fut], "error": f"{type(exc).__name__}: {exc}"})
-                bar.advance(task)
+                    rows = fut.result()
+                except Exception as exc:  # the worker itself died
+                    rows = [(c, f"{type(exc).__name__}: {exc}") for c in futures[fut]]
+                for case, res in rows:
+                    if isinstance(res, str):
+                        failed_to_run.append({**case, "error": res})
+                    else:
+                        done.append((case, res))
+                bar.advance(task, len(rows))
     wall = time.perf_counter() - wall0
     steps = sum(r["summary"]["steps"] for _, r in done)
     sustained = [(c, r) for c, r in done if r["summary"]["sustained"]]

@@ -169,11 +169,16 @@ def build_loop(
     plant_params: dict[str, Any] | None = None,
     controller_params: dict[str, Any] | None = None,
     lookahead: bool = False,
+    plant: Plant | None = None,
 ) -> ControlLoop:
-    """A loop on a named simulator: ``lumped`` (the thesis's 1D plant) or ``hexapod``."""
+    """A loop on a named simulator: ``lumped`` (the thesis's 1D plant) or ``hexapod``.
+    ``plant``: reuse this one (reset first) instead of building it from the parameters."""
     from app.headless.plants import make_plant
 
-    plant = make_plant(plant_name, plant_params or {}, lookahead=lookahead)
+    if plant is None:
+        plant = make_plant(plant_name, plant_params or {}, lookahead=lookahead)
+    else:
+        plant.reset()
     spec = plant.spec
     bouncer = Bouncer(BounceParams(**(controller_params or {})), spec.limits, spec.tick)
     return ControlLoop(plant, bouncer)
