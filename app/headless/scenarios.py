@@ -97,7 +97,8 @@ BUILTIN_SCENARIOS: dict[str, Scenario] = {
         plant="hexapod",
         run=RunSettings(duration=60.0, drop_height=0.5, reference_height=0.5, drop_x=0.05),
         plant_params={"ball": "plate"},
-        controller={"mode": "2d", "landing": "alternate", "x_amplitude": 0.05},
+        # v_terminal: a tennis ball's free-air terminal speed (physics.md, C_d 0.55)
+        controller={"mode": "2d", "landing": "alternate", "x_amplitude": 0.05, "v_terminal": 22.0},
         description="tennis ball on the open plate of the simulated T-Flex, +-50 mm in x",
     ),
     "hexapod-3d": Scenario(
@@ -105,7 +106,13 @@ BUILTIN_SCENARIOS: dict[str, Scenario] = {
         plant="hexapod",
         run=RunSettings(duration=60.0, drop_height=0.5, reference_height=0.5, drop_x=0.04),
         plant_params={"ball": "plate"},
-        controller={"mode": "3d", "landing": "circle", "circle_radius": 0.04, "circle_points": 5},
+        controller={
+            "mode": "3d",
+            "landing": "circle",
+            "circle_radius": 0.04,
+            "circle_points": 5,
+            "v_terminal": 22.0,
+        },
         description="the ball visits five points on a 40 mm circle in turn, sensed in 3D",
     ),
     "weights": Scenario(
