@@ -435,3 +435,46 @@ def test_each_batch_repeats_the_previous_two_batches(target: VirtualTarget) -> N
             assert np.array_equal(batches[k], want)
     finally:
         s.close()
+
+
+def test_drop_ball_over_the_protocol_on_a_simulation_target() -> None:
+    """DROP_BALL (simulation targets only): the lumped plant's ball falls and hits the
+    plate; the contact force comes back through the bridge in tau_z = -F_c."""
+    from sim.lumped import LumpedParams, LumpedPlant1D
+
+    with VirtualTarget(LumpedPlant1D(LumpedParams()), port=0) as target:
+        bp = BridgePlant(target.address)
+        try:
+            assert bp.spec.can_drop_ball and bp.simulated
+            _until(bp, lambda bs: sum(len(b) for b in bs) > 10)
+            assert bp.drop_ball(0.2)
+            # free fall from 0.2 m: about 0.2 s to the plate, then a contact spike
+            batches = _until(bp, lambda bs: any(np.any(b.tau[:, 2] < -5.0) for b in bs))
+            t = _times(batches)
+            f = -np.concatenate([b.tau[:, 2] for b in batches])
+            t_hit = t[np.argmax(f > 1.0)]
+            assert 0.1 < t_hit - t[0] < 0.5
+            assert target.stats().commands_applied >= 2  # ENABLE, DROP_BALL (once)
+        finally:
+            bp.close()
+
+
+def test_late_setpoints_are_applied_from_the_next_tick(target: VirtualTarget) -> None:
+    """A horizon whose start already passed at the target (link latency): the target
+    applies the rest from its next tick on, the pose there interpolated."""
+    bp = BridgePlant(target.address)
+    try:
+        batches = _until(bp, lambda bs: sum(len(b) for b in bs) > 10)
+        t_now = _times(batches)[-1]
+        pose = np.zeros((2, 6))
+        pose[:, 2] = [0.0, 0.02]  # a ramp that began 50 ms ago and ends in 50 ms
+        bp.command(SetpointHorizon(np.array([t_now - 0.05, t_now + 0.05]), pose))
+        after = _until(bp, _at(0.02))
+        assert target.stats().setpoints_late >= 1
+        z = np.concatenate([b.q[:, 2] for b in after if len(b)])
+        tz = _times([b for b in after if len(b)])
+        mid = (tz > t_now + 0.01) & (tz < t_now + 0.04)
+        expected = 0.02 * (tz[mid] - (t_now - 0.05)) / 0.1
+        assert np.allclose(z[mid], expected, atol=1e-9)  # on the original line
+    finally:
+        bp.close()
