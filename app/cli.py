@@ -156,7 +156,9 @@ def cmd_serve(args: argparse.Namespace) -> int:
 def cmd_target(args: argparse.Namespace) -> int:
     from app.bridge.target import serve_target
 
-    kwargs = {"port": args.port} if args.port is not None else {}
+    kwargs: dict[str, Any] = {"port": args.port} if args.port is not None else {}
+    if args.realtime_priority is not None:
+        kwargs["realtime_priority"] = args.realtime_priority
     return serve_target(args.plant, args.host, **kwargs)
 
 
@@ -197,9 +199,14 @@ def build_parser() -> argparse.ArgumentParser:
     w.set_defaults(func=cmd_sweep)
 
     t = sub.add_parser("target", help="a virtual T-Flex real-time target over UDP (simulator)")
-    t.add_argument("--plant", default="hexapod", choices=["hexapod", "lumped"])
+    t.add_argument(
+        "--plant", default="hexapod", choices=["hexapod", "lumped", "lumped-2d", "kinematic"]
+    )
     t.add_argument("--host", default="127.0.0.1")
     t.add_argument("--port", type=int, default=None, help="UDP port (default: the protocol's)")
+    t.add_argument(
+        "--realtime-priority", type=int, default=None, help="SCHED_FIFO priority (as root)"
+    )
     t.set_defaults(func=cmd_target)
     return p
 

@@ -8,7 +8,7 @@ from pydantic import BaseModel
 
 from app.plant import Plant
 
-PLANTS: tuple[str, ...] = ("lumped-1d", "lumped-2d", "hexapod")
+PLANTS: tuple[str, ...] = ("lumped-1d", "lumped-2d", "hexapod", "bridge")
 ALIASES = {"lumped": "lumped-1d"}
 
 
@@ -30,14 +30,23 @@ def params_model(name: str) -> type[BaseModel]:
         from sim.lumped2d import Lumped2DParams
 
         return Lumped2DParams
+    if name == "bridge":
+        from app.bridge.client import BridgeParams
+
+        return BridgeParams
     from sim.hexapod import HexapodParams
 
     return HexapodParams
 
 
 def make_plant(name: str, params: dict[str, Any], lookahead: bool = False) -> Plant:
-    """Build a simulator; ``params`` are validated by its parameter model."""
+    """Build a simulator (or the bridge to the robot's target: ``target`` HOST:PORT);
+    ``params`` are validated by its parameter model."""
     name = canonical(name)
+    if name == "bridge":
+        from app.bridge.client import make_bridge
+
+        return make_bridge(params)
     model = params_model(name)
     p = model(**params)
     if name == "lumped-1d":
