@@ -71,6 +71,8 @@ def _ws_client(url: str, stop: threading.Event, out: dict[str, list[float]]) -> 
                 first = False
                 continue
             for ev in msg["events"]:
+                if ev.get("kind") == "impact":
+                    out["impacts"].append(now)
                 if "wall_time" in ev:
                     out["event_ms"].append((now - ev["wall_time"]) * 1e3)
             out["messages"].append(now)
@@ -160,7 +162,12 @@ def booth_client(url: str, pin: str, seconds: float, rate: float, role: str) -> 
         op.fill("#pin", pin)
         op.click("#login-button")
         op.locator("#controls").wait_for(timeout=20_000)
-    ws_out: dict[str, list[float]] = {"snapshot_age_ms": [], "event_ms": [], "messages": []}
+    ws_out: dict[str, list[float]] = {
+        "snapshot_age_ms": [],
+        "event_ms": [],
+        "messages": [],
+        "impacts": [],
+    }
     http_out: dict[str, Any] = {"codes": {}, "errors": [], "latency_ms": []}
     if role == "ws":
         work = threading.Thread(target=_ws_client, args=(url, stop, ws_out), daemon=True)
@@ -184,6 +191,7 @@ def booth_client(url: str, pin: str, seconds: float, rate: float, role: str) -> 
         result: dict[str, Any] = {
             "telemetry_event_ms": _pct(ws_out["event_ms"]),
             "telemetry_snapshot_age_ms": _pct(ws_out["snapshot_age_ms"]),
+            "impacts": len(ws_out["impacts"]),
             "telemetry_rate_hz": (len(msgs) - 1) / (msgs[-1] - msgs[0]) if len(msgs) > 1 else 0.0,
         }
     else:
@@ -225,10 +233,10 @@ def main(argv: list[str] | None = None) -> int:
         return 0
 
     from app.station.serve import (
-        GIL_SWITCH_INTERVAL_S,
         BackgroundServer,
         apply_process_nice,
         build_station,
+        prepare_server_process,
     )
     from app.station.settings import StationSettings
 
@@ -245,7 +253,7 @@ def main(argv: list[str] | None = None) -> int:
     )
     nice = apply_process_nice(settings)  # as tflex serve does
     station = build_station(settings)
-    sys.setswitchinterval(GIL_SWITCH_INTERVAL_S)
+    prepare_server_process(settings)  # as tflex serve does
     server = BackgroundServer(station).start()
     rt = station.runtime
     print(f"station {server.url} ({args.plant}, {nice}); booth load for {args.minutes} min")
@@ -253,7 +261,6 @@ def main(argv: list[str] | None = None) -> int:
     base += ["--minutes", str(args.minutes), "--rate", str(args.rate)]
     roles = ["ws", "http" if args.no_browser else "pages"]  # pages: browser + API load
     result: dict[str, Any] = {}
-    bounces_at_start = 0
     children: list[subprocess.Popen[str]] = []
     try:
         for role in roles:
@@ -272,7 +279,6 @@ def main(argv: list[str] | None = None) -> int:
             while not ch.stdout.readline().startswith("READY"):
                 pass
         rt.reset_stats()
-        bounces_at_start = rt.snapshot().bounces
         for ch in children:
             assert ch.stdin is not None
             ch.stdin.write("GO\n")
@@ -316,7 +322,7 @@ def main(argv: list[str] | None = None) -> int:
             f"API {result['http_rate']:.1f} req/s, codes {result['http_codes']}, "
             f"errors {result['http_errors']}, latency p99 {http.get('p99', 0):.1f} ms"
         )
-    print(f"bounces during the window: {rt.snapshot().bounces - bounces_at_start} (attract)")
+    print(f"impacts during the window (attract mode): {result.get('impacts', 0)}")
     ok = stats.p99_ms <= 1.2 and stats.max_ms <= 5.0
     ok = ok and bool(result) and result["telemetry_event_ms"].get("p99", 1e9) <= 50.0
     print(

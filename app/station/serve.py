@@ -7,6 +7,7 @@ use it); :func:`serve` builds, prints the addresses, the PIN and the settings, a
 
 from __future__ import annotations
 
+import gc
 import os
 import socket
 import sys
@@ -140,6 +141,16 @@ def _shown_host(host: str) -> str:
     return host
 
 
+def prepare_server_process(settings: StationSettings) -> None:
+    """Before serving: with the loop in this process, hand the GIL over every 0.5 ms;
+    then move everything built so far out of the collector's reach (gc.freeze), so that
+    full collections stay short while the station runs."""
+    if not settings.loop_process:
+        sys.setswitchinterval(GIL_SWITCH_INTERVAL_S)
+    gc.collect()
+    gc.freeze()
+
+
 def apply_process_nice(settings: StationSettings) -> str:
     """Set the server process's niceness (before its threads start: they inherit it)."""
     if settings.process_nice == 0:
@@ -182,7 +193,7 @@ def serve(
     print("settings:")
     print(settings.describe())
     sys.stdout.flush()
-    sys.setswitchinterval(GIL_SWITCH_INTERVAL_S)
+    prepare_server_process(settings)
     try:
         uvicorn.run(station.app, host=settings.host, port=settings.port, log_level="warning")
     finally:
