@@ -57,6 +57,8 @@ def _print_run(summary: dict[str, Any]) -> None:
             continue
         if isinstance(value, float):
             value = f"{value:.4g}"
+        elif isinstance(value, list) and len(value) > 8:
+            continue
         elif isinstance(value, dict):
             value = ", ".join(
                 f"{k}={v:.4g}" if isinstance(v, float) else f"{k}={v}" for k, v in value.items()

@@ -186,6 +186,11 @@ def landing_errors(rec: Record, contacts: list[Contact]) -> tuple[FloatArray, Fl
     return np.asarray(points).reshape(-1, 2), np.asarray(errs)
 
 
+def _gain(loop: Any) -> float | None:
+    cal = loop.calibration
+    return None if cal is None or cal.estimate is None else float(cal.estimate.gain)
+
+
 def _median(x: FloatArray) -> float | None:
     return float(np.median(x)) if len(x) else None
 
@@ -297,6 +302,7 @@ def run_scenario(scenario: Scenario, progress: Any = None, plant: Plant | None =
         "evaluated_bounces": {k: len(v) for k, v in errors.items()},
         "saturated_bounces": sum(1 for e in estimates if e.saturated),
         "faults": fault_counts,
+        "impulse_gain_estimate": _gain(loop),
         "sim_seconds": float(rec.t[-1]) if steps else 0.0,
         "steps": steps,
         "wall_seconds": wall,

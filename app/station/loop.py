@@ -21,6 +21,7 @@ from typing import Any
 import numpy as np
 
 from app.bounce.bouncer import BounceParams, Bouncer
+from app.bounce.calibration import OnlineCalibration
 from app.plant import Fault, Plant, PlatformStates, SampleBatch, SetpointHorizon
 from app.sensing import SensingBlock, sensing_for
 from app.station.guard import GuardState, SetpointGuard
@@ -47,12 +48,16 @@ class ControlLoop:
         bouncer: Bouncer,
         sensing: SensingBlock | None = None,
         guard: SetpointGuard | None = None,
+        calibration: OnlineCalibration | None = None,
     ) -> None:
         spec = plant.spec
         self.plant = plant
         self.bouncer = bouncer
         self.sensing = sensing if sensing is not None else sensing_for(spec)
         self.guard = guard if guard is not None else SetpointGuard(spec.limits, spec.tick)
+        self.calibration = calibration
+        """Online impulse-gain calibration from the flight times (thesis 5.5's 31 % low
+        impulse absorbed); fed with every tick's events, it sets the bouncer's gain."""
         self._guard_state = GuardState.at_rest()
         self._plan: SetpointHorizon | None = None
         self._hint: float | None = None
@@ -73,6 +78,8 @@ class ControlLoop:
         """Get ready for a ball released from ``drop_height`` above the neutral platform."""
         self._drop_height = drop_height
         self.bouncer.arm(drop_height)
+        if self.calibration is not None:
+            self.calibration.arm(drop_height)
 
     def drop(self) -> bool:
         """Release the ball (simulators). False where the operator releases it by hand."""
@@ -112,6 +119,8 @@ class ControlLoop:
             return LoopTick(batch, empty, (), batch.faults)
         states = self.sensing(batch)
         out = self.bouncer.step(states)
+        if self.calibration is not None and out.events:
+            self.calibration.observe(out.events, self.bouncer)
         if out.consumed < len(batch):
             batch = batch.head(out.consumed)
             states = PlatformStates(
@@ -181,4 +190,4 @@ def build_loop(
         plant.reset()
     spec = plant.spec
     bouncer = Bouncer(BounceParams(**(controller_params or {})), spec.limits, spec.tick)
-    return ControlLoop(plant, bouncer)
+    return ControlLoop(plant, bouncer, calibration=OnlineCalibration())
