@@ -7,7 +7,8 @@ permitted, FastAPI, viser, attract mode keeping the ball bouncing). A second pro
 the booth at niceness ``--booth-nice`` (10, as the kiosk unit runs Chromium): Debian's
 chromium (through Playwright) with the kiosk page and a logged-in operator page open,
 and ``--rate`` API requests per second (status, info, and a reference change every
-tenth); a third process, at normal priority, times the telemetry over a WebSocket.
+tenth); a third process, at the station's niceness (a client on another machine does
+not share the booth PC's CPU), times the telemetry over a WebSocket.
 Printed at the end:
 
 - loop period p50 / p99 / max over the measured window, late ticks, scheduling;
@@ -67,6 +68,8 @@ def _ws_client(url: str, stop: threading.Event, out: dict[str, list[float]]) -> 
             msg = json.loads(ws.recv(timeout=5))
             now = time.time()
             out["snapshot_age_ms"].append((now - msg["wall_time"]) * 1e3)
+            out["server_ms"].append((msg["sent_time"] - msg["wall_time"]) * 1e3)
+            out["transit_ms"].append((now - msg["sent_time"]) * 1e3)
             if first:  # the first message repeats recent events for a new client
                 first = False
                 continue
@@ -167,6 +170,8 @@ def booth_client(url: str, pin: str, seconds: float, rate: float, role: str) -> 
         "event_ms": [],
         "messages": [],
         "impacts": [],
+        "server_ms": [],
+        "transit_ms": [],
     }
     http_out: dict[str, Any] = {"codes": {}, "errors": [], "latency_ms": []}
     if role == "ws":
@@ -192,6 +197,8 @@ def booth_client(url: str, pin: str, seconds: float, rate: float, role: str) -> 
             "telemetry_event_ms": _pct(ws_out["event_ms"]),
             "telemetry_snapshot_age_ms": _pct(ws_out["snapshot_age_ms"]),
             "impacts": len(ws_out["impacts"]),
+            "server_ms": _pct(ws_out["server_ms"]),
+            "transit_ms": _pct(ws_out["transit_ms"]),
             "telemetry_rate_hz": (len(msgs) - 1) / (msgs[-1] - msgs[0]) if len(msgs) > 1 else 0.0,
         }
     else:
@@ -264,7 +271,9 @@ def main(argv: list[str] | None = None) -> int:
     children: list[subprocess.Popen[str]] = []
     try:
         for role in roles:
-            target = 0 if role == "ws" else args.booth_nice  # ws: a remote client's view
+            # ws: stands for a client on another machine, so it runs at the station's
+            # niceness, not among the booth's browser load
+            target = settings.process_nice if role == "ws" else args.booth_nice
             children.append(
                 subprocess.Popen(
                     [*base, "--role", role],
@@ -316,6 +325,11 @@ def main(argv: list[str] | None = None) -> int:
             f"p50 {ev.get('p50', 0):.1f} ms, p99 {ev.get('p99', 0):.1f} ms, "
             f"max {ev.get('max', 0):.1f} ms (n={ev['n']}); state age at arrival p99 "
             f"{age.get('p99', 0):.1f} ms"
+        )
+        srv, tr = result["server_ms"], result["transit_ms"]
+        print(
+            f"  of which: state age when sent p99 {srv.get('p99', 0):.1f} ms (loop process "
+            f"and server), send to arrival p99 {tr.get('p99', 0):.1f} ms"
         )
         http = result["http_latency_ms"]
         print(
