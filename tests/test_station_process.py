@@ -47,3 +47,18 @@ def test_loop_process_arms_drops_bounces_and_closes() -> None:
 def test_a_plant_that_cannot_be_built_is_a_clear_error() -> None:
     with pytest.raises(RuntimeError, match="unknown plant"):
         LoopProcess("no-such-plant", realtime=False)
+
+
+def test_a_loop_process_that_dies_shows_as_a_fault() -> None:
+    lp = LoopProcess("lumped", realtime=False)
+    try:
+        lp.start()
+        assert lp.submit(Request(Action.ARM)).result(timeout=5).accepted
+        lp._proc.kill()  # the loop process crashes
+        assert wait_for_state(lp, StationState.FAULT, 10.0)
+        snap = lp.snapshot()
+        assert snap.faults[-1].code == "loop.ended" and snap.allowed == ()
+        out = lp.submit(Request(Action.STOP)).result(timeout=1)
+        assert not out.accepted and "not running" in out.reason
+    finally:
+        lp.close()

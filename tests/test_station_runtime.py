@@ -280,3 +280,23 @@ def test_a_loop_that_cannot_keep_up_is_reported() -> None:
     codes = [f.code for f in rt.snapshot().faults]
     assert codes == ["loop.late"] and rt.snapshot().state is S.IDLE
     assert rt.period_stats().overruns > 0
+
+
+def test_an_exception_in_the_control_loop_is_a_fault_not_a_dead_thread(
+    scripted_loop: ScriptedLoop, capsys: pytest.CaptureFixture[str]
+) -> None:
+    rt = StationRuntime(scripted_loop, scripted_loop.spec)
+    ask(rt, Action.ARM)
+    ask(rt, Action.DROP)
+    original = scripted_loop.step
+    scripted_loop.step = lambda: 1 / 0  # type: ignore[method-assign,assignment,return-value]
+    run(rt, 3)
+    snap = rt.snapshot()
+    assert snap.state is S.FAULT
+    assert [f.code for f in snap.faults] == ["loop.exception"]
+    assert "ZeroDivisionError" in snap.faults[0].message
+    assert capsys.readouterr().err.count("Traceback") == 1  # printed once, not every tick
+    scripted_loop.step = original  # type: ignore[method-assign]
+    assert ask(rt, Action.RESET).state is S.IDLE
+    run(rt, 3)
+    assert rt.snapshot().state is S.IDLE and rt.snapshot().faults == ()

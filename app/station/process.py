@@ -22,6 +22,7 @@ period statistics, submit) that the API and the scene use.
 from __future__ import annotations
 
 import contextlib
+import dataclasses
 import gc
 import pickle
 import socket
@@ -37,7 +38,7 @@ from typing import Any
 
 import numpy as np
 
-from app.plant import PlantSpec
+from app.plant import Fault, PlantSpec
 from app.station.limits import OperatorLimits
 from app.station.runtime import (
     AttractPlan,
@@ -324,6 +325,7 @@ class LoopProcess:
         self._futures: dict[int, Future[Outcome]] = {}
         self._next_id = 0
         self._running = False
+        self._closing = False
         self._reader: threading.Thread | None = None
 
     # ---- the runtime's reading side ----------------------------------------------
@@ -382,6 +384,7 @@ class LoopProcess:
 
     def close(self, timeout: float = 10.0) -> None:
         """Ask the loop to stop (platform to neutral, plant closed) and wait for it."""
+        self._closing = True
         with self._send_lock, contextlib.suppress(OSError):
             self._send(("close",))
         if self._reader is not None:
@@ -425,6 +428,16 @@ class LoopProcess:
             for msg in msgs:
                 self._take(msg)
         self._running = False
+        if not self._closing:  # it ended by itself: say so where the operator looks
+            snap = self._snapshot
+            ended = Fault("loop.ended", "the control loop process ended unexpectedly")
+            self._snapshot = dataclasses.replace(
+                snap,
+                state=StationState.FAULT,
+                faults=(*snap.faults, ended),
+                allowed=(),
+                wall_time=time.time(),
+            )
         self._fail_waiting("the loop process ended")
 
     def _take(self, msg: tuple[Any, ...]) -> None:

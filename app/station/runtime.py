@@ -26,6 +26,7 @@ import os
 import queue
 import threading
 import time
+import traceback
 from collections import deque
 from collections.abc import Callable, Sequence
 from concurrent.futures import Future
@@ -531,9 +532,16 @@ class StationRuntime:
         """One tick: apply queued requests, step the control loop, take its events and
         faults, run attract mode, publish the snapshot."""
         self._apply_requests()
-        tick = self.loop.step()
+        try:
+            tick = self.loop.step()
+        except Exception as exc:  # a bug below the loop: a fault, and the loop goes on
+            tick = None
+            if "loop.exception" not in self._latched:
+                traceback.print_exc()
+            self._fault(Fault("loop.exception", f"control loop: {type(exc).__name__}: {exc}"))
         self._ticks += 1
-        self._take_tick(tick)
+        if tick is not None:
+            self._take_tick(tick)
         self._attract()
         if self._ticks % self._snapshot_every == 0 or self._dirty:
             self._snapshot = self._make_snapshot()
@@ -633,14 +641,24 @@ class StationRuntime:
         if first:
             self._event("fault", {"code": f.code, "message": f.message, "severity": f.severity})
         if f.severity == "estop" and self._state is not StationState.ESTOP:
-            self.loop.stop()
+            self._stop_platform()
             self._set_state(StationState.ESTOP)
         elif f.severity == "error" and self._state not in (
             StationState.ESTOP,
             StationState.FAULT,
         ):
-            self.loop.stop()
+            self._stop_platform()
             self._set_state(StationState.FAULT)
+
+    def _stop_platform(self) -> None:
+        """Platform to neutral; a failure to do so is itself reported, never raised."""
+        try:
+            self.loop.stop()
+        except Exception as exc:
+            code = "loop.stop"
+            if code not in self._latched:
+                self._latched[code] = Fault(code, f"stop failed: {type(exc).__name__}: {exc}")
+                self._event("fault", {"code": code, "message": str(exc), "severity": "error"})
 
     def _event(self, kind: str, data: dict[str, Any]) -> None:
         rec = {"kind": kind, "plant_time": self._plant_time, **data}
