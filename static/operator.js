@@ -8,7 +8,10 @@ let last = null;
 let refTimer = null;
 const $ = (id) => document.getElementById(id);
 
-function say(text) { $("message").textContent = text || ""; }
+function say(text, ok = false) {
+  $("message").textContent = text || "";
+  $("message").style.color = ok ? "var(--dim)" : "var(--warn)";
+}
 
 async function api(method, path, body) {
   const headers = { "Content-Type": "application/json" };
@@ -55,7 +58,7 @@ for (const b of document.querySelectorAll("[data-action]")) {
   b.addEventListener("click", async () => {
     try {
       const out = await api("POST", `/api/${b.dataset.action}`);
-      say(`${b.dataset.action}: ${out.state}`);
+      say(`${b.dataset.action}: ${out.state}`, true);
     } catch (e) { say(e.message); }
   });
 }
