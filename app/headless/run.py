@@ -19,6 +19,7 @@ an estimator calls the start or end of a contact.
 from __future__ import annotations
 
 import itertools
+import math
 import time
 from dataclasses import dataclass, field
 from typing import Any
@@ -153,6 +154,8 @@ def estimate_errors(rec: Record, contacts: list[Contact]) -> dict[str, FloatArra
         if j + 1 < len(contacts):  # the last prediction of a run has nothing to meet
             nxt = contacts[j + 1]
             t_next, v_pred_gt = _touch(rec, nxt.k0, -1)
+            if not (math.isfinite(est.v_i_pred) and math.isfinite(est.dt_pred)):
+                continue  # no prediction was made (a merged or lost bounce)
             out["v_in_pred"].append(100.0 * (v_pred_gt - est.v_i_pred) / v_pred_gt)
             dt_gt = t_next - t_sep
             out["dt_pred"].append(100.0 * (dt_gt - est.dt_pred) / dt_gt)
