@@ -100,24 +100,46 @@ def launch_from_flight_time(
     .. math:: v_i = \\frac{z_i - z_o}{\\Delta t} - \\frac{g \\Delta t}{2}, \\quad
               v_o = v_i + g \\Delta t
 
-    With drag, the launch speed is found by bisection on the flight time of
-    :func:`arrival` (monotone in the launch speed).
+    With drag, the launch speed is the root of ``arrival(v).tau - dt`` (monotone in the
+    launch speed), bracketed, then found by the Illinois variant of regula falsi to
+    1e-10 m/s (superlinear: a handful of evaluations, each a closed form).
     """
     if dt <= 0.0:
         raise ValueError(f"flight time must be positive, got {dt}")
     v_i0 = (z_i - z_o) / dt - 0.5 * g * dt
     if not _finite(v_t):
         return v_i0 + g * dt, v_i0
+
+    def err(v: float) -> float:
+        return arrival(z_o, v, z_i, g, v_t).tau - dt
+
     lo, hi = v_i0 + g * dt - 1.0, v_i0 + g * dt + 1.0
-    while arrival(z_o, lo, z_i, g, v_t).tau > dt and lo > -v_t:
+    f_lo, f_hi = err(lo), err(hi)
+    while f_lo > 0.0 and lo > -v_t:
         lo -= 2.0
-    while arrival(z_o, hi, z_i, g, v_t).tau < dt:
+        f_lo = err(lo)
+    while f_hi < 0.0:
         hi += 2.0
-    for _ in range(80):
-        mid = 0.5 * (lo + hi)
-        if arrival(z_o, mid, z_i, g, v_t).tau < dt:
-            lo = mid
-        else:
-            hi = mid
+        f_hi = err(hi)
+    side = 0
     v_o = 0.5 * (lo + hi)
+    for _ in range(100):
+        if hi - lo < 1e-10 or f_hi == f_lo:
+            break
+        v_o = (lo * f_hi - hi * f_lo) / (f_hi - f_lo)
+        f = err(v_o)
+        if f == 0.0:
+            break
+        if f < 0.0:
+            lo, f_lo = v_o, f
+            if side == -1:
+                f_hi *= 0.5
+            side = -1
+        else:
+            hi, f_hi = v_o, f
+            if side == 1:
+                f_lo *= 0.5
+            side = 1
+        if abs(f) < 1e-13:
+            break
     return v_o, arrival(z_o, v_o, z_i, g, v_t).v
