@@ -98,8 +98,13 @@ class ControlLoop:
         self._send(self.guard.ramp_to_neutral(self._guard_state_at(self._t + tick)))
 
     def reset(self) -> None:
-        """Plant and controller back to the start."""
-        self.bouncer.disarm()
+        """Plant and controller back to the start: the plant's clock restarts, so the
+        bouncer starts afresh too (its plans are on the old clock); the calibrated
+        impulse gain, a property of the robot, is kept."""
+        old = self.bouncer
+        self.bouncer = Bouncer(old.params, old.limits, old.tick)
+        self.bouncer.set_reference(old.reference_height)
+        self.bouncer.set_impulse_gain(old.forward.gain)
         self.plant.reset()
         self._guard_state = GuardState.at_rest()
         self._plan = None
