@@ -41,6 +41,7 @@ from typing import Literal
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field
 
+from app.bounce.compliance import ComplianceState, TiltCompliance, moment_impulse
 from app.bounce.estimator import (
     BackwardEstimate,
     BackwardEstimator,
@@ -278,11 +279,48 @@ class BounceParams(BaseModel):
         "measured horizontal forces",
     )
     location_sigma: float = Field(
-        default=0.002,
+        default=0.0005,
         gt=0.0,
         le=0.1,
         description="std of the impact location from the moments, m (weights the "
-        "horizontal flight-time measurement against the prediction)",
+        "horizontal flight-time measurement against the prediction): the simulated "
+        "T-Flex's moments give 0.3 mm; 2 mm let the prediction dominate, and the "
+        "horizontal velocity drifted on bounces in place",
+    )
+    tilt_compliance: Literal["learn", "off"] = Field(
+        default="learn",
+        description="sideways: learn how far the platform turns under the ball's "
+        "off-centre push and command the tilt less that deflection (compliance.py), or "
+        "take the commanded tilt as the one the impulse sees",
+    )
+    compliance_prior: float = Field(
+        default=0.2,
+        gt=0.0,
+        le=100.0,
+        description="prior std of the tilt compliance, rad/(N m s): a few times the "
+        "simulated T-Flex's 0.05, so the first off-centre bounce sets it",
+    )
+    compliance_q: float = Field(
+        default=0.005,
+        ge=0.0,
+        le=10.0,
+        description="random walk of the tilt compliance per bounce, rad/(N m s) (10 % "
+        "of the T-Flex's: it changes with the pose and the contact duration)",
+    )
+    compliance_noise: float = Field(
+        default=1e-4,
+        gt=0.0,
+        le=0.1,
+        description="std of one bounce's measured tilt deflection, rad (the linear "
+        "model's misfit; the encoders resolve far less)",
+    )
+    normal_sigma: float = Field(
+        default=3e-4,
+        ge=0.0,
+        le=0.1,
+        description="std of the platform normal the impulse saw, rad (the tilt the "
+        "encoders give, less how well its deflection during the contact is known): the "
+        "horizontal impulse's uncertainty, ~2 mm/s for a 0.5 m apex",
     )
     hint_margin: float = Field(
         default=0.01, ge=0.0, le=1.0, description="added to the expected decision time, s"
@@ -332,6 +370,10 @@ class BounceEstimate:
     target_after: tuple[float, float] = (0.0, 0.0)
     """The aim chosen now, for the landing after the next (the next contact's tilt)."""
     tilt: tuple[float, float] = (0.0, 0.0)  # commanded (rx, ry) at the next impact
+    tilt_seen: tuple[float, float] = (0.0, 0.0)
+    """The tilt this contact's impulse saw (force-weighted, ``Impact.tilt_mean``)."""
+    tilt_deflection: tuple[float, float] = (0.0, 0.0)
+    """The deflection expected at the next impact (``tilt`` is the wanted tilt less it)."""
     tilt_clipped: bool = False
 
 
@@ -484,6 +526,9 @@ class Bouncer:
         self._pending_ref: float | None = None
         self._pending_gain: float | None = None
         self._cor_state: CORState = CORFilter.initial(p.e_init)
+        # a property of the platform, not of the ball: kept from run to run
+        self.compliance = TiltCompliance(p.compliance_prior, p.compliance_q, p.compliance_noise)
+        self._compliance: ComplianceState = self.compliance.initial()
         self._reset_run()
         self._phase: Phase = "idle"
 
@@ -682,9 +727,11 @@ class Bouncer:
         p = self.params
         m, g, gain = p.m_b, p.g, self.forward.gain
         planar = p.mode == "2d"
-        centre, n_c = contact_point(ev.pose_start, ev.force_sum, ev.moment_sum, p.r_b)
+        centre, n_0 = contact_point(ev.pose_start, ev.force_sum, ev.moment_sum, p.r_b)
         if planar:
             centre[1] = 0.0
+        # the normal the impulse saw: the platform turns under an off-centre push
+        n_c = rotation_matrix(np.asarray(ev.tilt_mean, float))[:, 2]
         fl3 = self._flight3
         T = ev.duration
         # backward: vertical from the flight time (at the ball-centre height on the tilted
@@ -731,10 +778,24 @@ class Bouncer:
             mom_h = np.array(ev.impulse_moment_xy) / gain
         v_oh = v_h + j_h / m
         x_o = centre[:2] + v_h * T + mom_h / m
+        if p.tilt_compliance == "learn" and not ev.merged:
+            r = centre - np.asarray(ev.pose_start[:3], float) - p.r_b * (n_0 - [0.0, 0.0, 1.0])
+            H = moment_impulse(r, np.array([j_h[0], j_h[1], ev.impulse / gain]))
+            seen = np.asarray(ev.tilt_mean[:2], float) - np.asarray(ev.pose_start[3:5], float)
+            self._compliance = self.compliance.update(self._compliance, H, seen)
         if planar:
             v_oh[1] = x_o[1] = 0.0
         v_o = np.array([v_oh[0], v_oh[1], fz.flight.v_o])
-        var_oh = var_h + (p.impulse_rel_sigma * float(np.linalg.norm(j_h)) / m) ** 2 + 1e-10
+        # the horizontal impulse is the normal's tilt times the whole impulse: a normal
+        # known to normal_sigma makes each bounce's prediction that uncertain, so the
+        # distance flown keeps the horizontal velocity from drifting (a random walk)
+        j_n = ev.impulse / gain / max(float(n_c[2]), 1e-6)
+        var_oh = (
+            var_h
+            + (p.impulse_rel_sigma * float(np.linalg.norm(j_h)) / m) ** 2
+            + (p.normal_sigma * j_n / m) ** 2
+            + 1e-10
+        )
         pos_o = np.array([x_o[0], x_o[1], fz.flight.z_o])
         self._flight3 = Flight3(ev.t_end, pos_o, v_o, fz.flight.var_v_o, var_oh)
         self._flight = fz.flight
@@ -781,10 +842,30 @@ class Bouncer:
             v_ref = self.reference3.step(Reference3DInput(self._z_ref, target, launch, 0.0))
             if planar:
                 v_ref[1] = 0.0
-            cmd = self.law3.step(Law3DInput(v_ref, v_i_pred, e))
+            cmd = self.law3.step(Law3DInput(v_ref, v_i_pred, e, g * self._t_contact))
             z_launch = offset + float(cmd.v_p[2]) * self._t_contact
         assert cmd is not None
-        nrm = cmd.normal
+        tilt_cmd = np.asarray(cmd.tilt, float)
+        deflection = np.zeros(2)
+        clipped = cmd.clipped
+        if p.tilt_compliance == "learn":
+            # the push expected at the next contact: the impulse the law's command gives
+            # (plus gravity's over the contact) at the predicted landing point
+            n_w = cmd.normal
+            J = m * (cmd.v_o - v_i_pred) + np.array([0.0, 0.0, m * g * self._t_contact])
+            r_xy = landing - p.r_b * n_w[:2]
+            r = np.array([r_xy[0], r_xy[1], -float(r_xy @ n_w[:2]) / float(n_w[2])])
+            H = moment_impulse(r, J)
+            deflection = self.compliance.deflection(self._compliance, H)
+            if planar:
+                deflection[0] = 0.0
+            tilt_cmd, c2 = self.compliance.command(
+                self._compliance, tilt_cmd, H, self.law3.tilt_max
+            )
+            if planar:
+                tilt_cmd[0] = 0.0
+            clipped = clipped or c2
+        nrm = rotation_matrix(tilt_cmd)[:, 2]
         # the plate at t_hit is placed so that the contact point under the predicted
         # landing is at height 0, where the arrival was predicted
         q_h = landing - p.r_b * nrm[:2]
@@ -821,7 +902,7 @@ class Bouncer:
                     0.0,
                     before,
                     after,
-                    float(cmd.tilt[axis - 3]),
+                    float(tilt_cmd[axis - 3]),
                 )
             )
             plans[axis] = tr.plan
@@ -841,8 +922,10 @@ class Bouncer:
             landing_pred=(float(landing[0]), float(landing[1])),
             target=(float(aim[0]), float(aim[1])),
             target_after=(float(target[0]), float(target[1])),
-            tilt=(float(cmd.tilt[0]), float(cmd.tilt[1])),
-            tilt_clipped=cmd.clipped,
+            tilt=(float(tilt_cmd[0]), float(tilt_cmd[1])),
+            tilt_clipped=clipped,
+            tilt_seen=(float(ev.tilt_mean[0]), float(ev.tilt_mean[1])),
+            tilt_deflection=(float(deflection[0]), float(deflection[1])),
         )
         return self._horizon(t0), [est]
 

@@ -27,6 +27,13 @@ sum ``J = Σ (F - b) h``. The detector also reports the impulse's first moment
 ``∫ (t_end - t) (F - b) dt``: with it the estimator integrates the ball's motion over the
 contact (where the ball leaves the platform, compression included).
 
+The platform's tilt the impulse saw: the force-weighted mean of the platform's rotation
+vector over the samples above the threshold, ``θ̄ = Σ f θ(t_k + c) / Σ f`` (``c`` the
+centre of each sample's interval, as for the impulse moment). A platform that gives way
+under the off-centre push (a servo's finite stiffness) turns during the contact; the
+frictionless impulse is along the normal at each instant, so its direction is that of
+``θ̄`` to first order, not of the tilt at the contact start (derived, see physics.md).
+
 Merged bounces (late, low bounces) are never summed silently:
 
 - the force dips below the threshold and rises over it again within the padding: the
@@ -86,6 +93,8 @@ class Impact:
     impulse_moment_xy: tuple[float, float] = (0.0, 0.0)  # ∫ (t_end - t) F_x,y dt
     force_sum: tuple[float, float, float] = (0.0, 0.0, 1.0)  # Σ ball force over threshold
     moment_sum: tuple[float, float, float] = (0.0, 0.0, 0.0)  # Σ (Mx, My, Mz) over it
+    tilt_mean: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    """Force-weighted platform rotation vector over the contact (module docstring)."""
 
     @property
     def duration(self) -> float:
@@ -115,6 +124,7 @@ class _Acc:
     a_fx: float = 0.0
     a_fy: float = 0.0
     a_mz: float = 0.0
+    a_rot: FloatArray = field(default_factory=lambda: np.zeros(3))  # Σ f θ, threshold on
     peak: float = 0.0
     pose_start: FloatArray = field(default_factory=lambda: np.zeros(6))
     twist_start: FloatArray = field(default_factory=lambda: np.zeros(6))
@@ -125,6 +135,7 @@ class _Acc:
     # double-peak tracking: the lowest point after the peak, and the sums up to it
     valley: float = math.inf
     valley_snap: tuple[float, ...] = ()
+    valley_rot: FloatArray = field(default_factory=lambda: np.zeros(3))
     valley_pose: FloatArray | None = None
     valley_twist: FloatArray | None = None
     next_pose: FloatArray | None = None
@@ -419,6 +430,8 @@ class ImpactDetector:
         acc.a_fx += float(row[4] - acc.baseline[3])
         acc.a_fy += float(row[5] - acc.baseline[4])
         acc.a_mz += float(row[6] - acc.baseline[5])
+        # a new array: copies of the accumulator (earlier detector states) share the old
+        acc.a_rot = acc.a_rot + f * (states.pose[i, 3:6] + states.twist[i, 3:6] * self._c)
         acc.t_last = float(row[0])
         if acc.want_next:
             acc.next_pose = states.pose[i] + states.twist[i] * self._off0
@@ -445,6 +458,7 @@ class ImpactDetector:
                 acc.a_fy,
                 acc.a_mz,
             )
+            acc.valley_rot = acc.a_rot
             acc.valley_pose = acc.pose_end
             acc.valley_twist = acc.twist_end
             acc.after_valley_max = 0.0
@@ -460,6 +474,7 @@ class ImpactDetector:
         s_f, s_ft, a_f, a_mx, a_my, t_v, s_fx, s_fy, s_fxt, s_fyt, a_fx, a_fy, a_mz = (
             acc.valley_snap
         )
+        a_rot = acc.valley_rot
         assert acc.valley_pose is not None and acc.valley_twist is not None
         assert acc.next_pose is not None and acc.next_twist is not None
         first = dataclasses.replace(
@@ -476,6 +491,7 @@ class ImpactDetector:
             a_fx=a_fx,
             a_fy=a_fy,
             a_mz=a_mz,
+            a_rot=a_rot,
             t_last=t_v,
             t_on1=t_v,
             pose_end=acc.valley_pose,
@@ -502,6 +518,7 @@ class ImpactDetector:
             a_fx=acc.a_fx - a_fx,
             a_fy=acc.a_fy - a_fy,
             a_mz=acc.a_mz - a_mz,
+            a_rot=acc.a_rot - a_rot,
             peak=acc.after_valley_max,
             pose_start=acc.next_pose,
             twist_start=acc.next_twist,
@@ -518,6 +535,7 @@ class ImpactDetector:
         c = self._c
         moment = h * ((t_end - acc.t_first - c) * acc.s_f - acc.s_ft)
         loc = (acc.a_my / acc.a_f, -acc.a_mx / acc.a_f) if acc.a_f > 0 else (0.0, 0.0)
+        rot = acc.a_rot / acc.a_f if acc.a_f > 0 else acc.pose_start[3:6]
         return Impact(
             t_start=t_start,
             t_end=t_end,
@@ -538,6 +556,7 @@ class ImpactDetector:
             ),
             force_sum=(acc.a_fx, acc.a_fy, acc.a_f),
             moment_sum=(acc.a_mx, acc.a_my, acc.a_mz),
+            tilt_mean=(float(rot[0]), float(rot[1]), float(rot[2])),
         )
 
     def _start_event(self, acc: _Acc) -> ImpactStart:

@@ -17,6 +17,14 @@ So ``v_o - v_i`` is parallel to ``n``. Inverse, for a wanted ``v_o*``:
 matters; the platform moves vertically, ``v_p = (0, 0, u / n_z)``, and the tilt is the
 rotation taking ``z`` to ``n`` (rotation vector ``z × n`` scaled to the angle).
 
+Gravity during the contact (derived): over a contact of duration ``T`` the ball gains
+``J n / m`` from the platform and loses ``g T`` to gravity, so ``v_o - v_i = s n - g T z``
+and the normal is that of ``v_o* - v̂_i + g T z``, not of ``v_o* - v̂_i``: without the
+term the tilt is too large by the fraction ``g T / (v_oz - v_iz)`` (1.8 % for an 11 ms
+contact at a 0.5 m apex, 1.8 mm of a 100 mm step). The normal component keeps the
+apparent COR's relation ``(v_o - v_i)·n = (1 + e)(u - v_i·n)`` (the COR filter measures
+``e`` from the same velocities, gravity included).
+
 Tilt limit: when the wanted ``n`` is tilted more than ``tilt_max``, the normal keeps its
 azimuth and is tilted by ``tilt_max``, and ``u`` keeps the wanted vertical outgoing
 speed (the apex). For that apex the reachable horizontal outgoing velocities form a disc
@@ -88,6 +96,7 @@ class Law3DInput:
     v_ref: FloatArray  # (3,) wanted outgoing velocity
     v_i_pred: FloatArray  # (3,) predicted incoming velocity
     e: float
+    gravity_dv: float = 0.0  # gravity's velocity change over the contact, g T, m/s
 
 
 class Law3D:
@@ -103,7 +112,8 @@ class Law3D:
         if self.law == "thesis":
             return self._thesis(inp)
         v_o, v_i, e = np.asarray(inp.v_ref, float), np.asarray(inp.v_i_pred, float), inp.e
-        d = v_o - v_i
+        gz = np.array([0.0, 0.0, inp.gravity_dv])
+        d = v_o - v_i + gz
         n = d / np.linalg.norm(d)
         clipped = False
         if math.acos(min(1.0, float(n[2]))) > self.tilt_max + 1e-12:
@@ -111,13 +121,14 @@ class Law3D:
             h = n[:2] / np.linalg.norm(n[:2])
             n = np.array([h[0] * math.sin(self.tilt_max), h[1] * math.sin(self.tilt_max), 0.0])
             n[2] = math.cos(self.tilt_max)
-            # keep the wanted vertical outgoing speed: v_oz = v_iz + s n_z
-            s = (v_o[2] - v_i[2]) / n[2]
-            u = s / (1.0 + e) + float(v_i @ n)
+            # keep the wanted vertical outgoing speed: v_oz = v_iz + s n_z - g T
+            s = (v_o[2] - v_i[2] + inp.gravity_dv) / n[2]
+            u = (s - inp.gravity_dv * n[2]) / (1.0 + e) + float(v_i @ n)
         else:
             u = (float(v_o @ n) + e * float(v_i @ n)) / (1.0 + e)
         v_p = np.array([0.0, 0.0, u / n[2]])
-        out = impact_outgoing(v_i, v_p, n, e)
+        # the impact law, and gravity's tangential part over the contact
+        out = impact_outgoing(v_i, v_p, n, e) - (gz - float(gz @ n) * n)
         return ImpactCommand(n, rotation_to(n), v_p, u, out, clipped)
 
     def _thesis(self, inp: Law3DInput) -> ImpactCommand:
