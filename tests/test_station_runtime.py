@@ -39,7 +39,8 @@ def test_request_is_applied_at_the_next_tick_not_before(scripted_loop: ScriptedL
     assert scripted_loop.calls == []
     rt.tick_once()
     assert fut.result(timeout=0).accepted
-    assert scripted_loop.calls == ["arm"]
+    # arming hands the loop the operator's reference first, then the drop height
+    assert scripted_loop.calls == ["ref 0.5", "arm"]
     assert rt.snapshot().state is S.ARMED
 
 

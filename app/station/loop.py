@@ -15,6 +15,7 @@ the plant recomputes the rest under that plan, so both paths see the same sample
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
 
@@ -49,8 +50,18 @@ class ControlLoop:
         sensing: SensingBlock | None = None,
         guard: SetpointGuard | None = None,
         calibration: OnlineCalibration | None = None,
+        pace: float | None = None,
+        plant_for_mode: Callable[[str], Plant] | None = None,
     ) -> None:
         spec = plant.spec
+        if pace is not None and not spec.lookahead:
+            raise ValueError("pace needs a lookahead plant: a paced plant advances one tick")
+        self.pace = pace
+        """Live station on a lookahead simulator: each step advances the plant by at most
+        ``pace`` seconds of plant time (the samples of that stretch are computed in C at
+        once and handed over together); None: headless, as far as the bouncer expects."""
+        self._paced_until = 0.0
+        self._plant_for_mode = plant_for_mode
         self.plant = plant
         self.bouncer = bouncer
         self.sensing = sensing if sensing is not None else sensing_for(spec)
@@ -90,6 +101,36 @@ class ControlLoop:
     def set_reference(self, reference_height: float) -> None:
         self.bouncer.set_reference(reference_height)
 
+    def set_mode(self, mode: str) -> None:
+        """1D (the tube) or 2D/3D (the open plate), between runs: the bouncer is made anew
+        for the mode and, on a simulator, the plant too (the tube taken off, or the thesis's
+        2D lumped model); on the robot the operator takes the tube off."""
+        if mode == self.bouncer.params.mode:
+            return
+        params = self.bouncer.params.model_copy(update=_mode_params(mode, self.plant.spec))
+        if self._plant_for_mode is not None:
+            plant = self._plant_for_mode(mode)
+            if plant is not self.plant:
+                self.plant.close()
+                self.plant = plant
+                self.sensing = sensing_for(plant.spec)
+                self.guard = SetpointGuard(plant.spec.limits, plant.spec.tick)
+        spec = self.plant.spec
+        ref = self.bouncer.reference_height
+        self.bouncer = Bouncer(params, spec.limits, spec.tick)
+        self.bouncer.set_reference(ref)
+        self.reset()
+
+    def set_target(self, x: float) -> None:
+        """Sideways: land alternately at +-|x| (m); 0 keeps the thesis's +-0.05 m."""
+        amplitude = abs(x) if x != 0.0 else 0.05
+        p = self.bouncer.params.model_copy(update={"x_amplitude": amplitude})
+        ref = self.bouncer.reference_height
+        gain = self.bouncer.forward.gain
+        self.bouncer = Bouncer(p, self.bouncer.limits, self.bouncer.tick)
+        self.bouncer.set_reference(ref)
+        self.bouncer.set_impulse_gain(gain)
+
     def stop(self) -> None:
         """Controller idle, platform ramped back to neutral."""
         self.bouncer.disarm()
@@ -110,6 +151,7 @@ class ControlLoop:
         self._plan = None
         self._hint = None
         self._t = 0.0
+        self._paced_until = 0.0
         self._drop_height = None
 
     # --- the iteration ----------------------------------------------------------------
@@ -118,6 +160,11 @@ class ControlLoop:
         hint = self._hint
         if hint is not None and hint < self._t + spec.tick:
             hint = None  # a stale expectation: let the plant take its default chunk
+        if self.pace is not None:
+            self._paced_until = max(self._paced_until, self._t) + self.pace
+            hint = self._paced_until if hint is None else min(hint, self._paced_until)
+            if hint < self._t + 0.5 * spec.tick:
+                hint = self._t + spec.tick
         batch = self.plant.read(until=hint if spec.lookahead else None)
         if len(batch) == 0:
             empty = PlatformStates(batch.t, batch.q, batch.qd, batch.tau)
@@ -178,21 +225,57 @@ class ControlLoop:
             self.plant.command(window)
 
 
+def _mode_params(mode: str, spec: Any) -> dict[str, Any]:
+    """Controller settings a mode needs: sideways landings alternate (thesis eq. 4.19);
+    on the open plate of the robot or its simulator, the ball's free-air drag."""
+    out: dict[str, Any] = {"mode": mode}
+    if mode != "1d":
+        out["landing"] = "alternate" if mode == "2d" else "circle"
+        if spec.sensing == "joint":
+            out["v_terminal"] = 22.0  # a tennis ball in free air (physics.md)
+    return out
+
+
+def _plant_name_for(plant_name: str, mode: str) -> str:
+    if plant_name in ("lumped", "lumped-1d", "lumped-2d"):
+        return "lumped-1d" if mode == "1d" else "lumped-2d"
+    return plant_name
+
+
 def build_loop(
     plant_name: str,
     plant_params: dict[str, Any] | None = None,
     controller_params: dict[str, Any] | None = None,
     lookahead: bool = False,
     plant: Plant | None = None,
+    pace: float | None = None,
 ) -> ControlLoop:
     """A loop on a named simulator: ``lumped`` (the thesis's 1D plant) or ``hexapod``.
-    ``plant``: reuse this one (reset first) instead of building it from the parameters."""
+    ``plant``: reuse this one (reset first) instead of building it from the parameters.
+    ``pace``: a live station stepping a lookahead simulator that many seconds a step."""
     from app.headless.plants import make_plant
 
+    lookahead = lookahead or pace is not None
+    base = dict(plant_params or {})
     if plant is None:
-        plant = make_plant(plant_name, plant_params or {}, lookahead=lookahead)
+        plant = make_plant(plant_name, base, lookahead=lookahead)
     else:
         plant.reset()
     spec = plant.spec
     bouncer = Bouncer(BounceParams(**(controller_params or {})), spec.limits, spec.tick)
-    return ControlLoop(plant, bouncer, calibration=OnlineCalibration())
+
+    def plant_for_mode(mode: str) -> Plant:
+        if plant_name == "bridge":
+            return loop.plant  # the robot: the operator takes the tube off
+        name = _plant_name_for(plant_name, mode)
+        params = (
+            dict(base) if name == _plant_name_for(plant_name, "1d") or name == plant_name else {}
+        )
+        if name == "hexapod":
+            params["ball"] = "tube" if mode == "1d" else "plate"
+        return make_plant(name, params, lookahead=lookahead)
+
+    loop = ControlLoop(
+        plant, bouncer, calibration=OnlineCalibration(), pace=pace, plant_for_mode=plant_for_mode
+    )
+    return loop

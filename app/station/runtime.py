@@ -578,6 +578,7 @@ class StationRuntime:
             assert req.settings is not None
             return self._apply_settings(req.settings)
         if a is Action.ARM:
+            self.loop.set_reference(self._settings.reference_height)
             self.loop.arm(self._settings.drop_height)
             self._bounces = 0
             self._apexes.clear()

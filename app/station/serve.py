@@ -57,7 +57,7 @@ def _shape(plant: str) -> PlateShape | HexapodShape:
 def _attract(settings: StationSettings) -> AttractPlan | None:
     if not settings.attract:
         return None
-    period = settings.loop_period_s
+    period = settings.period_for(settings.plant)
     return AttractPlan(
         idle_ticks=round(settings.attract_idle_s / period),
         run_ticks=round(settings.attract_run_s / period),
@@ -66,9 +66,17 @@ def _attract(settings: StationSettings) -> AttractPlan | None:
 
 
 def _check_period(settings: StationSettings, spec: PlantSpec) -> None:
-    if abs(settings.loop_period_s - spec.tick) > 1e-12:
+    period = settings.period_for(settings.plant)
+    if spec.lookahead:
+        ticks = period / spec.tick
+        if abs(ticks - round(ticks)) > 1e-9 or round(ticks) < 1:
+            raise ValueError(
+                f"loop period {period} s is not a whole number of the plant's {spec.tick} s"
+            )
+        return
+    if abs(period - spec.tick) > 1e-12:
         raise ValueError(
-            f"loop period {settings.loop_period_s} s differs from the plant's sample time "
+            f"loop period {period} s differs from the plant's sample time "
             f"{spec.tick} s: a paced simulator advances one sample a tick, so they must match"
         )
 
@@ -83,10 +91,12 @@ def build_station(settings: StationSettings, **loop_kwargs: Any) -> Station:
         params = dict(loop_kwargs.pop("plant_params", None) or {})
         params.setdefault("target", settings.target)
         loop_kwargs["plant_params"] = params
+    if settings.plant == "hexapod":
+        loop_kwargs.setdefault("pace", settings.sim_batch_s)
     if settings.loop_process:
         proc = LoopProcess(
             settings.plant,
-            period_s=settings.loop_period_s,
+            period_s=settings.period_for(settings.plant),
             realtime=settings.realtime,
             realtime_priority=settings.realtime_priority,
             attract=_attract(settings),
@@ -115,7 +125,7 @@ def assemble_station(
     runtime = StationRuntime(
         loop,
         spec,
-        period_s=settings.loop_period_s,
+        period_s=settings.period_for(settings.plant),
         realtime=settings.realtime,
         realtime_priority=settings.realtime_priority,
         attract=_attract(settings),

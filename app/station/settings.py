@@ -34,6 +34,15 @@ class StationSettings(BaseSettings):
     loop_process: bool = True
     """Run the control loop in a process of its own (no GIL shared with the server)."""
     loop_period_s: float = Field(0.001, gt=0.0001, le=0.02)
+    sim_batch_s: float = Field(0.01, ge=0.001, le=0.05)
+    """The MuJoCo hexapod is stepped this much plant time per loop tick, in C, the 1 kHz
+    samples handed over together (one sample a tick costs ~1.5 ms of Python here, more
+    than the tick); the lumped plant and the robot run one sample a tick."""
+
+    def period_for(self, plant: str) -> float:
+        """The loop period for a plant: ``sim_batch_s`` for the hexapod simulator."""
+        return self.sim_batch_s if plant == "hexapod" else self.loop_period_s
+
     realtime: bool = True
     """Ask for SCHED_FIFO for the loop thread (needs root or CAP_SYS_NICE)."""
     realtime_priority: int = Field(50, ge=1, le=99)
