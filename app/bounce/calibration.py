@@ -31,6 +31,7 @@ events and hands the gain to ``Bouncer.set_impulse_gain``.
 
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass, replace
 from typing import Any
@@ -84,13 +85,39 @@ class Contact:
 
 
 @dataclass(frozen=True, slots=True)
+class Flights:
+    """The flights around contact B: A -> B (or the drop, ``dt1`` None) and B -> C."""
+
+    z_a_end: float
+    z_b_start: float
+    dt1: float | None
+    drop: float | None  # height fallen to B when B is the first contact after a drop
+    z_b_end: float
+    z_c_start: float
+    dt2: float
+    contact: float  # B's (padded) contact time, s
+
+
+@functools.lru_cache(maxsize=8192)
+def true_integral(f: Flights, v_t: float, m_b: float, g: float) -> float:
+    """``J_true[B] = m_b (v_o[B] - v_i[B]) + m_b g T[B]`` for terminal speed ``v_t``
+    (module docstring); cached: a window's pairs are evaluated again at every bounce."""
+    if f.dt1 is not None:
+        _, v_i = launch_from_flight_time(f.z_a_end, f.z_b_start, f.dt1, g, v_t)
+    else:
+        _, v_i = fall(max(f.drop or 0.0, 0.0), g, v_t)
+    v_o, _ = launch_from_flight_time(f.z_b_end, f.z_c_start, f.dt2, g, v_t)
+    return m_b * (v_o - v_i) + m_b * g * f.contact
+
+
+@dataclass(frozen=True, slots=True)
 class Pair:
-    """One usable contact B: its measured impulse and the true force integral for every
-    terminal speed of the grid."""
+    """One usable contact B: its measured impulse and its flights (the true force
+    integral follows for any terminal speed, :func:`true_integral`)."""
 
     t: float
     y: float
-    x: tuple[float, ...]
+    flights: Flights
 
 
 @dataclass(frozen=True, slots=True)
@@ -161,22 +188,22 @@ class ImpulseGainCalibrator:
             dt2 = c.t_start - B.t_end
             ok2 = p.min_flight <= dt2 <= p.max_flight
             if ok2 and (A is not None or state.first_after_drop):
-                x: list[float] = []
-                for v_t in self.grid:
-                    if A is not None:
-                        dt1 = B.t_start - A.t_end
-                        if not (p.min_flight <= dt1 <= p.max_flight):
-                            x = []
-                            break
-                        _, v_i = launch_from_flight_time(A.z_end, B.z_start, dt1, p.g, v_t)
-                    else:
-                        assert state.drop_height is not None
-                        _, v_i = fall(max(state.drop_height - B.z_start, 0.0), p.g, v_t)
-                    v_o, _ = launch_from_flight_time(B.z_end, c.z_start, dt2, p.g, v_t)
-                    T = B.t_end - B.t_start
-                    x.append(p.m_b * (v_o - v_i) + p.m_b * p.g * T)
-                if x and B.impulse > 0 and min(x) > 0:
-                    pairs = (*pairs, Pair(B.t_start, B.impulse, tuple(x)))[-p.window :]
+                dt1 = None if A is None else B.t_start - A.t_end
+                if dt1 is None or p.min_flight <= dt1 <= p.max_flight:
+                    assert A is not None or state.drop_height is not None
+                    f = Flights(
+                        A.z_end if A is not None else 0.0,
+                        B.z_start,
+                        dt1,
+                        None if A is not None else (state.drop_height or 0.0) - B.z_start,
+                        B.z_end,
+                        c.z_start,
+                        dt2,
+                        B.t_end - B.t_start,
+                    )
+                    x = true_integral(f, p.v_terminal_prior, p.m_b, p.g)
+                    if B.impulse > 0 and x > 0:
+                        pairs = (*pairs, Pair(B.t_start, B.impulse, f))[-p.window :]
         new = CalibrationState(state.drop_height, B, c, B is None and state.first_after_drop, pairs)
         return new, self.estimate(pairs)
 
@@ -185,11 +212,15 @@ class ImpulseGainCalibrator:
         if len(pairs) < p.min_bounces:
             return None
         y = np.array([q.y for q in pairs])
-        X = np.array([q.x for q in pairs])  # (n, grid)
+        prior = np.array([true_integral(q.flights, p.v_terminal_prior, p.m_b, p.g) for q in pairs])
+        grid = self.grid
+        if not (p.identify_drag and prior.max() / prior.min() >= p.height_spread):
+            grid = (p.v_terminal_prior,)  # one height: drag and gain cannot be told apart
+        X = np.array([[true_integral(q.flights, v, p.m_b, p.g) for v in grid] for q in pairs])
         sxx = np.sum(X * X, axis=0)
         k = (X * y[:, None]).sum(0) / sxx
         res = np.sum((y[:, None] - X * k) ** 2, axis=0)
-        i_prior = self.grid.index(p.v_terminal_prior)
+        i_prior = grid.index(p.v_terminal_prior)
         i = i_prior
         identified = False
         spread = float(X[:, i_prior].max() / X[:, i_prior].min())
@@ -197,17 +228,11 @@ class ImpulseGainCalibrator:
             j = int(np.argmin(res))
             if res[j] < 0.8 * res[i_prior]:
                 i, identified = j, True
-        v_t = self.grid[i]
+        v_t = grid[i]
         gain = float(k[i])
-        if (
-            identified
-            and 0 < i < len(self.grid) - 1
-            and all(map(math.isfinite, self.grid[i - 1 : i + 2]))
-        ):
+        if identified and 0 < i < len(grid) - 1 and all(map(math.isfinite, grid[i - 1 : i + 2])):
             # parabola through the three residuals in 1/v_t^2 (the drag coefficient)
-            u = np.array(
-                [1 / self.grid[i - 1] ** 2, 1 / self.grid[i] ** 2, 1 / self.grid[i + 1] ** 2]
-            )
+            u = np.array([1 / grid[i - 1] ** 2, 1 / grid[i] ** 2, 1 / grid[i + 1] ** 2])
             r = res[i - 1 : i + 2]
             a, b, _ = np.polyfit(u, r, 2)
             if a > 0:
