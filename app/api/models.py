@@ -82,6 +82,11 @@ class StatusOut(BaseModel):
     awaiting_pin: bool = Field(description="robot: armed, waiting for the first impact")
     plant_time: float
     seq: int
+    link: dict[str, float] = Field(
+        default_factory=dict,
+        description="bridge to the robot: loss, latency, jitter, garbage and foreign "
+        "datagrams, queue drops (empty on a simulator)",
+    )
 
     @staticmethod
     def of(snap: Snapshot, plant: str) -> StatusOut:
@@ -103,6 +108,7 @@ class StatusOut(BaseModel):
             awaiting_pin=snap.awaiting_pin,
             plant_time=snap.plant_time,
             seq=snap.seq,
+            link=dict(snap.link),
         )
 
 

@@ -223,6 +223,9 @@ class Snapshot:
     attract: bool
     allowed: tuple[str, ...]
     awaiting_pin: bool
+    link: tuple[tuple[str, float], ...] = ()
+    """The bridge to the robot: loss, latency, jitter, garbage and foreign datagrams...
+    (``BridgePlant.stats()``), refreshed a few times a second; empty on a simulator."""
 
 
 class ForceTrace:
@@ -337,6 +340,11 @@ class StationRuntime:
         snapshot_every: int = 1,
     ) -> None:
         self.loop = loop
+        plant = getattr(loop, "plant", None)
+        self._plant_paces = bool(getattr(plant, "paces_loop", False))
+        """The bridge: ``read`` waits for the target's samples, which are the clock."""
+        self._link_stats = getattr(plant, "stats", None)
+        self._link: tuple[tuple[str, float], ...] = ()
         self.spec = spec
         self.limits = OperatorLimits.from_spec(spec)
         self.period_s = period_s
@@ -525,7 +533,7 @@ class StationRuntime:
                     )
                 )
             delay = deadline - time.perf_counter_ns()
-            if delay > 0:
+            if delay > 0 and not self._plant_paces:
                 time.sleep(delay / 1e9)
 
     def tick_once(self) -> None:
@@ -792,6 +800,8 @@ class StationRuntime:
         faults = tuple(self._latched.values()) + tuple(
             f for c, (f, _) in self._notes.items() if c not in self._latched
         )
+        if self._link_stats is not None and self._ticks % 200 == 0:
+            self._link = _numbers(self._link_stats())
         return Snapshot(
             seq=self._ticks,
             wall_time=time.time(),
@@ -809,7 +819,19 @@ class StationRuntime:
             attract=self._attract_active,
             allowed=tuple(sorted(str(a) for a in ALLOWED[self._state])),
             awaiting_pin=self._awaiting_pin,
+            link=self._link,
         )
+
+
+def _numbers(stats: Any) -> tuple[tuple[str, float], ...]:
+    """The numeric fields of a statistics dataclass, as (name, value) pairs."""
+    if not dataclasses.is_dataclass(stats) or isinstance(stats, type):
+        return ()
+    out = []
+    for k, v in dataclasses.asdict(stats).items():
+        if isinstance(v, bool | int | float):
+            out.append((k, float(v)))
+    return tuple(out)
 
 
 def allowed_actions(state: StationState) -> Sequence[str]:
