@@ -15,6 +15,7 @@ from typing import Literal
 import numpy as np
 import pytest
 
+from app.bounce.ballistics import HorizontalFlight, horizontal_flight
 from app.bounce.bouncer import BounceEstimate, BounceParams, Bouncer, Lost
 from app.bounce.compliance import TiltCompliance, moment_impulse
 from app.bounce.impacts import DetectorState, Impact, ImpactDetector
@@ -235,3 +236,27 @@ def test_compliant_platform_lands_on_target_with_the_compensation() -> None:
     wanted = np.array([a.tilt[1] + a.tilt_deflection[1] for a in bes[2:-1]])
     assert np.max(np.abs(np.array([a.tilt_deflection[1] for a in bes[3:]]))) > 5e-4
     assert np.median(np.abs(seen - wanted)) < 1e-4
+
+
+# ------------------------------------------------------------------ horizontal drag
+@pytest.mark.parametrize(("v0", "v_t"), [(3.1, 22.0), (4.0, 12.0), (2.0, 8.0)])
+def test_horizontal_flight_under_drag_matches_the_ode(v0: float, v_t: float) -> None:
+    """Quadratic drag on a ball launched with a small horizontal speed: distance flown
+    and horizontal speed on arrival against scipy's integration of the full 2D ODE."""
+    from scipy.integrate import solve_ivp
+
+    g, vx0 = 9.81, 0.17
+    k = g / v_t**2
+
+    def rhs(_t: float, y: FloatArray) -> list[float]:
+        sp = math.hypot(y[2], y[3])
+        return [y[2], y[3], -k * sp * y[2], -g - k * sp * y[3]]
+
+    tau = 0.9 * 2.0 * v0 / g
+    sol = solve_ivp(rhs, (0.0, tau), [0.0, 0.0, vx0, v0], rtol=1e-11, atol=1e-13)
+    x_end, vx_end = float(sol.y[0, -1]), float(sol.y[2, -1])
+    hf = horizontal_flight(v0, tau, g, v_t, vx0)
+    assert vx0 * hf.time == pytest.approx(x_end, abs=2e-6)  # micrometres
+    assert vx0 * hf.decay == pytest.approx(vx_end, abs=2e-5)
+    assert vx0 * tau - x_end > 20 * abs(vx0 * hf.time - x_end)  # drag matters here
+    assert horizontal_flight(v0, tau, g) == HorizontalFlight(tau, 1.0)

@@ -143,3 +143,41 @@ def launch_from_flight_time(
         if abs(f) < 1e-13:
             break
     return v_o, arrival(z_o, v_o, z_i, g, v_t).v
+
+
+@dataclass(frozen=True, slots=True)
+class HorizontalFlight:
+    """How quadratic drag slows the horizontal motion over a flight of duration ``tau``:
+    the distance flown is ``v_h0 · time`` and the horizontal velocity on arrival
+    ``v_h0 · decay``."""
+
+    time: float  # ∫_0^τ exp(-k s(t)) dt, s; τ without drag
+    decay: float  # exp(-k s(τ)); 1 without drag
+
+
+def horizontal_flight(
+    v0: float, tau: float, g: float, v_t: float = math.inf, v_h: float = 0.0, n: int = 200
+) -> HorizontalFlight:
+    """Horizontal motion under quadratic drag (derived): the drag is along the velocity,
+    ``dv_h/dt = -k |v| v_h`` with ``k = g / v_t²``, so along the path length ``s``
+    (``ds = |v| dt``) ``dv_h/ds = -k v_h`` and ``v_h = v_h0 exp(-k s)``. The path is
+    that of the vertical flight launched upwards at ``v0`` (its velocity ``v_t tan(a -
+    g t/v_t)``, ``a = atan(v0/v_t)``, rising, ``-v_t tanh(g t'/v_t)`` falling from the
+    apex) with the horizontal speed ``v_h`` beside it (near the apex the vertical speed
+    vanishes). Integrals by the midpoint rule on ``n`` steps: for a tennis ball's bounce
+    the distance to a micrometre against the full 2D equations (tests)."""
+    if not _finite(v_t) or tau <= 0.0:
+        return HorizontalFlight(max(tau, 0.0), 1.0)
+    k = g / (v_t * v_t)
+    t_a, _h = apex_rise(v0, g, v_t)
+    a = math.atan(max(v0, 0.0) / v_t)
+    dt = tau / n
+    s = 0.0
+    time = 0.0
+    for i in range(n):
+        t = (i + 0.5) * dt
+        vz = v_t * math.tan(a - g * t / v_t) if t <= t_a else -v_t * math.tanh(g * (t - t_a) / v_t)
+        ds = math.hypot(v_h * math.exp(-k * s), vz) * dt
+        time += math.exp(-k * (s + 0.5 * ds)) * dt
+        s += ds
+    return HorizontalFlight(time, math.exp(-k * s))

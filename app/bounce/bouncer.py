@@ -41,6 +41,7 @@ from typing import Literal
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field
 
+from app.bounce.ballistics import horizontal_flight
 from app.bounce.compliance import ComplianceState, TiltCompliance, moment_impulse
 from app.bounce.estimator import (
     BackwardEstimate,
@@ -469,6 +470,7 @@ class Bouncer:
         self.tick = tick
         self.limits = limits
         v_t = math.inf if p.v_terminal is None else p.v_terminal
+        self.v_t = v_t
         if p.onset_level > p.threshold:
             raise ValueError(f"onset_level {p.onset_level} N exceeds threshold {p.threshold} N")
         self.detector = ImpactDetector(
@@ -748,10 +750,14 @@ class Bouncer:
                 v_h, var_h = fl3.vel[:2].copy(), fl3.var_h
             else:
                 bz = self.backward.step(BackwardInput(ev.t_start, float(centre[2]), fl_z))
-                meas = (centre[:2] - fl3.pos[:2]) / dt
-                var_m = 2.0 * p.location_sigma**2 / (dt * dt)
+                # drag slows the horizontal motion along the path (ballistics): the
+                # distance flown gives the launch velocity, both arrive decayed
+                v_h0 = float(np.linalg.norm(fl3.vel[:2]))
+                hf = horizontal_flight(float(fl3.vel[2]), dt, g, self.v_t, v_h0)
+                meas = (centre[:2] - fl3.pos[:2]) / hf.time * hf.decay
+                var_m = 2.0 * (p.location_sigma * hf.decay / hf.time) ** 2
                 w = (1.0 / var_m) / (1.0 / var_m + 1.0 / fl3.var_h)
-                v_h = w * meas + (1.0 - w) * fl3.vel[:2]
+                v_h = w * meas + (1.0 - w) * fl3.vel[:2] * hf.decay
                 var_h = 1.0 / (1.0 / var_m + 1.0 / fl3.var_h)
         v_i = np.array([v_h[0], v_h[1], bz.v_i])
         # forward: momentum change and where the ball leaves, in three axes
@@ -822,7 +828,8 @@ class Bouncer:
                 index, bz, ev, fz, e, e_meas, math.nan, float(v_pc[2]), math.nan, None
             )
             return self._rest_plan(states, last), [est, Lost(t0, "the ball no longer rises")]
-        landing = x_o + v_oh * fz.tau
+        hf = horizontal_flight(fz.flight.v_o, fz.tau, g, self.v_t, float(np.linalg.norm(v_oh)))
+        landing = x_o + v_oh * hf.time
         # the landing references look at the NEXT contact (thesis eq. 4.19 with the
         # predicted impact location): the flight after it is the one being planned. With
         # the contact just made instead, every target would be aimed at twice.
@@ -832,7 +839,7 @@ class Bouncer:
         target = self._landing.target.copy()
         aim = landing.copy() if self._aim is None else self._aim
         self._aim = target
-        v_i_pred = np.array([v_oh[0], v_oh[1], fz.v_i_pred])
+        v_i_pred = np.array([v_oh[0] * hf.decay, v_oh[1] * hf.decay, fz.v_i_pred])
         offset = fz.flight.z_o - float(centre[2])
         z_launch = offset
         cmd = None

@@ -8,7 +8,8 @@ impulse follows the normal at each instant; its direction is that of the force-w
 mean tilt ``θ̄`` (``Impact.tilt_mean``), not of the tilt at the contact start. Over the
 flight to the next landing (about 0.64 s) 1 mrad of normal is 4 mm of landing.
 
-Model (derived, see physics.md; linear, as the servo's small deflections are): the
+Model (derived here; linear, as the servo's small deflections are; the thesis's robot
+is silent on it): the
 deflection the impulse sees is proportional to the moment impulse about the surface
 centre,
 

@@ -32,7 +32,8 @@ vector over the samples above the threshold, ``θ̄ = Σ f θ(t_k + c) / Σ f`` 
 centre of each sample's interval, as for the impulse moment). A platform that gives way
 under the off-centre push (a servo's finite stiffness) turns during the contact; the
 frictionless impulse is along the normal at each instant, so its direction is that of
-``θ̄`` to first order, not of the tilt at the contact start (derived, see physics.md).
+``θ̄`` to first order, not of the tilt at the contact start (derived: ``∫ f n(θ(t)) dt
+= n(θ̄) ∫ f dt`` up to the square of the turn).
 
 Merged bounces (late, low bounces) are never summed silently:
 

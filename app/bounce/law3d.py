@@ -47,7 +47,7 @@ from typing import Literal
 
 import numpy as np
 
-from app.bounce.ballistics import arrival, launch_speed_for_rise
+from app.bounce.ballistics import arrival, horizontal_flight, launch_speed_for_rise
 from app.plant import FloatArray
 
 
@@ -163,7 +163,8 @@ class Reference3D:
     4.3). Vertical: the launch speed that reaches ``z_ref``; horizontal: the distance to
     the target over the flight time to ``z_land``. With launch and landing at the same
     height this is appendix D's ``Δz/Δx = tan(γ)/4``, ``|v_o| = sqrt(2 g Δz)/sin γ``
-    (eqs. 4.13-4.15); here the heights may differ."""
+    (eqs. 4.13-4.15); here the heights may differ. With drag the horizontal time is
+    ``∫ exp(-k s) dt`` over the flight (``ballistics.horizontal_flight``)."""
 
     def __init__(self, g: float, v_t: float = math.inf) -> None:
         self.g = g
@@ -172,8 +173,13 @@ class Reference3D:
     def step(self, inp: Reference3DInput) -> FloatArray:
         v_z = launch_speed_for_rise(inp.z_ref - float(inp.launch[2]), self.g, self.v_t)
         tau = arrival(float(inp.launch[2]), v_z, inp.z_land, self.g, self.v_t).tau
+        # drag slows the horizontal motion too: the distance is v_h0 times this time
         d = np.asarray(inp.target, float) - np.asarray(inp.launch[:2], float)
-        return np.array([d[0] / tau, d[1] / tau, v_z])
+        tau_h = tau
+        for _ in range(2):  # the path depends on the horizontal speed weakly
+            v_h = float(np.linalg.norm(d)) / tau_h
+            tau_h = horizontal_flight(v_z, tau, self.g, self.v_t, v_h).time
+        return np.array([d[0] / tau_h, d[1] / tau_h, v_z])
 
 
 @dataclass(frozen=True, slots=True)
