@@ -53,8 +53,8 @@ def test_apexes_of_a_ballistic_flight() -> None:
 def test_settle_index() -> None:
     ref = 1.0
     assert settle_index(np.array([0.5, 0.9, 0.97, 1.02, 0.99]), ref, 5.0) == 2
-    assert settle_index(np.array([0.5, 0.97, 1.2, 1.01]), ref, 5.0) == 3
-    assert settle_index(np.array([0.97, 1.2]), ref, 5.0) is None
+    assert settle_index(np.array([0.5, 0.97, 1.2, 1.01]), ref, 5.0) == 1
+    assert settle_index(np.array([0.5, 0.8, 1.2]), ref, 5.0) is None
     assert settle_index(np.array([1.0, 1.01]), ref, 5.0) == 0
 
 

@@ -100,12 +100,12 @@ def apexes(rec: Record, contacts: list[Contact]) -> tuple[FloatArray, FloatArray
 
 
 def settle_index(heights: FloatArray, reference: float, band_pct: float) -> int | None:
-    """First apex index from which every later apex is within +-band of the reference."""
+    """Settling: the first apex within +-band of the reference (None if none is). The
+    apex figures "after settling" are taken over it and every later apex: on a noisy
+    plant single apexes scatter by a few percent, and a figure over only the tail that
+    never again left the band would pick its apexes by their error."""
     inside = np.abs(heights - reference) <= band_pct / 100.0 * reference
-    if len(inside) == 0 or not inside[-1]:
-        return None
-    outside = np.flatnonzero(~inside)
-    return 0 if len(outside) == 0 else int(outside[-1] + 1)
+    return int(np.argmax(inside)) if inside.any() else None
 
 
 def _touch(rec: Record, k: int, direction: int) -> tuple[float, float]:
@@ -300,6 +300,9 @@ def run_scenario(scenario: Scenario, progress: Any = None, plant: Plant | None =
         "apex_rel_error_median": _median(after),
         "settled": settle is not None,
         "settle_bounces": settle,
+        "apex_within_band_after_settling": (
+            float(np.mean(np.abs(after) <= rs.settle_band)) if len(after) else None
+        ),
         "last5_within_5pct": bool(len(rel) >= 5 and np.all(np.abs(rel[-5:]) <= 5.0)),
         "rel_error_median": {k: _median(v) for k, v in errors.items()},
         "evaluated_bounces": {k: len(v) for k, v in errors.items()},
