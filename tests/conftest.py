@@ -146,3 +146,10 @@ def lumped_like_spec(can_drop_ball: bool = True) -> PlantSpec:
 @pytest.fixture
 def scripted_loop() -> ScriptedLoop:
     return ScriptedLoop(lumped_like_spec())
+
+
+def pytest_collection_modifyitems(items: list[pytest.Item]) -> None:
+    """The slow real-time closed loops (bridge to a target process, 30 s of bouncing)
+    run last: what they leave behind on the machine (a target process winding down,
+    a loaded scheduler) must not bear on the timing of the fast link tests."""
+    items.sort(key=lambda item: item.get_closest_marker("slow") is not None)
