@@ -125,13 +125,19 @@ def _bounce_on(loop: ControlLoop, bp: BridgePlant, seconds: float, height: float
     return Run(np.concatenate(ts), np.concatenate(fs), lost, codes, st, wall, trips)
 
 
-def _assert_sustained(run: Run, seconds: float, height: float = 0.5) -> None:
+def _assert_sustained(
+    run: Run, seconds: float, height: float = 0.5, allow_lost: bool = False
+) -> None:
     """Bouncing went on to the end near the reference; a failure on a machine that
-    could not keep real time is a skip that names the figures."""
+    could not keep real time is a skip that names the figures. ``allow_lost``: a link
+    that also reorders, duplicates and corrupts can hide part of a contact (three lost
+    batches in a row: a few samples in ten seconds); the defined reaction is a Lost
+    event and picking the ball up again, so bouncing must still go on to the end."""
     try:
         t_imp = run.impacts()
         period = 2.0 * np.sqrt(2.0 * height / G)  # flight time of a bounce to `height`
-        assert not run.lost, f"ball lost: {run.lost}"
+        if not allow_lost:
+            assert not run.lost, f"ball lost: {run.lost}; link: {run.stats}"
         assert len(t_imp) >= 0.7 * seconds / period, f"{len(t_imp)} impacts in {seconds} s"
         assert run.t[-1] - t_imp[-1] < 2.0 * period, "the bouncing stopped"
         late = run.apexes()[-10:]
@@ -184,7 +190,7 @@ def test_bouncing_through_a_faulty_link_and_again_after_a_target_restart() -> No
         run = _bounce(addr, 10.0)
         assert 0.02 < run.stats.loss < 0.1
         assert run.stats.garbage > 0 and run.stats.duplicates > 0
-        _assert_sustained(run, 10.0)
+        _assert_sustained(run, 10.0, allow_lost=True)
 
         bp = BridgePlant(addr)  # a station running when the target restarts
         try:
@@ -206,7 +212,7 @@ def test_bouncing_through_a_faulty_link_and_again_after_a_target_restart() -> No
             again = _bounce_on(loop, bp, 6.0, 0.5)  # reset, arm, drop: bouncing again
         finally:
             bp.close()
-        _assert_sustained(again, 6.0)
+        _assert_sustained(again, 6.0, allow_lost=True)
     finally:
         _end(relay)
         _end(target)
