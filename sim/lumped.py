@@ -244,34 +244,36 @@ def xml_number(x: float) -> str:
     return repr(float(x))
 
 
-def model_xml_1d(p: LumpedParams) -> str:
-    """The MJCF of the lumped 1D plant, the template ``models/lumped_1d.xml`` filled in."""
-    text = resources.files("sim").joinpath("models", MODEL_1D).read_text()
+def common_template_values(p: LumpedParams) -> dict[str, str]:
+    """The template values both lumped models share: step, gravity, the contact, the
+    plate (a solid L_p x w_p x t_p) and the ball, the preload and the ball holder."""
     collision_half = max(p.t_p / 2, 2 * p.r_b)
-    m_eff = p.m_eff
-    values = {
+    return {
         "timestep": xml_number(p.timestep / p.substeps),
         "g": xml_number(G),
-        "solref_k": xml_number(-p.k_c / m_eff),
-        "solref_d": xml_number(-p.d_c / m_eff),
+        "solref_k": xml_number(-p.k_c / p.m_eff),
+        "solref_d": xml_number(-p.d_c / p.m_eff),
         "solimp": SOLIMP,
         "collision_depth": xml_number(2 * collision_half),
         "collision_half": xml_number(collision_half),
         "half_length": xml_number(p.L_p / 2),
         "half_width": xml_number(p.w_p / 2),
         "plate_com": xml_number(-p.t_p / 2),
-        # a solid plate L_p x w_p x t_p (only its mass matters on a z slide)
         "plate_ixx": xml_number(p.m_p * (p.w_p**2 + p.t_p**2) / 12),
         "plate_iyy": xml_number(p.m_p * (p.L_p**2 + p.t_p**2) / 12),
         "plate_izz": xml_number(p.m_p * (p.L_p**2 + p.w_p**2) / 12),
         "m_p": xml_number(p.m_p),
         "m_b": xml_number(p.m_b),
         "r_b": xml_number(p.r_b),
-        "k_s": xml_number(p.k_s),
-        "d_s": xml_number(p.d_s),
         "preload": xml_number(p.m_p * G),
         "holder_gain": xml_number(p.m_b * G),
     }
+
+
+def model_xml_1d(p: LumpedParams) -> str:
+    """The MJCF of the lumped 1D plant, the template ``models/lumped_1d.xml`` filled in."""
+    text = resources.files("sim").joinpath("models", MODEL_1D).read_text()
+    values = {**common_template_values(p), "k_s": xml_number(p.k_s), "d_s": xml_number(p.d_s)}
     return string.Template(text).substitute(values)
 
 

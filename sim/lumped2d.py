@@ -39,10 +39,9 @@ from app.plant import FloatArray, PlantSpec, PlatformLimits
 from sim.lumped import (
     MAX_RATE_STEP,
     PARK_HEIGHT,
-    SOLIMP,
-    G,
     LumpedParams,
     LumpedPlantBase,
+    common_template_values,
     xml_number,
 )
 
@@ -90,33 +89,16 @@ class Lumped2DParams(LumpedParams):
 def model_xml_2d(p: Lumped2DParams) -> str:
     """The MJCF of the lumped 2D plant, the template ``models/lumped_2d.xml`` filled in."""
     text = resources.files("sim").joinpath("models", MODEL_2D).read_text()
-    collision_half = max(p.t_p / 2, 2 * p.r_b)
     a2 = (p.L_p / 2) ** 2
     w = min(2 * math.pi * X_LINK_HZ, MAX_RATE_STEP * p.substeps / p.timestep)
     values = {
-        "timestep": xml_number(p.timestep / p.substeps),
-        "g": xml_number(G),
-        "solref_k": xml_number(-p.k_c / p.m_eff),
-        "solref_d": xml_number(-p.d_c / p.m_eff),
-        "solimp": SOLIMP,
-        "collision_half": xml_number(collision_half),
-        "half_length": xml_number(p.L_p / 2),
-        "half_width": xml_number(p.w_p / 2),
-        "plate_com": xml_number(-p.t_p / 2),
-        "plate_ixx": xml_number(p.m_p * (p.w_p**2 + p.t_p**2) / 12),
-        "plate_iyy": xml_number(p.m_p * (p.L_p**2 + p.t_p**2) / 12),
-        "plate_izz": xml_number(p.m_p * (p.L_p**2 + p.w_p**2) / 12),
-        "m_p": xml_number(p.m_p),
-        "m_b": xml_number(p.m_b),
-        "r_b": xml_number(p.r_b),
+        **common_template_values(p),
         "k_x": xml_number(p.m_p * w**2),
         "d_x": xml_number(2 * p.m_p * w),
         "k_z": xml_number(2 * p.k_s),
         "d_z": xml_number(2 * p.d_s),
         "k_ry": xml_number(2 * a2 * p.k_s),
         "d_ry": xml_number(2 * a2 * p.d_s),
-        "preload": xml_number(p.m_p * G),
-        "holder_gain": xml_number(p.m_b * G),
     }
     return string.Template(text).substitute(values)
 
