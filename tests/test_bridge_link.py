@@ -128,7 +128,8 @@ def test_watchdog_after_20_ms_without_samples(target: VirtualTarget) -> None:
         t_stats = time.monotonic()
         s = bp.stats()
         assert s.watchdog_active and s.watchdog_trips >= 1 and not s.connected
-        assert s.last_sample_age is not None and s.last_sample_age >= t_stats - t_stop
+        # a datagram already in flight when the target stopped may land just after
+        assert s.last_sample_age is not None and s.last_sample_age >= t_stats - t_stop - 0.005
     finally:
         bp.close()
 
