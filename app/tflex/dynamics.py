@@ -125,7 +125,10 @@ def chain_state(
     c0 = cross(u, st.anchors - desc.base_points)
     c1 = cross(a1w, ln)
     c2 = cross(a2w, ln)
-    rows = np.linalg.inv(np.stack([c0, c1, c2], -1))
+    # inverse of the column matrix [c0 c1 c2]: rows (c1 x c2, c2 x c0, c0 x c1) / det
+    r0 = cross(c1, c2)
+    det = dot(c0, r0)[..., None, None]
+    rows = np.stack([r0, cross(c2, c0), cross(c0, c1)], -2) / det
     xi = np.asarray(twist, dtype=np.float64).reshape(-1, 6)
     v, w = xi[:, None, :3], xi[:, None, 3:]
     va = v + cross(w, st.arms)
