@@ -129,6 +129,28 @@ class SampleBatch:
         )
 
     @staticmethod
+    def concat(parts: list[SampleBatch]) -> SampleBatch:
+        """Batches in time order joined into one (truth kept when every part has it)."""
+        if not parts:
+            return SampleBatch.empty()
+        tr = [b.truth for b in parts if b.truth is not None]
+        return SampleBatch(
+            np.concatenate([b.t for b in parts]),
+            np.vstack([b.q for b in parts]),
+            np.vstack([b.qd for b in parts]),
+            np.vstack([b.tau for b in parts]),
+            tuple(f for b in parts for f in b.faults),
+            None
+            if len(tr) != len(parts)
+            else Truth(
+                np.vstack([x.ball_pos for x in tr]),
+                np.vstack([x.ball_vel for x in tr]),
+                np.concatenate([x.contact_force for x in tr]),
+                np.vstack([x.platform_pose for x in tr]),
+            ),
+        )
+
+    @staticmethod
     def empty(faults: tuple[Fault, ...] = ()) -> SampleBatch:
         z6 = np.zeros((0, 6))
         return SampleBatch(np.zeros(0), z6, z6.copy(), z6.copy(), faults)

@@ -79,22 +79,7 @@ def read_all(plant: LumpedPlant1D, until: float) -> SampleBatch:
 
 
 def concat(parts: list[SampleBatch]) -> SampleBatch:
-    from app.plant import Truth
-
-    tr = [b.truth for b in parts if b.truth is not None]
-    return SampleBatch(
-        np.concatenate([b.t for b in parts]),
-        np.vstack([b.q for b in parts]),
-        np.vstack([b.qd for b in parts]),
-        np.vstack([b.tau for b in parts]),
-        tuple(f for b in parts for f in b.faults),
-        Truth(
-            np.vstack([x.ball_pos for x in tr]),
-            np.vstack([x.ball_vel for x in tr]),
-            np.concatenate([x.contact_force for x in tr]),
-            np.vstack([x.platform_pose for x in tr]),
-        ),
-    )
+    return SampleBatch.concat(parts)
 
 
 def hold_neutral(plant: LumpedPlant1D) -> None:

@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 from pydantic import ValidationError
 
-from app.plant import Plant, SampleBatch, SetpointHorizon, Truth
+from app.plant import Plant, SampleBatch, SetpointHorizon
 from sim.lumped import PARK_HEIGHT, G, LumpedParams, LumpedPlant1D
 from sim.lumped2d import Lumped2DParams, LumpedPlant2D
 
@@ -17,20 +17,7 @@ Plate = LumpedPlant1D | LumpedPlant2D
 
 
 def concat(parts: list[SampleBatch]) -> SampleBatch:
-    tr = [b.truth for b in parts if b.truth is not None]
-    return SampleBatch(
-        np.concatenate([b.t for b in parts]),
-        np.vstack([b.q for b in parts]),
-        np.vstack([b.qd for b in parts]),
-        np.vstack([b.tau for b in parts]),
-        tuple(f for b in parts for f in b.faults),
-        Truth(
-            np.vstack([x.ball_pos for x in tr]),
-            np.vstack([x.ball_vel for x in tr]),
-            np.concatenate([x.contact_force for x in tr]),
-            np.vstack([x.platform_pose for x in tr]),
-        ),
-    )
+    return SampleBatch.concat(parts)
 
 
 def read_all(plant: Plate, until: float) -> SampleBatch:
