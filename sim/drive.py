@@ -33,6 +33,7 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
+from scipy.signal import lfilter
 
 from app.plant import FloatArray, SetpointHorizon
 
@@ -62,15 +63,12 @@ class DriveState:
 
 def _first_order(u: FloatArray, w0: float, alpha: float) -> FloatArray:
     """``w[k] = alpha w[k-1] + (1 - alpha) u[k-1]`` (``u[-1] := u[0]``, ``w[-1] = w0``):
-    the exact step response of ``d_s w' + k_s w = k_s u`` for ``u`` held per tick, as a
-    convolution truncated where ``alpha^K < 1e-12``."""
-    n = len(u)
+    the exact step response of ``d_s w' + k_s w = k_s u`` for ``u`` held per tick, as
+    the one-pole recursion (``scipy.signal.lfilter``)."""
     src = np.concatenate(([u[0]], u[:-1]))
-    k_len = min(n, max(1, math.ceil(math.log(1e-12) / math.log(alpha)))) if alpha > 0 else 1
-    kernel = (1.0 - alpha) * alpha ** np.arange(k_len)
-    w = np.convolve(src, kernel)[:n]
-    w += w0 * alpha ** np.arange(1, n + 1)
-    return w
+    w, _ = lfilter([1.0 - alpha], [1.0, -alpha], src, zi=[alpha * w0])
+    result: FloatArray = np.asarray(w, dtype=np.float64)
+    return result
 
 
 def suspension_feedforward(

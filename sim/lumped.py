@@ -105,6 +105,15 @@ TOUCH_DEPTH = 1e-6
 that the contact is found despite the < 1e-8 m error of the step's prediction, shallow
 enough that the contact impulse it misses, d_c TOUCH_DEPTH, is 1e-5 of a bounce's."""
 
+COARSE_MARGIN = 0.01
+"""m added to the fine-tick predicate's margin when a coarse stretch foresees the ball's
+approach against the wanted plate path (:meth:`LumpedPlant1D._coarse_rows`): the plate
+follows that path to a few mm (its ringing after a contact, the drive's lag)."""
+
+COARSE_MIN_TICKS = 8
+"""The fewest ticks a foreseen coarse stretch rolls out: a plate lagging its path by more
+than the margin then costs a few more, short stretches, not one per tick."""
+
 FINE_TICKS = 32
 """The most ticks of one fine rollout piece. A piece is sized to what it likely covers:
 from a free state up to the tick of the predicted touch (gap / approach speed), in
@@ -764,6 +773,14 @@ class LumpedPlantBase:
             return 1
         return int(min(g / (v * self._h), FINE_TICKS - 1)) + 1
 
+    def _coarse_rows(self, s: FloatArray, k: int, rows: int) -> int:
+        """How many control rows (ticks + 1) a coarse stretch from the state ``s`` at tick
+        ``k`` rolls out at once, at most ``rows``: all of them by default. A plant that
+        can tell when the ball will come near rolls out only to about then, so that few
+        steps past the cut at the first near state are thrown away (results do not
+        depend on it: each tick depends on its start state only)."""
+        return rows
+
     def _advance(self, ctrl: FloatArray) -> tuple[FloatArray, FloatArray, FloatArray]:
         """From the current state (tick k) to tick k + n, ``ctrl`` the controls of ticks k
         to k + n (n + 1 rows): the states of ticks k + 1 .. k + n and their wrench and
@@ -786,10 +803,18 @@ class LumpedPlantBase:
                 stay = bool(still.all())  # near to the end of the piece: stays fine
                 stop = j + len(ends) if stay else j + 1 + int(np.argmin(still))
             else:
-                ends, tau, f = self._roll(False, s, ctrl[j:])
+                L = n - j + 1
+                if self._nf > self._ns:
+                    L = self._coarse_rows(s, self._k + j, L)
+                ends, tau, f = self._roll(False, s, ctrl[j : j + L])
                 near = self._near(ends) if self._nf > self._ns else np.zeros(len(ends), bool)
-                stay = False  # a near state ends a coarse stretch
-                stop = j + 1 + int(np.argmax(near)) if near.any() else n + 1
+                if near.any():
+                    stay = False  # a near state ends a coarse stretch
+                    stop = j + 1 + int(np.argmax(near))
+                elif j + L - 1 >= n:
+                    stay, stop = False, n + 1
+                else:  # a shortened stretch that met no near state: coarse goes on
+                    stay, stop = True, j + L - 1
             # ticks j .. stop - 1 done: forces of ticks j.., states of ticks j + 1 .. stop
             a = max(j, 1)  # tick 0's sample was handed out before
             out_tau[a - 1 : stop - 1] = tau[a - j : stop - j]
@@ -798,7 +823,7 @@ class LumpedPlantBase:
             out_s[j:last] = ends[: last - j]
             if stop <= n:
                 s = ends[stop - j - 1]
-                fine = stay if fine else True
+                fine = stay if fine else not stay
             j = stop
         return out_s, out_tau, out_f
 
@@ -919,6 +944,43 @@ class LumpedPlant1D(LumpedPlantBase):
 
     def _plate_dof(self, axis: int) -> tuple[int, int]:
         return int(self._jp), int(self._vp)
+
+    def command(self, horizon: SetpointHorizon) -> None:
+        super().command(horizon)
+        if len(horizon) and np.all(np.isfinite(horizon.pose[:, 2])):
+            # the wanted plate path, only to foresee contacts (:meth:`_coarse_rows`)
+            k0 = math.ceil(horizon.t[0] / self._h - 1e-9)
+            ticks = np.arange(k0, math.floor(horizon.t[-1] / self._h + 1e-9) + 1) * self._h
+            z = np.clip(horizon.pose[:, 2], -self.params.stroke, self.params.stroke)
+            path = np.interp(ticks, horizon.t, z) if len(ticks) else z[-1:]
+            self._path: tuple[int, FloatArray] = (k0, path)
+
+    def reset(self) -> None:
+        self._path = (0, np.zeros(1))
+        super().reset()
+
+    def _coarse_rows(self, s: FloatArray, k: int, rows: int) -> int:
+        """Rows up to the tick before the ball is foreseen near the plate: its free fall
+        (semi-implicit Euler, as stepped: ``z_m = z + m h v - g h^2 m (m + 1) / 2``)
+        against the wanted plate path plus :data:`COARSE_MARGIN`, from its apex on; at
+        least :data:`COARSE_MIN_TICKS` ticks. A held ball, or one foreseen near at once, rolls
+        everything."""
+        if self._held or rows <= COARSE_MIN_TICKS + 1:
+            return rows
+        h = self._h
+        z = float(s[self._qpos0 + self._jb])
+        v = float(s[self._qvel0 + self._vb])
+        k0, path = self._path
+        m = np.arange(1, rows)
+        ball = z + m * h * v - G * h * h * m * (m + 1) / 2
+        idx = np.clip(k + m - k0, 0, len(path) - 1)
+        speed = np.abs(v - G * h * m)
+        near = ball - path[idx] <= 2 * h * speed + NEAR_GAP + COARSE_MARGIN
+        near &= m * G * h >= v  # from the apex on: a ball leaving the plate is not landing
+        if not near.any():
+            return rows
+        first = int(np.argmax(near))  # tick k + first + 1 foreseen near
+        return int(min(rows, max(first + 1, COARSE_MIN_TICKS + 1)))
 
     def _controls(self, u: FloatArray, ud: FloatArray, held: bool) -> FloatArray:
         # actuators: spring (ctrl z_m), damper (ctrl zd_m), holder (1: ball held)

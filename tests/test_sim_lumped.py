@@ -447,3 +447,17 @@ def test_feedforward_drive_clips_the_platform_stroke() -> None:
     b = read_all(plant, 0.01)
     assert "limit.stroke" in [f.code for f in b.faults]
     plant.close()
+
+
+def test_a_coarse_stretch_ends_where_the_ball_is_foreseen_near() -> None:
+    """Dropped from 0.5 m on the still platform, the ball falls for sqrt(2 h / g) = 319 ms:
+    a coarse stretch rolls out to just before it comes near (a few ticks of margin),
+    not to the end of the read. (That the samples do not depend on where stretches end
+    is test_lookahead_equals_paced_with_rewind.)"""
+    plant = LumpedPlant1D(LumpedParams(), lookahead=True)
+    plant.drop_ball(0.5)
+    state = plant._state()
+    rows = plant._coarse_rows(state, plant._k, 2000)
+    fall = math.sqrt(2 * 0.5 / G) / plant.spec.tick
+    assert fall - 8 < rows - 1 < fall
+    plant.close()

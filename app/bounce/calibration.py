@@ -110,14 +110,23 @@ def true_integral(f: Flights, v_t: float, m_b: float, g: float) -> float:
     return m_b * (v_o - v_i) + m_b * g * f.contact
 
 
+@functools.lru_cache(maxsize=4096)
+def grid_row(f: Flights, grid: tuple[float, ...], m_b: float, g: float) -> tuple[float, ...]:
+    """:func:`true_integral` of one pair for every terminal speed of ``grid``; cached: a
+    pair stays in the window for many bounces, so its row is computed once."""
+    return tuple(true_integral(f, v, m_b, g) for v in grid)
+
+
 @dataclass(frozen=True, slots=True)
 class Pair:
-    """One usable contact B: its measured impulse and its flights (the true force
-    integral follows for any terminal speed, :func:`true_integral`)."""
+    """One usable contact B: its measured impulse, its flights (the true force integral
+    follows for any terminal speed, :func:`true_integral`) and that integral ``x`` at
+    the prior terminal speed."""
 
     t: float
     y: float
     flights: Flights
+    x: float
 
 
 @dataclass(frozen=True, slots=True)
@@ -203,7 +212,7 @@ class ImpulseGainCalibrator:
                     )
                     x = true_integral(f, p.v_terminal_prior, p.m_b, p.g)
                     if B.impulse > 0 and x > 0:
-                        pairs = (*pairs, Pair(B.t_start, B.impulse, f))[-p.window :]
+                        pairs = (*pairs, Pair(B.t_start, B.impulse, f, x))[-p.window :]
         new = CalibrationState(state.drop_height, B, c, B is None and state.first_after_drop, pairs)
         return new, self.estimate(pairs)
 
@@ -212,11 +221,13 @@ class ImpulseGainCalibrator:
         if len(pairs) < p.min_bounces:
             return None
         y = np.array([q.y for q in pairs])
-        prior = np.array([true_integral(q.flights, p.v_terminal_prior, p.m_b, p.g) for q in pairs])
+        prior = np.array([q.x for q in pairs])
         grid = self.grid
         if not (p.identify_drag and prior.max() / prior.min() >= p.height_spread):
             grid = (p.v_terminal_prior,)  # one height: drag and gain cannot be told apart
-        X = np.array([[true_integral(q.flights, v, p.m_b, p.g) for v in grid] for q in pairs])
+            X = prior[:, None]
+        else:
+            X = np.array([grid_row(q.flights, grid, p.m_b, p.g) for q in pairs])
         sxx = np.sum(X * X, axis=0)
         k = (X * y[:, None]).sum(0) / sxx
         res = np.sum((y[:, None] - X * k) ** 2, axis=0)

@@ -51,10 +51,12 @@ class GuardResult:
 def _clip_stroke(p: FloatArray, limits: PlatformLimits) -> FloatArray:
     """Clip translations (n, 3) into the reachable set described in the module docstring."""
     box = np.asarray(limits.stroke, dtype=float)
+    over = np.abs(p) > box + _TOL
+    if not over.any():
+        return p  # within the box (to the slack): nothing to clip
     out = p.copy()
     if limits.stroke_single is None:
         return np.clip(out, -box, box)
-    over = np.abs(p) > box + _TOL
     single = over.sum(axis=1) == 1
     for k in np.flatnonzero(single):
         axis = int(np.flatnonzero(over[k])[0])
@@ -69,7 +71,10 @@ def _clip_stroke(p: FloatArray, limits: PlatformLimits) -> FloatArray:
 
 
 def _clip_tilt(r: FloatArray, tilt: float) -> FloatArray:
-    norm = np.linalg.norm(r, axis=1)
+    sq = np.einsum("ij,ij->i", r, r)
+    if not np.any(sq > tilt * tilt):
+        return r  # within the limit: nothing to clip
+    norm = np.sqrt(sq)
     scale = np.where(norm > tilt, tilt / np.maximum(norm, 1e-300), 1.0)
     return r * scale[:, None]
 
@@ -92,8 +97,9 @@ class SetpointGuard:
         faults: list[Fault] = []
         pose = horizon.pose.copy()
 
-        trans = _clip_stroke(pose[:, :3], lim)
-        if np.any(np.abs(trans - pose[:, :3]) > _TOL):
+        trans_in, rot_in = pose[:, :3], pose[:, 3:]
+        trans = _clip_stroke(trans_in, lim)
+        if trans is not trans_in and np.any(np.abs(trans - trans_in) > _TOL):
             worst = float(np.max(np.abs(pose[:, :3])))
             faults.append(
                 Fault(
@@ -103,9 +109,9 @@ class SetpointGuard:
                     "warning",
                 )
             )
-        rot = _clip_tilt(pose[:, 3:], lim.tilt)
-        if np.any(np.abs(rot - pose[:, 3:]) > _TOL):
-            worst = float(np.max(np.linalg.norm(pose[:, 3:], axis=1)))
+        rot = _clip_tilt(rot_in, lim.tilt)
+        if rot is not rot_in and np.any(np.abs(rot - rot_in) > _TOL):
+            worst = float(np.max(np.linalg.norm(rot_in, axis=1)))
             faults.append(
                 Fault(
                     "limit.tilt",
