@@ -203,3 +203,45 @@ def test_batch_size_invariance(cuts: list[int]) -> None:
     ref = [key(e) for e in run(det, s, list(range(1, 1500)))]  # one sample at a time
     assert len([k for k in ref if k[0] == "Impact"]) == 6
     assert [key(e) for e in run(det, s, cuts)] == ref
+
+
+def test_contact_end_is_not_stretched_by_the_robot_s_force_noise() -> None:
+    """On the simulated T-Flex (torque noise 18.5 Nmm, about 0.2 N at the platform) the
+    padding samples after a contact are noise around zero. At the controller's 0.2 N
+    onset level most contacts would end where a noise sample last crossed it (1-5 ms
+    late); with the onset raised to 4 noise deviations each contact spans exactly the
+    samples the simulator's contact force covers. The ball is dropped on the still
+    platform and every detected contact is compared with the true one."""
+    from app.tflex.sensing import TFlexSensing
+    from sim.hexapod import HexapodParams, HexapodPlant
+
+    plant = HexapodPlant(HexapodParams(), lookahead=True)
+    plant.drop_ball(0.3)
+    batch = _batch_until(plant, 1.6)
+    states = TFlexSensing(plant.desc)(batch)
+    assert batch.truth is not None
+    force = batch.truth.contact_force
+    true = true_contacts(force)
+    assert len(true) >= 5
+
+    def stretch(noise_factor: float) -> list[float]:
+        # the bouncer's defaults: threshold 1 N, onset 0.2 N, pad 5, 40 baseline samples
+        det = ImpactDetector(1.0, 5, 40, H, 0.6, 0.2, "next", noise_factor=noise_factor)
+        imps = [e for e in run(det, states, []) if isinstance(e, Impact)]
+        assert len(imps) == len(true)
+        # every sample of the true contact is over the onset; "next" spans first to last
+        return [imp.duration / H - (b - a) for imp, (a, b) in zip(imps, true, strict=True)]
+
+    fixed = stretch(4.0)  # a last sample of the true contact may be below the onset: -1
+    assert max(fixed) < 0.5 and min(fixed) > -1.5
+    assert max(stretch(0.0)) >= 1.0  # the noise at the plain onset level stretches some
+
+
+def _batch_until(plant: Any, seconds: float) -> Any:
+    """The plant's samples up to ``seconds``, in one batch."""
+    from app.plant import SampleBatch
+
+    parts: list[SampleBatch] = []
+    while not parts or parts[-1].t[-1] < seconds - 1e-9:
+        parts.append(plant.read(until=seconds))
+    return SampleBatch.concat(parts) if len(parts) > 1 else parts[0]

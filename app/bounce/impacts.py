@@ -12,7 +12,8 @@ Output events:
 
 Parameters: ``threshold`` (N), ``onset`` (N), ``pad`` (samples added at both ends, thesis: 5),
 ``baseline_samples`` (thesis: 40; the baseline is their mean, taken just before the
-padded start, and subtracted), ``split_ratio`` (double peak: see below), ``tick`` (s).
+padded start, and subtracted), ``split_ratio`` (double peak: see below), ``tick`` (s),
+``noise_factor`` (the onset level's floor in noise standard deviations, see below).
 
 Timing: the threshold detects; the extent comes from a lower ``onset`` level (default a
 fifth of the threshold): with ``sample_interval="instant"`` (a sampled force: the contact
@@ -22,6 +23,11 @@ end half a tick after the last; with ``"next"`` (each sample the mean force over
 after it, as the simulators deliver it) both lie within that sample's tick, half a tick
 after it; ``"previous"`` likewise before it. A smooth rise (a real ball, Hertz-like)
 crosses a 1 N threshold later than it begins; the onset level keeps that delay small.
+The onset level is raised, per contact, to ``noise_factor`` times the force's standard
+deviation over the baseline window (capped at the threshold): below it, noise alone
+crosses the level, and every padding sample that does so would stretch the contact (the
+T-Flex's torque noise, 18.5 Nmm, is about 0.2 N at the platform: at a 0.2 N onset 16 % of
+the samples, so most contacts ended 1-5 ms late; measured on hexapod-1d).
 ``T = t_end - t_start`` is the time base of the gravity term; the impulse is the padded
 sum ``J = Σ (F - b) h``. The detector also reports the impulse's first moment
 ``∫ (t_end - t) (F - b) dt``: with it the estimator integrates the ball's motion over the
@@ -110,7 +116,8 @@ class _Acc:
     t_last: float  # last sample over the threshold
     t_on0: float  # first sample of the contact over the onset level
     t_on1: float  # last sample over the onset level
-    baseline: FloatArray  # (3,) F, Mx, My
+    baseline: FloatArray  # (6,) F, Mx, My, Fx, Fy, Mz
+    onset: float = 0.0  # this contact's onset level (raised above the noise), N
     s_f: float = 0.0  # Σ f over every sample of the contact, pads included
     s_ft: float = 0.0  # Σ f (t - t_first)
     a_f: float = 0.0  # Σ f over the samples above the threshold
@@ -155,10 +162,11 @@ class DetectorState:
     last_baseline: FloatArray  # (6,) used when too few clean samples precede a contact
     acc: _Acc | None
     warm: bool = False  # a full baseline window has been seen (before it: no detection)
+    last_noise: float = 0.0  # force std of the last baseline window, N
 
     @staticmethod
     def initial() -> DetectorState:
-        return DetectorState(np.zeros((0, 7)), 0, _IDLE, np.zeros(6), None, False)
+        return DetectorState(np.zeros((0, 7)), 0, _IDLE, np.zeros(6), None, False, 0.0)
 
     @property
     def in_contact(self) -> bool:
@@ -186,6 +194,7 @@ class ImpactDetector:
         split_ratio: float = 0.6,
         onset: float | None = None,
         sample_interval: Literal["instant", "next", "previous"] = "instant",
+        noise_factor: float = 4.0,
     ) -> None:
         if threshold <= 0 or pad < 0 or baseline_samples < 1 or tick <= 0:
             raise ValueError(
@@ -202,6 +211,11 @@ class ImpactDetector:
         self.onset = threshold / 5.0 if onset is None else onset
         if not 0.0 < self.onset <= threshold:
             raise ValueError(f"impact detector: onset {self.onset} N not in (0, threshold]")
+        if not (math.isfinite(noise_factor) and noise_factor >= 0.0):
+            raise ValueError(f"impact detector: noise_factor {noise_factor} must be >= 0")
+        # 4 sigma: a Gaussian noise sample exceeds it with probability 3e-5, so the
+        # padding of a hundred contacts stretches one by noise about once an hour
+        self.noise_factor = noise_factor
         self.H = baseline_samples + pad
         # what a force sample stands for: the force at its instant (a sampled signal, or
         # MuJoCo's single step: the force of the state at t_k, kicked in over the next
@@ -233,6 +247,7 @@ class ImpactDetector:
         n_clean = state.n_clean
         phase = state.phase
         last_b = state.last_baseline
+        last_noise = state.last_noise
         warm = state.warm
         acc = None if state.acc is None else dataclasses.replace(state.acc)
         k = 0
@@ -248,8 +263,12 @@ class ImpactDetector:
                 hist, n_clean = self._push(hist, n_clean, sig[k : k + j], clean=True)
                 k += j
                 b = self._baseline(hist, n_clean, last_b)
+                last_noise = self._noise(hist, n_clean, b, last_noise)
                 last_b, warm = b, True
-                acc = self._open(hist, n_clean, sig[k], b, states, start + k, merged=False)
+                onset = min(self.threshold, max(self.onset, self.noise_factor * last_noise))
+                acc = self._open(
+                    hist, n_clean, sig[k], b, states, start + k, merged=False, onset=onset
+                )
                 events.append(self._start_event(acc))
                 phase = _CONTACT
                 hist, n_clean = self._push(hist, n_clean, sig[k : k + 1], clean=False)
@@ -281,7 +300,7 @@ class ImpactDetector:
                 if f > self.threshold:  # rose again within the padding: a second bounce
                     acc.merged = True
                     events.append(self._close(acc))
-                    acc = self._fresh(row, acc.baseline, states, i, merged=True)
+                    acc = self._fresh(row, acc.baseline, states, i, merged=True, onset=acc.onset)
                     self._above(acc, row, f, states, i)
                     events.append(self._start_event(acc))
                     phase = _CONTACT
@@ -292,7 +311,7 @@ class ImpactDetector:
                     events.append(self._close(acc))
                     phase, acc, n_clean = _IDLE, None, 0
                     break
-        new = DetectorState(hist, n_clean, phase, last_b, acc, warm)
+        new = DetectorState(hist, n_clean, phase, last_b, acc, warm, last_noise)
         return DetectorOutput(new, tuple(events), k)
 
     # ------------------------------------------------------------------ idle scan
@@ -347,6 +366,16 @@ class ImpactDetector:
         seg = hist[e - L : e]
         return np.array([math.fsum(seg[:, c]) / L for c in range(1, 7)])
 
+    def _noise(self, hist: FloatArray, n_clean: int, b: FloatArray, last: float) -> float:
+        """Standard deviation of the force over the baseline window (about its mean
+        ``b[0]``); ``last`` when the window is empty."""
+        L = min(n_clean - self.pad, self.B)
+        if L <= 1:
+            return last
+        e = len(hist) - self.pad
+        d = hist[e - L : e, 1] - b[0]
+        return math.sqrt(math.fsum(d * d) / L)
+
     # ------------------------------------------------------------------ contact
     def _fresh(
         self,
@@ -356,6 +385,7 @@ class ImpactDetector:
         i: int,
         merged: bool,
         t_on0: float | None = None,
+        onset: float | None = None,
     ) -> _Acc:
         t_i = float(row[0])
         t0 = t_i if t_on0 is None else t_on0
@@ -366,6 +396,7 @@ class ImpactDetector:
             t_on0=t0,
             t_on1=t_i,
             baseline=b,
+            onset=self.onset if onset is None else onset,
             pose_start=pose,
             twist_start=states.twist[i].copy(),
             pose_end=pose,
@@ -382,15 +413,16 @@ class ImpactDetector:
         states: PlatformStates,
         i: int,
         merged: bool,
+        onset: float,
     ) -> _Acc:
         npre = min(self.pad, n_clean, len(hist))
         pre = hist[len(hist) - npre :]
         t_on0 = float(row[0])
         for r in pre[::-1]:  # the rise began where the force last was below the onset
-            if float(r[1] - b[0]) <= self.onset:
+            if float(r[1] - b[0]) <= onset:
                 break
             t_on0 = float(r[0])
-        acc = self._fresh(row, b, states, i, merged, t_on0)
+        acc = self._fresh(row, b, states, i, merged, t_on0, onset)
         for r in pre:
             self._add(acc, r, float(r[1] - b[0]))
         f = float(row[1] - b[0])
@@ -414,7 +446,7 @@ class ImpactDetector:
         acc.s_fy += fy
         acc.s_fxt += fx * (t - acc.t_first)
         acc.s_fyt += fy * (t - acc.t_first)
-        if states is not None and f > self.onset and t >= acc.t_on1:
+        if states is not None and f > acc.onset and t >= acc.t_on1:
             acc.t_on1 = t
             acc.pose_end = states.pose[i] + states.twist[i] * self._off1
             acc.twist_end = states.twist[i].copy()
@@ -507,6 +539,7 @@ class ImpactDetector:
             t_on0=t2,
             t_on1=acc.t_on1,
             baseline=acc.baseline,
+            onset=acc.onset,
             s_f=sF2,
             s_ft=(acc.s_ft - s_ft) - (t2 - acc.t_first) * sF2,
             a_f=acc.a_f - a_f,
