@@ -188,7 +188,7 @@ class SetpointHorizon:
             raise ValueError(f"setpoint horizon: t {self.t.shape} and pose {self.pose.shape}")
         if self.twist.shape not in ((n, 6), (0, 6)):
             raise ValueError(f"setpoint horizon: twist {self.twist.shape}, expected ({n}, 6)")
-        if n > 1 and not np.all(np.diff(self.t) > 0):
+        if n > 1 and not (self.t[1:] > self.t[:-1]).all():
             raise ValueError("setpoint horizon: times must strictly increase")
 
     def slice(self, t_from: float, t_to: float) -> SetpointHorizon:

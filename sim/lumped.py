@@ -971,7 +971,17 @@ class LumpedPlant1D(LumpedPlantBase):
         z = float(s[self._qpos0 + self._jb])
         v = float(s[self._qvel0 + self._vb])
         k0, path = self._path
-        m = np.arange(1, rows)
+        window = path[max(k - k0, 0) : k - k0 + rows]
+        top = float(window.max()) if len(window) else float(path[-1])
+        # no tick before the ball, falling, passes the path's highest point plus every
+        # margin can be near (continuous fall, less a tick for the discrete one)
+        v_top = math.sqrt(v * v + 2 * G * max(z - top, 0.0))
+        reach = top + 2 * h * v_top + NEAR_GAP + COARSE_MARGIN
+        disc = v * v + 2 * G * (z - reach)
+        m_lo = max(int((v + math.sqrt(disc)) / (G * h)) - 2, 1) if disc > 0 else 1
+        if m_lo >= rows:
+            return rows
+        m = np.arange(m_lo, rows)
         ball = z + m * h * v - G * h * h * m * (m + 1) / 2
         idx = np.clip(k + m - k0, 0, len(path) - 1)
         speed = np.abs(v - G * h * m)
@@ -979,7 +989,7 @@ class LumpedPlant1D(LumpedPlantBase):
         near &= m * G * h >= v  # from the apex on: a ball leaving the plate is not landing
         if not near.any():
             return rows
-        first = int(np.argmax(near))  # tick k + first + 1 foreseen near
+        first = m_lo - 1 + int(np.argmax(near))  # tick k + first + 1 foreseen near
         return int(min(rows, max(first + 1, COARSE_MIN_TICKS + 1)))
 
     def _controls(self, u: FloatArray, ud: FloatArray, held: bool) -> FloatArray:

@@ -113,13 +113,21 @@ def launch_from_flight_time(
     def err(v: float) -> float:
         return arrival(z_o, v, z_i, g, v_t).tau - dt
 
-    lo, hi = v_i0 + g * dt - 1.0, v_i0 + g * dt + 1.0
+    # drag shortens a flight launched at the drag-free speed: the root lies above it, by
+    # about v^3 / (3 v_t^2) (first order in 1/v_t^2); a tight bracket saves evaluations
+    v_free = v_i0 + g * dt
+    lift = abs(v_free) ** 3 / (3.0 * v_t * v_t)
+    lo, hi = v_free - 0.5 * lift - 1e-3, v_free + 2.0 * lift + 1e-3
     f_lo, f_hi = err(lo), err(hi)
+    step = 1.0
     while f_lo > 0.0 and lo > -v_t:
-        lo -= 2.0
+        lo -= step
+        step *= 2.0
         f_lo = err(lo)
+    step = 1.0
     while f_hi < 0.0:
-        hi += 2.0
+        hi += step
+        step *= 2.0
         f_hi = err(hi)
     side = 0
     v_o = 0.5 * (lo + hi)
