@@ -51,7 +51,6 @@ from app.plant import (
 from app.tflex.description import TFLEX, TFlexDescription
 from app.tflex.dynamics import TFlexDynamics
 from app.tflex.kinematics import (
-    LegState,
     jacobian,
     jacobian_from_legs,
     legs,
@@ -288,9 +287,8 @@ class HexapodPlant:
         self._eq_active = d.eq_active.copy()
         self._ref_j = np.zeros(0, dtype=np.int64)  # theta_ref history (backward differences)
         self._ref_th = np.zeros((0, 6))
-        z7 = np.zeros((7, 6))
-        t7, _ = self._dyn.tau_from_motion(z7, z7, theta_dd=np.vstack([np.zeros(6), np.eye(6)]))
-        self._ff0 = ((t7[1:] - t7[:1]).T, t7[0])  # A and b holding neutral
+        A0, b0 = self._dyn.joint_space(np.zeros((1, 6)), np.zeros((1, 6)))
+        self._ff0 = (A0[0], b0[0])  # A and b holding neutral
         self._ff_j = np.zeros(0, dtype=np.int64)
         self._ff_A = np.zeros((0, 6, 6))
         self._ff_b = np.zeros((0, 6))
@@ -471,7 +469,7 @@ class HexapodPlant:
         """The nominal model's torque at the reference (the T-Flex's non-adaptive
         feedforward): ``tau_ff = A theta_ref_dd + b`` with the joint-space inertia ``A``
         and the bias ``b`` (gravity, flexures, velocity terms) of the inverse dynamics at
-        every ``ff_every``-th tick (from 7 rows: zero and unit accelerations), held until
+        every ``ff_every``-th tick (zero and unit accelerations), held until
         the next, while the reference acceleration is applied every tick (it changes in
         milliseconds, A and b with the configuration). Rates by backward differences of
         theta_ref; ``hist`` (n + 2, 6): theta_ref at the two ticks before and at each
@@ -483,21 +481,11 @@ class HexapodPlant:
         idx = np.flatnonzero(js % N == 0)
         keep = self._ff_j < js[0]
         if len(idx):
-            m = len(idx)
             thd = (th[idx] - th1[idx]) / tick
             st = legs(self.desc, pose_ref[idx])
             J = jacobian_from_legs(self.desc, st)
             xi = np.asarray(np.linalg.solve(J, thd[..., None])[..., 0], dtype=np.float64)
-            acc = np.zeros((m, 7, 6))
-            acc[:, 1:, :] = np.eye(6)
-            rep = np.repeat(np.arange(m), 7)
-            st7 = LegState(*(getattr(st, f)[rep] for f in _LEG_FIELDS))
-            tau, _ = self._dyn.tau_from_motion(
-                pose_ref[idx][rep], xi[rep], theta_dd=acc.reshape(-1, 6), st=st7
-            )
-            tau = tau.reshape(m, 7, 6)
-            b_new = tau[:, 0]
-            A_new = np.swapaxes(tau[:, 1:] - tau[:, :1], 1, 2)  # column i: unit accel i
+            A_new, b_new = self._dyn.joint_space(pose_ref[idx], xi, st=st, J=J)
             self._ff_j = np.concatenate([self._ff_j[keep], js[idx]])[-64:]
             self._ff_A = np.concatenate([self._ff_A[keep], A_new])[-64:]
             self._ff_b = np.concatenate([self._ff_b[keep], b_new])[-64:]
@@ -681,9 +669,6 @@ class HexapodPlant:
         if p.model_drift != 0.0:
             tau = tau + (p.model_drift * s.j * p.tick)[:, None] * self._drift_tau
         return tau
-
-
-_LEG_FIELDS = ("theta", "R", "anchors", "arms", "tips", "rods")
 
 
 def _quat_to_rotvec(q: FloatArray) -> FloatArray:

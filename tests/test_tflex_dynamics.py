@@ -83,6 +83,22 @@ def test_inverse_dynamics_matches_mujoco_during_a_fast_motion(
     assert np.abs(tau_j - fast["tau"]).max() < 1e-2
 
 
+def test_joint_space_model_matches_mujoco_during_a_fast_motion(
+    dyn: TFlexDynamics, fast: dict[str, np.ndarray]
+) -> None:
+    """The servo feedforward's affine model ``tau = A theta_dd + b`` (one chain state per
+    pose) gives MuJoCo's actuator torques from the actuators' accelerations, as the full
+    inverse dynamics does."""
+    from app.tflex.kinematics import twist_from_rates
+
+    xi = twist_from_rates(jacobian(TFLEX, fast["pose"]), fast["qd"])
+    A, b = dyn.joint_space(fast["pose"], xi)
+    tau = (A @ fast["qdd"][..., None])[..., 0] + b
+    assert np.abs(tau - fast["tau"]).max() < 1e-2
+    ref, _ = dyn.tau_from_motion(fast["pose"], xi, theta_dd=fast["qdd"])
+    assert np.abs(tau - ref).max() < 1e-9 * max(1.0, float(np.abs(ref).max()))
+
+
 def test_wrench_sign_and_location_helpers() -> None:
     # a 10 N push down at (x, y) = (0.05, -0.02) on the neutral platform
     F = np.array([0.0, 0.0, -10.0])
@@ -90,7 +106,7 @@ def test_wrench_sign_and_location_helpers() -> None:
     w = np.r_[F, np.cross(r, F)]
     J = jacobian(TFLEX, np.zeros(6))
     # the actuators balance it: J^T dtau + w = 0
-    dtau = -np.linalg.solve(J.T, w)
+    dtau = np.asarray(-np.linalg.solve(J.T, w), dtype=np.float64)
     est = wrench_estimate(J, dtau, np.zeros(6))
     assert np.allclose(est, w)
     assert np.allclose(impact_location(est), r[:2])

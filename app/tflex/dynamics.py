@@ -98,6 +98,7 @@ def chain_state(
     twist_rate: FloatArray | None = None,
     theta_dd: FloatArray | None = None,
     st: LegState | None = None,
+    J: FloatArray | None = None,
 ) -> ChainState:
     """Every leg's joint positions, rates and accelerations for platform motion
     (pose, twist, twist rate), derived from the rod closures:
@@ -105,10 +106,12 @@ def chain_state(
     add the velocity-product terms of the serial leg and of the platform point.
     Give either ``twist_rate`` or the actuators' ``theta_dd`` (then the twist rate follows
     from ``J xi_dot = theta_dd - (J_dot xi)``, the rod-direction projection of the same).
-    The U angles: ``n_c = cos b cos a n0 - cos b sin a a2 + sin b a1`` in the crank frame."""
+    The U angles: ``n_c = cos b cos a n0 - cos b sin a a2 + sin b a1`` in the crank frame.
+    ``st`` and ``J`` (the legs and the Jacobian at ``pose``), when the caller has them."""
     if st is None:
         st = legs(desc, pose)
-    J = jacobian_from_legs(desc, st)
+    if J is None:
+        J = jacobian_from_legs(desc, st)
     u = desc.hinge_axes
     V, KV, KKV = desc.crank_frames
     # a1, a2, n0 turned with the crank (Rodrigues: v + sin K v + (1 - cos) K^2 v)
@@ -170,12 +173,15 @@ def chain_state(
 
 class TFlexDynamics:
     """Inverse dynamics of the nominal T-Flex (pinocchio), vectorised over samples
-    (one ``rnea`` call per sample, the rest in numpy)."""
+    (pinocchio's batched ``rnea`` on one thread, the rest in numpy)."""
 
     def __init__(self, desc: TFlexDescription = TFLEX) -> None:
         self.desc = desc
         self.model = build_pinocchio(desc)
         self.data = self.model.createData()
+        # the batch in one C++ call (``rneaInParallel`` on one thread: the same rnea per
+        # column, without a Python round trip per sample; 2.7 instead of 3.9 us a sample)
+        self._pool = pin.ModelPool(self.model, 1)
         self._k = np.array([0.0, desc.k_flex_u, desc.k_flex_u])
 
     def tau_from_motion(
@@ -198,9 +204,62 @@ class TFlexDynamics:
         twist_rate: FloatArray | None = None,
         theta_dd: FloatArray | None = None,
         st: LegState | None = None,
+        J: FloatArray | None = None,
     ) -> tuple[FloatArray, FloatArray, FloatArray]:
-        """As :meth:`tau_from_motion`, also returning the platform's twist rate (n, 6)."""
-        cs = chain_state(self.desc, pose, twist, twist_rate, theta_dd, st)
+        """As :meth:`tau_from_motion`, also returning the platform's twist rate (n, 6);
+        ``st`` and ``J`` at ``pose`` when the caller has them."""
+        cs = chain_state(self.desc, pose, twist, twist_rate, theta_dd, st, J)
+        Q, V, A = self._tree_motion(cs, pose, twist)
+        F = self._rnea(Q, V, A)
+        R = cs.legs.R
+        tau = self._project(F, cs.q, cs.rows, cs.legs.arms, R, cs.J)
+        return tau, cs.J, cs.twist_rate
+
+    def joint_space(
+        self,
+        pose: FloatArray,
+        twist: FloatArray,
+        st: LegState | None = None,
+        J: FloatArray | None = None,
+    ) -> tuple[FloatArray, FloatArray]:
+        """The actuators' torque as an affine map of their accelerations at (pose, twist):
+        ``tau = A theta_dd + b``, A (n, 6, 6), b (n, 6). The tree's accelerations are affine
+        in ``theta_dd`` (``xi_dot = J^-1 (theta_dd - J_dot xi)``, chain_state), and rnea is
+        affine in the accelerations, so b is the inverse dynamics at ``theta_dd = 0`` and
+        column i of A that at the unit acceleration e_i minus b (one chain state, seven
+        rnea columns per sample)."""
+        x = np.asarray(pose, dtype=np.float64).reshape(-1, 6)
+        n = x.shape[0]
+        cs = chain_state(self.desc, x, twist, theta_dd=np.zeros((n, 6)), st=st, J=J)
+        Q, V, A0 = self._tree_motion(cs, x, twist)
+        # twist rate per unit actuator acceleration: the columns of J^-1, as rows (n, i, 6)
+        Xd = np.swapaxes(np.linalg.inv(cs.J), 1, 2)
+        arms = cs.legs.arms[:, None]
+        dacc = Xd[:, :, None, :3] + cross(Xd[:, :, None, 3:], arms)  # (n, i, leg, 3)
+        dqdd = (cs.rows[:, None] @ dacc[..., None])[..., 0]
+        Rt = np.swapaxes(cs.legs.R, 1, 2)[:, None]
+        dal = (Rt @ Xd[:, :, :3, None])[..., 0]
+        dwl = (Rt @ Xd[:, :, 3:, None])[..., 0]
+        dA = np.concatenate([dqdd.reshape(n, 6, 18), dal, dwl], 2)  # (n, i, 24)
+        A7 = np.empty((24, 7, n), order="F")  # column 7 k + j: sample k, e_j (j = 0: none)
+        A7[:, 0] = A0
+        A7[:, 1:] = A0[:, None] + np.transpose(dA, (2, 1, 0))
+        Q7 = np.repeat(Q, 7, axis=1)
+        V7 = np.repeat(V, 7, axis=1)
+        F = self._rnea(
+            np.asfortranarray(Q7), np.asfortranarray(V7), A7.reshape(24, 7 * n, order="F")
+        )
+        rep = np.repeat(np.arange(n), 7)
+        tau = self._project(
+            F, cs.q[rep], cs.rows[rep], cs.legs.arms[rep], cs.legs.R[rep], cs.J[rep]
+        ).reshape(n, 7, 6)
+        b = tau[:, 0]
+        return np.swapaxes(tau[:, 1:] - tau[:, :1], 1, 2), b
+
+    def _tree_motion(
+        self, cs: ChainState, pose: FloatArray, twist: FloatArray
+    ) -> tuple[FloatArray, FloatArray, FloatArray]:
+        """The tree's q, v, a (columns: samples) for pinocchio, from the chain state."""
         xid = cs.twist_rate
         n = cs.q.shape[0]
         x = np.asarray(pose, dtype=np.float64).reshape(-1, 6)
@@ -212,21 +271,45 @@ class TFlexDynamics:
         wl = (Rt @ xi[:, 3:, None])[..., 0]
         al = (Rt @ xid[:, :3, None])[..., 0] - cross(wl, vl)
         wdl = (Rt @ xid[:, 3:, None])[..., 0]
-        Q = np.concatenate([cs.q.reshape(n, 18), x[:, :3], quat], 1)
-        V = np.concatenate([cs.qd.reshape(n, 18), vl, wl], 1)
-        A = np.concatenate([cs.qdd.reshape(n, 18), al, wdl], 1)
-        F = np.empty((n, 24))
-        model, data, rnea = self.model, self.data, pin.rnea
-        for k in range(n):
-            F[k] = rnea(model, data, Q[k], V[k], A[k])
-        f_leg = F[:, :18].reshape(n, 6, 3) + self._k * cs.q
+        # column k is sample k (Fortran order: what the batched call reads without a copy)
+        Q = np.empty((25, n), order="F")
+        V = np.empty((24, n), order="F")
+        A = np.empty((24, n), order="F")
+        Q[:18] = cs.q.reshape(n, 18).T
+        Q[18:21] = x[:, :3].T
+        Q[21:] = quat.T
+        V[:18] = cs.qd.reshape(n, 18).T
+        V[18:21] = vl.T
+        V[21:] = wl.T
+        A[:18] = cs.qdd.reshape(n, 18).T
+        A[18:21] = al.T
+        A[21:] = wdl.T
+        return Q, V, A
+
+    def _rnea(self, Q: FloatArray, V: FloatArray, A: FloatArray) -> FloatArray:
+        """rnea per column, (24, n) -> (n, 24)."""
+        Ft = np.empty((24, Q.shape[1]), order="F")
+        pin.rneaInParallel(1, self._pool, Q, V, A, Ft)
+        return Ft.T
+
+    def _project(
+        self,
+        F: FloatArray,
+        q: FloatArray,
+        rows: FloatArray,
+        arms: FloatArray,
+        R: FloatArray,
+        J: FloatArray,
+    ) -> FloatArray:
+        """``tau = J^-T G^T (F + K q)``: the tree's joint forces onto the actuators."""
+        n = F.shape[0]
+        f_leg = F[:, :18].reshape(n, 6, 3) + self._k * q
         # G_k = [row_k, r x row_k]: sum over each leg's joints, then over the legs
-        g = np.sum(f_leg[..., None] * cs.rows, axis=2)  # (n, 6, 3)
-        Fxi = np.concatenate([g.sum(1), cross(cs.legs.arms, g).sum(1)], 1)
+        g = np.sum(f_leg[..., None] * rows, axis=2)  # (n, 6, 3)
+        Fxi = np.concatenate([g.sum(1), cross(arms, g).sum(1)], 1)
         Fxi[:, :3] += (R @ F[:, 18:21, None])[..., 0]
         Fxi[:, 3:] += (R @ F[:, 21:24, None])[..., 0]
-        tau = np.linalg.solve(np.swapaxes(cs.J, 1, 2), Fxi[..., None])[..., 0]
-        return tau, cs.J, xid
+        return np.asarray(np.linalg.solve(np.swapaxes(J, 1, 2), Fxi[..., None])[..., 0])
 
     def tau_model(
         self, q: FloatArray, qd: FloatArray, qdd: FloatArray, guess: FloatArray | None = None

@@ -282,10 +282,11 @@ def fk_stream(
     err = np.max(np.abs(th - st.theta), axis=1)
     bad = ~(err < tol)
     if np.any(bad):
-        xb, _, eb = fk_legs(desc, th[bad], x[bad] if np.all(np.isfinite(x[bad])) else None)
+        xb, stb, eb = fk_legs(desc, th[bad], x[bad] if np.all(np.isfinite(x[bad])) else None)
         x[bad] = xb
         err[bad] = eb
-        st = legs(desc, x)
+        for f in ("theta", "R", "anchors", "arms", "tips", "rods"):  # only those rows anew
+            getattr(st, f)[bad] = getattr(stb, f)
     return x, st, err
 
 

@@ -136,7 +136,9 @@ class TFlexSensing:
             first = 1
         wrench = np.zeros((n, 6))
         if len(x_m):
-            tau_model, _, acc = self.dynamics.inverse_dynamics(x_m, xi_m, theta_dd=qdd, st=st_m)
+            tau_model, _, acc = self.dynamics.inverse_dynamics(
+                x_m, xi_m, theta_dd=qdd, st=st_m, J=J_m
+            )
             raw = wrench_estimate(J_m, tau_m, tau_model)
             wrench[first:] = self._tared(
                 raw, acc, np.concatenate([[prev[0]], t[:-1]]) if prev is not None else t[:-1]
