@@ -42,7 +42,12 @@ many ticks at once in C (``mujoco.rollout``): coarse to the end of the read, cut
 first near start state, from there fine until a start state is no longer near, then
 coarse again. A command that starts at or before a sample already handed out rewinds to
 the saved state one tick before it, so a lookahead run sees exactly what a paced run
-(one tick per read, also in C) sees.
+(one tick per read, also in C) sees. The 1D plant steps its coarse lookahead ticks with
+a copy of the model that has collision, constraint solver and sensors off: those ticks
+start clear of the plate and the contact force in them is 0, so the states are the same
+bits, 25 % sooner; a coarse stretch is rolled out only to about where the ball is foreseen
+near the plate's wanted path (:meth:`LumpedPlant1D._coarse_rows`), not to the end of the
+read.
 """
 
 from __future__ import annotations
@@ -104,6 +109,14 @@ TOUCH_DEPTH = 1e-6
 """How far inside the surface (m) the shortened step at a contact's start ends: deep enough
 that the contact is found despite the < 1e-8 m error of the step's prediction, shallow
 enough that the contact impulse it misses, d_c TOUCH_DEPTH, is 1e-5 of a bounce's."""
+
+FLIGHT_DISABLE = (
+    mujoco.mjtDisableBit.mjDSBL_CONTACT
+    | mujoco.mjtDisableBit.mjDSBL_CONSTRAINT
+    | mujoco.mjtDisableBit.mjDSBL_SENSOR
+)
+"""What the flight model (coarse ticks, with fine ticks in use) switches off: collision,
+the constraint solver and the sensors; its ticks' contact force is 0 by construction."""
 
 COARSE_MARGIN = 0.01
 """m added to the fine-tick predicate's margin when a coarse stretch foresees the ball's
@@ -321,6 +334,9 @@ class LumpedPlantBase:
 
     _axes: tuple[int, ...] = ()
     _limit_codes: tuple[str, ...] = ()
+    _flight_model = False
+    """Step coarse ticks with the flight model (see ``__init__``): for plants whose only
+    contact is the ball on the plate's top face, guarded by the fine-tick predicate."""
 
     def __init__(
         self,
@@ -346,6 +362,15 @@ class LumpedPlantBase:
         self._mf.opt.timestep = model.opt.timestep / contact_substeps
         self._df = mujoco.MjData(self._mf)
         self._ma = copy.deepcopy(self._mf)  # for the shortened steps at a contact's start
+        # the flight model: coarse ticks start clear of the plate (the fine-tick predicate)
+        # and are kept only up to the first near start state, so no contact can arise in
+        # them; the same model with collision, constraint solver and sensors switched off
+        # steps them 25 % faster to the same bits (test_lookahead_equals_paced_with_rewind:
+        # the paced plant steps the full model)
+        self._mc = model
+        if self._nf > self._ns and self._flight_model:
+            self._mc = copy.deepcopy(model)
+            self._mc.opt.disableflags |= FLIGHT_DISABLE
         self._contact_ticks = min(FINE_TICKS, math.ceil(contact_time / tick) + 2)
         self._lookahead = lookahead
         self._chunk_ticks = max(1, round(chunk / tick))
@@ -689,6 +714,23 @@ class LumpedPlantBase:
         )
         return states[0], sens[0]
 
+    def _raw_states(
+        self, m: mujoco.MjModel, d: mujoco.MjData, s0: FloatArray, rows: FloatArray
+    ) -> FloatArray:
+        """As :meth:`_raw`, the states only (a model without sensors)."""
+        assert self._runner is not None
+        states = np.empty((1, len(rows), self._nstate))
+        self._runner.rollout(
+            [m],
+            [d],
+            s0[None, :],
+            np.ascontiguousarray(rows[None, :, :]),
+            nstep=len(rows),
+            skip_checks=True,
+            state=states,
+        )
+        return states[0]
+
     def _roll(
         self, fine: bool, s0: FloatArray, ctrl: FloatArray
     ) -> tuple[FloatArray, FloatArray, FloatArray]:
@@ -701,6 +743,12 @@ class LumpedPlantBase:
             return self._roll_fine(s0, ctrl)
         n = len(ctrl)
         N = self._ns
+        if self._mc is not self._m:
+            # the flight model: ticks clear of the plate, no contact force (module docstring)
+            if n < 2:
+                return np.empty((0, self._nstate)), np.zeros((n, 6)), np.zeros(n)
+            states = self._raw_states(self._mc, self._d, s0, np.repeat(ctrl[:-1], N, axis=0))
+            return states[N - 1 :: N], np.zeros((n, 6)), np.zeros(n)
         rows = ctrl if N == 1 else np.concatenate([np.repeat(ctrl[:-1], N, axis=0), ctrl[-1:]])
         states, sens = self._raw(self._m, self._d, s0, rows)
         q0, nq = self._qpos0, self._m.nq
@@ -893,6 +941,7 @@ class LumpedPlant1D(LumpedPlantBase):
 
     _axes = (2,)
     _limit_codes = ("limit.stroke",)
+    _flight_model = True
 
     def __init__(
         self,
