@@ -51,9 +51,9 @@ class GuardResult:
 def _clip_stroke(p: FloatArray, limits: PlatformLimits) -> FloatArray:
     """Clip translations (n, 3) into the reachable set described in the module docstring."""
     box = np.asarray(limits.stroke, dtype=float)
-    over = np.abs(p) > box + _TOL
-    if not over.any():
+    if len(p) == 0 or bool(np.all(np.abs(p).max(axis=0) <= box + _TOL)):
         return p  # within the box (to the slack): nothing to clip
+    over = np.abs(p) > box + _TOL
     out = p.copy()
     if limits.stroke_single is None:
         return np.clip(out, -box, box)
@@ -71,6 +71,8 @@ def _clip_stroke(p: FloatArray, limits: PlatformLimits) -> FloatArray:
 
 
 def _clip_tilt(r: FloatArray, tilt: float) -> FloatArray:
+    if not r.any():
+        return r  # no rotation
     sq = np.einsum("ij,ij->i", r, r)
     if not np.any(sq > tilt * tilt):
         return r  # within the limit: nothing to clip
@@ -126,10 +128,11 @@ class SetpointGuard:
         if np.any(h <= 0):
             h = np.maximum(h, self.tick)  # a horizon that starts in the past: spacing >= tick
         reach = np.full(3, lim.stroke_single) if lim.stroke_single else np.asarray(lim.stroke)
-        limited, v_last, v_hit, a_hit = _rate_limit(
+        limited, v_last, v_hit, a_hit, v_in = _rate_limit(
             trans, state.pose[:3], state.velocity, h, lim.velocity, lim.acceleration, reach
         )
-        limited = _clip_stroke(limited, lim)
+        if limited is not trans:
+            limited = _clip_stroke(limited, lim)
         if v_hit:
             faults.append(
                 Fault(
@@ -149,7 +152,10 @@ class SetpointGuard:
         pose[:, :3] = limited
         pose[:, 3:] = rot
         twist = np.zeros((n, 6))
-        twist[:, :3] = np.diff(np.vstack([state.pose[:3], limited]), axis=0) / h[:, None]
+        if limited is trans and v_in is not None:
+            twist[:, :3] = v_in  # the request's own rates: nothing was limited
+        else:
+            twist[:, :3] = _rates(limited, state.pose[:3], h)
         if len(horizon.twist):
             twist[:, 3:] = horizon.twist[:, 3:]
         out = SetpointHorizon(horizon.t.copy(), pose, twist)
@@ -167,16 +173,28 @@ class SetpointGuard:
         return SetpointHorizon(t, pose)
 
 
+def _rates(p: FloatArray, p0: FloatArray, h: FloatArray) -> FloatArray:
+    """Finite-difference rates ``(p[k] - p[k-1]) / h[k]``, ``p[-1] = p0``."""
+    v = np.empty_like(p)
+    v[0] = p[0] - p0
+    np.subtract(p[1:], p[:-1], out=v[1:])
+    v /= h[:, None]
+    return v
+
+
 def _within(
     p: FloatArray, p0: FloatArray, v0: FloatArray, h: FloatArray, v_max: float, a_max: float
-) -> int:
-    """Index of the first sample that breaks the velocity or acceleration limit, or -1."""
-    v = np.diff(np.vstack([p0, p]), axis=0) / h[:, None]
-    dv = np.diff(np.vstack([v0, v]), axis=0)
-    bad = np.any(np.abs(v) > v_max + _TOL, axis=1) | np.any(
-        np.abs(dv) > a_max * h[:, None] + _TOL, axis=1
+) -> tuple[int, FloatArray]:
+    """Index of the first sample that breaks the velocity or acceleration limit (or -1),
+    and the rates of ``p``."""
+    v = _rates(p, p0, h)
+    dv = np.empty_like(v)
+    dv[0] = v[0] - v0
+    np.subtract(v[1:], v[:-1], out=dv[1:])
+    bad = (np.abs(v) > v_max + _TOL).any(axis=1) | (np.abs(dv) > a_max * h[:, None] + _TOL).any(
+        axis=1
     )
-    return int(np.argmax(bad)) if bad.any() else -1
+    return (int(np.argmax(bad)) if bad.any() else -1), v
 
 
 def _rate_limit(
@@ -187,18 +205,18 @@ def _rate_limit(
     v_max: float,
     a_max: float,
     reach: FloatArray,
-) -> tuple[FloatArray, FloatArray, bool, bool]:
+) -> tuple[FloatArray, FloatArray, bool, bool, FloatArray | None]:
     """Sequential velocity and acceleration limiter; returns the limited positions.
 
     Besides ``|v| <= v_max`` and ``|dv| <= a_max h``, the speed towards a stroke end is
     bounded by ``sqrt(2 a_max d)`` (``d`` the distance left), so braking in time keeps the
     limited path inside the stroke. Samples before the first violation pass untouched, and
-    once the limited path has rejoined the request the rest is checked in one go.
+    once the limited path has rejoined the request the rest is checked in one go. The
+    last element: the rates of ``p`` when nothing was limited (``p`` itself returned).
     """
-    first = _within(p, p0, v0, h, v_max, a_max)
+    first, v_req_all = _within(p, p0, v0, h, v_max, a_max)
     if first < 0:
-        v_end = (p[-1] - (p[-2] if len(p) > 1 else p0)) / h[-1]
-        return p, v_end, False, False
+        return p, v_req_all[-1].copy(), False, False, v_req_all
     out = p.copy()
     pos = (p[first - 1] if first > 0 else p0).astype(float).copy()
     vel = ((pos - (p[first - 2] if first > 1 else p0)) / h[first - 1] if first > 0 else v0).copy()
@@ -221,8 +239,8 @@ def _rate_limit(
         vel = v
         out[k] = pos
         if k + 1 < p.shape[0] and np.allclose(v, v_req, rtol=0, atol=1e-12):
-            rest = _within(p[k + 1 :], pos, vel, h[k + 1 :], v_max, a_max)
+            rest, _v = _within(p[k + 1 :], pos, vel, h[k + 1 :], v_max, a_max)
             if rest < 0:  # back on the requested path: the rest is within the limits
                 v_end = (p[-1] - (p[-2] if p.shape[0] - k > 2 else pos)) / h[-1]
-                return out, v_end, v_hit, a_hit
-    return out, vel, v_hit, a_hit
+                return out, v_end, v_hit, a_hit, None
+    return out, vel, v_hit, a_hit, None
