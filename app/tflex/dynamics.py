@@ -89,6 +89,7 @@ class ChainState:
     qdd: FloatArray  # (n, 6, 3)
     rows: FloatArray  # (n, 6, 3, 3): row k maps the anchor velocity to joint k's rate
     twist_rate: FloatArray  # (n, 6)
+    Jinv: FloatArray | None = None  # (n, 6, 6) J^-1, when the caller gave it
 
 
 def chain_state(
@@ -99,6 +100,7 @@ def chain_state(
     theta_dd: FloatArray | None = None,
     st: LegState | None = None,
     J: FloatArray | None = None,
+    Jinv: FloatArray | None = None,
 ) -> ChainState:
     """Every leg's joint positions, rates and accelerations for platform motion
     (pose, twist, twist rate), derived from the rod closures:
@@ -107,7 +109,8 @@ def chain_state(
     Give either ``twist_rate`` or the actuators' ``theta_dd`` (then the twist rate follows
     from ``J xi_dot = theta_dd - (J_dot xi)``, the rod-direction projection of the same).
     The U angles: ``n_c = cos b cos a n0 - cos b sin a a2 + sin b a1`` in the crank frame.
-    ``st`` and ``J`` (the legs and the Jacobian at ``pose``), when the caller has them."""
+    ``st``, ``J`` and ``Jinv`` (the legs, the Jacobian and its inverse at ``pose``), when
+    the caller has them."""
     if st is None:
         st = legs(desc, pose)
     if J is None:
@@ -120,7 +123,7 @@ def chain_state(
     W = V + s * KV + (1.0 - c) * KKV  # (n, 6, 3 vectors, 3)
     a1w, a2c, n0w = W[..., 0, :], W[..., 1, :], W[..., 2, :]
     nrm = st.rods
-    proj = (W @ nrm[..., None])[..., 0]  # n . (a1w, a2c, n0w)
+    proj = np.einsum("nlij,nlj->nli", W, nrm)  # n . (a1w, a2c, n0w)
     beta = np.arcsin(np.clip(proj[..., 0], -1.0, 1.0))
     alpha = np.arctan2(-proj[..., 1], proj[..., 2])
     a2w = a2c * np.cos(alpha)[..., None] + n0w * np.sin(alpha)[..., None]
@@ -135,7 +138,7 @@ def chain_state(
     xi = np.asarray(twist, dtype=np.float64).reshape(-1, 6)
     v, w = xi[:, None, :3], xi[:, None, 3:]
     va = v + cross(w, st.arms)
-    qd = (rows @ va[..., None])[..., 0]
+    qd = np.einsum("nlij,nlj->nli", rows, va)
     # velocity-product acceleration of the rod tip (q_dd = 0), derived in the docstring:
     # w1 x (w1 x cb) = -th_dot^2 cb (u is a unit vector normal to the crank), and the
     # cross products of the turned frame vectors follow from those of the fixed ones:
@@ -161,14 +164,17 @@ def chain_state(
         # n . P_dd on both sides; the alpha, beta columns are perpendicular to n
         jdot_xi = -dot(nrm, bias - centripetal) / dot(nrm, c0)
         rhs = np.asarray(theta_dd, dtype=np.float64).reshape(-1, 6) - jdot_xi
-        xid = np.asarray(np.linalg.solve(J, rhs[..., None])[..., 0], dtype=np.float64)
+        if Jinv is not None:
+            xid = np.einsum("nij,nj->ni", Jinv, rhs)
+        else:
+            xid = np.asarray(np.linalg.solve(J, rhs[..., None])[..., 0], dtype=np.float64)
     else:
         xid = np.asarray(twist_rate, dtype=np.float64).reshape(-1, 6)
     xid = np.asarray(xid, dtype=np.float64)
     acc = xid[:, None, :3] + cross(xid[:, None, 3:], st.arms) + centripetal - bias
-    qdd = (rows @ acc[..., None])[..., 0]
+    qdd = np.einsum("nlij,nlj->nli", rows, acc)
     q = np.stack([st.theta, alpha, beta], -1)
-    return ChainState(st, J, q, qd, qdd, rows, xid)
+    return ChainState(st, J, q, qd, qdd, rows, xid, Jinv)
 
 
 class TFlexDynamics:
@@ -205,14 +211,15 @@ class TFlexDynamics:
         theta_dd: FloatArray | None = None,
         st: LegState | None = None,
         J: FloatArray | None = None,
+        Jinv: FloatArray | None = None,
     ) -> tuple[FloatArray, FloatArray, FloatArray]:
         """As :meth:`tau_from_motion`, also returning the platform's twist rate (n, 6);
-        ``st`` and ``J`` at ``pose`` when the caller has them."""
-        cs = chain_state(self.desc, pose, twist, twist_rate, theta_dd, st, J)
+        ``st``, ``J`` and ``Jinv`` (J^-1) at ``pose`` when the caller has them."""
+        cs = chain_state(self.desc, pose, twist, twist_rate, theta_dd, st, J, Jinv)
         Q, V, A = self._tree_motion(cs, pose, twist)
         F = self._rnea(Q, V, A)
         R = cs.legs.R
-        tau = self._project(F, cs.q, cs.rows, cs.legs.arms, R, cs.J)
+        tau = self._project(F, cs.q, cs.rows, cs.legs.arms, R, cs.J, Jinv)
         return tau, cs.J, cs.twist_rate
 
     def joint_space(
@@ -224,37 +231,30 @@ class TFlexDynamics:
     ) -> tuple[FloatArray, FloatArray]:
         """The actuators' torque as an affine map of their accelerations at (pose, twist):
         ``tau = A theta_dd + b``, A (n, 6, 6), b (n, 6). The tree's accelerations are affine
-        in ``theta_dd`` (``xi_dot = J^-1 (theta_dd - J_dot xi)``, chain_state), and rnea is
-        affine in the accelerations, so b is the inverse dynamics at ``theta_dd = 0`` and
-        column i of A that at the unit acceleration e_i minus b (one chain state, seven
-        rnea columns per sample)."""
+        in ``theta_dd``: ``a = a_0 + D theta_dd`` with ``D = G J^-1`` (``xi_dot = J^-1
+        (theta_dd - J_dot xi)``, chain_state; G maps the platform's twist to the tree's
+        velocities), and the torque projection is ``J^-T G^T = D^T``, so b is the inverse
+        dynamics at ``theta_dd = 0`` and ``A = D^T M D`` with the tree's mass matrix M
+        (pinocchio's crba; derived)."""
         x = np.asarray(pose, dtype=np.float64).reshape(-1, 6)
         n = x.shape[0]
         cs = chain_state(self.desc, x, twist, theta_dd=np.zeros((n, 6)), st=st, J=J)
         Q, V, A0 = self._tree_motion(cs, x, twist)
-        # twist rate per unit actuator acceleration: the columns of J^-1, as rows (n, i, 6)
-        Xd = np.swapaxes(np.linalg.inv(cs.J), 1, 2)
-        arms = cs.legs.arms[:, None]
-        dacc = Xd[:, :, None, :3] + cross(Xd[:, :, None, 3:], arms)  # (n, i, leg, 3)
-        dqdd = (cs.rows[:, None] @ dacc[..., None])[..., 0]
-        Rt = np.swapaxes(cs.legs.R, 1, 2)[:, None]
-        dal = (Rt @ Xd[:, :, :3, None])[..., 0]
-        dwl = (Rt @ Xd[:, :, 3:, None])[..., 0]
-        dA = np.concatenate([dqdd.reshape(n, 6, 18), dal, dwl], 2)  # (n, i, 24)
-        A7 = np.empty((24, 7, n), order="F")  # column 7 k + j: sample k, e_j (j = 0: none)
-        A7[:, 0] = A0
-        A7[:, 1:] = A0[:, None] + np.transpose(dA, (2, 1, 0))
-        Q7 = np.repeat(Q, 7, axis=1)
-        V7 = np.repeat(V, 7, axis=1)
-        F = self._rnea(
-            np.asfortranarray(Q7), np.asfortranarray(V7), A7.reshape(24, 7 * n, order="F")
-        )
-        rep = np.repeat(np.arange(n), 7)
-        tau = self._project(
-            F, cs.q[rep], cs.rows[rep], cs.legs.arms[rep], cs.legs.R[rep], cs.J[rep]
-        ).reshape(n, 7, 6)
-        b = tau[:, 0]
-        return np.swapaxes(tau[:, 1:] - tau[:, :1], 1, 2), b
+        b = self._project(self._rnea(Q, V, A0), cs.q, cs.rows, cs.legs.arms, cs.legs.R, cs.J)
+        # D's columns: the tree's accelerations per unit actuator acceleration
+        Xd = np.swapaxes(np.linalg.inv(cs.J), 1, 2)  # (n, i, 6): J^-1 e_i
+        dacc = Xd[:, :, None, :3] + cross(Xd[:, :, None, 3:], cs.legs.arms[:, None])
+        dqdd = np.einsum("nlab,nilb->nila", cs.rows, dacc)  # (n, i, leg, 3)
+        Rt = np.swapaxes(cs.legs.R, 1, 2)
+        dal = np.einsum("nab,nib->nia", Rt, Xd[:, :, :3])
+        dwl = np.einsum("nab,nib->nia", Rt, Xd[:, :, 3:])
+        D = np.concatenate([dqdd.reshape(n, 6, 18), dal, dwl], 2)  # (n, i, 24) = D^T
+        M = np.empty((n, 24, 24))
+        model, data, crba = self.model, self.data, pin.crba
+        for k in range(n):
+            M[k] = crba(model, data, Q[:, k])
+        A = D @ M @ np.swapaxes(D, 1, 2)
+        return A, b
 
     def _tree_motion(
         self, cs: ChainState, pose: FloatArray, twist: FloatArray
@@ -300,15 +300,18 @@ class TFlexDynamics:
         arms: FloatArray,
         R: FloatArray,
         J: FloatArray,
+        Jinv: FloatArray | None = None,
     ) -> FloatArray:
         """``tau = J^-T G^T (F + K q)``: the tree's joint forces onto the actuators."""
         n = F.shape[0]
         f_leg = F[:, :18].reshape(n, 6, 3) + self._k * q
         # G_k = [row_k, r x row_k]: sum over each leg's joints, then over the legs
-        g = np.sum(f_leg[..., None] * rows, axis=2)  # (n, 6, 3)
+        g = np.einsum("nlk,nlkj->nlj", f_leg, rows)  # (n, 6, 3)
         Fxi = np.concatenate([g.sum(1), cross(arms, g).sum(1)], 1)
         Fxi[:, :3] += (R @ F[:, 18:21, None])[..., 0]
         Fxi[:, 3:] += (R @ F[:, 21:24, None])[..., 0]
+        if Jinv is not None:
+            return np.asarray(np.einsum("nji,nj->ni", Jinv, Fxi))
         return np.asarray(np.linalg.solve(np.swapaxes(J, 1, 2), Fxi[..., None])[..., 0])
 
     def tau_model(

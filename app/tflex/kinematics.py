@@ -108,6 +108,9 @@ class LegState:
     rods: FloatArray  # n_i, unit rod directions, world
 
 
+_LEG_FIELDS = ("theta", "R", "anchors", "arms", "tips", "rods")
+
+
 def _as2d(pose: FloatArray) -> FloatArray:
     p = np.asarray(pose, dtype=np.float64)
     return p[None] if p.ndim == 1 else p
@@ -172,11 +175,12 @@ def condition_number(
     return c[0] if np.ndim(pose) == 1 else c
 
 
-def compose(pose: FloatArray, dxi: FloatArray) -> FloatArray:
-    """Pose moved by a small twist step ``dxi`` (world axes): p + dv, exp([dw]) R."""
+def compose(pose: FloatArray, dxi: FloatArray, R0: FloatArray | None = None) -> FloatArray:
+    """Pose moved by a small twist step ``dxi`` (world axes): p + dv, exp([dw]) R
+    (``R0``: the pose's rotation matrices, when the caller has them)."""
     x = _as2d(pose)
     d = _as2d(dxi)
-    R = rotvec_to_matrix(d[:, 3:]) @ rotvec_to_matrix(x[:, 3:])
+    R = rotvec_to_matrix(d[:, 3:]) @ (rotvec_to_matrix(x[:, 3:]) if R0 is None else R0)
     return np.concatenate([x[:, :3] + d[:, :3], matrix_to_rotvec(R)], axis=1)
 
 
@@ -269,23 +273,36 @@ def fk_stream(
         xa, sta, erra = fk_legs(desc, th[idx], guess)
     if stride == 1 or n == 1:
         return xa, sta, erra
-    Ja = jacobian_from_legs(desc, sta)
     k = np.arange(n) // stride
-    x = xa[k] + np.linalg.solve(Ja[k], (th - th[idx][k])[..., None])[..., 0]
+    Ja_inv = np.linalg.inv(jacobian_from_legs(desc, sta))[k]
+    x = xa[k] + np.einsum("nij,nj->ni", Ja_inv, th - th[idx][k])
     st = legs(desc, x)
     J = jacobian_from_legs(desc, st)
     step = np.asarray(
         np.linalg.solve(J, np.nan_to_num(th - st.theta)[..., None])[..., 0], np.float64
     )
-    x = compose(x, step)
+    x = compose(x, step, st.R)
     st = legs(desc, x)
     err = np.max(np.abs(th - st.theta), axis=1)
     bad = ~(err < tol)
+    if np.any(bad):  # far from the anchor (a fast stretch): one more Newton step there
+        sb = LegState(*(getattr(st, f)[bad] for f in _LEG_FIELDS))
+        r = np.nan_to_num(th[bad] - sb.theta)
+        xn = compose(x[bad], np.linalg.solve(jacobian_from_legs(desc, sb), r[..., None])[..., 0])
+        stn = legs(desc, xn)
+        en = np.max(np.abs(th[bad] - stn.theta), axis=1)
+        ok = en < tol
+        rows = np.flatnonzero(bad)[ok]
+        x[rows] = xn[ok]
+        err[rows] = en[ok]
+        for f in _LEG_FIELDS:
+            getattr(st, f)[rows] = getattr(stn, f)[ok]
+        bad[rows] = False
     if np.any(bad):
         xb, stb, eb = fk_legs(desc, th[bad], x[bad] if np.all(np.isfinite(x[bad])) else None)
         x[bad] = xb
         err[bad] = eb
-        for f in ("theta", "R", "anchors", "arms", "tips", "rods"):  # only those rows anew
+        for f in _LEG_FIELDS:  # only those rows anew
             getattr(st, f)[bad] = getattr(stb, f)
     return x, st, err
 

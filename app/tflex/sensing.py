@@ -43,7 +43,6 @@ from app.tflex.kinematics import (
     fk_stream,
     jacobian_from_legs,
     legs,
-    twist_from_rates,
 )
 
 
@@ -75,14 +74,14 @@ class TFlexSensing:
         """kg, from the tare's vertical force"""
 
     def _previous(self, t0: float) -> tuple[Any, ...] | None:
-        """(t, q, qd, pose, tau, twist, J, legs (1 row)) of the last sample seen before
-        ``t0``."""
+        """(t, q, qd, pose, tau, twist, J, legs (1 row), J^-1) of the last sample seen
+        before ``t0``."""
         for seg in reversed(self._hist):
             i = int(np.searchsorted(seg[0], t0 - 1e-9)) - 1
             if i >= 0:
                 st: LegState = seg[7]
                 row = LegState(*(getattr(st, f)[i : i + 1] for f in _LEG))
-                return (*(a[i] for a in seg[:7]), row)
+                return (*(a[i] for a in seg[:7]), row, seg[8][i])
         return None
 
     def __call__(self, batch: SampleBatch) -> PlatformStates:
@@ -110,11 +109,14 @@ class TFlexSensing:
             pose[bad] = np.where((err_b > 1e-9)[:, None], np.nan, pose[bad])
             st = legs(self.desc, pose)
         J = jacobian_from_legs(self.desc, st)
-        twist = twist_from_rates(J, qd)
+        # J^-1 once: the twist, the chain's accelerations and the torque projection need it
+        Jinv = np.linalg.inv(J)
+        twist = np.einsum("nij,nj->ni", Jinv, qd)
         # the wrench at the previous sample and at every sample of this batch but the last
         if prev is not None and n == 1:  # the live path: the previous sample alone
             st_m = prev[7]
             x_m, xi_m, J_m, tau_m = prev[3][None], prev[5][None], prev[6][None], prev[4][None]
+            Ji_m = prev[8][None]
             qdd = (qd - prev[2]) / (t[0] - prev[0])
             first = 0
         elif prev is not None:
@@ -125,6 +127,7 @@ class TFlexSensing:
             x_m = np.concatenate([prev[3][None], pose[:-1]])
             xi_m = np.concatenate([prev[5][None], twist[:-1]])
             J_m = np.concatenate([prev[6][None], J[:-1]])
+            Ji_m = np.concatenate([prev[8][None], Jinv[:-1]])
             tau_m = np.concatenate([prev[4][None], tau[:-1]])
             qdd = np.diff(np.concatenate([prev[2][None], qd]), axis=0)
             qdd /= np.diff(np.concatenate([[prev[0]], t]))[:, None]
@@ -132,18 +135,19 @@ class TFlexSensing:
         else:
             st_m = LegState(*(getattr(st, f)[:-1] for f in _LEG))
             x_m, xi_m, J_m, tau_m = pose[:-1], twist[:-1], J[:-1], tau[:-1]
+            Ji_m = Jinv[:-1]
             qdd = np.diff(qd, axis=0) / np.diff(t)[:, None]
             first = 1
         wrench = np.zeros((n, 6))
         if len(x_m):
             tau_model, _, acc = self.dynamics.inverse_dynamics(
-                x_m, xi_m, theta_dd=qdd, st=st_m, J=J_m
+                x_m, xi_m, theta_dd=qdd, st=st_m, J=J_m, Jinv=Ji_m
             )
             raw = wrench_estimate(J_m, tau_m, tau_model)
             wrench[first:] = self._tared(
                 raw, acc, np.concatenate([[prev[0]], t[:-1]]) if prev is not None else t[:-1]
             )
-        self._hist = [*self._hist[-1:], (t, q, qd, pose, tau, twist, J, st)]
+        self._hist = [*self._hist[-1:], (t, q, qd, pose, tau, twist, J, st, Jinv)]
         return PlatformStates(t, pose, twist, wrench)
 
     def _tared(self, raw: FloatArray, acc: FloatArray, t: FloatArray) -> FloatArray:
