@@ -60,26 +60,32 @@ def axis_rotation(axis: FloatArray, angle: FloatArray) -> FloatArray:
     return np.asarray(np.eye(3) + s * K + c * (K @ K))
 
 
-_SKEW_IDX = np.array([[0, 2, 1], [2, 0, 0], [1, 0, 0]])
-_SKEW_SGN = np.array([[0.0, -1.0, 1.0], [1.0, 0.0, -1.0], [-1.0, 1.0, 0.0]])
-
-
 def rotvec_to_matrix(rv: FloatArray) -> FloatArray:
     """Rodrigues: (..., 3) -> (..., 3, 3),
     ``R = (1 - c th^2) I + s [v]x + c v v^T`` with ``s = sin th / th``,
-    ``c = (1 - cos th) / th^2`` (series below 1e-6 rad)."""
-    th2 = (rv * rv).sum(-1)
+    ``c = (1 - cos th) / th^2`` (series below 1e-6 rad); written out per element."""
+    rv = np.asarray(rv, dtype=np.float64)
+    x, y, z = rv[..., 0], rv[..., 1], rv[..., 2]
+    xx, yy, zz = x * x, y * y, z * z
+    th2 = xx + yy + zz
     th = np.sqrt(th2)
     small = th < 1e-6
     ths = np.where(small, 1.0, th)
-    s = np.where(small, 1.0 - th2 / 6.0, np.sin(ths) / ths)[..., None, None]
-    c = np.where(small, 0.5 - th2 / 24.0, (1.0 - np.cos(ths)) / (ths * ths))[..., None, None]
-    K = rv[..., _SKEW_IDX] * _SKEW_SGN
-    return np.asarray(
-        (1.0 - c * th2[..., None, None]) * np.eye(3)
-        + s * K
-        + c * (rv[..., :, None] * rv[..., None, :])
-    )
+    s = np.where(small, 1.0 - th2 / 6.0, np.sin(ths) / ths)
+    c = np.where(small, 0.5 - th2 / 24.0, (1.0 - np.cos(ths)) / (ths * ths))
+    out = np.empty((*rv.shape[:-1], 3, 3))
+    cxy, cxz, cyz = c * x * y, c * x * z, c * y * z
+    sx, sy, sz = s * x, s * y, s * z
+    out[..., 0, 0] = 1.0 - c * (yy + zz)
+    out[..., 1, 1] = 1.0 - c * (xx + zz)
+    out[..., 2, 2] = 1.0 - c * (xx + yy)
+    out[..., 0, 1] = cxy - sz
+    out[..., 1, 0] = cxy + sz
+    out[..., 0, 2] = cxz + sy
+    out[..., 2, 0] = cxz - sy
+    out[..., 1, 2] = cyz - sx
+    out[..., 2, 1] = cyz + sx
+    return out
 
 
 def matrix_to_rotvec(R: FloatArray) -> FloatArray:
@@ -120,13 +126,13 @@ def legs(desc: TFlexDescription, pose: FloatArray) -> LegState:
     """Closed-form IK with every leg's geometry; unreachable legs give NaN angles."""
     x = _as2d(pose)
     R = rotvec_to_matrix(x[:, 3:])
-    arms = np.swapaxes(R @ desc.platform_anchors.T, 1, 2)
-    P = desc.neutral_position + x[:, None, :3] + arms
+    arms = np.einsum("nij,lj->nli", R, desc.platform_anchors)
+    P = arms + (desc.neutral_position + x[:, None, :3])
     w = P - desc.base_points
     a, L = desc.crank_length, desc.rod_length
-    A = 2 * a * dot(w, desc.crank_e1)
-    B = 2 * a * dot(w, desc.crank_e2)
-    C = dot(w, w) + a * a - L * L
+    A = np.einsum("nlk,lk->nl", w, 2 * a * desc.crank_e1)
+    B = np.einsum("nlk,lk->nl", w, 2 * a * desc.crank_e2)
+    C = np.einsum("nlk,nlk->nl", w, w) + (a * a - L * L)
     rho = np.sqrt(A * A + B * B)
     with np.errstate(invalid="ignore"):
         ac = np.arccos(C / rho)
