@@ -138,6 +138,10 @@ def main(argv: list[str] | None = None) -> int:
     )
     a = ap.parse_args(argv)
     prio = None if a.no_realtime else 50
+    # target and relay stand for other machines: below the station's priority, so that
+    # on this one machine they never hold off the station's response (they are not
+    # what is measured, and on the booth they do not share its CPU)
+    other = None if prio is None else prio - 10
     life = 3 * a.seconds + 30
     procs: list[subprocess.Popen[str]] = []
     try:
@@ -145,7 +149,7 @@ def main(argv: list[str] | None = None) -> int:
         tproc, taddr = _spawn(
             "from app.bridge.target import serve_target; "
             f"serve_target({a.plant!r}, '127.0.0.1', 0, duration={life}, "
-            f"realtime_priority={prio})"
+            f"realtime_priority={other})"
         )
         procs.append(tproc)
         if not a.no_relay:
@@ -153,14 +157,14 @@ def main(argv: list[str] | None = None) -> int:
                 "from app.bridge.relay import main; "
                 f"main(['--target', '{taddr[0]}:{taddr[1]}', '--loss', '{a.loss}', "
                 f"'--delay', '{a.delay}', '--lifetime', '{life}', '--idle', '{life}'"
-                + (f", '--realtime-priority', '{prio}'])" if prio else "])")
+                + (f", '--realtime-priority', '{other}'])" if other else "])")
             )
             procs.append(rproc)
         if a.bouncer:
             bproc, baddr = _spawn(
                 "from app.bridge.target import serve_target; "
                 f"serve_target('lumped', '127.0.0.1', 0, duration={life}, "
-                f"realtime_priority={prio})"
+                f"realtime_priority={other})"
             )
             procs.append(bproc)
         rt = set_realtime(prio)
