@@ -469,7 +469,7 @@ class HexapodPlant:
         """The nominal model's torque at the reference (the T-Flex's non-adaptive
         feedforward): ``tau_ff = A theta_ref_dd + b`` with the joint-space inertia ``A``
         and the bias ``b`` (gravity, flexures, velocity terms) of the inverse dynamics at
-        every ``ff_every``-th tick (zero and unit accelerations), held until
+        every ``ff_every``-th tick (``TFlexDynamics.joint_space``), held until
         the next, while the reference acceleration is applied every tick (it changes in
         milliseconds, A and b with the configuration). Rates by backward differences of
         theta_ref; ``hist`` (n + 2, 6): theta_ref at the two ticks before and at each
