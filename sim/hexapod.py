@@ -51,6 +51,7 @@ from app.plant import (
 from app.tflex.description import TFLEX, TFlexDescription
 from app.tflex.dynamics import TFlexDynamics
 from app.tflex.kinematics import (
+    LegState,
     jacobian,
     jacobian_from_legs,
     legs,
@@ -465,7 +466,13 @@ class HexapodPlant:
             out[:, a] = np.interp(t, self._sp_t, self._sp_pose[:, a])
         return out
 
-    def _feedforward(self, js: np.ndarray, pose_ref: FloatArray, hist: FloatArray) -> FloatArray:
+    def _feedforward(
+        self,
+        js: np.ndarray,
+        pose_ref: FloatArray,
+        hist: FloatArray,
+        st_ref: LegState | None = None,
+    ) -> FloatArray:
         """The nominal model's torque at the reference (the T-Flex's non-adaptive
         feedforward): ``tau_ff = A theta_ref_dd + b`` with the joint-space inertia ``A``
         and the bias ``b`` (gravity, flexures, velocity terms) of the inverse dynamics at
@@ -473,7 +480,8 @@ class HexapodPlant:
         the next, while the reference acceleration is applied every tick (it changes in
         milliseconds, A and b with the configuration). Rates by backward differences of
         theta_ref; ``hist`` (n + 2, 6): theta_ref at the two ticks before and at each
-        tick. Deterministic per tick, so paced and lookahead runs compute the same."""
+        tick; ``st_ref``: the legs at ``pose_ref`` when the caller has them. Deterministic
+        per tick, so paced and lookahead runs compute the same."""
         tick, N = self.params.tick, self.params.ff_every
         th = hist[2:]
         th1 = hist[1:-1]
@@ -482,7 +490,11 @@ class HexapodPlant:
         keep = self._ff_j < js[0]
         if len(idx):
             thd = (th[idx] - th1[idx]) / tick
-            st = legs(self.desc, pose_ref[idx])
+            st = (
+                legs(self.desc, pose_ref[idx])
+                if st_ref is None
+                else LegState(*(getattr(st_ref, f)[idx] for f in _LEG_FIELDS))
+            )
             J = jacobian_from_legs(self.desc, st)
             xi = np.asarray(np.linalg.solve(J, thd[..., None])[..., 0], dtype=np.float64)
             A_new, b_new = self._dyn.joint_space(pose_ref[idx], xi, st=st, J=J)
@@ -511,10 +523,12 @@ class HexapodPlant:
         js = np.arange(self._pj, self._pj + n)
         tick = p.tick
         pose_ref = self._reference((js * tick).astype(np.float64))
+        st_ref: LegState | None = None
         if n == 1 and self._last_ref is not None and np.array_equal(pose_ref, self._last_ref[0]):
             th_ref = self._last_ref[1]  # holding a pose: same IK
         else:
-            th_ref = legs(self.desc, pose_ref).theta
+            st_ref = legs(self.desc, pose_ref)
+            th_ref = st_ref.theta
         self._last_ref = (pose_ref[-1:], th_ref[-1:])
         bad = ~np.all(np.isfinite(th_ref), axis=1)
         hist = np.concatenate([self._ref_before(int(js[0])), th_ref])
@@ -524,7 +538,8 @@ class HexapodPlant:
                 hist[i + 2] = hist[i + 1]
                 pose_ref[i] = pose_ref[i - 1] if i > 0 else 0.0
             th_ref = hist[2:]
-        ff = self._feedforward(js, pose_ref, hist)
+            st_ref = None  # the poses changed
+        ff = self._feedforward(js, pose_ref, hist, st_ref)
         thd_ref = (th_ref - hist[1:-1]) / tick
         self._ref_store(js, th_ref)
         ctrl = np.zeros((n, self._nctrl))
@@ -669,6 +684,9 @@ class HexapodPlant:
         if p.model_drift != 0.0:
             tau = tau + (p.model_drift * s.j * p.tick)[:, None] * self._drift_tau
         return tau
+
+
+_LEG_FIELDS = ("theta", "R", "anchors", "arms", "tips", "rods")
 
 
 def _quat_to_rotvec(q: FloatArray) -> FloatArray:
