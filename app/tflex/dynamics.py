@@ -31,6 +31,7 @@ from app.tflex.description import TFLEX, TFlexDescription
 from app.tflex.kinematics import (
     LegState,
     cross,
+    dot,
     fk,
     jacobian_from_legs,
     legs,
@@ -114,55 +115,54 @@ def chain_state(
         st = legs(desc, pose)
     if J is None:
         J = jacobian_from_legs(desc, st)
-    # components first, samples last (3, 6 legs, n): every operation below runs over the
-    # samples in one contiguous inner loop (the (n, 6, 3) layout's inner loops are 3 long)
-    u = desc.hinge_axes.T[:, :, None]
-    V, KV, KKV = (np.transpose(f, (1, 2, 0))[..., None] for f in desc.crank_frames)
-    th = st.theta.T  # (6, n)
-    c = np.cos(th)
-    s = np.sin(th)
-    nrm = _soa(st.rods)
-    arms = _soa(st.arms)
+    u = desc.hinge_axes
+    V, KV, KKV = desc.crank_frames
     # a1, a2, n0 turned with the crank (Rodrigues: v + sin K v + (1 - cos) K^2 v)
-    cm = 1.0 - c
-    a1w = V[0] + s * KV[0] + cm * KKV[0]
-    a2c = V[1] + s * KV[1] + cm * KKV[1]
-    n0w = V[2] + s * KV[2] + cm * KKV[2]
-    beta = np.arcsin(np.clip(_dot(a1w, nrm), -1.0, 1.0))
-    alpha = np.arctan2(-_dot(a2c, nrm), _dot(n0w, nrm))
-    ca, sa = np.cos(alpha), np.sin(alpha)
-    a2w = a2c * ca + n0w * sa
+    c = np.cos(st.theta)[..., None, None]
+    s = np.sin(st.theta)[..., None, None]
+    W = V + s * KV + (1.0 - c) * KKV  # (n, 6, 3 vectors, 3)
+    a1w, a2c, n0w = W[..., 0, :], W[..., 1, :], W[..., 2, :]
+    nrm = st.rods
+    proj = np.einsum("nlij,nlj->nli", W, nrm)  # n . (a1w, a2c, n0w)
+    beta = np.arcsin(np.clip(proj[..., 0], -1.0, 1.0))
+    alpha = np.arctan2(-proj[..., 1], proj[..., 2])
+    a2w = a2c * np.cos(alpha)[..., None] + n0w * np.sin(alpha)[..., None]
     ln = desc.rod_length * nrm
-    c0 = _cross(u, _soa(st.anchors) - desc.base_points.T[:, :, None])
-    c1 = _cross(a1w, ln)
-    c2 = _cross(a2w, ln)
+    c0 = cross(u, st.anchors - desc.base_points)
+    c1 = cross(a1w, ln)
+    c2 = cross(a2w, ln)
     # inverse of the column matrix [c0 c1 c2]: rows (c1 x c2, c2 x c0, c0 x c1) / det
-    r0 = _cross(c1, c2)
-    inv_det = 1.0 / _dot(c0, r0)
-    r0 = r0 * inv_det
-    r1 = _cross(c2, c0) * inv_det
-    r2 = _cross(c0, c1) * inv_det
-    xi = np.asarray(twist, dtype=np.float64).reshape(-1, 6).T  # (6, n)
-    v, w = xi[:3, None, :], xi[3:, None, :]
-    va = v + _cross(w, arms)
-    td, ad, bd = _dot(r0, va), _dot(r1, va), _dot(r2, va)
+    r0 = cross(c1, c2)
+    det = dot(c0, r0)[..., None, None]
+    rows = np.stack([r0, cross(c2, c0), cross(c0, c1)], -2) / det
+    xi = np.asarray(twist, dtype=np.float64).reshape(-1, 6)
+    v, w = xi[:, None, :3], xi[:, None, 3:]
+    va = v + cross(w, st.arms)
+    qd = np.einsum("nlij,nlj->nli", rows, va)
     # velocity-product acceleration of the rod tip (q_dd = 0), derived in the docstring:
     # w1 x (w1 x cb) = -th_dot^2 cb (u is a unit vector normal to the crank), and the
     # cross products of the turned frame vectors follow from those of the fixed ones:
     # u x (Rc v) = Rc (u x v) = cos K v + sin K^2 v, a1 x a2 = n0, a1 x n0 = -a2
-    u_a1w = c * KV[0] + s * KKV[0]
-    u_a2w = ca * (c * KV[1] + s * KKV[1]) + sa * (c * KV[2] + s * KKV[2])
+    td, ad, bd = qd[..., 0:1], qd[..., 1:2], qd[..., 2:3]
+    UW = c * KV + s * KKV  # u x (a1w, a2c, n0w)
+    ca, sa = np.cos(alpha)[..., None], np.sin(alpha)[..., None]
+    u_a2w = ca * UW[..., 1, :] + sa * UW[..., 2, :]
     a1w_a2w = ca * n0w - sa * a2c
-    wdot3 = (ad * td) * u_a1w + bd * (td * u_a2w + ad * a1w_a2w)
+    wdot3 = ad * td * UW[..., 0, :] + bd * (td * u_a2w + ad * a1w_a2w)
     w3 = td * u + ad * a1w + bd * a2w
-    cb = _soa(st.tips) - desc.base_points.T[:, :, None]
-    bias = -(td * td) * cb + _cross(wdot3, ln) + w3 * _dot(w3, ln) - ln * _dot(w3, w3)
-    centripetal = w * _dot(w, arms) - arms * _dot(w, w)
+    cb = st.tips - desc.base_points
+    bias = (
+        -(td * td) * cb
+        + cross(wdot3, ln)
+        + w3 * dot(w3, ln)[..., None]
+        - ln * dot(w3, w3)[..., None]
+    )
+    centripetal = w * dot(w, st.arms)[..., None] - st.arms * dot(w, w)[..., None]
     if twist_rate is None:
         if theta_dd is None:
             raise ValueError("chain_state: give twist_rate or theta_dd")
         # n . P_dd on both sides; the alpha, beta columns are perpendicular to n
-        jdot_xi = (-_dot(nrm, bias - centripetal) / _dot(nrm, c0)).T
+        jdot_xi = -dot(nrm, bias - centripetal) / dot(nrm, c0)
         rhs = np.asarray(theta_dd, dtype=np.float64).reshape(-1, 6) - jdot_xi
         if Jinv is not None:
             xid = np.einsum("nij,nj->ni", Jinv, rhs)
@@ -171,30 +171,10 @@ def chain_state(
     else:
         xid = np.asarray(twist_rate, dtype=np.float64).reshape(-1, 6)
     xid = np.asarray(xid, dtype=np.float64)
-    xdt = xid.T
-    acc = xdt[:3, None, :] + _cross(xdt[3:, None, :], arms) + centripetal - bias
-    q = np.stack([st.theta, alpha.T, beta.T], -1)
-    qd = np.stack([td.T, ad.T, bd.T], -1)
-    qdd = np.stack([_dot(r0, acc).T, _dot(r1, acc).T, _dot(r2, acc).T], -1)
-    rows = np.transpose(np.stack([r0, r1, r2]), (3, 2, 0, 1))  # (n, 6, row, component)
-    return ChainState(st, J, q, qd, qdd, np.ascontiguousarray(rows), xid, Jinv)
-
-
-def _soa(a: FloatArray) -> FloatArray:
-    """(n, 6, 3) -> (3, 6, n), contiguous."""
-    return np.ascontiguousarray(np.transpose(a, (2, 1, 0)))
-
-
-def _cross(a: FloatArray, b: FloatArray) -> FloatArray:
-    """a x b for (3, ...) component-first arrays (broadcasting)."""
-    return np.stack(
-        [a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]]
-    )
-
-
-def _dot(a: FloatArray, b: FloatArray) -> FloatArray:
-    """a . b for (3, ...) component-first arrays."""
-    return np.asarray(a[0] * b[0] + a[1] * b[1] + a[2] * b[2])
+    acc = xid[:, None, :3] + cross(xid[:, None, 3:], st.arms) + centripetal - bias
+    qdd = np.einsum("nlij,nlj->nli", rows, acc)
+    q = np.stack([st.theta, alpha, beta], -1)
+    return ChainState(st, J, q, qd, qdd, rows, xid, Jinv)
 
 
 class TFlexDynamics:
