@@ -61,7 +61,9 @@ def bare_rate(base: Scenario, workers: int, seconds: float = 3.0) -> float | Non
         return None
     from sim.lumped import LumpedParams, bare_steps_per_second
 
-    return float(bare_steps_per_second(LumpedParams(**base.plant_params), seconds, workers))
+    # 2 s of wall time: a short sample of this shared machine scatters by +-30 %
+    params = LumpedParams(**base.plant_params)
+    return float(bare_steps_per_second(params, seconds, workers, min_wall=2.0))
 
 
 def run_sweep(

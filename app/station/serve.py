@@ -152,11 +152,12 @@ def _shown_host(host: str) -> str:
 
 
 def prepare_server_process(settings: StationSettings) -> None:
-    """Before serving: with the loop in this process, hand the GIL over every 0.5 ms;
+    """Before serving: hand the GIL over every 0.5 ms (with the loop in this process its
+    1 ms deadlines need it; without, the telemetry coroutine still shares the GIL with
+    viser's thread, the scene thread and the loop reader, and waits at most that long);
     then move everything built so far out of the collector's reach (gc.freeze), so that
     full collections stay short while the station runs."""
-    if not settings.loop_process:
-        sys.setswitchinterval(GIL_SWITCH_INTERVAL_S)
+    sys.setswitchinterval(GIL_SWITCH_INTERVAL_S)
     gc.collect()
     gc.freeze()
 
