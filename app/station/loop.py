@@ -236,6 +236,21 @@ def _mode_params(mode: str, spec: Any) -> dict[str, Any]:
     return out
 
 
+def _plant_controller_params(plant_name: str, spec: Any) -> dict[str, Any]:
+    """Controller settings the plant implies (explicit controller parameters override):
+    on the robot and its simulator the ball flies in air (a tennis ball's terminal speed,
+    physics.md; the tube's extra drag is the calibration's); the simulated T-Flex steps
+    MuJoCo once a tick, so a force sample is the force at its instant (a contact starts
+    within the tick before its first sample and ends within the tick after its last:
+    tests/test_bounce_impacts.py measures it against the simulator's true contacts)."""
+    out: dict[str, Any] = {}
+    if spec.sensing == "joint":
+        out["v_terminal"] = 22.0
+    if plant_name == "hexapod":
+        out["force_sample"] = "instant"
+    return out
+
+
 def _plant_name_for(plant_name: str, mode: str) -> str:
     if plant_name in ("lumped", "lumped-1d", "lumped-2d"):
         return "lumped-1d" if mode == "1d" else "lumped-2d"
@@ -262,7 +277,8 @@ def build_loop(
     else:
         plant.reset()
     spec = plant.spec
-    bouncer = Bouncer(BounceParams(**(controller_params or {})), spec.limits, spec.tick)
+    controller = {**_plant_controller_params(plant_name, spec), **(controller_params or {})}
+    bouncer = Bouncer(BounceParams(**controller), spec.limits, spec.tick)
 
     def plant_for_mode(mode: str) -> Plant:
         if plant_name == "bridge":
