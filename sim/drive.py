@@ -33,7 +33,6 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.signal import lfilter
 
 from app.plant import FloatArray, SetpointHorizon
 
@@ -63,12 +62,25 @@ class DriveState:
 
 def _first_order(u: FloatArray, w0: float, alpha: float) -> FloatArray:
     """``w[k] = alpha w[k-1] + (1 - alpha) u[k-1]`` (``u[-1] := u[0]``, ``w[-1] = w0``):
-    the exact step response of ``d_s w' + k_s w = k_s u`` for ``u`` held per tick, as
-    the one-pole recursion (``scipy.signal.lfilter``)."""
-    src = np.concatenate(([u[0]], u[:-1]))
-    w, _ = lfilter([1.0 - alpha], [1.0, -alpha], src, zi=[alpha * w0])
-    result: FloatArray = np.asarray(w, dtype=np.float64)
-    return result
+    the exact step response of ``d_s w' + k_s w = k_s u`` for ``u`` held per tick.
+
+    In closed form per block of ``L`` ticks from the value ``w_p`` before it (derived):
+    ``w[j] = alpha^j (alpha w_p + sum_{i<=j} alpha^-i (1 - alpha) u[i-1])``, a cumulative
+    sum; ``L`` keeps ``alpha^-L`` far from overflow, and the rounding of the sum stays at
+    that of the block's inputs."""
+    src = (1.0 - alpha) * np.concatenate(([u[0]], u[:-1]))
+    if alpha <= 0.0:
+        return src
+    n = len(src)
+    L = 256 if alpha >= 1.0 else int(min(256, max(1, 250.0 / -math.log10(alpha))))
+    pw = alpha ** np.arange(min(L, n))
+    w = np.empty(n)
+    w_prev = w0
+    for a in range(0, n, L):
+        m = min(L, n - a)
+        w[a : a + m] = pw[:m] * (alpha * w_prev + np.cumsum(src[a : a + m] / pw[:m]))
+        w_prev = float(w[a + m - 1])
+    return w
 
 
 def suspension_feedforward(

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import numpy as np
+import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
@@ -97,3 +98,16 @@ def test_deviation_is_pulled_back_critically_damped() -> None:
     ringing = _plate(np.zeros(n), np.zeros(n), k_s, d_s, m_p, z0, v0)
     residual, left_alone = np.abs(z[after]).max(), np.abs(ringing[after]).max()
     assert residual < 0.1 * left_alone
+
+
+@pytest.mark.parametrize("alpha", [0.905, 0.5, 0.999, 1e-3, 1e-9])
+def test_lead_filter_is_the_one_pole_recursion(alpha: float) -> None:
+    """The block-wise closed form equals the recursion run by scipy's lfilter (to 1e-14),
+    for poles from nearly 1 (slow) to nearly 0, over several blocks."""
+    from scipy.signal import lfilter
+
+    u = np.random.default_rng(1).normal(size=1500)
+    w0 = 0.3
+    src = np.concatenate(([u[0]], u[:-1]))
+    ref, _ = lfilter([1 - alpha], [1, -alpha], src, zi=[alpha * w0])
+    np.testing.assert_allclose(_first_order(u, w0, alpha), ref, rtol=0, atol=1e-14)
