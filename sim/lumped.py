@@ -127,6 +127,10 @@ COARSE_MIN_TICKS = 8
 """The fewest ticks a foreseen coarse stretch rolls out: a plate lagging its path by more
 than the margin then costs a few more, short stretches, not one per tick."""
 
+COARSE_SHORT = 40
+"""Rows up to which a coarse stretch is rolled out whole, unforeseen (40 steps of the
+flight model take about as long as foreseeing them)."""
+
 FINE_TICKS = 32
 """The most ticks of one fine rollout piece. A piece is sized to what it likely covers:
 from a free state up to the tick of the predicted touch (gap / approach speed), in
@@ -360,6 +364,10 @@ class LumpedPlantBase:
         self._nf = substeps * contact_substeps
         self._mf = copy.deepcopy(model)
         self._mf.opt.timestep = model.opt.timestep / contact_substeps
+        if self._flight_model:
+            # one frictionless contact: projected Gauss-Seidel solves it as exactly as
+            # Newton (states within 1e-14) in 12 % less time per step
+            self._mf.opt.solver = mujoco.mjtSolver.mjSOL_PGS
         self._df = mujoco.MjData(self._mf)
         self._ma = copy.deepcopy(self._mf)  # for the shortened steps at a contact's start
         # the flight model: coarse ticks start clear of the plate (the fine-tick predicate)
@@ -792,7 +800,8 @@ class LumpedPlantBase:
             tau1 = 2 * c / (-r + math.sqrt(r * r + 4 * G * c))
         if not tau1 < dt:  # no contact start, or one the full step just reaches: as is
             tau, f = self._wrench(pre[:, q0 : q0 + nq], sens)
-            return states[N - 1 :: N], tick_mean(tau, N), tick_mean(f[:, None], N)[:, 0]
+            m = tick_mean(np.column_stack([tau, f]), N)  # one summation order for both
+            return states[N - 1 :: N], m[:, :6], m[:, 6]
         T, a = divmod(p, N)  # in tick T, after a steps
         b = N - a
         rest = (b * dt - tau1) / b
@@ -806,9 +815,13 @@ class LumpedPlantBase:
         tau_t, f_t = self._wrench(pre_t, sens_t)
         tau_b, f_b = self._wrench(pre[: T * N, q0 : q0 + nq], sens[: T * N])
         ends = np.concatenate([states[N - 1 : T * N : N], st2[-1:]])
-        tau = np.concatenate([tick_mean(tau_b, N), weighted_sum(tau_t, w)])
-        f = np.concatenate([tick_mean(f_b[:, None], N)[:, 0], weighted_sum(f_t[:, None], w)[:, 0]])
-        return ends, tau, f
+        m = np.concatenate(
+            [
+                tick_mean(np.column_stack([tau_b, f_b]), N),
+                weighted_sum(np.column_stack([tau_t, f_t]), w),
+            ]
+        )
+        return ends, m[:, :6], m[:, 6]
 
     def _piece_ticks(self, s: FloatArray) -> int:
         """The size of a fine piece from the state ``s`` (see :data:`FINE_TICKS`)."""
@@ -1014,8 +1027,8 @@ class LumpedPlant1D(LumpedPlantBase):
         against the wanted plate path plus :data:`COARSE_MARGIN`, from its apex on; at
         least :data:`COARSE_MIN_TICKS` ticks. A held ball, or one foreseen near at once, rolls
         everything."""
-        if self._held or rows <= COARSE_MIN_TICKS + 1:
-            return rows
+        if self._held or rows <= COARSE_SHORT:
+            return rows  # a short stretch: foreseeing would cost more than it saves
         h = self._h
         z = float(s[self._qpos0 + self._jb])
         v = float(s[self._qvel0 + self._vb])
