@@ -164,3 +164,18 @@ def test_bad_limits_are_rejected() -> None:
         TrajectoryGenerator(TrajectoryLimits(0.01, 0.1, 1.0, 10.0, 100.0))
     with pytest.raises(ValueError, match="jerk"):
         TrajectoryGenerator(TrajectoryLimits(-0.1, 0.1, 1.0, 10.0, 0.0))
+
+
+def test_saturation_is_close_even_when_little_speed_is_reachable() -> None:
+    """From rest with 47 ms to the hit, hardly any speed is reachable: the saturated
+    velocity is still within 1 % of the largest feasible one (16 halvings of [0, v_p]
+    alone left it 2.2 % short; now 0.1 %)."""
+    gen = TrajectoryGenerator(LIM)
+    s = Kinematics(0.0, 0.0, 0.0)
+    req = WindowRequest(1.0, s, 1.0 + 0.046875, 1.0, 0.0390625, 0.0390625)
+    res = gen.step(req)
+    assert res.saturated and res.feasible and 0.0 < res.v_p_commanded < 0.01
+    more = gen.build(
+        WindowRequest(1.0, s, 1.0 + 0.046875, res.v_p_commanded * 1.01, 0.0390625, 0.0390625)
+    )
+    assert not more.feasible

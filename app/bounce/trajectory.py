@@ -162,6 +162,10 @@ def _segments(traj: Trajectory, t0: float) -> list[tuple[float, float, float, fl
     return out
 
 
+SATURATION_REL = 0.005
+"""How close (relative) a saturated platform velocity is to the largest reachable one."""
+
+
 class TrajectoryGenerator:
     """Builds and checks the plan; see the module docstring."""
 
@@ -270,13 +274,17 @@ class TrajectoryGenerator:
             fb = self.to_rest(req.t0, req.start, reason)
             return TrajectoryResult(fb, req.v_p, 0.0, True, False, reason)
         lo, hi, best = 0.0, 1.0, zero
-        for _ in range(self.iterations):
+        k = 0
+        # ``iterations`` halvings, then more while the bracket is wide against what is
+        # reachable (a start that leaves almost no speed: 1 % of it, at most 16 more)
+        while k < self.iterations or (hi - lo > SATURATION_REL * lo and k < 2 * self.iterations):
             mid = 0.5 * (lo + hi)
             cand = self.build(_with_v(req, mid * req.v_p))
             if cand.feasible:
                 lo, best = mid, cand
             else:
                 hi = mid
+            k += 1
         return TrajectoryResult(best, req.v_p, best.v_p, True, True, reason)
 
     def _saturate_hold(self, req: WindowRequest, reason: str) -> TrajectoryResult:
