@@ -113,6 +113,10 @@ def launch_from_flight_time(
     def err(v: float) -> float:
         return arrival(z_o, v, z_i, g, v_t).tau - dt
 
+    newton = _newton_launch(z_o, z_i, dt, g, v_t, v_i0 + g * dt)
+    if newton is not None:
+        return newton
+
     # drag shortens a flight launched at the drag-free speed: the root lies above it, by
     # about v^3 / (3 v_t^2) (first order in 1/v_t^2); a tight bracket saves evaluations
     v_free = v_i0 + g * dt
@@ -151,6 +155,33 @@ def launch_from_flight_time(
         if abs(f) < 1e-13:
             break
     return v_o, arrival(z_o, v_o, z_i, g, v_t).v
+
+
+def _newton_launch(
+    z_o: float, z_i: float, dt: float, g: float, v_t: float, v_free: float
+) -> tuple[float, float] | None:
+    """Launch and arrival velocities by Newton's method on ``arrival(v).tau = dt``
+    from the drag-free launch speed plus its first-order drag correction
+    ``v^3 / (3 v_t^2)``; None (the caller brackets
+    instead) when a step leaves the flights that reach ``z_i`` or it does not settle
+    to 1e-12 m/s in 8 steps. Derivative (derived from :func:`arrival`'s closed forms):
+    ``dtau/dv = (1 + v / |v_arrival|) / (g (1 +- (v/v_t)^2))``, ``+`` rising, ``-``
+    launched downward (the virtual apex)."""
+    v = v_free + v_free * abs(v_free) / (3.0 * v_t * v_t) * abs(v_free)
+    for _ in range(8):
+        a = arrival(z_o, v, z_i, g, v_t)
+        if not a.reaches or a.v >= 0.0:
+            return None
+        r = v / v_t
+        den = g * (1.0 + r * r) if v >= 0.0 else g * (1.0 - r * r)
+        slope = (1.0 + v / -a.v) / den
+        if not (slope > 0.0 and math.isfinite(slope)):
+            return None
+        step = (a.tau - dt) / slope
+        if abs(step) < 1e-12:  # converged: this v (the step is below the tolerance)
+            return v - step, a.v
+        v -= step
+    return None
 
 
 @dataclass(frozen=True, slots=True)
