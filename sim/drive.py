@@ -66,13 +66,13 @@ def _first_order(u: FloatArray, w0: float, alpha: float) -> FloatArray:
 
     In closed form per block of ``L`` ticks from the value ``w_p`` before it (derived):
     ``w[j] = alpha^j (alpha w_p + sum_{i<=j} alpha^-i (1 - alpha) u[i-1])``, a cumulative
-    sum; ``L`` keeps ``alpha^-L`` far from overflow, and the rounding of the sum stays at
-    that of the block's inputs."""
+    sum; ``L`` keeps ``alpha^-L`` far from overflow (one block for a horizon at the
+    default suspension), and ``w[j]``'s rounding is that of the inputs up to ``j``."""
     src = (1.0 - alpha) * np.concatenate(([u[0]], u[:-1]))
     if alpha <= 0.0:
         return src
     n = len(src)
-    L = 256 if alpha >= 1.0 else int(min(256, max(1, 250.0 / -math.log10(alpha))))
+    L = n if alpha >= 1.0 else int(min(n, max(1, 250.0 / -math.log10(alpha))))
     pw = alpha ** np.arange(min(L, n))
     w = np.empty(n)
     w_prev = w0

@@ -602,7 +602,7 @@ class LumpedPlantBase:
         h = self._h
         na = len(self._axes)
         others = [i for i in range(6) if i not in self._axes]
-        if np.any(np.abs(horizon.pose[:, others]) > 1e-9):
+        if np.any(np.abs(horizon.pose).max(axis=0)[others] > 1e-9):
             self._faults.append(
                 Fault(
                     "setpoint.dof",
