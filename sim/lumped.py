@@ -308,22 +308,17 @@ def build_model_1d(p: LumpedParams) -> mujoco.MjModel:
 
 
 def tick_mean(x: FloatArray, n_sub: int) -> FloatArray:
-    """Means of consecutive blocks of ``n_sub`` rows, summed in row order (so that the
-    mean of -x is exactly -(the mean of x), as the wrench's -f and the force)."""
-    blocks = x.reshape(-1, n_sub, x.shape[1])
-    acc = blocks[:, 0].copy()
-    for i in range(1, n_sub):
-        acc += blocks[:, i]
-    result: FloatArray = acc / n_sub
+    """Means of consecutive blocks of ``n_sub`` rows. Every column is summed in the same
+    order, so columns that are exact negatives (the wrench's -f beside the force, stacked
+    in one array) stay exact negatives."""
+    result: FloatArray = x.reshape(-1, n_sub, x.shape[1]).sum(axis=1) / n_sub
     return result
 
 
 def weighted_sum(x: FloatArray, w: FloatArray) -> FloatArray:
-    """sum_i w_i x_i over the rows, as one row, summed in row order (as :func:`tick_mean`)."""
-    acc = x[0] * w[0]
-    for i in range(1, len(w)):
-        acc = acc + x[i] * w[i]
-    result: FloatArray = acc[None, :]
+    """sum_i w_i x_i over the rows, as one row (every column in the same order, as
+    :func:`tick_mean`)."""
+    result: FloatArray = (x * w[:, None]).sum(axis=0)[None, :]
     return result
 
 
