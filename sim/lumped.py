@@ -333,6 +333,7 @@ class LumpedPlantBase:
 
     _axes: tuple[int, ...] = ()
     _limit_codes: tuple[str, ...] = ()
+    _spec: PlantSpec
     _flight_model = False
     """Step coarse ticks with the flight model (see ``__init__``): for plants whose only
     contact is the ball on the plate's top face, guarded by the fine-tick predicate."""
@@ -395,7 +396,7 @@ class LumpedPlantBase:
     # --- subclass hooks ----------------------------------------------------------------
     @property
     def spec(self) -> PlantSpec:
-        raise NotImplementedError
+        return self._spec  # set by the subclass's constructor
 
     def _controls(self, u: FloatArray, ud: FloatArray, held: bool) -> FloatArray:
         raise NotImplementedError
@@ -697,14 +698,20 @@ class LumpedPlantBase:
         return result
 
     def _raw(
-        self, m: mujoco.MjModel, d: mujoco.MjData, s0: FloatArray, rows: FloatArray
+        self,
+        m: mujoco.MjModel,
+        d: mujoco.MjData,
+        s0: FloatArray,
+        rows: FloatArray,
+        sensors: bool = True,
     ) -> tuple[FloatArray, FloatArray]:
         """One rollout in C from the state ``s0``, a step per control row: the states after
-        the steps and each step's sensors (those of the state it starts from)."""
+        the steps and each step's sensors (those of the state it starts from); without
+        ``sensors`` (the flight model has none) the second array has no columns."""
         assert self._runner is not None
         nstep = len(rows)
         states = np.empty((1, nstep, self._nstate))
-        sens = np.empty((1, nstep, m.nsensordata))
+        sens = np.empty((1, nstep, m.nsensordata if sensors else 0))
         self._runner.rollout(
             [m],
             [d],
@@ -713,26 +720,9 @@ class LumpedPlantBase:
             nstep=nstep,
             skip_checks=True,  # shapes are built here; saves ~50 us per read
             state=states,
-            sensordata=sens,
+            sensordata=sens if sensors else None,
         )
         return states[0], sens[0]
-
-    def _raw_states(
-        self, m: mujoco.MjModel, d: mujoco.MjData, s0: FloatArray, rows: FloatArray
-    ) -> FloatArray:
-        """As :meth:`_raw`, the states only (a model without sensors)."""
-        assert self._runner is not None
-        states = np.empty((1, len(rows), self._nstate))
-        self._runner.rollout(
-            [m],
-            [d],
-            s0[None, :],
-            np.ascontiguousarray(rows[None, :, :]),
-            nstep=len(rows),
-            skip_checks=True,
-            state=states,
-        )
-        return states[0]
 
     def _roll(
         self, fine: bool, s0: FloatArray, ctrl: FloatArray
@@ -750,7 +740,7 @@ class LumpedPlantBase:
             # the flight model: ticks clear of the plate, no contact force (module docstring)
             if n < 2:
                 return np.empty((0, self._nstate)), np.zeros((n, 6)), np.zeros(n)
-            states = self._raw_states(self._mc, self._d, s0, np.repeat(ctrl[:-1], N, axis=0))
+            states, _ = self._raw(self._mc, self._d, s0, np.repeat(ctrl[:-1], N, axis=0), False)
             return states[N - 1 :: N], np.zeros((n, 6)), np.zeros(n)
         rows = ctrl if N == 1 else np.concatenate([np.repeat(ctrl[:-1], N, axis=0), ctrl[-1:]])
         states, sens = self._raw(self._m, self._d, s0, rows)
@@ -991,10 +981,6 @@ class LumpedPlant1D(LumpedPlantBase):
         )
         self.reset()
 
-    @property
-    def spec(self) -> PlantSpec:
-        return self._spec
-
     def _suspension(self) -> dict[int, tuple[float, float, float]]:
         p = self.params
         return {} if p.drive == "direct" else {2: (p.k_s, p.d_s, p.m_p)}
@@ -1004,7 +990,8 @@ class LumpedPlant1D(LumpedPlantBase):
 
     def command(self, horizon: SetpointHorizon) -> None:
         super().command(horizon)
-        if len(horizon) and np.all(np.isfinite(horizon.pose[:, 2])):
+        foresees = self._lookahead and self._mc is not self._m  # paced: one tick a read
+        if foresees and len(horizon) and np.all(np.isfinite(horizon.pose[:, 2])):
             # the wanted plate path, only to foresee contacts (:meth:`_coarse_rows`)
             k0 = math.ceil(horizon.t[0] / self._h - 1e-9)
             ticks = np.arange(k0, math.floor(horizon.t[-1] / self._h + 1e-9) + 1) * self._h
@@ -1020,8 +1007,9 @@ class LumpedPlant1D(LumpedPlantBase):
         """Rows up to the tick before the ball is foreseen near the plate: its free fall
         (semi-implicit Euler, as stepped: ``z_m = z + m h v - g h^2 m (m + 1) / 2``)
         against the wanted plate path plus :data:`COARSE_MARGIN`, from its apex on; at
-        least :data:`COARSE_MIN_TICKS` ticks. A held ball, or one foreseen near at once, rolls
-        everything."""
+        least :data:`COARSE_MIN_TICKS` ticks. A held ball, a stretch of at most
+        :data:`COARSE_SHORT` rows, or one never foreseen near rolls everything. (The path
+        is kept by :meth:`command` only where coarse stretches are stepped this way.)"""
         if self._held or rows <= COARSE_SHORT:
             return rows  # a short stretch: foreseeing would cost more than it saves
         h = self._h

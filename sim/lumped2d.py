@@ -165,10 +165,6 @@ class LumpedPlant2D(LumpedPlantBase):
         )
         self.reset()
 
-    @property
-    def spec(self) -> PlantSpec:
-        return self._spec
-
     def _suspension(self) -> dict[int, tuple[float, float, float]]:
         """z: both edge springs in parallel on the plate's mass; tilt: 2 a^2 k_s, 2 a^2 d_s
         on its inertia about y (module docstring). x is held by the stiff link."""

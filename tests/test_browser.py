@@ -13,20 +13,14 @@ import os
 import time
 from collections.abc import Iterator
 from pathlib import Path
+from typing import Any
 
 import pytest
 
-CHROMIUM = Path("/usr/bin/chromium")
-CHROMIUM_ARGS = [
-    "--headless",
-    "--no-sandbox",
-    "--disable-gpu",
-    "--disable-quic",
-    "--no-first-run",
-    "--disable-background-networking",
-    "--disable-component-update",
-    "--disable-sync",
-]
+from app.station.bench import CHROMIUM as CHROMIUM_PATH
+from app.station.bench import CHROMIUM_ARGS  # one launch setup for the test and the benchmark
+
+CHROMIUM = Path(CHROMIUM_PATH)
 PIN = "640218"
 SHOTS = Path(os.environ.get("TFLEX_SCREENSHOT_DIR", Path(__file__).parents[1] / "out/browser"))
 
@@ -36,12 +30,11 @@ pytestmark = [
 ]
 
 
-@pytest.fixture(scope="module")
-def station_url() -> Iterator[str]:
-    from app.station.serve import BackgroundServer, build_station
+def _station_settings() -> Any:
+    """The station under test: the lumped simulator, a known PIN, no attract mode."""
     from app.station.settings import StationSettings
 
-    settings = StationSettings.without_env_file(
+    return StationSettings.without_env_file(
         plant="lumped",
         operator_pin=PIN,
         viser_host="127.0.0.1",
@@ -49,7 +42,13 @@ def station_url() -> Iterator[str]:
         attract=False,
         realtime=False,  # the test shares the CPU; the benchmark measures SCHED_FIFO
     )
-    server = BackgroundServer(build_station(settings)).start()
+
+
+@pytest.fixture(scope="module")
+def station_url() -> Iterator[str]:
+    from app.station.serve import BackgroundServer, build_station
+
+    server = BackgroundServer(build_station(_station_settings())).start()
     try:
         yield server.url
     finally:
@@ -149,20 +148,11 @@ def test_kiosk_comes_back_by_itself_after_a_station_restart() -> None:
     from playwright.sync_api import expect, sync_playwright
 
     from app.station.serve import BackgroundServer, build_station, free_port
-    from app.station.settings import StationSettings
 
     port = free_port()
 
     def start() -> BackgroundServer:
-        settings = StationSettings.without_env_file(
-            plant="lumped",
-            operator_pin=PIN,
-            viser_host="127.0.0.1",
-            viser_port=0,
-            attract=False,
-            realtime=False,
-        )
-        return BackgroundServer(build_station(settings), port=port).start()
+        return BackgroundServer(build_station(_station_settings()), port=port).start()
 
     server = start()
     with sync_playwright() as pw:

@@ -356,25 +356,29 @@ class ImpactDetector:
         n_clean = min(n_clean + len(rows), self.H) if clean else 0
         return hist, n_clean
 
+    def _window(self, hist: FloatArray, n_clean: int) -> FloatArray:
+        """The baseline window: the clean samples (up to ``baseline_samples``) just before
+        the padded start (possibly none)."""
+        L = max(min(n_clean - self.pad, self.B), 0)
+        e = len(hist) - self.pad
+        return hist[e - L : e]
+
     def _baseline(self, hist: FloatArray, n_clean: int, last_b: FloatArray) -> FloatArray:
-        """Exact mean of the clean samples just before the padded start."""
-        H = len(hist)
-        L = min(n_clean - self.pad, self.B)
-        if L <= 0:
+        """Exact mean of the baseline window; ``last_b`` when it is empty."""
+        seg = self._window(hist, n_clean)
+        L = len(seg)
+        if L == 0:
             return last_b.copy()
-        e = H - self.pad
-        seg = hist[e - L : e]
         return np.array([math.fsum(seg[:, c]) / L for c in range(1, 7)])
 
     def _noise(self, hist: FloatArray, n_clean: int, b: FloatArray, last: float) -> float:
         """Standard deviation of the force over the baseline window (about its mean
-        ``b[0]``); ``last`` when the window is empty."""
-        L = min(n_clean - self.pad, self.B)
-        if L <= 1:
+        ``b[0]``); ``last`` with fewer than two samples in it."""
+        seg = self._window(hist, n_clean)
+        if len(seg) <= 1:
             return last
-        e = len(hist) - self.pad
-        d = hist[e - L : e, 1] - b[0]
-        return math.sqrt(math.fsum(d * d) / L)
+        d = seg[:, 1] - b[0]
+        return math.sqrt(math.fsum(d * d) / len(seg))
 
     # ------------------------------------------------------------------ contact
     def _fresh(

@@ -225,6 +225,10 @@ class ControlLoop:
             self.plant.command(window)
 
 
+V_TERMINAL_AIR = 22.0
+"""A tennis ball's terminal speed in free air, m/s (physics.md, C_d 0.55)."""
+
+
 def _mode_params(mode: str, spec: Any) -> dict[str, Any]:
     """Controller settings a mode needs: sideways landings alternate (thesis eq. 4.19);
     on the open plate of the robot or its simulator, the ball's free-air drag."""
@@ -232,7 +236,7 @@ def _mode_params(mode: str, spec: Any) -> dict[str, Any]:
     if mode != "1d":
         out["landing"] = "alternate" if mode == "2d" else "circle"
         if spec.sensing == "joint":
-            out["v_terminal"] = 22.0  # a tennis ball in free air (physics.md)
+            out["v_terminal"] = V_TERMINAL_AIR
     return out
 
 
@@ -245,7 +249,7 @@ def _plant_controller_params(plant_name: str, spec: Any) -> dict[str, Any]:
     tests/test_bounce_impacts.py measures it against the simulator's true contacts)."""
     out: dict[str, Any] = {}
     if spec.sensing == "joint":
-        out["v_terminal"] = 22.0
+        out["v_terminal"] = V_TERMINAL_AIR
     if plant_name == "hexapod":
         out["force_sample"] = "instant"
     return out
