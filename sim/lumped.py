@@ -127,6 +127,11 @@ COARSE_MIN_TICKS = 8
 """The fewest ticks a foreseen coarse stretch rolls out: a plate lagging its path by more
 than the margin then costs a few more, short stretches, not one per tick."""
 
+COARSE_PAST = 6
+"""Ticks a foreseen coarse stretch rolls past the first tick foreseen near: the margin
+foresees the ball 2-3 ticks early (1 cm at 3-5 m/s), so the stretch itself mostly
+reaches the near state and ends there, without a second, unforeseen stretch."""
+
 COARSE_SHORT = 40
 """Rows up to which a coarse stretch is rolled out whole, unforeseen (40 steps of the
 flight model take about as long as foreseeing them)."""
@@ -499,6 +504,11 @@ class LumpedPlantBase:
             cl[a - k_from : b - k_from + 1] = self._clamped[i:j]
         return u, ud, cl
 
+    def _setpoint_at(self, k: int) -> FloatArray:
+        """The middle plate setpoint (clamped) of tick ``k``: row k of :meth:`_setpoints`."""
+        i = k - self._u0
+        return self._u[i] if 0 <= i < len(self._u) else self._hold
+
     # --- the drive: platform setpoints -> middle plate (sim/drive.py) -----------------
     def _suspension(self) -> dict[int, tuple[float, float, float]]:
         """Pose axis -> (stiffness, damping, inertia) of the plate's suspension along it,
@@ -528,22 +538,24 @@ class LumpedPlantBase:
         if not susp or len(horizon) == 0:
             return horizon
         p = self.params  # type: ignore[attr-defined]
-        pose = horizon.pose.copy()
+        shaped = horizon
         for axis, (limit, code) in self._platform_limits().items():
-            col = pose[:, axis]
-            if np.any(np.abs(col) > limit + 1e-12):
+            col = shaped.pose[:, axis]
+            peak = float(np.abs(col).max())
+            if peak > limit + 1e-12:
                 self._faults.append(
                     Fault(
                         code,
-                        f"platform {POSE_AXES[axis]} setpoint {float(np.max(np.abs(col))):.4g} "
-                        f"beyond +-{limit:.4g}; clipped",
+                        f"platform {POSE_AXES[axis]} setpoint {peak:.4g} beyond +-{limit:.4g}; "
+                        "clipped",
                     )
                 )
+                pose = shaped.pose.copy()
                 pose[:, axis] = np.clip(col, -limit, limit)
-        shaped = SetpointHorizon(horizon.t, pose, horizon.twist)
+                shaped = SetpointHorizon(shaped.t, pose, shaped.twist)
         j = math.ceil(horizon.t[0] / self._h - 1e-9) - 1
         qpos, qvel = self._state_at(j)
-        middle = self._setpoints(j, j)[0][0]
+        middle = self._setpoint_at(j)
         for axis, (k, d, m) in susp.items():
             qa, va = self._plate_dof(axis)
             i = self._axes.index(axis)
@@ -598,7 +610,8 @@ class LumpedPlantBase:
         h = self._h
         na = len(self._axes)
         others = [i for i in range(6) if i not in self._axes]
-        if np.any(np.abs(horizon.pose).max(axis=0)[others] > 1e-9):
+        # (a reduction over the whole of a few columns: numpy's per-column one is slower)
+        if others and float(np.abs(horizon.pose[:, others]).max()) > 1e-9:
             self._faults.append(
                 Fault(
                     "setpoint.dof",
@@ -609,7 +622,10 @@ class LumpedPlantBase:
         k0 = math.ceil(horizon.t[0] / h - 1e-9)
         k_last = math.floor(horizon.t[-1] / h + 1e-9)
         # the rows before k0 stay (the hold materialised up to k0 - 1)
-        if k0 > self._u0:
+        if self._u0 < k0 <= self._u0 + len(self._u):  # the kept rows are stored rows
+            cut = k0 - self._u0
+            keep_u, keep_ud, keep_cl = self._u[:cut], self._ud[:cut], self._clamped[:cut]
+        elif k0 > self._u0:
             keep_u, keep_ud, keep_cl = self._setpoints(self._u0, k0 - 1)
         else:
             keep_u, keep_ud, keep_cl = self._u[:0], self._ud[:0], self._clamped[:0]
@@ -1035,7 +1051,7 @@ class LumpedPlant1D(LumpedPlantBase):
         if not near.any():
             return rows
         first = m_lo - 1 + int(np.argmax(near))  # tick k + first + 1 foreseen near
-        return int(min(rows, max(first + 1, COARSE_MIN_TICKS + 1)))
+        return int(min(rows, max(first + 1 + COARSE_PAST, COARSE_MIN_TICKS + 1)))
 
     def _controls(self, u: FloatArray, ud: FloatArray, held: bool) -> FloatArray:
         # actuators: spring (ctrl z_m), damper (ctrl zd_m), holder (1: ball held)

@@ -15,7 +15,14 @@ from pydantic import ValidationError
 from scipy.integrate import solve_ivp
 
 from app.plant import Plant, SampleBatch, SetpointHorizon
-from sim.lumped import PARK_HEIGHT, G, LumpedParams, LumpedPlant1D, bare_steps_per_second
+from sim.lumped import (
+    COARSE_PAST,
+    PARK_HEIGHT,
+    G,
+    LumpedParams,
+    LumpedPlant1D,
+    bare_steps_per_second,
+)
 
 
 @dataclass(frozen=True)
@@ -451,13 +458,13 @@ def test_feedforward_drive_clips_the_platform_stroke() -> None:
 
 def test_a_coarse_stretch_ends_where_the_ball_is_foreseen_near() -> None:
     """Dropped from 0.5 m on the still platform, the ball falls for sqrt(2 h / g) = 319 ms:
-    a coarse stretch rolls out to just before it comes near (a few ticks of margin),
-    not to the end of the read. (That the samples do not depend on where stretches end
-    is test_lookahead_equals_paced_with_rewind.)"""
+    a coarse stretch rolls out to where it is foreseen near (a few ticks early: the
+    margin) plus COARSE_PAST ticks, not to the end of the read. (That the samples do not
+    depend on where stretches end is test_lookahead_equals_paced_with_rewind.)"""
     plant = LumpedPlant1D(LumpedParams(), lookahead=True)
     plant.drop_ball(0.5)
     state = plant._state()
     rows = plant._coarse_rows(state, plant._k, 2000)
     fall = math.sqrt(2 * 0.5 / G) / plant.spec.tick
-    assert fall - 8 < rows - 1 < fall
+    assert fall - 8 < rows - 1 - COARSE_PAST < fall
     plant.close()
