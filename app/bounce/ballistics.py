@@ -72,6 +72,14 @@ def arrival(z_o: float, v_o: float, z_n: float, g: float, v_t: float = math.inf)
 
     A ball launched downward (``v_o < 0``) is treated as falling from a virtual apex.
     """
+    return Arrival(*_arrival(z_o, v_o, z_n, g, v_t))
+
+
+def _arrival(
+    z_o: float, v_o: float, z_n: float, g: float, v_t: float
+) -> tuple[float, float, float, bool]:
+    """:func:`arrival` as a plain ``(tau, v, apex, reaches)`` tuple, for the root
+    searches that evaluate it many times."""
     if v_o >= 0.0:
         t_up, rise = apex_rise(v_o, g, v_t)
     else:  # going down already: the virtual apex it would have fallen from
@@ -86,9 +94,9 @@ def arrival(z_o: float, v_o: float, z_n: float, g: float, v_t: float = math.inf)
     apex = z_o + rise
     d = apex - z_n
     if d < 0.0:
-        return Arrival(t_up, 0.0, apex, False)
+        return t_up, 0.0, apex, False
     t_down, v = fall(d, g, v_t)
-    return Arrival(t_up + t_down, v, apex, True)
+    return t_up + t_down, v, apex, True
 
 
 def launch_from_flight_time(
@@ -111,7 +119,7 @@ def launch_from_flight_time(
         return v_i0 + g * dt, v_i0
 
     def err(v: float) -> float:
-        return arrival(z_o, v, z_i, g, v_t).tau - dt
+        return _arrival(z_o, v, z_i, g, v_t)[0] - dt
 
     newton = _newton_launch(z_o, z_i, dt, g, v_t, v_i0 + g * dt)
     if newton is not None:
@@ -154,7 +162,7 @@ def launch_from_flight_time(
             side = 1
         if abs(f) < 1e-13:
             break
-    return v_o, arrival(z_o, v_o, z_i, g, v_t).v
+    return v_o, _arrival(z_o, v_o, z_i, g, v_t)[1]
 
 
 def _newton_launch(
@@ -169,17 +177,17 @@ def _newton_launch(
     launched downward (the virtual apex)."""
     v = v_free + v_free * abs(v_free) / (3.0 * v_t * v_t) * abs(v_free)
     for _ in range(8):
-        a = arrival(z_o, v, z_i, g, v_t)
-        if not a.reaches or a.v >= 0.0:
+        tau, v_arr, _apex, reaches = _arrival(z_o, v, z_i, g, v_t)
+        if not reaches or v_arr >= 0.0:
             return None
         r = v / v_t
         den = g * (1.0 + r * r) if v >= 0.0 else g * (1.0 - r * r)
-        slope = (1.0 + v / -a.v) / den
+        slope = (1.0 + v / -v_arr) / den
         if not (slope > 0.0 and math.isfinite(slope)):
             return None
-        step = (a.tau - dt) / slope
+        step = (tau - dt) / slope
         if abs(step) < 1e-12:  # converged: this v (the step is below the tolerance)
-            return v - step, a.v
+            return v - step, v_arr
         v -= step
     return None
 

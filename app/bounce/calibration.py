@@ -98,15 +98,24 @@ class Flights:
     contact: float  # B's (padded) contact time, s
 
 
-@functools.lru_cache(maxsize=8192)
+@functools.lru_cache(maxsize=16384)
+def flight_velocities(
+    z_o: float, z_i: float, dt: float, g: float, v_t: float
+) -> tuple[float, float]:
+    """Launch and arrival velocities of the flight from ``z_o`` to ``z_i`` taking ``dt``
+    (:func:`~app.bounce.ballistics.launch_from_flight_time`); cached: the flight B -> C
+    of one pair is the flight A -> B of the next."""
+    return launch_from_flight_time(z_o, z_i, dt, g, v_t)
+
+
 def true_integral(f: Flights, v_t: float, m_b: float, g: float) -> float:
     """``J_true[B] = m_b (v_o[B] - v_i[B]) + m_b g T[B]`` for terminal speed ``v_t``
-    (module docstring); cached: a window's pairs are evaluated again at every bounce."""
+    (module docstring)."""
     if f.dt1 is not None:
-        _, v_i = launch_from_flight_time(f.z_a_end, f.z_b_start, f.dt1, g, v_t)
+        _, v_i = flight_velocities(f.z_a_end, f.z_b_start, f.dt1, g, v_t)
     else:
         _, v_i = fall(max(f.drop or 0.0, 0.0), g, v_t)
-    v_o, _ = launch_from_flight_time(f.z_b_end, f.z_c_start, f.dt2, g, v_t)
+    v_o, _ = flight_velocities(f.z_b_end, f.z_c_start, f.dt2, g, v_t)
     return m_b * (v_o - v_i) + m_b * g * f.contact
 
 
