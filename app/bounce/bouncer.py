@@ -989,8 +989,7 @@ class Bouncer:
         t0 = float(states.t[k])
         plan = self._plans.get(axis)
         if plan is not None:
-            z, v, a = plan.sample(np.array([t0]))
-            return Kinematics(float(z[0]), float(v[0]), float(a[0]))
+            return Kinematics(*plan.at(t0))
         return Kinematics(0.0, 0.0, 0.0)
 
     def _generator(self, axis: int) -> TrajectoryGenerator:

@@ -36,6 +36,7 @@ slip fixed) for the feasibility figures of physics.md.
 from __future__ import annotations
 
 import math
+from bisect import bisect_right
 from dataclasses import dataclass
 
 import numpy as np
@@ -85,10 +86,12 @@ class PiecewiseJerk:
     def extrema(self) -> tuple[float, float]:
         """Lowest and highest position, exactly: segment ends and the zeros of the
         velocity inside each segment (the last segment holds: its start only)."""
-        lo = hi = float(self.p[0])
-        for k in range(len(self.t)):
-            p, v, a, j = (float(x[k]) for x in (self.p, self.v, self.a, self.j))
-            dur = float(self.t[k + 1] - self.t[k]) if k + 1 < len(self.t) else 0.0
+        ts, ps, vs, as_, js = (x.tolist() for x in (self.t, self.p, self.v, self.a, self.j))
+        n = len(ts)
+        lo = hi = ps[0]
+        for k in range(n):
+            p, v, a, j = ps[k], vs[k], as_[k], js[k]
+            dur = ts[k + 1] - ts[k] if k + 1 < n else 0.0
             cands = [0.0, dur]
             if abs(j) > 1e-15:
                 disc = a * a - 2.0 * j * v
@@ -100,11 +103,28 @@ class PiecewiseJerk:
             for d in cands:
                 if 0.0 <= d <= dur:
                     z = p + v * d + a * d * d / 2.0 + j * d * d * d / 6.0
-                    lo, hi = min(lo, z), max(hi, z)
+                    if z < lo:
+                        lo = z
+                    elif z > hi:
+                        hi = z
         return lo, hi
 
+    def at(self, time: float) -> tuple[float, float, float]:
+        """Position, velocity and acceleration at one instant: :meth:`sample` in floats."""
+        k = max(bisect_right(self.t, time) - 1, 0)
+        d = time - float(self.t[k])
+        p, v, a, j = float(self.p[k]), float(self.v[k]), float(self.a[k]), float(self.j[k])
+        return (
+            p + v * d + a * d * d / 2.0 + j * d * d * d / 6.0,
+            v + a * d + j * d * d / 2.0,
+            a + j * d,
+        )
+
     def sample(self, times: FloatArray) -> tuple[FloatArray, FloatArray, FloatArray]:
-        k = np.clip(np.searchsorted(self.t, times, side="right") - 1, 0, len(self.t) - 1)
+        """Position, velocity and acceleration at ``times`` (before ``t[0]``: the first
+        segment's polynomial)."""
+        k = np.searchsorted(self.t, times, side="right") - 1
+        np.maximum(k, 0, out=k)
         d = times - self.t[k]
         j, a, v, p = self.j[k], self.a[k], self.v[k], self.p[k]
         return (
@@ -133,6 +153,9 @@ class PlatformPlan:
     def sample(self, times: FloatArray) -> tuple[FloatArray, FloatArray, FloatArray]:
         return self.motion.sample(times)
 
+    def at(self, time: float) -> tuple[float, float, float]:
+        return self.motion.at(time)
+
 
 @dataclass(frozen=True, slots=True)
 class TrajectoryResult:
@@ -151,15 +174,27 @@ def _segments(traj: Trajectory, t0: float) -> list[tuple[float, float, float, fl
     t = t0
     br = prof.brake
     if br.duration > 0.0:
-        for k in range(2):
-            if br.t[k] > 0.0:
-                out.append((t, br.p[k], br.v[k], br.a[k], br.j[k]))
-                t += br.t[k]
-    for k in range(7):
-        if prof.t[k] > 0.0:
-            out.append((t, prof.p[k], prof.v[k], prof.a[k], prof.j[k]))
-            t += prof.t[k]
+        t = _append_phases(out, t, br.t, br.p, br.v, br.a, br.j)
+    _append_phases(out, t, prof.t, prof.p, prof.v, prof.a, prof.j)
     return out
+
+
+def _append_phases(
+    out: list[tuple[float, float, float, float, float]],
+    t: float,
+    durations: list[float],
+    p: list[float],
+    v: list[float],
+    a: list[float],
+    j: list[float],
+) -> float:
+    """Appends the phases of positive duration, the first starting at ``t`` (ruckig's
+    per-phase lists, read once: each attribute access converts them); returns the end."""
+    for k, dur in enumerate(durations):
+        if dur > 0.0:
+            out.append((t, p[k], v[k], a[k], j[k]))
+            t += dur
+    return t
 
 
 SATURATION_REL = 0.005
