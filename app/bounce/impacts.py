@@ -67,6 +67,46 @@ import numpy as np
 from app.plant import FloatArray, PlatformStates
 
 _IDLE, _CONTACT, _TAIL = 0, 1, 2
+_CHUNK = 32  # contact samples converted to floats at a time (a contact: ~20 plus the pad)
+
+Rot = tuple[float, float, float]
+
+
+def _signal(states: PlatformStates, a: int, b: int) -> FloatArray:
+    """Rows ``a..b-1`` of the detector's signal: t, F, Mx, My, Fx, Fy, Mz (the ball's
+    force, the negated platform force; the moments as measured)."""
+    w = states.wrench
+    return np.column_stack(
+        (states.t[a:b], -w[a:b, 2], w[a:b, 3], w[a:b, 4], -w[a:b, 0], -w[a:b, 1], w[a:b, 5])
+    )
+
+
+@dataclass(frozen=True, slots=True)
+class _Chunk:
+    """Samples ``a..b-1`` of a batch as the contact loop reads them: the signal rows as
+    Python floats, and per sample what the accumulator may keep, computed in one go.
+    The arrays are private to the chunk and never written (the accumulator keeps rows of
+    them)."""
+
+    rows: list[list[float]]  # t, F, Mx, My, Fx, Fy, Mz
+    i0: int  # batch index of rows[0]
+    end_pose: FloatArray  # pose + twist * off1: the pose at a contact end
+    next_pose: FloatArray  # pose + twist * off0: the pose at a split second contact's start
+    twist: FloatArray  # a copy of the twist rows
+    rot: list[list[float]]  # rotation vector at each sample's impulse centre, θ + ω c
+
+    @staticmethod
+    def of(states: PlatformStates, a: int, b: int, off0: float, off1: float, c: float) -> _Chunk:
+        pose = states.pose[a:b]
+        twist = states.twist[a:b].copy()
+        return _Chunk(
+            rows=_signal(states, a, b).tolist(),
+            i0=a,
+            end_pose=pose + twist * off1,
+            next_pose=pose + twist * off0,
+            twist=twist,
+            rot=(pose[:, 3:6] + twist[:, 3:6] * c).tolist(),
+        )
 
 
 @dataclass(frozen=True, slots=True)
@@ -110,13 +150,14 @@ class Impact:
 
 @dataclass(slots=True)
 class _Acc:
-    """Accumulators of the contact in progress (copied before every change)."""
+    """Accumulators of the contact in progress (copied at the start of every step, so the
+    states a step was given stay as they were)."""
 
     t_first: float  # first sample over the threshold (reference of s_ft)
     t_last: float  # last sample over the threshold
     t_on0: float  # first sample of the contact over the onset level
     t_on1: float  # last sample over the onset level
-    baseline: FloatArray  # (6,) F, Mx, My, Fx, Fy, Mz
+    baseline: tuple[float, ...]  # (6,) F, Mx, My, Fx, Fy, Mz
     onset: float = 0.0  # this contact's onset level (raised above the noise), N
     s_f: float = 0.0  # Σ f over every sample of the contact, pads included
     s_ft: float = 0.0  # Σ f (t - t_first)
@@ -132,7 +173,7 @@ class _Acc:
     a_fx: float = 0.0
     a_fy: float = 0.0
     a_mz: float = 0.0
-    a_rot: FloatArray = field(default_factory=lambda: np.zeros(3))  # Σ f θ, threshold on
+    a_rot: Rot = (0.0, 0.0, 0.0)  # Σ f θ, threshold on
     peak: float = 0.0
     pose_start: FloatArray = field(default_factory=lambda: np.zeros(6))
     twist_start: FloatArray = field(default_factory=lambda: np.zeros(6))
@@ -143,7 +184,7 @@ class _Acc:
     # double-peak tracking: the lowest point after the peak, and the sums up to it
     valley: float = math.inf
     valley_snap: tuple[float, ...] = ()
-    valley_rot: FloatArray = field(default_factory=lambda: np.zeros(3))
+    valley_rot: Rot = (0.0, 0.0, 0.0)
     valley_pose: FloatArray | None = None
     valley_twist: FloatArray | None = None
     next_pose: FloatArray | None = None
@@ -159,14 +200,14 @@ class DetectorState:
     hist: FloatArray  # (<= baseline_samples + pad, 7): t, F, Mx, My, Fx, Fy (ball's), Mz
     n_clean: int  # trailing samples of ``hist`` that belong to no contact
     phase: int
-    last_baseline: FloatArray  # (6,) used when too few clean samples precede a contact
+    last_baseline: tuple[float, ...]  # (6,) used when too few clean samples precede a contact
     acc: _Acc | None
     warm: bool = False  # a full baseline window has been seen (before it: no detection)
     last_noise: float = 0.0  # force std of the last baseline window, N
 
     @staticmethod
     def initial() -> DetectorState:
-        return DetectorState(np.zeros((0, 7)), 0, _IDLE, np.zeros(6), None, False, 0.0)
+        return DetectorState(np.zeros((0, 7)), 0, _IDLE, (0.0,) * 6, None, False, 0.0)
 
     @property
     def in_contact(self) -> bool:
@@ -233,15 +274,15 @@ class ImpactDetector:
     def step(
         self, state: DetectorState, states: PlatformStates, start: int = 0, stop: int | None = None
     ) -> DetectorOutput:
-        """Process samples ``start..stop-1`` of ``states``; stop early after an Impact."""
+        """Process samples ``start..stop-1`` of ``states``; stop early after an Impact.
+
+        Idle, the samples up to the first one over the threshold are scanned at once;
+        from there on each sample is handled as Python floats (:class:`_Chunk`), and the
+        contact's samples enter the history in one push when the step ends (they are not
+        clean, and nothing reads the history during a contact)."""
         n_all = len(states)
         stop = n_all if stop is None else min(stop, n_all)
-        t = states.t
-        w = states.wrench
-        seg = slice(start, stop)
-        sig = np.column_stack(
-            (t[seg], -w[seg, 2], w[seg, 3], w[seg, 4], -w[seg, 0], -w[seg, 1], w[seg, 5])
-        )
+        n = max(stop - start, 0)
         events: list[ImpactStart | Impact] = []
         hist = state.hist
         n_clean = state.n_clean
@@ -249,111 +290,139 @@ class ImpactDetector:
         last_b = state.last_baseline
         last_noise = state.last_noise
         warm = state.warm
-        acc = None if state.acc is None else dataclasses.replace(state.acc)
-        k = 0
-        n = stop - start
+        chunk: _Chunk | None = None
+        j = 0  # next row of ``chunk``
+        if phase == _IDLE:
+            force = -states.wrench[start : start + n, 2]
+            cross = self._scan(hist, n_clean, force, last_b[0], warm)
+            if cross is None:
+                hist, n_clean = self._push(hist, n_clean, states, start, start + n, clean=True)
+                new = DetectorState(hist, n_clean, phase, last_b, None, warm, last_noise)
+                return DetectorOutput(new, (), n)
+            # samples before the crossing are clean history
+            hist, n_clean = self._push(hist, n_clean, states, start, start + cross, clean=True)
+            b = self._baseline(hist, n_clean, last_b)
+            last_noise = self._noise(hist, n_clean, b, last_noise)
+            last_b, warm = b, True
+            onset = min(self.threshold, max(self.onset, self.noise_factor * last_noise))
+            chunk = self._chunk(states, start + cross, start + n)
+            acc = self._open(hist, n_clean, chunk, b, states, merged=False, onset=onset)
+            events.append(self._start_event(acc))
+            phase = _CONTACT
+            k_contact = cross  # first sample of the contact stretch (pushed at the end)
+            k = cross + 1
+            j = 1
+        else:
+            assert state.acc is not None
+            acc = dataclasses.replace(state.acc)
+            k_contact = k = 0
+        closed = False
+        thr = self.threshold
         while k < n:
-            if phase == _IDLE:
-                j = self._scan(hist, n_clean, sig[k:], last_b, warm)
-                if j is None:
-                    hist, n_clean = self._push(hist, n_clean, sig[k:], clean=True)
-                    k = n
-                    break
-                # samples before the crossing are clean history
-                hist, n_clean = self._push(hist, n_clean, sig[k : k + j], clean=True)
-                k += j
-                b = self._baseline(hist, n_clean, last_b)
-                last_noise = self._noise(hist, n_clean, b, last_noise)
-                last_b, warm = b, True
-                onset = min(self.threshold, max(self.onset, self.noise_factor * last_noise))
-                acc = self._open(
-                    hist, n_clean, sig[k], b, states, start + k, merged=False, onset=onset
-                )
-                events.append(self._start_event(acc))
-                phase = _CONTACT
-                hist, n_clean = self._push(hist, n_clean, sig[k : k + 1], clean=False)
-                k += 1
-                continue
-            assert acc is not None
-            row = sig[k]
-            i = start + k
-            f = float(row[1] - acc.baseline[0])
-            hist, n_clean = self._push(hist, n_clean, sig[k : k + 1], clean=False)
+            if chunk is None or j == len(chunk.rows):
+                chunk, j = self._chunk(states, start + k, start + n), 0
+            row = chunk.rows[j]
+            f = row[1] - acc.baseline[0]
             k += 1
+            j += 1
             if phase == _CONTACT:
-                if f > self.threshold:
-                    split = self._above(acc, row, f, states, i)
+                if f > thr:
+                    split = self._above(acc, row, f, chunk, j - 1)
                     if split is not None:
                         first, acc = split
                         events.append(first)
                         events.append(self._start_event(acc))
                         break
                 else:
-                    self._add(acc, row, f, states, i)
+                    self._add(acc, row, f, chunk, j - 1)
                     acc.tail = 1
                     phase = _TAIL
                     if acc.tail >= self.pad:
                         events.append(self._close(acc))
-                        phase, acc, n_clean = _IDLE, None, 0
+                        closed = True
                         break
             else:  # tail
-                if f > self.threshold:  # rose again within the padding: a second bounce
+                if f > thr:  # rose again within the padding: a second bounce
                     acc.merged = True
                     events.append(self._close(acc))
+                    i = start + k - 1
                     acc = self._fresh(row, acc.baseline, states, i, merged=True, onset=acc.onset)
-                    self._above(acc, row, f, states, i)
+                    self._above(acc, row, f, chunk, j - 1)
                     events.append(self._start_event(acc))
                     phase = _CONTACT
                     break
-                self._add(acc, row, f, states, i)
+                self._add(acc, row, f, chunk, j - 1)
                 acc.tail += 1
                 if acc.tail >= self.pad:
                     events.append(self._close(acc))
-                    phase, acc, n_clean = _IDLE, None, 0
+                    closed = True
                     break
-        new = DetectorState(hist, n_clean, phase, last_b, acc, warm, last_noise)
+        hist, n_clean = self._push(hist, n_clean, states, start + k_contact, start + k, clean=False)
+        if closed:
+            phase, acc_out = _IDLE, None
+        else:
+            acc_out = acc
+        new = DetectorState(hist, n_clean, phase, last_b, acc_out, warm, last_noise)
         return DetectorOutput(new, tuple(events), k)
+
+    def _chunk(self, states: PlatformStates, a: int, stop: int) -> _Chunk:
+        """The next contact samples from batch index ``a`` (at most ``_CHUNK``)."""
+        return _Chunk.of(states, a, min(stop, a + _CHUNK), self._off0, self._off1, self._c)
 
     # ------------------------------------------------------------------ idle scan
     def _scan(
-        self, hist: FloatArray, n_clean: int, sig: FloatArray, last_b: FloatArray, warm: bool
+        self, hist: FloatArray, n_clean: int, force: FloatArray, last_b: float, warm: bool
     ) -> int | None:
-        """Index in ``sig`` of the first sample over the threshold, or None. Until the
+        """Index in ``force`` of the first sample over the threshold, or None. Until the
         first full baseline window (``warm``) no contact is detected: the force offset is
-        unknown (a robot's model error can be several newtons)."""
-        if len(sig) == 0:
+        unknown (a robot's model error can be several newtons).
+
+        Sample ``k``'s baseline window ends ``pad`` samples before it and holds
+        ``L_k = clip(n_clean + k - pad, 0, B)`` samples: it grows by one a sample until it
+        is full (from ``k_full`` on), where the mean is a difference of cumulative sums over
+        plain slices. Candidates are taken with a small tolerance for the cumulative sums'
+        rounding and each is confirmed with an exactly rounded sum."""
+        m = len(force)
+        if m == 0:
             return None
-        H = len(hist)
-        full = np.concatenate((hist[:, 1], sig[:, 1]))
-        c = np.concatenate(([0.0], np.cumsum(full)))
-        k = np.arange(len(sig))
-        e = H + k - self.pad
-        L = np.clip(n_clean + k - self.pad, 0, self.B)
-        ok = L > 0
-        base = np.where(ok, (c[np.maximum(e, 0)] - c[np.maximum(e - L, 0)]) / np.maximum(L, 1), 0.0)
-        base = np.where(ok, base, last_b[0])
+        H, pad, B = len(hist), self.pad, self.B
+        full = np.concatenate((hist[:, 1], force))
+        c = np.zeros(H + m + 1)
+        np.cumsum(full, out=c[1:])
+        k_full = min(max(B + pad - n_clean, 0), m)  # first sample with a full window
+        base = np.empty(m)
+        if k_full > 0:  # the window still growing (or empty: the last baseline)
+            k = np.arange(k_full)
+            e = H + k - pad
+            L = np.minimum(np.maximum(n_clean + k - pad, 0), B)
+            grow = (c[np.maximum(e, 0)] - c[np.maximum(e - L, 0)]) / np.maximum(L, 1)
+            base[:k_full] = np.where(L > 0, grow, last_b)
+        e0 = H - pad  # window end of sample 0
+        if k_full < m:  # full windows: e - B >= n_clean + k - pad - B >= 0
+            base[k_full:] = (c[e0 + k_full : e0 + m] - c[e0 + k_full - B : e0 + m - B]) / B
         tol = 1e-6 * (1.0 + np.abs(base))
-        allowed = (L >= self.B) if not warm else np.ones(len(sig), dtype=bool)
-        cand = np.flatnonzero((sig[:, 1] - base > self.threshold - tol) & allowed)
-        for j in cand:
-            jj = int(j)
-            Lj = int(L[jj])
+        over = force - base > self.threshold - tol
+        first = 0 if warm else k_full  # before warm: only samples with a full window
+        for jj in (first + np.flatnonzero(over[first:])).tolist():
+            Lj = min(max(n_clean + jj - pad, 0), B)
             if Lj > 0:
-                ej = int(e[jj])
-                b = math.fsum(full[ej - Lj : ej]) / Lj
+                ej = H + jj - pad
+                b = math.fsum(full[ej - Lj : ej].tolist()) / Lj
             else:
-                b = float(last_b[0])
-            if float(sig[jj, 1]) - b > self.threshold:
-                return jj
+                b = last_b
+            if float(force[jj]) - b > self.threshold:
+                return int(jj)
         return None
 
     def _push(
-        self, hist: FloatArray, n_clean: int, rows: FloatArray, clean: bool
+        self, hist: FloatArray, n_clean: int, states: PlatformStates, a: int, b: int, clean: bool
     ) -> tuple[FloatArray, int]:
-        if len(rows) == 0:
+        """Append samples ``a..b-1`` of ``states`` to the history, which keeps its last
+        ``H`` rows; ``clean``: they belong to no contact."""
+        if b <= a:
             return hist, n_clean
-        hist = np.concatenate((hist, rows))[-self.H :]
-        n_clean = min(n_clean + len(rows), self.H) if clean else 0
+        hist = np.concatenate((hist, _signal(states, max(a, b - self.H), b)))[-self.H :]
+        n_clean = min(n_clean + (b - a), self.H) if clean else 0
         return hist, n_clean
 
     def _window(self, hist: FloatArray, n_clean: int) -> FloatArray:
@@ -363,35 +432,37 @@ class ImpactDetector:
         e = len(hist) - self.pad
         return hist[e - L : e]
 
-    def _baseline(self, hist: FloatArray, n_clean: int, last_b: FloatArray) -> FloatArray:
-        """Exact mean of the baseline window; ``last_b`` when it is empty."""
+    def _baseline(
+        self, hist: FloatArray, n_clean: int, last_b: tuple[float, ...]
+    ) -> tuple[float, ...]:
+        """Exact mean of the baseline window, per signal column; ``last_b`` when it is empty."""
         seg = self._window(hist, n_clean)
         L = len(seg)
         if L == 0:
-            return last_b.copy()
-        return np.array([math.fsum(seg[:, c]) / L for c in range(1, 7)])
+            return last_b
+        return tuple(math.fsum(col) / L for col in seg[:, 1:7].T.tolist())
 
-    def _noise(self, hist: FloatArray, n_clean: int, b: FloatArray, last: float) -> float:
+    def _noise(self, hist: FloatArray, n_clean: int, b: tuple[float, ...], last: float) -> float:
         """Standard deviation of the force over the baseline window (about its mean
         ``b[0]``); ``last`` with fewer than two samples in it."""
         seg = self._window(hist, n_clean)
         if len(seg) <= 1:
             return last
         d = seg[:, 1] - b[0]
-        return math.sqrt(math.fsum(d * d) / len(seg))
+        return math.sqrt(math.fsum((d * d).tolist()) / len(seg))
 
     # ------------------------------------------------------------------ contact
     def _fresh(
         self,
-        row: FloatArray,
-        b: FloatArray,
+        row: list[float],
+        b: tuple[float, ...],
         states: PlatformStates,
         i: int,
         merged: bool,
         t_on0: float | None = None,
         onset: float | None = None,
     ) -> _Acc:
-        t_i = float(row[0])
+        t_i = row[0]
         t0 = t_i if t_on0 is None else t_on0
         pose = states.pose[i] + states.twist[i] * (t0 + self._off0 - t_i)
         return _Acc(
@@ -412,67 +483,69 @@ class ImpactDetector:
         self,
         hist: FloatArray,
         n_clean: int,
-        row: FloatArray,
-        b: FloatArray,
+        chunk: _Chunk,
+        b: tuple[float, ...],
         states: PlatformStates,
-        i: int,
         merged: bool,
         onset: float,
     ) -> _Acc:
+        """The contact that crosses the threshold at ``chunk``'s first sample, with the
+        padding samples before it from the history."""
         npre = min(self.pad, n_clean, len(hist))
-        pre = hist[len(hist) - npre :]
-        t_on0 = float(row[0])
-        for r in pre[::-1]:  # the rise began where the force last was below the onset
-            if float(r[1] - b[0]) <= onset:
+        pre = hist[len(hist) - npre :].tolist()
+        row = chunk.rows[0]
+        t_on0 = row[0]
+        for r in reversed(pre):  # the rise began where the force last was below the onset
+            if r[1] - b[0] <= onset:
                 break
-            t_on0 = float(r[0])
-        acc = self._fresh(row, b, states, i, merged, t_on0, onset)
+            t_on0 = r[0]
+        acc = self._fresh(row, b, states, chunk.i0, merged, t_on0, onset)
         for r in pre:
-            self._add(acc, r, float(r[1] - b[0]))
-        f = float(row[1] - b[0])
-        self._above(acc, row, f, states, i)
+            self._add(acc, r, r[1] - b[0])
+        self._above(acc, row, row[1] - b[0], chunk, 0)
         return acc
 
     def _add(
-        self,
-        acc: _Acc,
-        row: FloatArray,
-        f: float,
-        states: PlatformStates | None = None,
-        i: int = 0,
+        self, acc: _Acc, row: list[float], f: float, chunk: _Chunk | None = None, j: int = 0
     ) -> None:
-        t = float(row[0])
+        """Add a sample (``f`` its baseline-corrected force) to the padded sums; with the
+        sample's ``chunk`` (not a padding sample from the history) it may end the contact."""
+        t = row[0]
+        b = acc.baseline
+        dt = t - acc.t_first
         acc.s_f += f
-        acc.s_ft += f * (t - acc.t_first)
-        fx = float(row[4] - acc.baseline[3])
-        fy = float(row[5] - acc.baseline[4])
+        acc.s_ft += f * dt
+        fx = row[4] - b[3]
+        fy = row[5] - b[4]
         acc.s_fx += fx
         acc.s_fy += fy
-        acc.s_fxt += fx * (t - acc.t_first)
-        acc.s_fyt += fy * (t - acc.t_first)
-        if states is not None and f > acc.onset and t >= acc.t_on1:
+        acc.s_fxt += fx * dt
+        acc.s_fyt += fy * dt
+        if chunk is not None and f > acc.onset and t >= acc.t_on1:
             acc.t_on1 = t
-            acc.pose_end = states.pose[i] + states.twist[i] * self._off1
-            acc.twist_end = states.twist[i].copy()
+            acc.pose_end = chunk.end_pose[j]
+            acc.twist_end = chunk.twist[j]
 
     def _above(
-        self, acc: _Acc, row: FloatArray, f: float, states: PlatformStates, i: int
+        self, acc: _Acc, row: list[float], f: float, chunk: _Chunk, j: int
     ) -> tuple[Impact, _Acc] | None:
-        """Add a sample over the threshold; returns (first impact, second contact) when
-        it confirms a double peak."""
-        self._add(acc, row, f, states, i)
+        """Add a sample over the threshold (row ``j`` of ``chunk``); returns (first impact,
+        second contact) when it confirms a double peak."""
+        self._add(acc, row, f, chunk, j)
+        b = acc.baseline
         acc.a_f += f
-        acc.a_mx += float(row[2] - acc.baseline[1])
-        acc.a_my += float(row[3] - acc.baseline[2])
-        acc.a_fx += float(row[4] - acc.baseline[3])
-        acc.a_fy += float(row[5] - acc.baseline[4])
-        acc.a_mz += float(row[6] - acc.baseline[5])
-        # a new array: copies of the accumulator (earlier detector states) share the old
-        acc.a_rot = acc.a_rot + f * (states.pose[i, 3:6] + states.twist[i, 3:6] * self._c)
-        acc.t_last = float(row[0])
+        acc.a_mx += row[2] - b[1]
+        acc.a_my += row[3] - b[2]
+        acc.a_fx += row[4] - b[3]
+        acc.a_fy += row[5] - b[4]
+        acc.a_mz += row[6] - b[5]
+        rx, ry, rz = chunk.rot[j]
+        ax, ay, az = acc.a_rot
+        acc.a_rot = (ax + f * rx, ay + f * ry, az + f * rz)
+        acc.t_last = row[0]
         if acc.want_next:
-            acc.next_pose = states.pose[i] + states.twist[i] * self._off0
-            acc.next_twist = states.twist[i].copy()
+            acc.next_pose = chunk.next_pose[j]
+            acc.next_twist = chunk.twist[j]
             acc.want_next = False
         if f > acc.peak:
             acc.peak = f
@@ -556,7 +629,7 @@ class ImpactDetector:
             a_fx=acc.a_fx - a_fx,
             a_fy=acc.a_fy - a_fy,
             a_mz=acc.a_mz - a_mz,
-            a_rot=acc.a_rot - a_rot,
+            a_rot=(acc.a_rot[0] - a_rot[0], acc.a_rot[1] - a_rot[1], acc.a_rot[2] - a_rot[2]),
             peak=acc.after_valley_max,
             pose_start=acc.next_pose,
             twist_start=acc.next_twist,
@@ -573,7 +646,12 @@ class ImpactDetector:
         c = self._c
         moment = h * ((t_end - acc.t_first - c) * acc.s_f - acc.s_ft)
         loc = (acc.a_my / acc.a_f, -acc.a_mx / acc.a_f) if acc.a_f > 0 else (0.0, 0.0)
-        rot = acc.a_rot / acc.a_f if acc.a_f > 0 else acc.pose_start[3:6]
+        a_f = acc.a_f
+        if a_f > 0:
+            tilt = (acc.a_rot[0] / a_f, acc.a_rot[1] / a_f, acc.a_rot[2] / a_f)
+        else:
+            ps = acc.pose_start
+            tilt = (float(ps[3]), float(ps[4]), float(ps[5]))
         return Impact(
             t_start=t_start,
             t_end=t_end,
@@ -586,7 +664,7 @@ class ImpactDetector:
             pose_end=acc.pose_end,
             twist_end=acc.twist_end,
             merged=acc.merged,
-            baseline=float(acc.baseline[0]),
+            baseline=acc.baseline[0],
             impulse_xy=(h * acc.s_fx, h * acc.s_fy),
             impulse_moment_xy=(
                 h * ((t_end - acc.t_first - c) * acc.s_fx - acc.s_fxt),
@@ -594,7 +672,7 @@ class ImpactDetector:
             ),
             force_sum=(acc.a_fx, acc.a_fy, acc.a_f),
             moment_sum=(acc.a_mx, acc.a_my, acc.a_mz),
-            tilt_mean=(float(rot[0]), float(rot[1]), float(rot[2])),
+            tilt_mean=tilt,
         )
 
     def _start_event(self, acc: _Acc) -> ImpactStart:
@@ -602,6 +680,6 @@ class ImpactDetector:
             t_start=acc.t_on0 + self._off0,
             pose=acc.pose_start,
             twist=acc.twist_start,
-            baseline=float(acc.baseline[0]),
+            baseline=acc.baseline[0],
             merged=acc.merged,
         )
