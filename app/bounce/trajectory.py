@@ -197,6 +197,9 @@ def _append_phases(
     return t
 
 
+_RUCKIG_OK = (Result.Working, Result.Finished)
+_REST = Kinematics(0.0, 0.0, 0.0)
+
 SATURATION_REL = 0.005
 """How close (relative) a saturated platform velocity is to the largest reachable one."""
 
@@ -212,34 +215,41 @@ class TrajectoryGenerator:
         self.lim = limits
         self.iterations = iterations
         self._otg = Ruckig(1)
+        # the input's limits are the generator's; each call sets its states
+        self._inp = InputParameter(1)
+        self._inp.max_velocity = [limits.v_max]
+        self._inp.max_acceleration = [limits.a_max]
+        self._inp.max_jerk = [limits.j_max]
 
     def _ruckig(
         self, start: Kinematics, target: Kinematics, min_duration: float | None
     ) -> Trajectory | None:
-        lim = self.lim
-        inp = InputParameter(1)
+        inp = self._inp
         inp.current_position = [start.z]
         inp.current_velocity = [start.v]
         inp.current_acceleration = [start.a]
         inp.target_position = [target.z]
         inp.target_velocity = [target.v]
         inp.target_acceleration = [target.a]
-        inp.max_velocity = [lim.v_max]
-        inp.max_acceleration = [lim.a_max]
-        inp.max_jerk = [lim.j_max]
-        if min_duration is not None:
-            inp.minimum_duration = min_duration
+        inp.minimum_duration = min_duration
         traj = Trajectory(1)
         try:
             res = self._otg.calculate(inp, traj)
         except Exception:  # ruckig.RuckigError: input outside its limits
             return None
-        if res not in (Result.Working, Result.Finished):
+        if res not in _RUCKIG_OK:
             return None
         return traj
 
     def build(self, req: WindowRequest) -> PlatformPlan:
         """The plan for ``req`` with its checks; ``feasible`` False names the failure."""
+        plan = self._build(req)
+        return self._fail(req, plan) if isinstance(plan, str) else plan
+
+    def _build(self, req: WindowRequest) -> PlatformPlan | str:
+        """:meth:`build` without the fallback: a check that fails before any motion
+        exists returns its name (the saturation search needs only the feasibility, and
+        the fallback, the same for every candidate, is made once when it is used)."""
         lim = self.lim
         v_p = req.v_p
         t3 = req.t_hit - req.before
@@ -247,19 +257,19 @@ class TrajectoryGenerator:
         z3 = req.z_hit - req.before * v_p
         z4 = req.z_hit + req.after * v_p
         if abs(v_p) > lim.v_max:
-            return self._fail(req, "velocity")
+            return "velocity"
         reasons: list[str] = []
         T = t3 - req.t0
         if T <= 0.0:
-            return self._fail(req, "time")
+            return "time"
         app = self._ruckig(req.start, Kinematics(z3, v_p, 0.0), T)
         if app is None:
-            return self._fail(req, "approach")
+            return "approach"
         if app.duration > T + 1e-9:
             reasons.append("time")
-        ret = self._ruckig(Kinematics(z4, v_p, 0.0), Kinematics(0.0, 0.0, 0.0), None)
+        ret = self._ruckig(Kinematics(z4, v_p, 0.0), _REST, None)
         if ret is None:
-            return self._fail(req, "return")
+            return "return"
         t_rest = t4 + ret.duration
         segs = _segments(app, req.t0)
         segs.append((t3, z3, v_p, 0.0, 0.0))
@@ -278,7 +288,7 @@ class TrajectoryGenerator:
 
     def to_rest(self, t0: float, start: Kinematics, reason: str = "") -> PlatformPlan:
         """Time-optimal plan to rest at neutral (after a lost ball, or as the fallback)."""
-        traj = self._ruckig(start, Kinematics(0.0, 0.0, 0.0), None)
+        traj = self._ruckig(start, _REST, None)
         if traj is None:  # cannot happen within the limits; hold the start position
             arr = np.array([[t0, start.z, 0.0, 0.0, 0.0]])
             t_rest = t0
@@ -298,14 +308,14 @@ class TrajectoryGenerator:
         """The plan for the wanted ``v_p``, saturated to the largest feasible magnitude
         (same sign) when needed; never returns nothing. A window that only holds a
         position (``v_p = 0``, e.g. a tilt) is saturated on ``z_hit`` instead."""
-        plan = self.build(req)
-        if plan.feasible:
+        plan = self._build(req)
+        if isinstance(plan, PlatformPlan) and plan.feasible:
             return TrajectoryResult(plan, req.v_p, req.v_p, False, True, "")
-        reason = plan.reason
+        reason = plan if isinstance(plan, str) else plan.reason
         if req.v_p == 0.0 and req.z_hit != 0.0:
             return self._saturate_hold(req, reason)
-        zero = self.build(_with_v(req, 0.0))
-        if not zero.feasible:
+        zero = self._build(_with_v(req, 0.0))
+        if not isinstance(zero, PlatformPlan) or not zero.feasible:
             fb = self.to_rest(req.t0, req.start, reason)
             return TrajectoryResult(fb, req.v_p, 0.0, True, False, reason)
         lo, hi, best = 0.0, 1.0, zero
@@ -314,8 +324,8 @@ class TrajectoryGenerator:
         # reachable (a start that leaves almost no speed: 1 % of it, at most 16 more)
         while k < self.iterations or (hi - lo > SATURATION_REL * lo and k < 2 * self.iterations):
             mid = 0.5 * (lo + hi)
-            cand = self.build(_with_v(req, mid * req.v_p))
-            if cand.feasible:
+            cand = self._build(_with_v(req, mid * req.v_p))
+            if isinstance(cand, PlatformPlan) and cand.feasible:
                 lo, best = mid, cand
             else:
                 hi = mid
@@ -324,15 +334,15 @@ class TrajectoryGenerator:
 
     def _saturate_hold(self, req: WindowRequest, reason: str) -> TrajectoryResult:
         """Largest fraction of ``z_hit`` that can be held over the window."""
-        zero = self.build(_with_z(req, 0.0))
-        if not zero.feasible:
+        zero = self._build(_with_z(req, 0.0))
+        if not isinstance(zero, PlatformPlan) or not zero.feasible:
             fb = self.to_rest(req.t0, req.start, reason)
             return TrajectoryResult(fb, 0.0, 0.0, True, False, reason)
         lo, hi, best = 0.0, 1.0, zero
         for _ in range(self.iterations):
             mid = 0.5 * (lo + hi)
-            cand = self.build(_with_z(req, mid * req.z_hit))
-            if cand.feasible:
+            cand = self._build(_with_z(req, mid * req.z_hit))
+            if isinstance(cand, PlatformPlan) and cand.feasible:
                 lo, best = mid, cand
             else:
                 hi = mid
