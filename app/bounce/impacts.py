@@ -75,10 +75,14 @@ Rot = tuple[float, float, float]
 def _signal(states: PlatformStates, a: int, b: int) -> FloatArray:
     """Rows ``a..b-1`` of the detector's signal: t, F, Mx, My, Fx, Fy, Mz (the ball's
     force, the negated platform force; the moments as measured)."""
-    w = states.wrench
-    return np.column_stack(
-        (states.t[a:b], -w[a:b, 2], w[a:b, 3], w[a:b, 4], -w[a:b, 0], -w[a:b, 1], w[a:b, 5])
-    )
+    w = states.wrench[a:b]
+    out = np.empty((len(w), 7))
+    out[:, 0] = states.t[a:b]
+    np.negative(w[:, 2], out=out[:, 1])
+    out[:, 2:4] = w[:, 3:5]
+    np.negative(w[:, 0:2], out=out[:, 4:6])
+    out[:, 6] = w[:, 5]
+    return out
 
 
 @dataclass(frozen=True, slots=True)
@@ -378,26 +382,26 @@ class ImpactDetector:
         unknown (a robot's model error can be several newtons).
 
         Sample ``k``'s baseline window ends ``pad`` samples before it and holds
-        ``L_k = clip(n_clean + k - pad, 0, B)`` samples: it grows by one a sample until it
-        is full (from ``k_full`` on), where the mean is a difference of cumulative sums over
-        plain slices. Candidates are taken with a small tolerance for the cumulative sums'
-        rounding and each is confirmed with an exactly rounded sum."""
+        ``L_k = clip(n_clean + k - pad, 0, B)`` samples: none at first (the last baseline
+        stands in), then growing from the first clean sample on, full from ``k_full`` on;
+        each stretch's means are differences of cumulative sums over plain slices.
+        Candidates are taken with a small tolerance for the cumulative sums' rounding and
+        each is confirmed with an exactly rounded sum."""
         m = len(force)
         if m == 0:
             return None
         H, pad, B = len(hist), self.pad, self.B
         full = np.concatenate((hist[:, 1], force))
         c = np.zeros(H + m + 1)
-        np.cumsum(full, out=c[1:])
-        k_full = min(max(B + pad - n_clean, 0), m)  # first sample with a full window
+        np.add.accumulate(full, out=c[1:])  # np.cumsum's own loop, without its wrapper
+        e0 = H - pad  # window end of sample 0 (exclusive, in ``full``)
+        k_pos = min(max(pad - n_clean + 1, 0), m)  # first sample with a window (L > 0)
+        k_full = min(max(B + pad - n_clean, k_pos), m)  # first sample with a full window
         base = np.empty(m)
-        if k_full > 0:  # the window still growing (or empty: the last baseline)
-            k = np.arange(k_full)
-            e = H + k - pad
-            L = np.minimum(np.maximum(n_clean + k - pad, 0), B)
-            grow = (c[np.maximum(e, 0)] - c[np.maximum(e - L, 0)]) / np.maximum(L, 1)
-            base[:k_full] = np.where(L > 0, grow, last_b)
-        e0 = H - pad  # window end of sample 0
+        base[:k_pos] = last_b  # no window: the last baseline
+        if k_pos < k_full:  # a growing window, from the first clean sample on
+            L = np.arange(n_clean - pad + k_pos, n_clean - pad + k_full)
+            base[k_pos:k_full] = (c[e0 + k_pos : e0 + k_full] - c[H - n_clean]) / L
         if k_full < m:  # full windows: e - B >= n_clean + k - pad - B >= 0
             base[k_full:] = (c[e0 + k_full : e0 + m] - c[e0 + k_full - B : e0 + m - B]) / B
         tol = 1e-6 * (1.0 + np.abs(base))
