@@ -33,14 +33,10 @@ class Arrival:
     reaches: bool  # False: the apex is below the height (tau, v then at the apex)
 
 
-def _finite(v_t: float) -> bool:
-    return math.isfinite(v_t)
-
-
 def apex_rise(v0: float, g: float, v_t: float = math.inf) -> tuple[float, float]:
     """Time to the apex and height gained from upward speed ``v0`` (>= 0)."""
     v0 = max(v0, 0.0)
-    if not _finite(v_t):
+    if not math.isfinite(v_t):
         return v0 / g, v0 * v0 / (2.0 * g)
     return (v_t / g) * math.atan(v0 / v_t), (v_t * v_t / (2.0 * g)) * math.log1p((v0 / v_t) ** 2)
 
@@ -49,7 +45,7 @@ def launch_speed_for_rise(dz: float, g: float, v_t: float = math.inf) -> float:
     """Upward launch speed that gains height ``dz`` (inverse of :func:`apex_rise`):
     ``sqrt(2 g dz)``; with drag ``v_t sqrt(exp(2 g dz / v_t²) - 1)``."""
     dz = max(dz, 0.0)
-    if not _finite(v_t):
+    if not math.isfinite(v_t):
         return math.sqrt(2.0 * g * dz)
     return v_t * math.sqrt(math.expm1(2.0 * g * dz / (v_t * v_t)))
 
@@ -57,7 +53,7 @@ def launch_speed_for_rise(dz: float, g: float, v_t: float = math.inf) -> float:
 def fall(d: float, g: float, v_t: float = math.inf) -> tuple[float, float]:
     """Time and (negative) velocity after falling ``d`` (>= 0) from rest."""
     d = max(d, 0.0)
-    if not _finite(v_t):
+    if not math.isfinite(v_t):
         return math.sqrt(2.0 * d / g), -math.sqrt(2.0 * g * d)
     tf = (v_t / g) * math.acosh(math.exp(g * d / (v_t * v_t)))
     return tf, -v_t * math.tanh(g * tf / v_t)
@@ -83,7 +79,7 @@ def _arrival(
     if v_o >= 0.0:
         t_up, rise = apex_rise(v_o, g, v_t)
     else:  # going down already: the virtual apex it would have fallen from
-        if _finite(v_t):
+        if math.isfinite(v_t):
             s = min(-v_o / v_t, 1.0 - 1e-12)
             t0 = (v_t / g) * math.atanh(s)
             rise = (v_t * v_t / g) * math.log(math.cosh(g * t0 / v_t))
@@ -115,15 +111,15 @@ def launch_from_flight_time(
     if dt <= 0.0:
         raise ValueError(f"flight time must be positive, got {dt}")
     v_i0 = (z_i - z_o) / dt - 0.5 * g * dt
-    if not _finite(v_t):
+    if not math.isfinite(v_t):
         return v_i0 + g * dt, v_i0
-
-    def err(v: float) -> float:
-        return _arrival(z_o, v, z_i, g, v_t)[0] - dt
 
     newton = _newton_launch(z_o, z_i, dt, g, v_t, v_i0 + g * dt)
     if newton is not None:
         return newton
+
+    def err(v: float) -> float:
+        return _arrival(z_o, v, z_i, g, v_t)[0] - dt
 
     # drag shortens a flight launched at the drag-free speed: the root lies above it, by
     # about v^3 / (3 v_t^2) (first order in 1/v_t^2); a tight bracket saves evaluations
@@ -213,7 +209,7 @@ def horizontal_flight(
     apex) with the horizontal speed ``v_h`` beside it (near the apex the vertical speed
     vanishes). Integrals by the midpoint rule on ``n`` steps: for a tennis ball's bounce
     the distance to a micrometre against the full 2D equations (tests)."""
-    if not _finite(v_t) or tau <= 0.0:
+    if not math.isfinite(v_t) or tau <= 0.0:
         return HorizontalFlight(max(tau, 0.0), 1.0)
     k = g / (v_t * v_t)
     t_a, _h = apex_rise(v0, g, v_t)

@@ -127,11 +127,12 @@ class PiecewiseJerk:
         np.maximum(k, 0, out=k)
         d = times - self.t[k]
         j, a, v, p = self.j[k], self.a[k], self.v[k], self.p[k]
-        return (
-            p + v * d + a * d * d / 2.0 + j * d * d * d / 6.0,
-            v + a * d + j * d * d / 2.0,
-            a + j * d,
-        )
+        # the terms shared by z = p + v d + a d²/2 + j d³/6, v + a d + j d²/2 and a + j d,
+        # each formed once, in the order of the products written out
+        ad = a * d
+        jd = j * d
+        jdd = jd * d
+        return p + v * d + ad * d / 2.0 + jdd * d / 6.0, v + ad + jdd / 2.0, a + jd
 
 
 @dataclass(frozen=True, slots=True)
