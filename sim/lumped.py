@@ -632,14 +632,22 @@ class LumpedPlantBase:
             self._u0 = k0
         ticks = np.arange(k0, k_last + 1) * h
         pose = horizon.pose[:, self._axes]
-        u_new = np.empty((len(ticks), na))
+        # a horizon on the tick grid (a planner's) is its own interpolation
+        on_grid = len(ticks) == len(horizon) and np.array_equal(ticks, horizon.t)
+        if on_grid:
+            u_new = pose.copy()
+        else:
+            u_new = np.empty((len(ticks), na))
+            for i in range(na):
+                u_new[:, i] = np.interp(ticks, horizon.t, pose[:, i])
         ud_new = np.zeros((len(ticks), na))
-        for i in range(na):
-            u_new[:, i] = np.interp(ticks, horizon.t, pose[:, i])
         if tw_given:
             twist = horizon.twist[:, self._axes]
-            for i in range(na):
-                ud_new[:, i] = np.interp(ticks, horizon.t, twist[:, i])
+            if on_grid:
+                ud_new = twist.copy()
+            else:
+                for i in range(na):
+                    ud_new[:, i] = np.interp(ticks, horizon.t, twist[:, i])
         elif len(horizon) > 1:
             slope = np.diff(pose, axis=0) / np.diff(horizon.t)[:, None]
             seg = np.clip(np.searchsorted(horizon.t, ticks, side="right") - 1, 0, len(horizon) - 2)
