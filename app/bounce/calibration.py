@@ -230,11 +230,13 @@ class ImpulseGainCalibrator:
         if len(pairs) < p.min_bounces:
             return None
         y = np.array([q.y for q in pairs])
-        prior = np.array([q.x for q in pairs])
+        prior = [q.x for q in pairs]
+        # the prior column of the grid is these x (the same true_integral)
+        spread = max(prior) / min(prior)
         grid = self.grid
-        if not (p.identify_drag and prior.max() / prior.min() >= p.height_spread):
+        if not (p.identify_drag and spread >= p.height_spread):
             grid = (p.v_terminal_prior,)  # one height: drag and gain cannot be told apart
-            X = prior[:, None]
+            X = np.array(prior)[:, None]
         else:
             X = np.array([grid_row(q.flights, grid, p.m_b, p.g) for q in pairs])
         sxx = np.sum(X * X, axis=0)
@@ -243,7 +245,6 @@ class ImpulseGainCalibrator:
         i_prior = grid.index(p.v_terminal_prior)
         i = i_prior
         identified = False
-        spread = float(X[:, i_prior].max() / X[:, i_prior].min())
         if p.identify_drag and spread >= p.height_spread:
             j = int(np.argmin(res))
             if res[j] < 0.8 * res[i_prior]:
