@@ -2,13 +2,15 @@
 
 ``python -m app.station.bench [--minutes 5] [--plant lumped] [--rate 20]``
 
-This process runs the station as ``tflex serve`` does (loop thread with SCHED_FIFO when
-permitted, FastAPI, viser, attract mode keeping the ball bouncing). A second process plays
-the booth at niceness ``--booth-nice`` (10, as the kiosk unit runs Chromium): Debian's
+This process runs the station as ``tflex serve`` does (loop process with SCHED_FIFO when
+permitted, the server process's threads at ``server_priority`` below it, FastAPI, viser,
+attract mode keeping the ball bouncing). A second process plays the booth with normal
+scheduling at niceness ``--booth-nice`` (10, as the kiosk unit runs Chromium): Debian's
 chromium (through Playwright) with the kiosk page and a logged-in operator page open,
 and ``--rate`` API requests per second (status, info, and a reference change every
-tenth); a third process, at the station's niceness (a client on another machine does
-not share the booth PC's CPU), times the telemetry over a WebSocket.
+tenth); a third process, scheduled as the server is (a client on another machine does
+not share the booth PC's CPU; ``--ws-normal``: among the booth's load at the server's
+niceness), times the telemetry over a WebSocket.
 Printed at the end:
 
 - loop period p50 / p99 / max over the measured window, late ticks, scheduling;
@@ -211,6 +213,23 @@ def booth_client(url: str, pin: str, seconds: float, rate: float, role: str) -> 
     print("RESULT " + json.dumps(result), flush=True)
 
 
+def _booth_side(nice: int) -> None:
+    """A booth-side process (it inherits the station's scheduling): normal scheduling
+    at the absolute niceness ``nice``."""
+    os.sched_setscheduler(0, os.SCHED_OTHER, os.sched_param(0))
+    _set_nice(nice)
+
+
+def _other_machine(policy: int, priority: int, nice: int) -> None:
+    """A client on another machine does not share the booth PC's CPU: here it is
+    scheduled as the station's server process is (``policy`` at ``priority``, or
+    normal at ``nice``), so that the browser's rendering does not delay it."""
+    if policy == os.SCHED_FIFO:
+        os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(priority))
+    else:
+        _booth_side(nice)
+
+
 def _set_nice(target: int) -> None:
     """Absolute niceness for a booth-side process (it inherits the station's)."""
     os.nice(target - os.nice(0))
@@ -224,6 +243,12 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--rate", type=float, default=20.0, help="API requests per second")
     ap.add_argument("--no-browser", action="store_true", help="skip the chromium pages")
     ap.add_argument("--no-realtime", action="store_true", help="do not ask for SCHED_FIFO")
+    ap.add_argument(
+        "--ws-normal",
+        action="store_true",
+        help="run the telemetry timing client with normal scheduling at the server's "
+        "niceness (among the booth's load) instead of as the server is scheduled",
+    )
     ap.add_argument(
         "--booth-nice",
         type=int,
@@ -270,17 +295,25 @@ def main(argv: list[str] | None = None) -> int:
     result: dict[str, Any] = {}
     children: list[subprocess.Popen[str]] = []
     try:
+        policy = os.sched_getscheduler(0)
         for role in roles:
-            # ws: stands for a client on another machine, so it runs at the station's
-            # niceness, not among the booth's browser load
-            target = settings.process_nice if role == "ws" else args.booth_nice
+            # ws: stands for a client on another machine, so it is scheduled as the
+            # server is (with --ws-normal: normally, at the server's niceness), not among
+            # the booth's browser load
+            if role != "ws":
+                setup = functools.partial(_booth_side, args.booth_nice)
+            elif args.ws_normal:
+                setup = functools.partial(_booth_side, settings.process_nice)
+            else:
+                prio = settings.server_priority
+                setup = functools.partial(_other_machine, policy, prio, settings.process_nice)
             children.append(
                 subprocess.Popen(
                     [*base, "--role", role],
                     stdin=subprocess.PIPE,
                     stdout=subprocess.PIPE,
                     text=True,
-                    preexec_fn=functools.partial(_set_nice, target),
+                    preexec_fn=setup,
                 )
             )
         for ch in children:

@@ -163,7 +163,16 @@ def prepare_server_process(settings: StationSettings) -> None:
 
 
 def apply_process_nice(settings: StationSettings) -> str:
-    """Set the server process's niceness (before its threads start: they inherit it)."""
+    """Set the server process's scheduling before its threads start (they inherit it):
+    SCHED_FIFO at ``server_priority`` with ``realtime`` (below the loop, ahead of the kiosk
+    browser and everything else on the booth PC), else the niceness ``process_nice``. The
+    loop process (started later, inheriting it) raises itself to the loop's priority."""
+    if settings.realtime and settings.server_priority > 0:
+        try:
+            os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(settings.server_priority))
+            return f"SCHED_FIFO priority {settings.server_priority}"
+        except (PermissionError, OSError, AttributeError):
+            pass  # not permitted: niceness, as without realtime
     if settings.process_nice == 0:
         return "niceness 0"
     try:

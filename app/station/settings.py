@@ -5,7 +5,7 @@ from __future__ import annotations
 import secrets
 from typing import Any, Literal
 
-from pydantic import Field, SecretStr
+from pydantic import Field, SecretStr, model_validator
 from pydantic_settings import BaseSettings, SettingsConfigDict
 
 PlantName = Literal["hexapod", "lumped", "bridge"]
@@ -47,10 +47,25 @@ class StationSettings(BaseSettings):
     """Ask for SCHED_FIFO for the loop thread (needs root or CAP_SYS_NICE)."""
     realtime_priority: int = Field(50, ge=1, le=99)
 
+    @model_validator(mode="after")
+    def _server_below_loop(self) -> StationSettings:
+        if self.server_priority >= self.realtime_priority:
+            raise ValueError(
+                f"server_priority {self.server_priority} must be below the loop's "
+                f"realtime_priority {self.realtime_priority}"
+            )
+        return self
+
     process_nice: int = Field(-5, ge=-20, le=19)
     """Niceness of the station's server process (API, telemetry, scene): ahead of the
     kiosk browser (Nice=10 in its unit) and other work on the booth PC. Lowering it needs
     CAP_SYS_NICE (the station unit grants it); without, the station runs at 0."""
+    server_priority: int = Field(10, ge=0, le=98)
+    """SCHED_FIFO priority of the server process's threads (API, telemetry, scene), below
+    the loop's ``realtime_priority``; 0: normal scheduling at ``process_nice``. Measured
+    with ``python -m app.station.bench`` beside the software-rendered kiosk: at niceness
+    -5 the state waits up to 50 ms in the server at p99, at priority 10 about 11 ms.
+    Applied only with ``realtime`` (same permission)."""
     telemetry_hz: float = Field(50.0, ge=20.0, le=100.0)  # 20 ms: half the latency budget
     scene_hz: float = Field(30.0, ge=10.0, le=60.0)
 
