@@ -51,7 +51,7 @@ class GuardResult:
 def _clip_stroke(p: FloatArray, limits: PlatformLimits) -> FloatArray:
     """Clip translations (n, 3) into the reachable set described in the module docstring."""
     box = np.asarray(limits.stroke, dtype=float)
-    if len(p) == 0 or bool(np.all(np.abs(p).max(axis=0) <= box + _TOL)):
+    if len(p) == 0 or bool((np.abs(p) <= box + _TOL).all()):
         return p  # within the box (to the slack): nothing to clip
     over = np.abs(p) > box + _TOL
     out = p.copy()
@@ -123,9 +123,10 @@ class SetpointGuard:
                 )
             )
 
-        times = np.concatenate(([state.t], horizon.t))
-        h = np.diff(times)
-        if np.any(h <= 0):
+        h = np.empty(n)  # setpoint spacing, from the last setpoint that left
+        h[0] = horizon.t[0] - state.t
+        np.subtract(horizon.t[1:], horizon.t[:-1], out=h[1:])
+        if (h <= 0).any():
             h = np.maximum(h, self.tick)  # a horizon that starts in the past: spacing >= tick
         reach = np.full(3, lim.stroke_single) if lim.stroke_single else np.asarray(lim.stroke)
         limited, v_last, v_hit, a_hit, v_in = _rate_limit(
@@ -149,15 +150,16 @@ class SetpointGuard:
                     "warning",
                 )
             )
-        pose[:, :3] = limited
-        pose[:, 3:] = rot
-        twist = np.zeros((n, 6))
+        if limited is not trans_in:  # (``trans_in`` and ``rot_in`` are views of ``pose``)
+            pose[:, :3] = limited
+        if rot is not rot_in:
+            pose[:, 3:] = rot
+        # the rotational rates as requested, the translational ones of what leaves
+        twist = horizon.twist.copy() if len(horizon.twist) else np.zeros((n, 6))
         if limited is trans and v_in is not None:
             twist[:, :3] = v_in  # the request's own rates: nothing was limited
         else:
             twist[:, :3] = _rates(limited, state.pose[:3], h)
-        if len(horizon.twist):
-            twist[:, 3:] = horizon.twist[:, 3:]
         out = SetpointHorizon(horizon.t.copy(), pose, twist)
         new_state = GuardState(float(horizon.t[-1]), pose[-1].copy(), v_last)
         return GuardResult(out, new_state, tuple(faults))
@@ -186,15 +188,18 @@ def _within(
     p: FloatArray, p0: FloatArray, v0: FloatArray, h: FloatArray, v_max: float, a_max: float
 ) -> tuple[int, FloatArray]:
     """Index of the first sample that breaks the velocity or acceleration limit (or -1),
-    and the rates of ``p``."""
+    and the rates of ``p``: ``|v[k]| > v_max`` or ``|v[k] - v[k-1]| > a_max h[k]`` on any
+    axis (``v[-1] = v0``), each to the slack."""
     v = _rates(p, p0, h)
     dv = np.empty_like(v)
     dv[0] = v[0] - v0
     np.subtract(v[1:], v[:-1], out=dv[1:])
-    bad = (np.abs(v) > v_max + _TOL).any(axis=1) | (np.abs(dv) > a_max * h[:, None] + _TOL).any(
-        axis=1
-    )
-    return (int(np.argmax(bad)) if bad.any() else -1), v
+    np.abs(dv, out=dv)
+    over = np.abs(v) > v_max + _TOL
+    over |= dv > (a_max * h + _TOL)[:, None]
+    if not over.any():
+        return -1, v
+    return int(np.argmax(over.any(axis=1))), v
 
 
 def _rate_limit(
