@@ -179,3 +179,37 @@ def test_saturation_is_close_even_when_little_speed_is_reachable() -> None:
         WindowRequest(1.0, s, 1.0 + 0.046875, res.v_p_commanded * 1.01, 0.0390625, 0.0390625)
     )
     assert not more.feasible
+
+
+def test_one_instant_is_the_sampled_state() -> None:
+    """``at`` (the commanded start state of the next plan) is ``sample`` at one instant,
+    to the bit, before the plan, inside every phase and after the rest."""
+    gen = TrajectoryGenerator(LIM)
+    plan = gen.build(WindowRequest(0.0, Kinematics(0.01, -0.3, 5.0), 0.5, 0.6, 0.02, 0.035))
+    times = np.linspace(plan.t0 - 0.01, plan.t_rest + 0.01, 301)
+    times = np.concatenate([times, plan.motion.t])  # the phase boundaries themselves
+    z, v, a = plan.sample(times)
+    for k, t in enumerate(times):
+        assert plan.at(float(t)) == (z[k], v[k], a[k])
+
+
+def test_extrema_bound_the_sampled_positions() -> None:
+    """The analytic extrema hold every sampled position and are reached (to the
+    sampling's resolution)."""
+    gen = TrajectoryGenerator(LIM)
+    plan = gen.build(WindowRequest(0.0, Kinematics(0.02, 0.4, -3.0), 0.45, 0.7, 0.02, 0.035))
+    z, _v, _a = plan.sample(np.linspace(plan.t0, plan.t_rest, 20001))
+    assert plan.z_lo <= z.min() and z.max() <= plan.z_hi
+    assert z.min() == pytest.approx(plan.z_lo, abs=1e-6)
+    assert z.max() == pytest.approx(plan.z_hi, abs=1e-6)
+
+
+def test_early_failure_still_builds_the_fallback() -> None:
+    """A check that fails before any motion exists (here the velocity limit) gives the
+    plan to rest at neutral, naming the check."""
+    gen = TrajectoryGenerator(LIM)
+    s = Kinematics(0.01, 0.2, 0.0)
+    plan = gen.build(WindowRequest(0.0, s, 0.5, 2.5, 0.02, 0.035))
+    assert not plan.feasible and plan.reason == "velocity" and plan.v_p == 0.0
+    assert plan.at(0.0) == pytest.approx((0.01, 0.2, 0.0))
+    assert plan.at(plan.t_rest + 1.0) == (0.0, 0.0, 0.0)
