@@ -92,7 +92,8 @@ class _Chunk:
     The arrays are private to the chunk and never written (the accumulator keeps rows of
     them)."""
 
-    rows: list[list[float]]  # t, F, Mx, My, Fx, Fy, Mz
+    sig: FloatArray  # (m, 7) signal rows: t, F, Mx, My, Fx, Fy, Mz (see _signal)
+    rows: list[list[float]]  # the same as floats
     i0: int  # batch index of rows[0]
     end_pose: FloatArray  # pose + twist * off1: the pose at a contact end
     next_pose: FloatArray  # pose + twist * off0: the pose at a split second contact's start
@@ -100,11 +101,16 @@ class _Chunk:
     rot: list[list[float]]  # rotation vector at each sample's impulse centre, θ + ω c
 
     @staticmethod
-    def of(states: PlatformStates, a: int, b: int, off0: float, off1: float, c: float) -> _Chunk:
+    def of(
+        states: PlatformStates, sig: FloatArray, a: int, off0: float, off1: float, c: float
+    ) -> _Chunk:
+        """The chunk of the samples from ``a`` whose signal rows are ``sig``."""
+        b = a + len(sig)
         pose = states.pose[a:b]
         twist = states.twist[a:b].copy()
         return _Chunk(
-            rows=_signal(states, a, b).tolist(),
+            sig=sig,
+            rows=sig.tolist(),
             i0=a,
             end_pose=pose + twist * off1,
             next_pose=pose + twist * off0,
@@ -297,19 +303,22 @@ class ImpactDetector:
         chunk: _Chunk | None = None
         j = 0  # next row of ``chunk``
         if phase == _IDLE:
-            force = -states.wrench[start : start + n, 2]
-            cross = self._scan(hist, n_clean, force, last_b[0], warm)
+            cross = self._scan(hist, n_clean, states, start, start + n, last_b[0], warm)
             if cross is None:
-                hist, n_clean = self._push(hist, n_clean, states, start, start + n, clean=True)
+                rows = _signal(states, max(start, start + n - self.H), start + n)
+                hist, n_clean = self._push(hist, n_clean, rows, n, clean=True)
                 new = DetectorState(hist, n_clean, phase, last_b, None, warm, last_noise)
                 return DetectorOutput(new, (), n)
-            # samples before the crossing are clean history
-            hist, n_clean = self._push(hist, n_clean, states, start, start + cross, clean=True)
+            # the samples before the crossing are clean history (the last H of them kept),
+            # the first chunk of the contact begins at the crossing: one signal block
+            a0 = max(start, start + cross - self.H)
+            sig = _signal(states, a0, start + min(n, cross + _CHUNK))
+            hist, n_clean = self._push(hist, n_clean, sig[: start + cross - a0], cross, clean=True)
             b = self._baseline(hist, n_clean, last_b)
             last_noise = self._noise(hist, n_clean, b, last_noise)
             last_b, warm = b, True
             onset = min(self.threshold, max(self.onset, self.noise_factor * last_noise))
-            chunk = self._chunk(states, start + cross, start + n)
+            chunk = self._chunk(states, start + cross, start + n, sig[start + cross - a0 :])
             acc = self._open(hist, n_clean, chunk, b, states, merged=False, onset=onset)
             events.append(self._start_event(acc))
             phase = _CONTACT
@@ -361,7 +370,13 @@ class ImpactDetector:
                     events.append(self._close(acc))
                     closed = True
                     break
-        hist, n_clean = self._push(hist, n_clean, states, start + k_contact, start + k, clean=False)
+        # the contact's samples (the last H of them; from the chunk when it holds them)
+        lo, hi = max(start + k_contact, start + k - self.H), start + k
+        if chunk is not None and chunk.i0 <= lo:
+            rows = chunk.sig[lo - chunk.i0 : hi - chunk.i0]
+        else:
+            rows = _signal(states, lo, hi)
+        hist, n_clean = self._push(hist, n_clean, rows, k - k_contact, clean=False)
         if closed:
             phase, acc_out = _IDLE, None
         else:
@@ -369,15 +384,28 @@ class ImpactDetector:
         new = DetectorState(hist, n_clean, phase, last_b, acc_out, warm, last_noise)
         return DetectorOutput(new, tuple(events), k)
 
-    def _chunk(self, states: PlatformStates, a: int, stop: int) -> _Chunk:
-        """The next contact samples from batch index ``a`` (at most ``_CHUNK``)."""
-        return _Chunk.of(states, a, min(stop, a + _CHUNK), self._off0, self._off1, self._c)
+    def _chunk(
+        self, states: PlatformStates, a: int, stop: int, sig: FloatArray | None = None
+    ) -> _Chunk:
+        """The next contact samples from batch index ``a`` (at most ``_CHUNK``, before
+        ``stop``); ``sig``: their signal rows when already built."""
+        if sig is None:
+            sig = _signal(states, a, min(stop, a + _CHUNK))
+        return _Chunk.of(states, sig, a, self._off0, self._off1, self._c)
 
     # ------------------------------------------------------------------ idle scan
     def _scan(
-        self, hist: FloatArray, n_clean: int, force: FloatArray, last_b: float, warm: bool
+        self,
+        hist: FloatArray,
+        n_clean: int,
+        states: PlatformStates,
+        start: int,
+        stop: int,
+        last_b: float,
+        warm: bool,
     ) -> int | None:
-        """Index in ``force`` of the first sample over the threshold, or None. Until the
+        """Index (from ``start``) of the first sample of ``states`` before ``stop`` over the
+        threshold, or None. Until the
         first full baseline window (``warm``) no contact is detected: the force offset is
         unknown (a robot's model error can be several newtons).
 
@@ -387,11 +415,14 @@ class ImpactDetector:
         each stretch's means are differences of cumulative sums over plain slices.
         Candidates are taken with a small tolerance for the cumulative sums' rounding and
         each is confirmed with an exactly rounded sum."""
-        m = len(force)
+        m = max(stop - start, 0)
         if m == 0:
             return None
         H, pad, B = len(hist), self.pad, self.B
-        full = np.concatenate((hist[:, 1], force))
+        full = np.empty(H + m)  # the force: history, then the new samples
+        full[:H] = hist[:, 1]
+        force = full[H:]
+        np.negative(states.wrench[start:stop, 2], out=force)
         c = np.zeros(H + m + 1)
         np.add.accumulate(full, out=c[1:])  # np.cumsum's own loop, without its wrapper
         e0 = H - pad  # window end of sample 0 (exclusive, in ``full``)
@@ -406,8 +437,11 @@ class ImpactDetector:
             base[k_full:] = (c[e0 + k_full : e0 + m] - c[e0 + k_full - B : e0 + m - B]) / B
         tol = 1e-6 * (1.0 + np.abs(base))
         over = force - base > self.threshold - tol
-        first = 0 if warm else k_full  # before warm: only samples with a full window
-        for jj in (first + np.flatnonzero(over[first:])).tolist():
+        jj = 0 if warm else k_full  # before warm: only samples with a full window
+        while jj < m:
+            jj += int(np.argmax(over[jj:]))  # the next candidate
+            if not over[jj]:
+                return None
             Lj = min(max(n_clean + jj - pad, 0), B)
             if Lj > 0:
                 ej = H + jj - pad
@@ -415,18 +449,20 @@ class ImpactDetector:
             else:
                 b = last_b
             if float(force[jj]) - b > self.threshold:
-                return int(jj)
+                return jj
+            jj += 1
         return None
 
     def _push(
-        self, hist: FloatArray, n_clean: int, states: PlatformStates, a: int, b: int, clean: bool
+        self, hist: FloatArray, n_clean: int, rows: FloatArray, count: int, clean: bool
     ) -> tuple[FloatArray, int]:
-        """Append samples ``a..b-1`` of ``states`` to the history, which keeps its last
-        ``H`` rows; ``clean``: they belong to no contact."""
-        if b <= a:
+        """Append ``count`` samples to the history, which keeps its last ``H`` rows;
+        ``rows``: their signal rows, at least the last ``min(count, H)``; ``clean``: they
+        belong to no contact."""
+        if count <= 0:
             return hist, n_clean
-        hist = np.concatenate((hist, _signal(states, max(a, b - self.H), b)))[-self.H :]
-        n_clean = min(n_clean + (b - a), self.H) if clean else 0
+        hist = np.concatenate((hist, rows))[-self.H :]
+        n_clean = min(n_clean + count, self.H) if clean else 0
         return hist, n_clean
 
     def _window(self, hist: FloatArray, n_clean: int) -> FloatArray:
