@@ -48,10 +48,14 @@ class GuardResult:
     faults: tuple[Fault, ...]
 
 
-def _clip_stroke(p: FloatArray, limits: PlatformLimits) -> FloatArray:
-    """Clip translations (n, 3) into the reachable set described in the module docstring."""
+def _clip_stroke(
+    p: FloatArray, limits: PlatformLimits, cols: FloatArray | None = None
+) -> FloatArray:
+    """Clip translations (n, 3) into the reachable set described in the module docstring;
+    ``cols``: the same translations axis by axis (3, n), contiguous for a fast check."""
     box = np.asarray(limits.stroke, dtype=float)
-    if len(p) == 0 or bool((np.abs(p) <= box + _TOL).all()):
+    cols = p.T if cols is None else cols
+    if len(p) == 0 or bool((np.abs(cols) <= (box + _TOL)[:, None]).all()):
         return p  # within the box (to the slack): nothing to clip
     over = np.abs(p) > box + _TOL
     out = p.copy()
@@ -100,7 +104,9 @@ class SetpointGuard:
         pose = horizon.pose.copy()
 
         trans_in, rot_in = pose[:, :3], pose[:, 3:]
-        trans = _clip_stroke(trans_in, lim)
+        # the translations axis by axis (3, n): the checks run along contiguous rows
+        cols = np.ascontiguousarray(trans_in.T)
+        trans = _clip_stroke(trans_in, lim, cols)
         if trans is not trans_in and np.any(np.abs(trans - trans_in) > _TOL):
             worst = float(np.max(np.abs(pose[:, :3])))
             faults.append(
@@ -129,8 +135,10 @@ class SetpointGuard:
         if (h <= 0).any():
             h = np.maximum(h, self.tick)  # a horizon that starts in the past: spacing >= tick
         reach = np.full(3, lim.stroke_single) if lim.stroke_single else np.asarray(lim.stroke)
+        if trans is not trans_in:
+            cols = np.ascontiguousarray(trans.T)
         limited, v_last, v_hit, a_hit, v_in = _rate_limit(
-            trans, state.pose[:3], state.velocity, h, lim.velocity, lim.acceleration, reach
+            trans, cols, state.pose[:3], state.velocity, h, lim.velocity, lim.acceleration, reach
         )
         if limited is not trans:
             limited = _clip_stroke(limited, lim)
@@ -157,7 +165,7 @@ class SetpointGuard:
         # the rotational rates as requested, the translational ones of what leaves
         twist = horizon.twist.copy() if len(horizon.twist) else np.zeros((n, 6))
         if limited is trans and v_in is not None:
-            twist[:, :3] = v_in  # the request's own rates: nothing was limited
+            twist[:, :3] = v_in.T  # the request's own rates: nothing was limited
         else:
             twist[:, :3] = _rates(limited, state.pose[:3], h)
         out = SetpointHorizon(horizon.t.copy(), pose, twist)
@@ -185,25 +193,30 @@ def _rates(p: FloatArray, p0: FloatArray, h: FloatArray) -> FloatArray:
 
 
 def _within(
-    p: FloatArray, p0: FloatArray, v0: FloatArray, h: FloatArray, v_max: float, a_max: float
+    cols: FloatArray, p0: FloatArray, v0: FloatArray, h: FloatArray, v_max: float, a_max: float
 ) -> tuple[int, FloatArray]:
-    """Index of the first sample that breaks the velocity or acceleration limit (or -1),
-    and the rates of ``p``: ``|v[k]| > v_max`` or ``|v[k] - v[k-1]| > a_max h[k]`` on any
-    axis (``v[-1] = v0``), each to the slack."""
-    v = _rates(p, p0, h)
+    """Index of the first sample of the translations ``cols`` (3, m: axis by axis) that
+    breaks the velocity or acceleration limit (or -1), and their rates (3, m):
+    ``|v[k]| > v_max`` or ``|v[k] - v[k-1]| > a_max h[k]`` on any axis, with
+    ``v[k] = (p[k] - p[k-1]) / h[k]``, ``p[-1] = p0``, ``v[-1] = v0``; each to the slack."""
+    v = np.empty_like(cols)
+    v[:, 0] = cols[:, 0] - p0
+    np.subtract(cols[:, 1:], cols[:, :-1], out=v[:, 1:])
+    v /= h
     dv = np.empty_like(v)
-    dv[0] = v[0] - v0
-    np.subtract(v[1:], v[:-1], out=dv[1:])
+    dv[:, 0] = v[:, 0] - v0
+    np.subtract(v[:, 1:], v[:, :-1], out=dv[:, 1:])
     np.abs(dv, out=dv)
     over = np.abs(v) > v_max + _TOL
-    over |= dv > (a_max * h + _TOL)[:, None]
+    over |= dv > a_max * h + _TOL
     if not over.any():
         return -1, v
-    return int(np.argmax(over.any(axis=1))), v
+    return int(np.argmax(over.any(axis=0))), v
 
 
 def _rate_limit(
     p: FloatArray,
+    cols: FloatArray,
     p0: FloatArray,
     v0: FloatArray,
     h: FloatArray,
@@ -217,11 +230,12 @@ def _rate_limit(
     bounded by ``sqrt(2 a_max d)`` (``d`` the distance left), so braking in time keeps the
     limited path inside the stroke. Samples before the first violation pass untouched, and
     once the limited path has rejoined the request the rest is checked in one go. The
-    last element: the rates of ``p`` when nothing was limited (``p`` itself returned).
+    last element: the rates of ``p`` (3, n) when nothing was limited (``p`` itself
+    returned). ``cols``: ``p`` axis by axis (3, n).
     """
-    first, v_req_all = _within(p, p0, v0, h, v_max, a_max)
+    first, v_req_all = _within(cols, p0, v0, h, v_max, a_max)
     if first < 0:
-        return p, v_req_all[-1].copy(), False, False, v_req_all
+        return p, v_req_all[:, -1].copy(), False, False, v_req_all
     out = p.copy()
     pos = (p[first - 1] if first > 0 else p0).astype(float).copy()
     vel = ((pos - (p[first - 2] if first > 1 else p0)) / h[first - 1] if first > 0 else v0).copy()
@@ -244,7 +258,7 @@ def _rate_limit(
         vel = v
         out[k] = pos
         if k + 1 < p.shape[0] and np.allclose(v, v_req, rtol=0, atol=1e-12):
-            rest, _v = _within(p[k + 1 :], pos, vel, h[k + 1 :], v_max, a_max)
+            rest, _v = _within(p[k + 1 :].T, pos, vel, h[k + 1 :], v_max, a_max)
             if rest < 0:  # back on the requested path: the rest is within the limits
                 v_end = (p[-1] - (p[-2] if p.shape[0] - k > 2 else pos)) / h[-1]
                 return out, v_end, v_hit, a_hit, None
