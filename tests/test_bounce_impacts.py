@@ -205,6 +205,25 @@ def test_batch_size_invariance(cuts: list[int]) -> None:
     assert [key(e) for e in run(det, s, cuts)] == ref
 
 
+def test_long_contact_at_once_in_pieces_and_sample_by_sample() -> None:
+    """A contact far longer than the padding (the ball pressed on the platform for 0.1 s)
+    and a plain one after it: the same events whether the samples come in one batch, in
+    odd pieces (cuts inside the contact) or one at a time; the impulse is the padded sum."""
+    n = 600
+    long = pulse(n, 100, 100, 12.0)
+    f = long + pulse(n, 300, 15, 20.0)
+    s = states_from_force(f, x=0.01)
+    det = ImpactDetector(1.0, 5, 40, H)
+    ref = [key(e) for e in run(det, s, list(range(1, n)))]
+    assert [key(e) for e in run(det, s, [])] == ref
+    assert [key(e) for e in run(det, s, [130, 131, 170, 203, 333])] == ref
+    imps = [e for e in run(det, s, []) if isinstance(e, Impact)]
+    assert len(imps) == 2 and not any(i.merged for i in imps)
+    assert imps[0].impulse == pytest.approx(H * long.sum(), rel=1e-9)
+    assert imps[0].location == pytest.approx((0.01, 0.0))
+    assert imps[1].t_start > imps[0].t_end
+
+
 def test_contact_end_is_not_stretched_by_the_robot_s_force_noise() -> None:
     """On the simulated T-Flex (torque noise 18.5 Nmm, about 0.2 N at the platform) the
     padding samples after a contact are noise around zero. At the controller's 0.2 N

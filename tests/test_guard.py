@@ -22,7 +22,7 @@ LUMPED = PlatformLimits(stroke=(0.0, 0.0, 0.1), tilt=0.0, velocity=2.0, accelera
 
 
 def _horizon(pose: np.ndarray, t0: float = TICK) -> SetpointHorizon:
-    return SetpointHorizon(t0 + TICK * np.arange(len(pose)), pose)
+    return SetpointHorizon(t0 + TICK * np.arange(len(pose), dtype=np.float64), pose)
 
 
 def _check(limits: PlatformLimits, out: SetpointHorizon, start: GuardState) -> None:
@@ -52,8 +52,38 @@ def test_any_request_leaves_within_limits(pose: np.ndarray, limits: PlatformLimi
     _check(limits, res.horizon, start)
 
 
+@settings(max_examples=60, deadline=None)
+@given(
+    arrays(np.float64, (30, 6), elements=st.floats(-0.3, 0.3)),
+    st.sampled_from([TFLEX_LIKE, LUMPED]),
+    st.sampled_from([1.0, 1e-5]),
+    st.booleans(),
+)
+def test_twist_is_the_rate_of_what_leaves(
+    pose: np.ndarray, limits: PlatformLimits, scale: float, with_twist: bool
+) -> None:
+    """Limited or not, the translational twist that leaves is the finite difference of
+    the poses that leave (from the last setpoint), the rotational one as requested."""
+    pose = pose * scale
+    n = len(pose)
+    asked = pose[::-1].copy() if with_twist else np.zeros((0, 6))
+    start = GuardState(0.0, np.array([0.0, 0.0, 0.01, 0.0, 0.0, 0.0]), np.array([0, 0, 0.05]))
+    t = TICK * np.arange(1, n + 1, dtype=np.float64)
+    res = SetpointGuard(limits, TICK).apply(SetpointHorizon(t, pose, asked), start)
+    out = res.horizon
+    np.testing.assert_array_equal(out.t, t)
+    p = np.vstack([start.pose[:3], out.pose[:, :3]])
+    h = np.diff(np.concatenate(([start.t], t)))
+    np.testing.assert_allclose(out.twist[:, :3], np.diff(p, axis=0) / h[:, None], rtol=1e-12)
+    np.testing.assert_array_equal(out.twist[:, 3:], asked[:, 3:] if with_twist else 0.0)
+    np.testing.assert_array_equal(res.state.pose, out.pose[-1])
+    if not res.faults:
+        np.testing.assert_array_equal(out.pose, pose)
+        np.testing.assert_array_equal(res.state.velocity, out.twist[-1, :3])
+
+
 def test_feasible_plan_passes_unchanged_without_faults() -> None:
-    t = TICK * np.arange(1, 501)
+    t = TICK * np.arange(1, 501, dtype=np.float64)
     pose = np.zeros((500, 6))
     pose[:, 2] = 0.03 * np.sin(np.pi * t / t[-1]) ** 2  # gentle: 0.19 m/s, 1.2 m/s^2
     guard = SetpointGuard(LUMPED, TICK)
