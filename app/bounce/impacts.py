@@ -69,7 +69,7 @@ from app.plant import FloatArray, PlatformStates
 _IDLE, _CONTACT, _TAIL = 0, 1, 2
 _CHUNK = 32  # contact samples converted to floats at a time (a contact: ~20 plus the pad)
 
-Rot = tuple[float, float, float]
+_Rot = tuple[float, float, float]
 
 
 def _signal(states: PlatformStates, a: int, b: int) -> FloatArray:
@@ -183,7 +183,7 @@ class _Acc:
     a_fx: float = 0.0
     a_fy: float = 0.0
     a_mz: float = 0.0
-    a_rot: Rot = (0.0, 0.0, 0.0)  # Σ f θ, threshold on
+    a_rot: _Rot = (0.0, 0.0, 0.0)  # Σ f θ, threshold on
     peak: float = 0.0
     pose_start: FloatArray = field(default_factory=lambda: np.zeros(6))
     twist_start: FloatArray = field(default_factory=lambda: np.zeros(6))
@@ -194,7 +194,7 @@ class _Acc:
     # double-peak tracking: the lowest point after the peak, and the sums up to it
     valley: float = math.inf
     valley_snap: tuple[float, ...] = ()
-    valley_rot: Rot = (0.0, 0.0, 0.0)
+    valley_rot: _Rot = (0.0, 0.0, 0.0)
     valley_pose: FloatArray | None = None
     valley_twist: FloatArray | None = None
     next_pose: FloatArray | None = None
@@ -405,9 +405,8 @@ class ImpactDetector:
         warm: bool,
     ) -> int | None:
         """Index (from ``start``) of the first sample of ``states`` before ``stop`` over the
-        threshold, or None. Until the
-        first full baseline window (``warm``) no contact is detected: the force offset is
-        unknown (a robot's model error can be several newtons).
+        threshold, or None. Until the first full baseline window (``warm``) no contact is
+        detected: the force offset is unknown (a robot's model error can be several newtons).
 
         Sample ``k``'s baseline window ends ``pad`` samples before it and holds
         ``L_k = clip(n_clean + k - pad, 0, B)`` samples: none at first (the last baseline
