@@ -101,18 +101,42 @@ def suspension_feedforward(
     before the horizon, ``middle`` the middle plate's position then; with both and
     ``omega_c > 0`` the plate's deviation from the path decays as in the module docstring.
     Returns the middle plate horizon (position ``r + w``, rate ``r' + w'``) and the drive
-    state to continue from.
+    state to continue from (:func:`suspension_lead` on the axis's columns).
     """
     n = len(horizon)
     if n == 0:
         return horizon, state
     t = horizon.t
-    h = float(t[1] - t[0]) if n > 1 else 1e-3
-    r = horizon.pose[:, axis].copy()
+    r = horizon.pose[:, axis]
     if len(horizon.twist):
-        rd = horizon.twist[:, axis].copy()
+        rd = horizon.twist[:, axis]
     else:
-        rd = np.gradient(r, h) if n > 1 else np.zeros(1)
+        rd = np.gradient(r, float(t[1] - t[0])) if n > 1 else np.zeros(1)
+    z_m, zd_m, state = suspension_lead(t, r, rd, state, k_s, d_s, m_p, plate, middle, omega_c)
+    pose = horizon.pose.copy()
+    pose[:, axis] = z_m
+    twist = np.zeros((n, 6)) if not len(horizon.twist) else horizon.twist.copy()
+    twist[:, axis] = zd_m
+    return SetpointHorizon(t.copy(), pose, twist), state
+
+
+def suspension_lead(
+    t: FloatArray,
+    r: FloatArray,
+    rd: FloatArray,
+    state: DriveState,
+    k_s: float,
+    d_s: float,
+    m_p: float,
+    plate: tuple[float, float] | None = None,
+    middle: float | None = None,
+    omega_c: float = 0.0,
+) -> tuple[FloatArray, FloatArray, DriveState]:
+    """:func:`suspension_feedforward` on one axis's columns: the wanted plate path ``r``
+    and its rate ``rd`` at the tick times ``t`` (at least one) -> the middle plate's
+    position ``r + w`` and rate ``r' + w'`` and the drive state to continue from."""
+    n = len(t)
+    h = float(t[1] - t[0]) if n > 1 else 1e-3
     if plate is not None and middle is not None and omega_c > 0.0:
         # deviation at t0 - h, against the path extrapolated back one tick
         e0 = plate[0] - (r[0] - rd[0] * h)
@@ -120,8 +144,8 @@ def suspension_feedforward(
         s = t - (t[0] - h)
         decay = np.exp(-omega_c * s)
         c1 = ed0 + omega_c * e0
-        r += (e0 + c1 * s) * decay
-        rd += (c1 - omega_c * (e0 + c1 * s)) * decay
+        r = r + (e0 + c1 * s) * decay
+        rd = rd + (c1 - omega_c * (e0 + c1 * s)) * decay
         state = DriveState(np.array([t[0] - h]), np.array([middle - plate[0]]))
     # plate acceleration held over each tick: the slope of the rate to the next tick
     rdd = np.zeros(n)
@@ -132,8 +156,4 @@ def suspension_feedforward(
     alpha = math.exp(-h * k_s / d_s) if d_s > 0.0 else 0.0
     w = _first_order(target, w_prev, alpha) if d_s > 0.0 else target.copy()
     wd = (m_p * rdd - k_s * w) / d_s if d_s > 0.0 else np.gradient(w, h)
-    pose = horizon.pose.copy()
-    pose[:, axis] = r + w
-    twist = np.zeros((n, 6)) if not len(horizon.twist) else horizon.twist.copy()
-    twist[:, axis] = rd + wd
-    return SetpointHorizon(t.copy(), pose, twist), DriveState(t.copy(), w)
+    return r + w, rd + wd, DriveState(t.copy(), w)

@@ -75,7 +75,7 @@ from app.plant import (
     SetpointHorizon,
     Truth,
 )
-from sim.drive import DriveState, suspension_feedforward
+from sim.drive import DriveState, suspension_lead
 
 G = 9.81
 """Gravity, m/s^2 (physics.md's notation; MuJoCo's default too)."""
@@ -530,18 +530,22 @@ class LumpedPlantBase:
                 out[axis] = (float(lim.tilt), "limit.tilt")
         return out
 
-    def _feedforward(self, horizon: SetpointHorizon) -> SetpointHorizon:
-        """The middle plate's horizon that makes the sprung plate follow ``horizon``: the
-        platform's own limits clipped (reported), then per suspended axis the suspension
-        inverted from the plate's actual state at the tick before (sim/drive.py)."""
+    def _feedforward(self, horizon: SetpointHorizon) -> tuple[FloatArray, FloatArray | None]:
+        """The middle plate's setpoints and rates for the prescribed axes, (n, na) each,
+        that make the sprung plate follow ``horizon``: the platform's own limits clipped
+        (reported), then per suspended axis the suspension inverted from the plate's
+        actual state at the tick before (sim/drive.py). Without suspension the horizon's
+        own columns (rates None when it has no twist)."""
+        pose = horizon.pose[:, self._axes]
+        twist = horizon.twist[:, self._axes] if len(horizon.twist) else None
         susp = self._suspension()
-        if not susp or len(horizon) == 0:
-            return horizon
+        if not susp:
+            return pose, twist
         p = self.params  # type: ignore[attr-defined]
-        shaped = horizon
-        for axis, (limit, code) in self._platform_limits().items():
-            col = shaped.pose[:, axis]
-            peak = float(np.abs(col).max())
+        limits = self._platform_limits()
+        for i, axis in enumerate(self._axes):
+            limit, code = limits[axis]
+            peak = float(np.abs(pose[:, i]).max())
             if peak > limit + 1e-12:
                 self._faults.append(
                     Fault(
@@ -550,18 +554,24 @@ class LumpedPlantBase:
                         "clipped",
                     )
                 )
-                pose = shaped.pose.copy()
-                pose[:, axis] = np.clip(col, -limit, limit)
-                shaped = SetpointHorizon(shaped.t, pose, shaped.twist)
+                pose[:, i] = np.clip(pose[:, i], -limit, limit)
+        rates = np.zeros_like(pose) if twist is None else twist.copy()
         j = math.ceil(horizon.t[0] / self._h - 1e-9) - 1
         qpos, qvel = self._state_at(j)
         middle = self._setpoint_at(j)
         for axis, (k, d, m) in susp.items():
             qa, va = self._plate_dof(axis)
             i = self._axes.index(axis)
-            shaped, self._drives[axis] = suspension_feedforward(
-                shaped,
-                axis,
+            if twist is not None:
+                rd = twist[:, i]
+            elif len(horizon) > 1:
+                rd = np.gradient(pose[:, i], float(horizon.t[1] - horizon.t[0]))
+            else:
+                rd = np.zeros(1)
+            pose[:, i], rates[:, i], self._drives[axis] = suspension_lead(
+                horizon.t,
+                pose[:, i],
+                rd,
                 self._drives.get(axis, DriveState.at_rest()),
                 k,
                 d,
@@ -570,7 +580,7 @@ class LumpedPlantBase:
                 float(middle[i]),
                 p.drive_omega,
             )
-        return shaped
+        return pose, rates
 
     def _state_at(self, j: int) -> tuple[FloatArray, FloatArray]:
         """qpos and qvel at tick ``j`` (saved states; the current state for a tick not yet
@@ -596,7 +606,6 @@ class LumpedPlantBase:
         nothing."""
         if len(horizon) == 0:
             return
-        horizon = self._feedforward(horizon)
         tw_given = len(horizon.twist) > 0
         if not (
             np.all(np.isfinite(horizon.t))
@@ -619,6 +628,7 @@ class LumpedPlantBase:
                     "warning",
                 )
             )
+        pose, twist = self._feedforward(horizon)
         k0 = math.ceil(horizon.t[0] / h - 1e-9)
         k_last = math.floor(horizon.t[-1] / h + 1e-9)
         # the rows before k0 stay (the hold materialised up to k0 - 1)
@@ -631,20 +641,18 @@ class LumpedPlantBase:
             keep_u, keep_ud, keep_cl = self._u[:0], self._ud[:0], self._clamped[:0]
             self._u0 = k0
         ticks = np.arange(k0, k_last + 1) * h
-        pose = horizon.pose[:, self._axes]
         # a horizon on the tick grid (a planner's) is its own interpolation
         on_grid = len(ticks) == len(horizon) and np.array_equal(ticks, horizon.t)
         if on_grid:
-            u_new = pose.copy()
+            u_new = pose
         else:
             u_new = np.empty((len(ticks), na))
             for i in range(na):
                 u_new[:, i] = np.interp(ticks, horizon.t, pose[:, i])
         ud_new = np.zeros((len(ticks), na))
-        if tw_given:
-            twist = horizon.twist[:, self._axes]
+        if twist is not None:
             if on_grid:
-                ud_new = twist.copy()
+                ud_new = twist
             else:
                 for i in range(na):
                     ud_new[:, i] = np.interp(ticks, horizon.t, twist[:, i])
