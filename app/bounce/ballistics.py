@@ -173,8 +173,20 @@ def _newton_launch(
     launched downward (the virtual apex)."""
     v = v_free + v_free * abs(v_free) / (3.0 * v_t * v_t) * abs(v_free)
     for _ in range(8):
-        tau, v_arr, _apex, reaches = _arrival(z_o, v, z_i, g, v_t)
-        if not reaches or v_arr >= 0.0:
+        if v >= 0.0:
+            # rising: :func:`_arrival` (apex_rise, then fall from the apex) written out,
+            # the same expressions, as the root search evaluates it a few times a call
+            t_up = (v_t / g) * math.atan(v / v_t)
+            d = z_o + (v_t * v_t / (2.0 * g)) * math.log1p((v / v_t) ** 2) - z_i
+            if d < 0.0:
+                return None
+            t_down = (v_t / g) * math.acosh(math.exp(g * d / (v_t * v_t)))
+            tau, v_arr = t_up + t_down, -v_t * math.tanh(g * t_down / v_t)
+        else:
+            tau, v_arr, _apex, reaches = _arrival(z_o, v, z_i, g, v_t)
+            if not reaches:
+                return None
+        if v_arr >= 0.0:
             return None
         r = v / v_t
         den = g * (1.0 + r * r) if v >= 0.0 else g * (1.0 - r * r)

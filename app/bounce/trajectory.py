@@ -85,22 +85,33 @@ class PiecewiseJerk:
 
     def extrema(self) -> tuple[float, float]:
         """Lowest and highest position, exactly: segment ends and the zeros of the
-        velocity inside each segment (the last segment holds: its start only)."""
+        velocity inside each segment (the last segment holds: its start only). Each
+        candidate ``d`` in ``[0, dur]`` gives ``z = p + v d + a d²/2 + j d³/6``; at
+        ``d = 0`` that is ``p``."""
         ts, ps, vs, as_, js = (x.tolist() for x in (self.t, self.p, self.v, self.a, self.j))
         n = len(ts)
         lo = hi = ps[0]
         for k in range(n):
             p, v, a, j = ps[k], vs[k], as_[k], js[k]
-            dur = ts[k + 1] - ts[k] if k + 1 < n else 0.0
-            cands = [0.0, dur]
+            if p < lo:
+                lo = p
+            elif p > hi:
+                hi = p
+            if k + 1 == n:
+                break  # the last segment holds its start
+            dur = ts[k + 1] - ts[k]
             if abs(j) > 1e-15:
                 disc = a * a - 2.0 * j * v
                 if disc >= 0.0:
                     r = math.sqrt(disc)
-                    cands += [(-a + r) / j, (-a - r) / j]
+                    r1, r2 = (-a + r) / j, (-a - r) / j
+                else:
+                    r1 = r2 = -1.0
             elif abs(a) > 1e-15:
-                cands.append(-v / a)
-            for d in cands:
+                r1, r2 = -v / a, -1.0
+            else:
+                r1 = r2 = -1.0
+            for d in (dur, r1, r2):
                 if 0.0 <= d <= dur:
                     z = p + v * d + a * d * d / 2.0 + j * d * d * d / 6.0
                     if z < lo:
