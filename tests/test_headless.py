@@ -9,7 +9,15 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from app.headless.run import Record, apexes, run_scenario, settle_index, true_contacts
+from app.headless.run import (
+    Record,
+    _joined,
+    _median,
+    apexes,
+    run_scenario,
+    settle_index,
+    true_contacts,
+)
 from app.headless.scenarios import (
     ScenarioError,
     load_scenario,
@@ -32,6 +40,36 @@ def test_true_contacts_finds_runs_of_positive_force() -> None:
     c = true_contacts(f)
     assert [(x.k0, x.k1) for x in c] == [(2, 3), (7, 9)]
     assert true_contacts(np.zeros(5)) == []
+
+
+def test_true_contacts_at_the_record_ends_and_single_samples() -> None:
+    f = np.array([1, 2, 0, 4, 0, 0, 5, 6], dtype=float)
+    assert [(x.k0, x.k1) for x in true_contacts(f)] == [(0, 1), (3, 3), (6, 7)]
+    assert [(x.k0, x.k1) for x in true_contacts(np.ones(3))] == [(0, 2)]
+    assert true_contacts(np.zeros(0)) == []
+    assert true_contacts(np.array([-1.0, np.nan, 0.0])) == []
+
+
+@pytest.mark.parametrize("n", [1, 2, 5, 6, 21])
+def test_median_is_numpys(n: int) -> None:
+    x = np.random.default_rng(n).normal(size=n) * 10.0 ** np.arange(n)
+    assert _median(x) == float(np.median(x))
+    assert _median(x[1:]) == (float(np.median(x[1:])) if n > 1 else None)
+    x[n // 2] = np.nan
+    m = _median(x)
+    assert m is not None and np.isnan(m)
+
+
+def test_joined_parts_end_at_the_run_and_keep_the_sensed_push() -> None:
+    parts = {
+        "t": [np.array([0.0, 1.0]), np.array([2.0, 3.0])],
+        "force_measured": [np.array([1.0, -2.0]), np.array([0.0, 3.0])],
+        "ball_y": [],
+    }
+    cat = _joined(parts, 2.0 + 1e-9)
+    assert cat["t"].tolist() == [0.0, 1.0, 2.0]
+    assert cat["force_measured"].tolist() == [-1.0, 2.0, -0.0]
+    assert cat["ball_y"].shape == (0,)
 
 
 def test_apexes_of_a_ballistic_flight() -> None:

@@ -69,13 +69,11 @@ class RunResult:
 
 def true_contacts(force: FloatArray) -> list[Contact]:
     """Runs of samples with a positive true contact force."""
-    on = force > 0.0
-    if not on.any():
-        return []
-    edges = np.diff(on.astype(np.int8), prepend=0, append=0)
-    starts = np.flatnonzero(edges == 1)
-    ends = np.flatnonzero(edges == -1) - 1
-    return [Contact(int(a), int(b)) for a, b in zip(starts, ends, strict=True)]
+    on = np.zeros(len(force) + 2, dtype=bool)  # padded with a free sample at either end
+    np.greater(force, 0.0, out=on[1:-1])
+    # the state changes at a contact's first sample and after its last, alternately
+    changes = np.flatnonzero(on[1:] != on[:-1]).tolist()
+    return [Contact(a, b - 1) for a, b in zip(changes[::2], changes[1::2], strict=True)]
 
 
 def apexes(rec: Record, contacts: list[Contact]) -> tuple[FloatArray, FloatArray]:
@@ -117,20 +115,22 @@ def _touch(rec: Record, k: int, direction: int) -> tuple[float, float]:
     the free state next to the contact is whichever of ``k`` and its neighbour outside
     the contact still has the ball clear of the platform.
     """
-    t, z, v, zp = rec.t, rec.ball_z, rec.ball_vz, rec.platform_z
+    t, z, zp = rec.t.item, rec.ball_z.item, rec.platform_z.item  # samples as floats
     out = k - 1 if direction < 0 else k + 1
-    free = k if direction < 0 and z[k] - zp[k] >= 0.0 else out
-    if direction > 0 and z[k] - zp[k] >= 0.0 and k + 1 < len(t):
+    clear = z(k) - zp(k) >= 0.0
+    free = k if direction < 0 and clear else out
+    if direction > 0 and clear and k + 1 < len(rec.t):
         free = k + 1
     nb = free + 1 if direction < 0 else free - 1  # the neighbour towards the contact
-    v_plate = (zp[nb] - zp[free]) / (t[nb] - t[free])
-    gap = max(z[free] - zp[free], 0.0)
-    v_rel = abs(v[free] - v_plate)
-    h = abs(t[nb] - t[free])
+    t_free, t_nb, zp_free, v_free = t(free), t(nb), zp(free), rec.ball_vz.item(free)
+    v_plate = (zp(nb) - zp_free) / (t_nb - t_free)
+    gap = max(z(free) - zp_free, 0.0)
+    v_rel = abs(v_free - v_plate)
+    h = abs(t_nb - t_free)
     dt = min(gap / v_rel, h) if v_rel > 1e-9 else 0.0
     if direction < 0:
-        return t[free] + dt, v[free] - G * dt
-    return t[free] - dt, v[free] + G * dt
+        return t_free + dt, v_free - G * dt
+    return t_free - dt, v_free + G * dt
 
 
 def estimate_errors(rec: Record, contacts: list[Contact]) -> dict[str, FloatArray]:
@@ -195,13 +195,21 @@ def _gain(loop: Any) -> float | None:
 
 
 def _median(x: FloatArray) -> float | None:
-    return float(np.median(x)) if len(x) else None
+    """numpy's median of a short array, in floats: the middle value, or the mean
+    ``(a + b) / 2`` of the two middle ones; NaN if any value is NaN."""
+    if not len(x):
+        return None
+    v = sorted(x.tolist())
+    if any(map(math.isnan, v)):
+        return math.nan
+    mid = len(v) // 2
+    return v[mid] if len(v) % 2 else (v[mid - 1] + v[mid]) / 2.0
 
 
 def _append(parts: dict[str, list[FloatArray]], batch: SampleBatch, states: PlatformStates) -> None:
     tr = batch.truth
     parts["t"].append(batch.t)
-    parts["force_measured"].append(-states.wrench[:, 2])  # the ball's push, as sensed
+    parts["force_measured"].append(states.wrench[:, 2])  # negated once joined
     if tr is not None:
         parts["ball_z"].append(tr.ball_pos[:, 2])
         parts["ball_x"].append(tr.ball_pos[:, 0])
@@ -210,6 +218,18 @@ def _append(parts: dict[str, list[FloatArray]], batch: SampleBatch, states: Plat
         parts["force_true"].append(tr.contact_force)
         parts["platform_z"].append(tr.platform_pose[:, 2])
         parts["platform_x"].append(tr.platform_pose[:, 0])
+
+
+def _joined(parts: dict[str, list[FloatArray]], t_end: float) -> dict[str, FloatArray]:
+    """Each record's parts joined, up to the last sample at or before ``t_end`` (the plant
+    may have computed past the run's end; sample times increase, so the samples kept are
+    the first ones); the measured force negated into the ball's push, as sensed."""
+    cat = {k: np.concatenate(v) if v else np.zeros(0) for k, v in parts.items()}
+    n = len(cat["t"])
+    keep = int(cat["t"].searchsorted(t_end, side="right"))
+    cat = {k: v[:keep] if len(v) == n else v for k, v in cat.items()}
+    cat["force_measured"] = np.negative(cat["force_measured"])
+    return cat
 
 
 def run_scenario(scenario: Scenario, progress: Any = None, plant: Plant | None = None) -> RunResult:
@@ -257,10 +277,9 @@ def run_scenario(scenario: Scenario, progress: Any = None, plant: Plant | None =
     if plant is None:
         loop.plant.close()
 
-    cat = {k: np.concatenate(v) if v else np.zeros(0) for k, v in parts.items()}
-    keep = cat["t"] <= rs.duration + 1e-9
-    cat = {k: v[keep] if len(v) == len(keep) else v for k, v in cat.items()}
-    rec = Record(**cat, estimates=estimates, fault_counts=fault_counts)
+    rec = Record(
+        **_joined(parts, rs.duration + 1e-9), estimates=estimates, fault_counts=fault_counts
+    )
     contacts = true_contacts(rec.force_true)
     apex_t, apex_h = apexes(rec, contacts)
     ref = rs.reference_height
@@ -295,8 +314,8 @@ def run_scenario(scenario: Scenario, progress: Any = None, plant: Plant | None =
         "bounces": len(contacts),
         "sustained": sustained,
         "reference_height": ref,
-        "apexes": [round(float(h), 5) for h in apex_h],
-        "apex_times": [round(float(x), 4) for x in apex_t],
+        "apexes": [round(h, 5) for h in apex_h.tolist()],
+        "apex_times": [round(x, 4) for x in apex_t.tolist()],
         "apex_rel_error_median": _median(after),
         "settled": settle is not None,
         "settle_bounces": settle,

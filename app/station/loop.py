@@ -210,8 +210,10 @@ class ControlLoop:
         if plan is None:
             return GuardState(t0 - tick, self._guard_state.pose.copy(), np.zeros(3))
         # the setpoint one tick before t0 (half a tick of slack: plan times carry rounding)
-        k = int(np.clip(np.searchsorted(plan.t, t0 - 0.5 * tick) - 1, 0, len(plan) - 1))
-        moving = plan.t[0] < t0 - 0.5 * tick <= plan.t[-1] and len(plan.twist) > 0
+        before = t0 - 0.5 * tick
+        times = plan.t
+        k = min(max(int(times.searchsorted(before)) - 1, 0), len(times) - 1)
+        moving = float(times[0]) < before <= float(times[-1]) and len(plan.twist) > 0
         vel = plan.twist[k, :3].copy() if moving else np.zeros(3)
         return GuardState(t0 - tick, plan.pose[k].copy(), vel)
 
