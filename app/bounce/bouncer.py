@@ -603,7 +603,7 @@ class Bouncer:
             stop = n
             deadline = self._deadline if not self._det.in_contact else None
             if deadline is not None:
-                stop = min(n, int(np.searchsorted(t, deadline, side="left")) + 1)
+                stop = min(n, int(t.searchsorted(deadline)) + 1)
                 stop = max(stop, pos + 1)
             out = self.detector.step(self._det, states, pos, stop)
             self._det = out.state

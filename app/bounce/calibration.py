@@ -39,6 +39,7 @@ from typing import Any
 import numpy as np
 
 from app.bounce.ballistics import fall, launch_from_flight_time
+from app.bounce.impacts import Impact
 
 V_T_GRID: tuple[float, ...] = (
     math.inf,
@@ -296,8 +297,6 @@ class OnlineCalibration:
         self.state = replace(CalibrationState.initial(drop_height), pairs=self.state.pairs)
 
     def observe(self, events: tuple[object, ...] | list[object], bouncer: Any = None) -> None:
-        from app.bounce.impacts import Impact
-
         for ev in events:
             if isinstance(ev, Impact):
                 self.state, est = self.block.update(self.state, Contact.of(ev))
