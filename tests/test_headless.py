@@ -25,7 +25,7 @@ from app.headless.scenarios import (
     parse_value,
     with_params,
 )
-from app.headless.sweep import run_sweep
+from app.headless.sweep import TAIL_PIECE, group_by_plant, run_sweep, tasks_for
 
 
 def _tflex(*args: str) -> subprocess.CompletedProcess[str]:
@@ -187,6 +187,17 @@ def test_sweep_runs_cases_and_aggregates(tmp_path: Path) -> None:
     assert res["sustained"] + len(res["failed"]) == 2
     assert res["steps"] == 2 * 4000
     assert res["bare_steps_per_second"] is not None and res["bare_steps_per_second"] > 0
+
+
+def test_sweep_tasks_cover_every_case_once_in_grid_order() -> None:
+    sw = load_sweep("thesis-1d")
+    groups = group_by_plant(sw.base, sw.cases())
+    tasks = tasks_for(groups, 2)
+    assert [c for t in tasks for c in t] == sw.cases()
+    assert tasks[: len(groups) - 4] == groups[:-4]
+    assert all(len(t) == TAIL_PIECE for t in tasks[len(groups) - 4 :])
+    assert tasks_for(groups, 1) == groups
+    assert tasks_for(groups[:1], 2) == [groups[0][k : k + TAIL_PIECE] for k in range(0, 12, 3)]
 
 
 # --- the command line ---------------------------------------------------------------------

@@ -55,6 +55,22 @@ def group_by_plant(base: Scenario, cases: list[dict[str, Any]]) -> list[list[dic
     return list(groups.values())
 
 
+TAIL_PIECE = 3
+"""Cases per task among a sweep's last groups. A worker that runs out of tasks idles until
+the others finish theirs, up to a whole group (12 cases of table 3.1, ~0.8 s); tasks of 3
+cases (~0.2 s) bound that wait for a plant build each (~5 ms)."""
+
+
+def tasks_for(groups: list[list[dict[str, Any]]], workers: int) -> list[list[dict[str, Any]]]:
+    """The workers' tasks: the groups in grid order, the last ``2 * workers`` of them in
+    pieces of :data:`TAIL_PIECE` cases (one worker: the groups as they are)."""
+    if workers < 2:
+        return groups
+    n_head = max(len(groups) - 2 * workers, 0)
+    tail = [g[k : k + TAIL_PIECE] for g in groups[n_head:] for k in range(0, len(g), TAIL_PIECE)]
+    return groups[:n_head] + tail
+
+
 def bare_rate(base: Scenario, workers: int, seconds: float = 3.0) -> float | None:
     """Steps per second of a bare C rollout of the sweep's model (all workers together)."""
     if base.plant != "lumped-1d":
@@ -84,7 +100,9 @@ def run_sweep(
     with Progress(*columns, disable=not show_progress) as bar:
         task = bar.add_task("cases", total=len(cases))
         with ProcessPoolExecutor(max_workers=workers) as pool:
-            futures = {pool.submit(_run_group, sweep.base, g): g for g in groups}
+            futures = {
+                pool.submit(_run_group, sweep.base, g): g for g in tasks_for(groups, workers)
+            }
             for fut in as_completed(futures):
                 try:
                     rows = fut.result()
