@@ -130,3 +130,30 @@ def test_ramp_to_neutral_ends_at_rest_within_limits() -> None:
     assert ramp.t[0] > start.t
     res = guard.apply(ramp, start)
     assert res.faults == ()
+
+
+def test_stroke_check_to_the_slack_on_either_side() -> None:
+    guard = SetpointGuard(TFLEX_LIKE, TICK)
+    for sign in (1.0, -1.0):
+        pose = np.zeros((3, 6))
+        pose[:, 1] = sign * (0.05 + 0.5e-9)  # within the slack: left as asked
+        start = GuardState(0.0, pose[0].copy(), np.zeros(3))
+        res = guard.apply(SetpointHorizon(TICK * np.arange(1.0, 4.0), pose), start)
+        assert "limit.stroke" not in {f.code for f in res.faults}
+        np.testing.assert_array_equal(res.horizon.pose[:, :3], pose[:, :3])
+        pose[:, 1] = sign * 0.0501  # beyond: clipped to the stroke
+        pose[:, 0] = 0.03  # (not a single-axis excursion)
+        start = GuardState(0.0, pose[0].copy(), np.zeros(3))
+        res = guard.apply(SetpointHorizon(TICK * np.arange(1.0, 4.0), pose), start)
+        assert "limit.stroke" in {f.code for f in res.faults}
+        assert np.abs(res.horizon.pose[:, 1]).max() <= 0.05
+
+
+def test_a_horizon_starting_in_the_past_is_spaced_by_at_least_a_tick() -> None:
+    pose = np.zeros((4, 6))
+    pose[:, 2] = 1e-5 * np.arange(1, 5)
+    t = np.array([0.0, 0.5, 1.0, 1.5]) * TICK  # starts at the last setpoint's instant
+    start = GuardState(0.0, np.zeros(6), np.zeros(3))
+    res = SetpointGuard(LUMPED, TICK).apply(SetpointHorizon(t, pose), start)
+    assert res.faults == ()
+    np.testing.assert_allclose(res.horizon.twist[:, 2], 1e-5 / TICK)

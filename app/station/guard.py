@@ -53,10 +53,16 @@ def _clip_stroke(
 ) -> FloatArray:
     """Clip translations (n, 3) into the reachable set described in the module docstring;
     ``cols``: the same translations axis by axis (3, n), contiguous for a fast check."""
-    box = np.asarray(limits.stroke, dtype=float)
+    if len(p) == 0:
+        return p
+    # |p| <= s (to the slack) on every axis, from the axis's extremes (NaN fails the check)
     cols = p.T if cols is None else cols
-    if len(p) == 0 or bool((np.abs(cols) <= (box + _TOL)[:, None]).all()):
-        return p  # within the box (to the slack): nothing to clip
+    hi, lo = cols.max(axis=1).tolist(), cols.min(axis=1).tolist()
+    if all(
+        -(s + _TOL) <= a and b <= s + _TOL for s, a, b in zip(limits.stroke, lo, hi, strict=True)
+    ):
+        return p  # within the box: nothing to clip
+    box = np.asarray(limits.stroke, dtype=float)
     over = np.abs(p) > box + _TOL
     out = p.copy()
     if limits.stroke_single is None:
@@ -74,8 +80,10 @@ def _clip_stroke(
     return out
 
 
-def _clip_tilt(r: FloatArray, tilt: float) -> FloatArray:
-    if not r.any():
+def _clip_tilt(r: FloatArray, tilt: float, rows: FloatArray | None = None) -> FloatArray:
+    """Scale rotation vectors (n, 3) down to the tilt limit; ``rows``: the same axis by
+    axis (3, n), contiguous for a fast check."""
+    if not (r if rows is None else rows).any():
         return r  # no rotation
     sq = np.einsum("ij,ij->i", r, r)
     if not np.any(sq > tilt * tilt):
@@ -104,8 +112,9 @@ class SetpointGuard:
         pose = horizon.pose.copy()
 
         trans_in, rot_in = pose[:, :3], pose[:, 3:]
-        # the translations axis by axis (3, n): the checks run along contiguous rows
-        cols = np.ascontiguousarray(trans_in.T)
+        # the pose axis by axis (6, n): the checks run along contiguous rows
+        rows = np.ascontiguousarray(horizon.pose.T)
+        cols = rows[:3]
         trans = _clip_stroke(trans_in, lim, cols)
         if trans is not trans_in and np.any(np.abs(trans - trans_in) > _TOL):
             worst = float(np.max(np.abs(pose[:, :3])))
@@ -117,7 +126,7 @@ class SetpointGuard:
                     "warning",
                 )
             )
-        rot = _clip_tilt(rot_in, lim.tilt)
+        rot = _clip_tilt(rot_in, lim.tilt, rows[3:])
         if rot is not rot_in and np.any(np.abs(rot - rot_in) > _TOL):
             worst = float(np.max(np.linalg.norm(rot_in, axis=1)))
             faults.append(
@@ -132,7 +141,8 @@ class SetpointGuard:
         h = np.empty(n)  # setpoint spacing, from the last setpoint that left
         h[0] = horizon.t[0] - state.t
         np.subtract(horizon.t[1:], horizon.t[:-1], out=h[1:])
-        if (h <= 0).any():
+        # (the later spacings are positive: a horizon's times strictly increase)
+        if h[0] <= 0.0:
             h = np.maximum(h, self.tick)  # a horizon that starts in the past: spacing >= tick
         reach = np.full(3, lim.stroke_single) if lim.stroke_single else np.asarray(lim.stroke)
         if trans is not trans_in:
