@@ -63,10 +63,11 @@ class Scenario(BaseModel):
     description: str = ""
 
 
-def _bounce_params_fields() -> set[str]:
+def _bounce_params_fields() -> dict[str, Any]:
+    """The controller's parameters by name (their pydantic fields)."""
     from app.bounce.bouncer import BounceParams
 
-    return set(BounceParams.model_fields)
+    return BounceParams.model_fields
 
 
 BUILTIN_SCENARIOS: dict[str, Scenario] = {
@@ -168,7 +169,7 @@ def _where(scenario: Scenario, name: str) -> str:
             sorted(
                 set(RunSettings.model_fields)
                 | set(plants.params_model(scenario.plant).model_fields)
-                | _bounce_params_fields()
+                | set(_bounce_params_fields())
             )
         )
     )
@@ -186,7 +187,6 @@ def with_params(scenario: Scenario, values: dict[str, Any]) -> Scenario:
             continue
         where = _where(scenario, key)
         {"run": run, "plant": plant, "controller": ctrl}[where][key] = value
-    out = scenario.model_copy(update={"name": name})
     try:
         out = Scenario(
             name=name,
