@@ -34,7 +34,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from app.plant import FloatArray, SetpointHorizon
+from app.plant import FloatArray
 
 
 @dataclass(frozen=True, slots=True)
@@ -83,43 +83,6 @@ def _first_order(u: FloatArray, w0: float, alpha: float) -> FloatArray:
     return w
 
 
-def suspension_feedforward(
-    horizon: SetpointHorizon,
-    axis: int,
-    state: DriveState,
-    k_s: float,
-    d_s: float,
-    m_p: float,
-    plate: tuple[float, float] | None = None,
-    middle: float | None = None,
-    omega_c: float = 0.0,
-) -> tuple[SetpointHorizon, DriveState]:
-    """Middle plate setpoints for the wanted plate path along pose ``axis``.
-
-    ``horizon``: the wanted plate path, at a constant tick, with twist (rates); without a
-    twist the rates are its slopes. ``plate``: the plate's actual (position, rate) one tick
-    before the horizon, ``middle`` the middle plate's position then; with both and
-    ``omega_c > 0`` the plate's deviation from the path decays as in the module docstring.
-    Returns the middle plate horizon (position ``r + w``, rate ``r' + w'``) and the drive
-    state to continue from (:func:`suspension_lead` on the axis's columns).
-    """
-    n = len(horizon)
-    if n == 0:
-        return horizon, state
-    t = horizon.t
-    r = horizon.pose[:, axis]
-    if len(horizon.twist):
-        rd = horizon.twist[:, axis]
-    else:
-        rd = np.gradient(r, float(t[1] - t[0])) if n > 1 else np.zeros(1)
-    z_m, zd_m, state = suspension_lead(t, r, rd, state, k_s, d_s, m_p, plate, middle, omega_c)
-    pose = horizon.pose.copy()
-    pose[:, axis] = z_m
-    twist = np.zeros((n, 6)) if not len(horizon.twist) else horizon.twist.copy()
-    twist[:, axis] = zd_m
-    return SetpointHorizon(t.copy(), pose, twist), state
-
-
 def suspension_lead(
     t: FloatArray,
     r: FloatArray,
@@ -132,9 +95,14 @@ def suspension_lead(
     middle: float | None = None,
     omega_c: float = 0.0,
 ) -> tuple[FloatArray, FloatArray, DriveState]:
-    """:func:`suspension_feedforward` on one axis's columns: the wanted plate path ``r``
-    and its rate ``rd`` at the tick times ``t`` (at least one) -> the middle plate's
-    position ``r + w`` and rate ``r' + w'`` and the drive state to continue from."""
+    """Middle plate setpoints for the wanted plate path along one axis.
+
+    ``r``, ``rd``: the wanted plate path and its rate at the tick times ``t`` (at least
+    one, at a constant tick). ``plate``: the plate's actual (position, rate) one tick
+    before ``t[0]``, ``middle`` the middle plate's position then; with both and
+    ``omega_c > 0`` the plate's deviation from the path decays as in the module
+    docstring. Returns the middle plate's position ``r + w`` and rate ``r' + w'`` and the
+    drive state to continue from."""
     n = len(t)
     h = float(t[1] - t[0]) if n > 1 else 1e-3
     if plate is not None and middle is not None and omega_c > 0.0:

@@ -8,7 +8,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from app.plant import SetpointHorizon
-from sim.drive import DriveState, _first_order, suspension_feedforward
+from sim.drive import DriveState, _first_order, suspension_lead
 
 H = 1e-3
 
@@ -57,7 +57,7 @@ def _plate(
 
 
 def _smooth_move(n: int = 600) -> SetpointHorizon:
-    t = H * np.arange(1, n + 1)
+    t = H * np.arange(1, n + 1, dtype=np.float64)
     s = np.clip((t - 0.05) / 0.3, 0, 1)
     z = 0.03 * (10 * s**3 - 15 * s**4 + 6 * s**5)
     zd = 0.03 * (30 * s**2 - 60 * s**3 + 30 * s**4) / 0.3 * ((t > 0.05) & (t < 0.35))
@@ -69,8 +69,10 @@ def _smooth_move(n: int = 600) -> SetpointHorizon:
 def test_inverted_suspension_makes_the_plate_track() -> None:
     k_s, d_s, m_p = 1500.0, 10.0, 10.0  # table 3.1's softest, least damped corner
     hz = _smooth_move()
-    mid, _ = suspension_feedforward(hz, 2, DriveState.at_rest(), k_s, d_s, m_p)
-    z = _plate(mid.pose[:, 2], mid.twist[:, 2], k_s, d_s, m_p)
+    z_m, zd_m, _ = suspension_lead(
+        hz.t, hz.pose[:, 2], hz.twist[:, 2], DriveState.at_rest(), k_s, d_s, m_p
+    )
+    z = _plate(z_m, zd_m, k_s, d_s, m_p)
     direct = _plate(hz.pose[:, 2], hz.twist[:, 2], k_s, d_s, m_p)
     err = np.abs(z - hz.pose[:, 2]).max()
     assert err < 2e-4
@@ -80,13 +82,13 @@ def test_inverted_suspension_makes_the_plate_track() -> None:
 def test_deviation_is_pulled_back_critically_damped() -> None:
     k_s, d_s, m_p, omega = 2000.0, 20.0, 10.0, 20.0
     n = 400
-    t = H * np.arange(1, n + 1)
+    t = H * np.arange(1, n + 1, dtype=np.float64)
     hz = SetpointHorizon(t, np.zeros((n, 6)), np.zeros((n, 6)))
     z0, v0 = -0.003, -0.04  # what a contact leaves behind
-    mid, _ = suspension_feedforward(
-        hz, 2, DriveState.at_rest(), k_s, d_s, m_p, plate=(z0, v0), middle=0.0, omega_c=omega
+    z_m, zd_m, _ = suspension_lead(
+        t, hz.pose[:, 2], hz.twist[:, 2], DriveState.at_rest(), k_s, d_s, m_p, (z0, v0), 0.0, omega
     )
-    z = _plate(mid.pose[:, 2], mid.twist[:, 2], k_s, d_s, m_p, z0, v0)
+    z = _plate(z_m, zd_m, k_s, d_s, m_p, z0, v0)
     s = t
     c1 = v0 + omega * z0
     expected = (z0 + c1 * s) * np.exp(-omega * s)
