@@ -14,6 +14,7 @@ from app.headless.run import (
     _joined,
     _median,
     apexes,
+    estimate_errors,
     run_scenario,
     settle_index,
     true_contacts,
@@ -86,6 +87,21 @@ def test_apexes_of_a_ballistic_flight() -> None:
     assert len(ah) == 1
     assert ah[0] == pytest.approx(3.924**2 / (2 * 9.81), rel=1e-5)
     assert at[0] == pytest.approx(t[110] + 0.4, abs=1e-3)
+
+
+def test_a_ball_at_rest_gives_no_relative_errors_and_no_crash() -> None:
+    """A contact whose true speeds are 0 (the ball lying on the still platform) has no
+    relative error to take: it is left out, not divided by."""
+    from types import SimpleNamespace
+
+    t = np.arange(0, 0.5, 1e-3)
+    z = np.zeros_like(t)
+    force = np.zeros_like(t)
+    force[100:400] = 0.56  # the ball's weight
+    est = SimpleNamespace(index=1, t_i=t[100], v_i=-1.0, v_o=1.0, v_i_pred=-1.0, dt_pred=0.5)
+    rec = Record(t, z, z * 0, z * 0, force, force, z * 0, z * 0, estimates=[est])  # type: ignore[list-item]
+    errors = estimate_errors(rec, true_contacts(force))
+    assert all(len(v) == 0 for v in errors.values())
 
 
 def test_settle_index() -> None:

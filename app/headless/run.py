@@ -149,6 +149,8 @@ def estimate_errors(rec: Record, contacts: list[Contact]) -> dict[str, FloatArra
             continue
         _t_in, v_in_gt = _touch(rec, c.k0, -1)
         t_sep, v_out_gt = _touch(rec, c.k1, +1)
+        if v_in_gt == 0.0 or v_out_gt == 0.0:
+            continue  # a ball at rest on the platform: no relative error to take
         out["v_in"].append(100.0 * (v_in_gt - est.v_i) / v_in_gt)
         out["v_out"].append(100.0 * (v_out_gt - est.v_o) / v_out_gt)
         if j + 1 < len(contacts):  # the last prediction of a run has nothing to meet
@@ -156,8 +158,10 @@ def estimate_errors(rec: Record, contacts: list[Contact]) -> dict[str, FloatArra
             t_next, v_pred_gt = _touch(rec, nxt.k0, -1)
             if not (math.isfinite(est.v_i_pred) and math.isfinite(est.dt_pred)):
                 continue  # no prediction was made (a merged or lost bounce)
-            out["v_in_pred"].append(100.0 * (v_pred_gt - est.v_i_pred) / v_pred_gt)
             dt_gt = t_next - t_sep
+            if v_pred_gt == 0.0 or dt_gt == 0.0:
+                continue
+            out["v_in_pred"].append(100.0 * (v_pred_gt - est.v_i_pred) / v_pred_gt)
             out["dt_pred"].append(100.0 * (dt_gt - est.dt_pred) / dt_gt)
     return {k: np.asarray(v) for k, v in out.items()}
 
