@@ -203,6 +203,8 @@ def test_sweep_runs_cases_and_aggregates(tmp_path: Path) -> None:
     assert res["sustained"] + len(res["failed"]) == 2
     assert res["steps"] == 2 * 4000
     assert res["bare_steps_per_second"] is not None and res["bare_steps_per_second"] > 0
+    # one worker: the one-thread yardstick is the same measurement
+    assert res["bare_steps_per_second_one_thread"] == res["bare_steps_per_second"]
 
 
 def test_sweep_tasks_cover_every_case_once_in_grid_order() -> None:

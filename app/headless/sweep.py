@@ -129,6 +129,9 @@ def run_sweep(
         if r["summary"]["apex_rel_error_median"] is not None
     ]
     bare = bare_rate(sweep.base, workers)
+    # one thread beside all of them: what the machine's second core adds just now (its
+    # speed, and so the wall time, moves by tens of percent on a shared machine)
+    bare_one = bare_rate(sweep.base, 1) if workers > 1 else bare
     sideways: dict[str, Any] = {}
     if str(sweep.base.controller.get("mode", "1d")) != "1d":
         landing = [
@@ -161,6 +164,7 @@ def run_sweep(
         "steps": steps,
         "steps_per_second": steps / wall if wall > 0 else None,
         "bare_steps_per_second": bare,
+        "bare_steps_per_second_one_thread": bare_one,
         **sideways,
         "_errors": errs,
         "_cases": done,
