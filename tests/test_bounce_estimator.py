@@ -15,8 +15,6 @@ from hypothesis import strategies as st
 from scipy.integrate import solve_ivp
 
 from app.bounce.ballistics import (
-    _arrival,
-    _newton_launch,
     apex_rise,
     arrival,
     launch_from_flight_time,
@@ -89,41 +87,6 @@ def test_drag_closed_forms_match_integrated_flight(
     v_o2, v_i2 = launch_from_flight_time(z_o, z_n, tau, G, v_t)
     assert v_o2 == pytest.approx(v_o, abs=1e-6)
     assert v_i2 == pytest.approx(v, abs=1e-5)
-
-
-@settings(max_examples=60, deadline=None)
-@given(
-    z_o=offsets,
-    z_i=offsets,
-    dt=st.floats(0.02, 1.5),
-    v_t=st.sampled_from([5.0, 8.0, 12.5, 22.0, 60.0]),
-)
-def test_drag_launch_newton_evaluates_the_arrival_closed_forms(
-    z_o: float, z_i: float, dt: float, v_t: float
-) -> None:
-    """The launch speed's Newton steps evaluate a rising flight in place: the very values
-    of ``_arrival`` (the same iteration written with it gives the same bits)."""
-
-    def newton_by_arrival() -> tuple[float, float] | None:
-        v_free = (z_i - z_o) / dt - 0.5 * G * dt + G * dt
-        v = v_free + v_free * abs(v_free) / (3.0 * v_t * v_t) * abs(v_free)
-        for _ in range(8):
-            tau, v_arr, _apex, reaches = _arrival(z_o, v, z_i, G, v_t)
-            if not reaches or v_arr >= 0.0:
-                return None
-            r = v / v_t
-            den = G * (1.0 + r * r) if v >= 0.0 else G * (1.0 - r * r)
-            slope = (1.0 + v / -v_arr) / den
-            if not (slope > 0.0 and math.isfinite(slope)):
-                return None
-            step = (tau - dt) / slope
-            if abs(step) < 1e-12:
-                return v - step, v_arr
-            v -= step
-        return None
-
-    v_free = (z_i - z_o) / dt - 0.5 * G * dt + G * dt
-    assert _newton_launch(z_o, z_i, dt, G, v_t, v_free) == newton_by_arrival()
 
 
 @settings(max_examples=40, deadline=None)

@@ -12,7 +12,6 @@ import pytest
 from app.headless.run import (
     Record,
     _joined,
-    _median,
     apexes,
     estimate_errors,
     run_scenario,
@@ -49,16 +48,6 @@ def test_true_contacts_at_the_record_ends_and_single_samples() -> None:
     assert [(x.k0, x.k1) for x in true_contacts(np.ones(3))] == [(0, 2)]
     assert true_contacts(np.zeros(0)) == []
     assert true_contacts(np.array([-1.0, np.nan, 0.0])) == []
-
-
-@pytest.mark.parametrize("n", [1, 2, 5, 6, 21])
-def test_median_is_numpys(n: int) -> None:
-    x = np.random.default_rng(n).normal(size=n) * 10.0 ** np.arange(n)
-    assert _median(x) == float(np.median(x))
-    assert _median(x[1:]) == (float(np.median(x[1:])) if n > 1 else None)
-    x[n // 2] = np.nan
-    m = _median(x)
-    assert m is not None and np.isnan(m)
 
 
 def test_joined_parts_end_at_the_run_and_keep_the_sensed_push() -> None:

@@ -172,27 +172,11 @@ def _newton_launch(
     ``dtau/dv = (1 + v / |v_arrival|) / (g (1 +- (v/v_t)^2))``, ``+`` rising, ``-``
     launched downward (the virtual apex)."""
     v = v_free + v_free * abs(v_free) / (3.0 * v_t * v_t) * abs(v_free)
-    # rising flights: :func:`_arrival` (apex_rise, then fall from the apex) written out,
-    # the same expressions with their constant factors formed once, as the root search
-    # evaluates it a few times a call
-    t_scale = v_t / g
-    v_t2 = v_t * v_t
-    h_scale = v_t2 / (2.0 * g)
     for _ in range(8):
-        r = v / v_t
-        if v >= 0.0:
-            t_up = t_scale * math.atan(r)
-            d = z_o + h_scale * math.log1p(r**2) - z_i
-            if d < 0.0:
-                return None
-            t_down = t_scale * math.acosh(math.exp(g * d / v_t2))
-            tau, v_arr = t_up + t_down, -v_t * math.tanh(g * t_down / v_t)
-        else:
-            tau, v_arr, _apex, reaches = _arrival(z_o, v, z_i, g, v_t)
-            if not reaches:
-                return None
-        if v_arr >= 0.0:
+        tau, v_arr, _apex, reaches = _arrival(z_o, v, z_i, g, v_t)
+        if not reaches or v_arr >= 0.0:
             return None
+        r = v / v_t
         den = g * (1.0 + r * r) if v >= 0.0 else g * (1.0 - r * r)
         slope = (1.0 + v / -v_arr) / den
         if not (slope > 0.0 and math.isfinite(slope)):

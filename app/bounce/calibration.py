@@ -231,31 +231,24 @@ class ImpulseGainCalibrator:
         if len(pairs) < p.min_bounces:
             return None
         y = np.array([q.y for q in pairs])
-        prior = [q.x for q in pairs]
-        # the prior column of the grid is these x (the same true_integral)
-        spread = max(prior) / min(prior)
-        n = len(pairs)
-        if not (p.identify_drag and spread >= p.height_spread):
-            # one height: drag and gain cannot be told apart; the prior's column alone
-            # (1D reductions, the same pairwise sums as the grid's one-column case)
-            x = np.array(prior)
-            sx = float(np.add.reduce(x * x))
-            k1 = float(np.add.reduce(x * y)) / sx
-            r1 = float(np.add.reduce((y - x * k1) ** 2))
-            return CalibrationEstimate(
-                k1, math.sqrt(r1 / max(n - 1, 1) / sx), p.v_terminal_prior, False, n
-            )
+        prior = [q.x for q in pairs]  # the grid's prior column: the same true_integral
+        identify = p.identify_drag and max(prior) / min(prior) >= p.height_spread
         grid = self.grid
-        X = np.array([grid_row(q.flights, grid, p.m_b, p.g) for q in pairs])
+        if not identify:
+            grid = (p.v_terminal_prior,)  # one height: drag and gain cannot be told apart
+            X = np.array(prior)[:, None]
+        else:
+            X = np.array([grid_row(q.flights, grid, p.m_b, p.g) for q in pairs])
         sxx = np.sum(X * X, axis=0)
         k = (X * y[:, None]).sum(0) / sxx
         res = np.sum((y[:, None] - X * k) ** 2, axis=0)
         i_prior = grid.index(p.v_terminal_prior)
         i = i_prior
         identified = False
-        j = int(np.argmin(res))
-        if res[j] < 0.8 * res[i_prior]:
-            i, identified = j, True
+        if identify:
+            j = int(np.argmin(res))
+            if res[j] < 0.8 * res[i_prior]:
+                i, identified = j, True
         v_t = grid[i]
         gain = float(k[i])
         if identified and 0 < i < len(grid) - 1 and all(map(math.isfinite, grid[i - 1 : i + 2])):
@@ -268,6 +261,7 @@ class ImpulseGainCalibrator:
                 v_t = 1 / math.sqrt(u_min)
                 w = (u_min - u[0]) / (u[2] - u[0]) if u[2] != u[0] else 0.0
                 gain = float((1 - w) * k[i - 1] + w * k[i + 1]) if 0 <= w <= 1 else gain
+        n = len(pairs)
         sigma2 = float(res[i]) / max(n - 1, 1)
         std = math.sqrt(sigma2 / float(sxx[i]))
         return CalibrationEstimate(gain, std, v_t, identified, n)

@@ -38,6 +38,7 @@ from __future__ import annotations
 import math
 from bisect import bisect_right
 from dataclasses import dataclass
+from typing import TypeGuard
 
 import numpy as np
 from ruckig import InputParameter, Result, Ruckig, Trajectory
@@ -209,6 +210,12 @@ def _append_phases(
     return t
 
 
+def _feasible(plan: PlatformPlan | str) -> TypeGuard[PlatformPlan]:
+    """A plan of :meth:`TrajectoryGenerator._build` that passed every check (a string is
+    the name of the check that failed before any motion existed)."""
+    return isinstance(plan, PlatformPlan) and plan.feasible
+
+
 _RUCKIG_OK = (Result.Working, Result.Finished)
 _REST = Kinematics(0.0, 0.0, 0.0)
 
@@ -321,13 +328,13 @@ class TrajectoryGenerator:
         (same sign) when needed; never returns nothing. A window that only holds a
         position (``v_p = 0``, e.g. a tilt) is saturated on ``z_hit`` instead."""
         plan = self._build(req)
-        if isinstance(plan, PlatformPlan) and plan.feasible:
+        if _feasible(plan):
             return TrajectoryResult(plan, req.v_p, req.v_p, False, True, "")
         reason = plan if isinstance(plan, str) else plan.reason
         if req.v_p == 0.0 and req.z_hit != 0.0:
             return self._saturate_hold(req, reason)
         zero = self._build(_with_v(req, 0.0))
-        if not isinstance(zero, PlatformPlan) or not zero.feasible:
+        if not _feasible(zero):
             fb = self.to_rest(req.t0, req.start, reason)
             return TrajectoryResult(fb, req.v_p, 0.0, True, False, reason)
         lo, hi, best = 0.0, 1.0, zero
@@ -337,7 +344,7 @@ class TrajectoryGenerator:
         while k < self.iterations or (hi - lo > SATURATION_REL * lo and k < 2 * self.iterations):
             mid = 0.5 * (lo + hi)
             cand = self._build(_with_v(req, mid * req.v_p))
-            if isinstance(cand, PlatformPlan) and cand.feasible:
+            if _feasible(cand):
                 lo, best = mid, cand
             else:
                 hi = mid
@@ -347,14 +354,14 @@ class TrajectoryGenerator:
     def _saturate_hold(self, req: WindowRequest, reason: str) -> TrajectoryResult:
         """Largest fraction of ``z_hit`` that can be held over the window."""
         zero = self._build(_with_z(req, 0.0))
-        if not isinstance(zero, PlatformPlan) or not zero.feasible:
+        if not _feasible(zero):
             fb = self.to_rest(req.t0, req.start, reason)
             return TrajectoryResult(fb, 0.0, 0.0, True, False, reason)
         lo, hi, best = 0.0, 1.0, zero
         for _ in range(self.iterations):
             mid = 0.5 * (lo + hi)
             cand = self._build(_with_z(req, mid * req.z_hit))
-            if isinstance(cand, PlatformPlan) and cand.feasible:
+            if _feasible(cand):
                 lo, best = mid, cand
             else:
                 hi = mid

@@ -199,15 +199,7 @@ def _gain(loop: Any) -> float | None:
 
 
 def _median(x: FloatArray) -> float | None:
-    """numpy's median of a short array, in floats: the middle value, or the mean
-    ``(a + b) / 2`` of the two middle ones; NaN if any value is NaN."""
-    if not len(x):
-        return None
-    v = sorted(x.tolist())
-    if any(map(math.isnan, v)):
-        return math.nan
-    mid = len(v) // 2
-    return v[mid] if len(v) % 2 else (v[mid - 1] + v[mid]) / 2.0
+    return float(np.median(x)) if len(x) else None
 
 
 def _append(parts: dict[str, list[FloatArray]], batch: SampleBatch, states: PlatformStates) -> None:
