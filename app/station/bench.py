@@ -1,27 +1,32 @@
 """Benchmark of the live station under booth load.
 
-``python -m app.station.bench [--minutes 5] [--plant lumped] [--rate 20]``
+``python -m app.station.bench [--minutes 5] [--plant lumped] [--rate 20] [--floor]``
 
 This process runs the station as ``tflex serve`` does (loop process with SCHED_FIFO when
-permitted, the server process's threads at ``server_priority`` below it, FastAPI, viser,
-attract mode keeping the ball bouncing). A second process plays the booth with normal
-scheduling at niceness ``--booth-nice`` (10, as the kiosk unit runs Chromium): Debian's
-chromium (through Playwright) with the kiosk page and a logged-in operator page open,
-and ``--rate`` API requests per second (status, info, and a reference change every
-tenth); a third process, scheduled as the server is (a client on another machine does
-not share the booth PC's CPU; ``--ws-normal``: among the booth's load at the server's
-niceness), times the telemetry over a WebSocket.
+permitted and the CPUs held out of deep idle states, the server process's threads at
+``server_priority`` below it, FastAPI, viser, attract mode keeping the ball bouncing). A
+second process plays the booth with normal scheduling at niceness ``--booth-nice`` (10,
+as the kiosk unit runs Chromium): Debian's chromium (through Playwright) with the kiosk
+page and a logged-in operator page open, and ``--rate`` API requests per second (status,
+info, and a reference change every tenth); a third process, scheduled as the server is
+(a client on another machine does not share the booth PC's CPU; ``--ws-normal``: among
+the booth's load at the server's niceness), times the telemetry over a WebSocket.
 Printed at the end:
 
 - loop period p50 / p99 / max over the measured window, late ticks, scheduling;
 - telemetry latency: event (stamped by the loop when it happens) to its arrival at the
   WebSocket client, and the age of the state snapshot at arrival; p50 / p99 / max;
-- API request latency and errors.
+- API request latency and errors;
+- with ``--floor``, the periods of an empty 1 kHz loop run beside the station just below
+  its priority: what the machine does to any loop;
+- the host's steal time per CPU over the window (on a VM: the time its CPUs were given
+  to other guests).
 """
 
 from __future__ import annotations
 
 import argparse
+import contextlib
 import functools
 import json
 import os
@@ -236,6 +241,42 @@ def _set_nice(target: int) -> None:
 
 
 # ---- the station side ----------------------------------------------------------------
+def floor_loop(seconds: float, period_ns: int = 1_000_000) -> None:
+    """The machine's floor: a 1 kHz loop that does nothing but keep its absolute
+    deadlines, scheduled just below the station's loop, beside it. Its worst periods are
+    what this machine does to any loop; the station's can be read against them. Prints
+    READY, waits for GO, runs ``seconds``, prints one RESULT line of JSON."""
+    print("READY", flush=True)
+    sys.stdin.readline()  # GO
+    n = int(seconds * 1e9 / period_ns)
+    periods = np.zeros(n, dtype=np.int64)
+    deadline = last = time.perf_counter_ns()
+    for i in range(n):
+        deadline += period_ns
+        delay = deadline - time.perf_counter_ns()
+        if delay > 0:
+            time.sleep(delay / 1e9)
+        now = time.perf_counter_ns()
+        periods[i] = now - last
+        last = now
+    ms = (periods / 1e6).tolist()
+    result = {"floor_period_ms": _pct(ms), "floor_over_5ms": int((periods > 5_000_000).sum())}
+    print("RESULT " + json.dumps(result), flush=True)
+
+
+def _steal_ms() -> dict[str, float]:
+    """Per CPU, the time the machine's host has run something else on it (``steal`` in
+    /proc/stat, USER_HZ resolution), in ms; empty where it is not reported."""
+    tick_ms = 1000.0 / os.sysconf("SC_CLK_TCK")
+    out = {}
+    with contextlib.suppress(OSError):
+        for line in Path("/proc/stat").read_text().splitlines():
+            f = line.split()
+            if f[0].startswith("cpu") and f[0] != "cpu" and len(f) > 8:
+                out[f[0]] = int(f[8]) * tick_ms
+    return out
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(prog="python -m app.station.bench", description=__doc__)
     ap.add_argument("--minutes", type=float, default=5.0)
@@ -243,6 +284,17 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--rate", type=float, default=20.0, help="API requests per second")
     ap.add_argument("--no-browser", action="store_true", help="skip the chromium pages")
     ap.add_argument("--no-realtime", action="store_true", help="do not ask for SCHED_FIFO")
+    ap.add_argument(
+        "--no-idle-poll",
+        action="store_true",
+        help="leave the CPUs' idle states as the OS sets them (setting cpu_idle_poll off)",
+    )
+    ap.add_argument(
+        "--floor",
+        action="store_true",
+        help="also run an empty 1 kHz loop just below the station's loop: what the "
+        "machine does to any loop under the same load",
+    )
     ap.add_argument(
         "--ws-normal",
         action="store_true",
@@ -260,6 +312,9 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--role", default="pages", help=argparse.SUPPRESS)
     args = ap.parse_args(argv)
     seconds = args.minutes * 60.0
+    if args.role == "floor":
+        floor_loop(seconds)
+        return 0
     if args.client:
         booth_client(args.client, args.pin, seconds, args.rate, args.role)
         return 0
@@ -279,6 +334,7 @@ def main(argv: list[str] | None = None) -> int:
         viser_host="127.0.0.1",
         viser_port=0,
         realtime=not args.no_realtime,
+        cpu_idle_poll=not args.no_idle_poll,
         attract=True,
         attract_idle_s=1.0,  # keep the ball bouncing through the whole window
         attract_run_s=30.0,
@@ -292,6 +348,8 @@ def main(argv: list[str] | None = None) -> int:
     base = [sys.executable, "-m", "app.station.bench", "--client", server.url, "--pin", pin]
     base += ["--minutes", str(args.minutes), "--rate", str(args.rate)]
     roles = ["ws", "http" if args.no_browser else "pages"]  # pages: browser + API load
+    if args.floor:
+        roles.append("floor")
     result: dict[str, Any] = {}
     children: list[subprocess.Popen[str]] = []
     try:
@@ -300,7 +358,10 @@ def main(argv: list[str] | None = None) -> int:
             # ws: stands for a client on another machine, so it is scheduled as the
             # server is (with --ws-normal: normally, at the server's niceness), not among
             # the booth's browser load
-            if role != "ws":
+            if role == "floor":  # just below the loop, as it is scheduled
+                prio = settings.realtime_priority - 1
+                setup = functools.partial(_other_machine, policy, prio, settings.process_nice)
+            elif role != "ws":
                 setup = functools.partial(_booth_side, args.booth_nice)
             elif args.ws_normal:
                 setup = functools.partial(_booth_side, settings.process_nice)
@@ -321,6 +382,7 @@ def main(argv: list[str] | None = None) -> int:
             while not ch.stdout.readline().startswith("READY"):
                 pass
         rt.reset_stats()
+        steal0 = _steal_ms()
         for ch in children:
             assert ch.stdin is not None
             ch.stdin.write("GO\n")
@@ -331,6 +393,7 @@ def main(argv: list[str] | None = None) -> int:
                 if line.startswith("RESULT "):
                     result.update(json.loads(line[7:]))
         stats = rt.period_stats()
+        steal = {cpu: ms - steal0.get(cpu, 0.0) for cpu, ms in _steal_ms().items()}
         for ch in children:
             if ch.wait() != 0:
                 print(f"booth client failed with status {ch.returncode}")
@@ -370,6 +433,16 @@ def main(argv: list[str] | None = None) -> int:
             f"errors {result['http_errors']}, latency p99 {http.get('p99', 0):.1f} ms"
         )
     print(f"impacts during the window (attract mode): {result.get('impacts', 0)}")
+    if "floor_period_ms" in result:
+        fl = result["floor_period_ms"]
+        print(
+            f"machine floor (empty 1 kHz loop just below the station's): p99 "
+            f"{fl.get('p99', 0):.3f} ms, max {fl.get('max', 0):.3f} ms, "
+            f"periods over 5 ms {result['floor_over_5ms']}"
+        )
+    if steal:
+        shown = ", ".join(f"{cpu} {ms:.0f} ms" for cpu, ms in sorted(steal.items()))
+        print(f"host steal during the window (the VM's CPUs given to others): {shown}")
     ok = stats.p99_ms <= 1.2 and stats.max_ms <= 5.0
     ok = ok and bool(result) and result["telemetry_event_ms"].get("p99", 1e9) <= 50.0
     print(

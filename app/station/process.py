@@ -10,13 +10,20 @@ process over a socket pair, never blocking on it.
 Child (loop process, main thread = the loop thread, SCHED_FIFO when permitted)::
 
     tick: StationRuntime.tick_once() -> Publisher.on_tick():
-          take queued requests -> runtime.submit; finished ones -> ("outcome", id, Outcome)
-          every ``publish_every`` ticks -> ("frame", snapshot, events, force, apexes, stats)
+          take queued requests -> runtime.submit
+          every ``publish_every`` ticks, and with every answer:
+              frame (snapshot, events, force, apexes, stats) -> the shared ring
+          finished requests -> ("outcome", id, Outcome) -> the socket
           write what the socket takes now; keep the rest for the next tick
 
 Parent (server process): :class:`LoopProcess`, with the reading side of
 :class:`~app.station.runtime.StationRuntime` (snapshot, events, force trace, apexes,
-period statistics, submit) that the API and the scene use.
+period statistics, submit) that the API and the scene use. Its reader thread polls the
+ring every ``POLL_S`` and takes the socket's messages as they come; the frames in the
+ring are taken before an answer, so a caller sees the effect of its request.
+
+A frame is a tuple of plain values (the snapshot through :func:`snapshot_to_wire`):
+pickling the dataclasses themselves cost 20 us a frame here, the tuple 5 us.
 """
 
 from __future__ import annotations
@@ -25,6 +32,7 @@ import contextlib
 import dataclasses
 import gc
 import pickle
+import select
 import socket
 import struct
 import subprocess
@@ -33,13 +41,13 @@ import threading
 import time
 from collections import deque
 from concurrent.futures import Future
-from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
 
 from app.plant import Fault, PlantSpec
 from app.station.limits import OperatorLimits
+from app.station.ring import FrameRing
 from app.station.runtime import (
     AttractPlan,
     ForceTrace,
@@ -57,9 +65,63 @@ PUBLISH_EVERY = 10
 """Ticks between frames (100 Hz at 1 kHz): adds at most 10 ms to the telemetry latency
 (a frame is also sent at once with every answer to a request)."""
 STATS_EVERY = 500  # ticks between period statistics in the frames
-PENDING_CAP = 8 << 20
-"""Bytes the child keeps for a parent that does not read (frozen): beyond it, frames not
-yet started are dropped; the loop never waits for the server."""
+PENDING_CAP = 1 << 20
+"""Bytes of answers the child keeps for a parent that does not read (frozen): beyond
+it, answers not yet started are dropped; the loop never waits for the server. Frames go
+through the ring, which drops what does not fit in the same way."""
+POLL_S = 0.004
+"""How often the server process takes the frames from the ring: adds at most 4 ms to
+the telemetry latency (budget 50 ms), 250 wake-ups a second of the server process."""
+RING_BYTES = 1 << 22
+"""4 MiB: a minute of frames (about 600 bytes at 100 Hz) if the server stops reading."""
+
+
+def snapshot_to_wire(s: Snapshot) -> tuple[Any, ...]:
+    """The snapshot as a tuple of plain values, in field order (state as its name,
+    settings and faults as tuples)."""
+    st = s.settings
+    return (
+        s.seq,
+        s.wall_time,
+        s.plant_time,
+        str(s.state),
+        (st.mode, st.drop_height, st.reference_height, st.x_target),
+        s.bounces,
+        s.last_apexes,
+        s.platform_pose,
+        s.ball_position,
+        s.joints,
+        s.ball_flight,
+        s.contact_force,
+        tuple((f.code, f.message, f.severity) for f in s.faults),
+        s.attract,
+        s.allowed,
+        s.awaiting_pin,
+        s.link,
+    )
+
+
+def snapshot_from_wire(v: tuple[Any, ...]) -> Snapshot:
+    """The inverse of :func:`snapshot_to_wire`."""
+    return Snapshot(
+        seq=v[0],
+        wall_time=v[1],
+        plant_time=v[2],
+        state=StationState(v[3]),
+        settings=OperatorSettings(*v[4]),
+        bounces=v[5],
+        last_apexes=v[6],
+        platform_pose=v[7],
+        ball_position=v[8],
+        joints=v[9],
+        ball_flight=v[10],
+        contact_force=v[11],
+        faults=tuple(Fault(*f) for f in v[12]),
+        attract=v[13],
+        allowed=v[14],
+        awaiting_pin=v[15],
+        link=v[16],
+    )
 
 
 def _frame(obj: object) -> bytes:
@@ -132,6 +194,14 @@ class _Inbox:
             self.buf += chunk
         return self._parse()
 
+    def read_once(self) -> list[Any]:
+        """One receive (the socket is readable), then the complete messages."""
+        chunk = self.sock.recv(1 << 16)
+        if not chunk:
+            self.eof = True
+        self.buf += chunk
+        return self._parse()
+
     def read_blocking(self) -> list[Any]:
         while True:
             out = self._parse()
@@ -144,22 +214,13 @@ class _Inbox:
             self.buf += chunk
 
 
-@dataclass(frozen=True)
-class _Frame:
-    snapshot: Snapshot
-    events: list[tuple[int, dict[str, Any]]]
-    force_t: np.ndarray
-    force_f: np.ndarray
-    apexes: list[tuple[float, float, float]]
-    stats: PeriodStats | None
-
-
 class _Publisher:
     """The child's side, called by the loop at the end of every tick."""
 
-    def __init__(self, sock: socket.socket, publish_every: int) -> None:
+    def __init__(self, sock: socket.socket, ring: FrameRing, publish_every: int) -> None:
         self.inbox = _Inbox(sock)
         self.outbox = _Outbox(sock)
+        self.ring = ring
         self.every = publish_every
         self.waiting: dict[int, Future[Outcome]] = {}
         self.force_cursor = 0
@@ -186,12 +247,14 @@ class _Publisher:
         self.k += 1
         if done or self.k % self.every == 0:
             # the frame first: a caller whose request is answered sees its effect
-            self.outbox.put(("frame", self.frame(rt)))
+            self.ring.put(self.frame(rt))
         for rid in done:
             self.outbox.put(("outcome", rid, self.waiting.pop(rid).result()))
         self.outbox.flush()
 
-    def frame(self, rt: StationRuntime) -> _Frame:
+    def frame(self, rt: StationRuntime) -> bytes:
+        """The frame since the last one, pickled: (snapshot wire tuple, events, force
+        times, forces, apexes, period statistics or None)."""
         t, f, self.force_cursor = rt.force_trace.since(self.force_cursor)
         with rt._events_lock:
             events = [(s, rec) for s, rec in rt._events if s > self.event_seq]
@@ -201,10 +264,11 @@ class _Publisher:
         if apexes:
             self.apex_t = apexes[-1][0]
         stats = rt.period_stats() if self.k % STATS_EVERY == 0 else None
-        return _Frame(rt.snapshot(), events, t, f, apexes, stats)
+        wire = (snapshot_to_wire(rt.snapshot()), events, t.tolist(), f.tolist(), apexes, stats)
+        return pickle.dumps(wire, protocol=pickle.HIGHEST_PROTOCOL)
 
 
-def _child_main(sock: socket.socket) -> None:
+def _child_main(sock: socket.socket, ring: FrameRing) -> None:
     """The loop process: take the configuration, build the loop, say hello, wait for
     start, run, close."""
     first = _Inbox(sock).read_blocking()
@@ -216,7 +280,7 @@ def _child_main(sock: socket.socket) -> None:
 
         loop = build_loop(plant, **loop_kwargs)
         spec = loop.plant.spec
-        pub = _Publisher(sock, PUBLISH_EVERY)
+        pub = _Publisher(sock, ring, PUBLISH_EVERY)
         rt = StationRuntime(
             loop,
             spec,
@@ -246,7 +310,7 @@ def _child_main(sock: socket.socket) -> None:
         rt.run_here()
     finally:
         rt.close()
-        pub.outbox.put(("frame", pub.frame(rt)))
+        pub.ring.put(pub.frame(rt))
         pub.outbox.put(("closed", rt.period_stats()))
         sock.setblocking(True)
         with contextlib.suppress(OSError):
@@ -272,24 +336,28 @@ class LoopProcess:
         period_s: float = 0.001,
         realtime: bool = True,
         realtime_priority: int = 50,
+        cpu_idle_poll: bool = False,
         attract: AttractPlan | None = None,
         initial: OperatorSettings | None = None,
         loop_kwargs: dict[str, Any] | None = None,
         startup_timeout: float = 60.0,
     ) -> None:
         parent, child = socket.socketpair()
+        self._ring = FrameRing.create(RING_BYTES)
         rt_kwargs = {
             "period_s": period_s,
             "realtime": realtime,
             "realtime_priority": realtime_priority,
+            "cpu_idle_poll": cpu_idle_poll,
             "attract": attract,
             "initial": initial,
         }
         # A fresh interpreter (not fork: no copy of the server's threads; not
         # multiprocessing's spawn: that re-runs the server's __main__), the socket as fd.
-        fd = child.fileno()
+        fd, ring_fd = child.fileno(), self._ring.fd
         self._proc = subprocess.Popen(
-            [sys.executable, "-m", "app.station.process", str(fd)], pass_fds=(fd,)
+            [sys.executable, "-m", "app.station.process", str(fd), str(ring_fd)],
+            pass_fds=(fd, ring_fd),
         )
         child.close()
         parent.sendall(_frame(("config", plant, loop_kwargs or {}, rt_kwargs)))
@@ -301,6 +369,7 @@ class LoopProcess:
         except TimeoutError as exc:
             self._proc.kill()
             parent.close()
+            self._ring.close()
             raise RuntimeError(
                 f"the loop process did not start within {startup_timeout} s"
             ) from exc
@@ -308,6 +377,7 @@ class LoopProcess:
         if not msgs or msgs[0][0] != "hello":
             self._wait(5.0)
             parent.close()
+            self._ring.close()
             why = msgs[0][1] if msgs and msgs[0][0] == "error" else "it ended"
             raise RuntimeError(f"the loop process failed to start: {why}")
         _, spec, snap = msgs[0]
@@ -394,6 +464,8 @@ class LoopProcess:
             self._wait(2.0)
         self._running = False
         self._sock.close()
+        if self._reader is None or not self._reader.is_alive():
+            self._ring.close()
         self._fail_waiting("the loop process ended")
 
     @property
@@ -417,16 +489,19 @@ class LoopProcess:
     def _read(self) -> None:
         while True:
             try:
-                msgs = self._inbox.read_blocking()
-            except OSError:
+                ready, _, _ = select.select([self._sock], [], [], POLL_S)
+                msgs = self._inbox.read_once() if ready else []
+                for data in self._ring.take():  # before the answers that follow them
+                    self._take_frame(pickle.loads(data))
+            except (OSError, ValueError):
                 break
             except Exception as exc:  # a frame that does not unpickle: a bug, say so
                 print(f"station: loop link failed: {type(exc).__name__}: {exc}", file=sys.stderr)
                 break
-            if self._inbox.eof:
-                break
             for msg in msgs:
                 self._take(msg)
+            if self._inbox.eof:
+                break
         self._running = False
         if not self._closing:  # it ended by itself: say so where the operator looks
             snap = self._snapshot
@@ -440,20 +515,22 @@ class LoopProcess:
             )
         self._fail_waiting("the loop process ended")
 
+    def _take_frame(self, frame: tuple[Any, ...]) -> None:
+        snap, events, force_t, force_f, apexes, stats = frame
+        if force_t:
+            self.force_trace.extend(np.asarray(force_t), np.asarray(force_f))
+        if events:
+            with self._lock:
+                self._events.extend(events)
+                self._event_seq = events[-1][0]
+        self._apexes.extend(apexes)
+        if stats is not None:
+            self._stats = stats
+        self._snapshot = snapshot_from_wire(snap)
+
     def _take(self, msg: tuple[Any, ...]) -> None:
         kind = msg[0]
-        if kind == "frame":
-            fr: _Frame = msg[1]
-            self.force_trace.extend(fr.force_t, fr.force_f)
-            if fr.events:
-                with self._lock:
-                    self._events.extend(fr.events)
-                    self._event_seq = fr.events[-1][0]
-            self._apexes.extend(fr.apexes)
-            if fr.stats is not None:
-                self._stats = fr.stats
-            self._snapshot = fr.snapshot
-        elif kind == "outcome":
+        if kind == "outcome":
             fut = self._futures.pop(msg[1], None)
             if fut is not None and not fut.done():
                 fut.set_result(msg[2])
@@ -481,4 +558,4 @@ if __name__ == "__main__":  # the loop process: python -m app.station.process FD
     # through the imported module, so that what it pickles names app.station.process
     from app.station import process
 
-    process._child_main(socket.socket(fileno=int(sys.argv[1])))
+    process._child_main(socket.socket(fileno=int(sys.argv[1])), FrameRing.attach(int(sys.argv[2])))

@@ -45,6 +45,29 @@ NOTE_HOLD_S = 5.0
 after it last occurred: long enough to read, short enough not to look permanent."""
 
 
+CPU_LATENCY_DEVICE = "/dev/cpu_dma_latency"
+
+
+def hold_cpu_wake_latency(us: int, device: str = CPU_LATENCY_DEVICE) -> tuple[int | None, str]:
+    """Ask the kernel (PM QoS, ``device``) to keep every CPU in idle states that wake
+    within ``us`` microseconds, for as long as the returned descriptor stays open; 0
+    means the polling idle state. Returns (descriptor or None, what was done).
+
+    Why: with the booth's browser running, a loop whose CPU had halted woke late (the
+    periods over 1.2 ms were 1.4 % of them) and ran its ticks 2x slower; with the CPUs
+    polling, 0.2 % (``python -m app.station.bench``). Costs power while idle."""
+    try:
+        fd = os.open(device, os.O_WRONLY)
+    except OSError as exc:
+        return None, f"CPU idle states as the OS sets them ({device}: {exc.strerror})"
+    try:
+        os.write(fd, us.to_bytes(4, "little", signed=True))
+    except OSError as exc:
+        os.close(fd)
+        return None, f"CPU idle states as the OS sets them ({device}: {exc.strerror})"
+    return fd, f"CPUs held in idle states waking within {us} us"
+
+
 class StationState(enum.StrEnum):
     IDLE = "idle"
     ARMED = "armed"
@@ -332,6 +355,7 @@ class StationRuntime:
         period_s: float = 0.001,
         realtime: bool = True,
         realtime_priority: int = 50,
+        cpu_idle_poll: bool = False,
         attract: AttractPlan | None = None,
         initial: OperatorSettings | None = None,
         force_trace_s: float = 4.0,
@@ -350,6 +374,8 @@ class StationRuntime:
         self.period_s = period_s
         self._realtime = realtime
         self._priority = realtime_priority
+        self._cpu_idle_poll = cpu_idle_poll
+        self._cpu_latency_fd: int | None = None
         self._attract_plan = attract if spec.can_drop_ball else None
         self._on_close = on_close
         self._on_tick = on_tick
@@ -469,6 +495,9 @@ class StationRuntime:
             self.loop.stop()
         if self._on_close is not None:
             self._on_close()
+        if self._cpu_latency_fd is not None:
+            os.close(self._cpu_latency_fd)  # the CPUs may sleep deeply again
+            self._cpu_latency_fd = None
         # Anyone still waiting gets an answer.
         while True:
             try:
@@ -487,6 +516,9 @@ class StationRuntime:
             self.scheduling = f"SCHED_FIFO priority {self._priority}"
         except (PermissionError, OSError, AttributeError) as exc:
             self.scheduling = f"normal (SCHED_FIFO not permitted: {exc})"
+        if self._cpu_idle_poll and self._cpu_latency_fd is None:
+            self._cpu_latency_fd, how = hold_cpu_wake_latency(0)
+            self.scheduling += f"; {how}"
 
     def _run(self) -> None:
         """Absolute deadlines: tick k starts at t0 + k * period (perf_counter_ns); a

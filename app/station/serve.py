@@ -99,6 +99,7 @@ def build_station(settings: StationSettings, **loop_kwargs: Any) -> Station:
             period_s=settings.period_for(settings.plant),
             realtime=settings.realtime,
             realtime_priority=settings.realtime_priority,
+            cpu_idle_poll=settings.realtime and settings.cpu_idle_poll,
             attract=_attract(settings),
             loop_kwargs=loop_kwargs,
         )
@@ -128,6 +129,7 @@ def assemble_station(
         period_s=settings.period_for(settings.plant),
         realtime=settings.realtime,
         realtime_priority=settings.realtime_priority,
+        cpu_idle_poll=settings.realtime and settings.cpu_idle_poll,
         attract=_attract(settings),
         on_close=on_close,
     )

@@ -46,6 +46,11 @@ class StationSettings(BaseSettings):
     realtime: bool = True
     """Ask for SCHED_FIFO for the loop thread (needs root or CAP_SYS_NICE)."""
     realtime_priority: int = Field(50, ge=1, le=99)
+    cpu_idle_poll: bool = True
+    """While the loop runs, keep the CPUs in their polling idle state (PM QoS 0 us on
+    /dev/cpu_dma_latency, writable by root or the group the udev rule in deploy/ names):
+    a halted CPU woke the loop late and ran it slower beside the kiosk browser. Applied
+    only with ``realtime``; without the permission the OS's idle states stay."""
 
     @model_validator(mode="after")
     def _server_below_loop(self) -> StationSettings:
