@@ -131,3 +131,13 @@ def test_without_the_device_the_os_idle_states_stay_and_it_says_why(tmp_path: Pa
     fd, how = hold_cpu_wake_latency(0, str(tmp_path / "missing"))
     assert fd is None
     assert "as the OS sets them" in how and "missing" in how
+
+
+def test_frames_leave_at_least_every_10_ms_whatever_the_loop_period() -> None:
+    from app.station.process import PUBLISH_S, publish_every
+
+    for period in (0.0005, 0.001, 0.002, 0.01, 0.02):
+        every = publish_every(period)
+        assert every >= 1
+        # every tick of the hexapod simulator's 10 ms ticks (and of longer ones)
+        assert every * period <= max(PUBLISH_S, period) + 1e-12

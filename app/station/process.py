@@ -11,7 +11,7 @@ Child (loop process, main thread = the loop thread, SCHED_FIFO when permitted)::
 
     tick: StationRuntime.tick_once() -> Publisher.on_tick():
           take queued requests -> runtime.submit
-          every ``publish_every`` ticks, and with every answer:
+          every ``PUBLISH_S`` (``publish_every`` ticks), and with every answer:
               frame (snapshot, events, force, apexes, stats) -> the shared ring
           finished requests -> ("outcome", id, Outcome) -> the socket
           write what the socket takes now; keep the rest for the next tick
@@ -61,10 +61,18 @@ from app.station.runtime import (
 )
 
 _HEADER = struct.Struct("!I")
-PUBLISH_EVERY = 10
-"""Ticks between frames (100 Hz at 1 kHz): adds at most 10 ms to the telemetry latency
-(a frame is also sent at once with every answer to a request)."""
-STATS_EVERY = 500  # ticks between period statistics in the frames
+PUBLISH_S = 0.01
+"""Time between frames (100 Hz): adds at most 10 ms to the telemetry latency (a frame is
+also sent at once with every answer to a request)."""
+
+
+def publish_every(period_s: float) -> int:
+    """Ticks between frames for a loop period: every tick for a period of ``PUBLISH_S``
+    or longer (the hexapod simulator's 10 ms ticks), 10 at 1 kHz."""
+    return max(1, round(PUBLISH_S / period_s))
+
+
+STATS_S = 0.5  # time between period statistics in the frames
 PENDING_CAP = 1 << 20
 """Bytes of answers the child keeps for a parent that does not read (frozen): beyond
 it, answers not yet started are dropped; the loop never waits for the server. Frames go
@@ -217,11 +225,13 @@ class _Inbox:
 class _Publisher:
     """The child's side, called by the loop at the end of every tick."""
 
-    def __init__(self, sock: socket.socket, ring: FrameRing, publish_every: int) -> None:
+    def __init__(self, sock: socket.socket, ring: FrameRing, period_s: float) -> None:
         self.inbox = _Inbox(sock)
         self.outbox = _Outbox(sock)
         self.ring = ring
-        self.every = publish_every
+        self.every = publish_every(period_s)
+        # a multiple of ``every``, so that a regular frame carries them
+        self.stats_every = self.every * max(1, round(STATS_S / (self.every * period_s)))
         self.waiting: dict[int, Future[Outcome]] = {}
         self.force_cursor = 0
         self.event_seq = 0
@@ -263,7 +273,7 @@ class _Publisher:
         apexes = [a for a in rt.apex_history() if a[0] > self.apex_t]
         if apexes:
             self.apex_t = apexes[-1][0]
-        stats = rt.period_stats() if self.k % STATS_EVERY == 0 else None
+        stats = rt.period_stats() if self.k % self.stats_every == 0 else None
         wire = (snapshot_to_wire(rt.snapshot()), events, t.tolist(), f.tolist(), apexes, stats)
         return pickle.dumps(wire, protocol=pickle.HIGHEST_PROTOCOL)
 
@@ -280,13 +290,13 @@ def _child_main(sock: socket.socket, ring: FrameRing) -> None:
 
         loop = build_loop(plant, **loop_kwargs)
         spec = loop.plant.spec
-        pub = _Publisher(sock, ring, PUBLISH_EVERY)
+        pub = _Publisher(sock, ring, rt_kwargs["period_s"])
         rt = StationRuntime(
             loop,
             spec,
             on_close=loop.plant.close,
             on_tick=pub.on_tick,
-            snapshot_every=PUBLISH_EVERY,
+            snapshot_every=pub.every,
             **rt_kwargs,
         )
     except Exception as exc:
