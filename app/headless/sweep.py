@@ -4,7 +4,7 @@ Aggregates as the thesis's table 3.1 study (section 3.8.2): sustained cases, the
 relative estimation errors over every evaluated bounce of the sustained cases, and how many
 sustained cases end with their last five apexes within +-5 % of the reference. The speed
 figure is set beside a bare C-loop rollout of the same model, measured in the same run
-with the same number of workers.
+with the same number of workers: the mean of a sample before the cases and one after.
 """
 
 from __future__ import annotations
@@ -89,6 +89,10 @@ def run_sweep(
     workers = max(1, workers or os.cpu_count() or 1)
     done: list[tuple[dict[str, Any], dict[str, Any]]] = []
     failed_to_run: list[dict[str, Any]] = []
+    # the yardstick before and after the cases: the speed of this shared machine moves by
+    # tens of percent within a minute (the second core's share most), one 2 s sample
+    # after a minute of cases need not be the speed the cases ran at
+    bare_before = bare_rate(sweep.base, workers)
     wall0 = time.perf_counter()
     columns = (
         TextColumn(f"sweep {sweep.name}"),
@@ -128,7 +132,9 @@ def run_sweep(
         for _, r in sustained
         if r["summary"]["apex_rel_error_median"] is not None
     ]
-    bare = bare_rate(sweep.base, workers)
+    bare_after = bare_rate(sweep.base, workers)
+    samples = [b for b in (bare_before, bare_after) if b is not None]
+    bare = sum(samples) / len(samples) if samples else None
     # one thread beside all of them: what the machine's second core adds just now (its
     # speed, and so the wall time, moves by tens of percent on a shared machine)
     bare_one = bare_rate(sweep.base, 1) if workers > 1 else bare
@@ -164,6 +170,7 @@ def run_sweep(
         "steps": steps,
         "steps_per_second": steps / wall if wall > 0 else None,
         "bare_steps_per_second": bare,
+        "bare_steps_per_second_samples": samples,  # before and after the cases
         "bare_steps_per_second_one_thread": bare_one,
         **sideways,
         "_errors": errs,
