@@ -213,3 +213,15 @@ def test_early_failure_still_builds_the_fallback() -> None:
     assert not plan.feasible and plan.reason == "velocity" and plan.v_p == 0.0
     assert plan.at(0.0) == pytest.approx((0.01, 0.2, 0.0))
     assert plan.at(plan.t_rest + 1.0) == (0.0, 0.0, 0.0)
+
+
+def test_sampling_increasing_times_is_sampling() -> None:
+    """``sample_increasing`` (the horizon's tick grid) is ``sample`` to the bit, before
+    the plan, on the phase boundaries and after the rest."""
+    gen = TrajectoryGenerator(LIM)
+    plan = gen.build(WindowRequest(0.0, Kinematics(0.01, -0.3, 5.0), 0.5, 0.6, 0.02, 0.035))
+    times = np.unique(
+        np.concatenate([np.linspace(plan.t0 - 0.01, plan.t_rest + 0.01, 301), plan.motion.t])
+    )
+    for got, want in zip(plan.sample_increasing(times), plan.sample(times), strict=True):
+        assert np.array_equal(got, want)

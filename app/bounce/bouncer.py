@@ -1017,7 +1017,7 @@ class Bouncer:
         pose = np.zeros((m, 6))
         twist = np.zeros((m, 6))
         for axis, plan in self._plans.items():
-            z, v, _a = plan.sample(times)
+            z, v, _a = plan.sample_increasing(times)
             pose[:, axis] = z
             twist[:, axis] = v
         return SetpointHorizon(times, pose, twist)

@@ -38,6 +38,7 @@ from __future__ import annotations
 import math
 from bisect import bisect_right
 from dataclasses import dataclass
+from itertools import pairwise
 from typing import TypeGuard
 
 import numpy as np
@@ -73,59 +74,53 @@ class WindowRequest:
     z_hit: float = 0.0  # where the window passes at t_hit (0: neutral; a held tilt angle)
 
 
+Segment = tuple[float, float, float, float, float]
+"""One constant-jerk segment: start time, and position, velocity, acceleration, jerk there."""
+
+
 @dataclass(frozen=True, slots=True)
 class PiecewiseJerk:
     """Piecewise-constant-jerk motion: segment k starts at ``t[k]`` with ``p[k], v[k],
-    a[k]`` and has jerk ``j[k]``; the last segment holds its state (j, a of it apply)."""
+    a[k]`` and has jerk ``j[k]``; the last segment holds its state (j, a of it apply).
+    ``rows`` (5, n): the rows ``t, p, v, a, j``."""
 
-    t: FloatArray
-    p: FloatArray
-    v: FloatArray
-    a: FloatArray
-    j: FloatArray
+    rows: FloatArray
+
+    @staticmethod
+    def of(segments: list[Segment]) -> PiecewiseJerk:
+        """The motion of ``(t, p, v, a, j)`` segments in time order."""
+        return PiecewiseJerk(np.array(segments, dtype=float).T)
+
+    @property
+    def t(self) -> FloatArray:
+        return self.rows[0]
+
+    @property
+    def p(self) -> FloatArray:
+        return self.rows[1]
+
+    @property
+    def v(self) -> FloatArray:
+        return self.rows[2]
+
+    @property
+    def a(self) -> FloatArray:
+        return self.rows[3]
+
+    @property
+    def j(self) -> FloatArray:
+        return self.rows[4]
 
     def extrema(self) -> tuple[float, float]:
-        """Lowest and highest position, exactly: segment ends and the zeros of the
-        velocity inside each segment (the last segment holds: its start only). Each
-        candidate ``d`` in ``[0, dur]`` gives ``z = p + v d + a d²/2 + j d³/6``; at
-        ``d = 0`` that is ``p``."""
-        ts, ps, vs, as_, js = (x.tolist() for x in (self.t, self.p, self.v, self.a, self.j))
-        n = len(ts)
-        lo = hi = ps[0]
-        for k in range(n):
-            p, v, a, j = ps[k], vs[k], as_[k], js[k]
-            if p < lo:
-                lo = p
-            elif p > hi:
-                hi = p
-            if k + 1 == n:
-                break  # the last segment holds its start
-            dur = ts[k + 1] - ts[k]
-            if abs(j) > 1e-15:
-                disc = a * a - 2.0 * j * v
-                if disc >= 0.0:
-                    r = math.sqrt(disc)
-                    r1, r2 = (-a + r) / j, (-a - r) / j
-                else:
-                    r1 = r2 = -1.0
-            elif abs(a) > 1e-15:
-                r1, r2 = -v / a, -1.0
-            else:
-                r1 = r2 = -1.0
-            for d in (dur, r1, r2):
-                if 0.0 <= d <= dur:
-                    z = p + v * d + a * d * d / 2.0 + j * d * d * d / 6.0
-                    if z < lo:
-                        lo = z
-                    elif z > hi:
-                        hi = z
-        return lo, hi
+        """Lowest and highest position, exactly (:func:`_extrema`)."""
+        return _extrema(self.rows.T.tolist())  # the segments, each a list of floats
 
     def at(self, time: float) -> tuple[float, float, float]:
         """Position, velocity and acceleration at one instant: :meth:`sample` in floats."""
-        k = max(bisect_right(self.t, time) - 1, 0)
-        d = time - float(self.t[k])
-        p, v, a, j = float(self.p[k]), float(self.v[k]), float(self.a[k]), float(self.j[k])
+        rows = self.rows
+        k = max(bisect_right(rows[0].tolist(), time) - 1, 0)
+        t, p, v, a, j = rows[:, k].tolist()
+        d = time - t
         return (
             p + v * d + a * d * d / 2.0 + j * d * d * d / 6.0,
             v + a * d + j * d * d / 2.0,
@@ -135,16 +130,70 @@ class PiecewiseJerk:
     def sample(self, times: FloatArray) -> tuple[FloatArray, FloatArray, FloatArray]:
         """Position, velocity and acceleration at ``times`` (before ``t[0]``: the first
         segment's polynomial)."""
-        k = np.searchsorted(self.t, times, side="right") - 1
+        k = np.searchsorted(self.rows[0], times, side="right") - 1
         np.maximum(k, 0, out=k)
-        d = times - self.t[k]
-        j, a, v, p = self.j[k], self.a[k], self.v[k], self.p[k]
-        # the terms shared by z = p + v d + a d²/2 + j d³/6, v + a d + j d²/2 and a + j d,
-        # each formed once, in the order of the products written out
-        ad = a * d
-        jd = j * d
-        jdd = jd * d
-        return p + v * d + ad * d / 2.0 + jdd * d / 6.0, v + ad + jdd / 2.0, a + jd
+        t, p, v, a, j = self.rows[:, k]
+        return _polynomials(times - t, p, v, a, j)
+
+    def sample_increasing(self, times: FloatArray) -> tuple[FloatArray, FloatArray, FloatArray]:
+        """:meth:`sample` at increasing ``times`` (a horizon's tick grid), to the bit:
+        each segment's first sample found by one search of the segment starts among the
+        times, its coefficients repeated over its run of samples."""
+        m = len(times)
+        first = np.searchsorted(times, self.rows[0]).tolist()  # first sample >= t[k]
+        counts = [b - a for a, b in zip(first, [*first[1:], m], strict=True)]
+        counts[0] += first[0]  # before t[0]: the first segment's polynomial
+        t, p, v, a, j = np.repeat(self.rows, counts, axis=1)
+        return _polynomials(times - t, p, v, a, j)
+
+
+def _polynomials(
+    d: FloatArray, p: FloatArray, v: FloatArray, a: FloatArray, j: FloatArray
+) -> tuple[FloatArray, FloatArray, FloatArray]:
+    """``z = p + v d + a d²/2 + j d³/6``, ``v + a d + j d²/2`` and ``a + j d``, the terms
+    they share formed once, in the order of the products written out."""
+    ad = a * d
+    jd = j * d
+    jdd = jd * d
+    return p + v * d + ad * d / 2.0 + jdd * d / 6.0, v + ad + jdd / 2.0, a + jd
+
+
+def _extrema(segments: list[Segment]) -> tuple[float, float]:
+    """Lowest and highest position of a piecewise-jerk motion, exactly: segment ends and
+    the zeros of the velocity inside each segment (the last segment holds: its start
+    only). Each candidate ``d`` in ``[0, dur]`` gives ``z = p + v d + a d²/2 + j d³/6``;
+    at ``d = 0`` that is ``p``."""
+    lo = hi = segments[0][1]
+    for (t, p, v, a, j), after in pairwise(segments):
+        if p < lo:
+            lo = p
+        elif p > hi:
+            hi = p
+        dur = after[0] - t
+        if abs(j) > 1e-15:
+            disc = a * a - 2.0 * j * v
+            if disc >= 0.0:
+                r = math.sqrt(disc)
+                r1, r2 = (-a + r) / j, (-a - r) / j
+            else:
+                r1 = r2 = -1.0
+        elif abs(a) > 1e-15:
+            r1, r2 = -v / a, -1.0
+        else:
+            r1 = r2 = -1.0
+        for d in (dur, r1, r2):
+            if 0.0 <= d <= dur:
+                z = p + v * d + a * d * d / 2.0 + j * d * d * d / 6.0
+                if z < lo:
+                    lo = z
+                elif z > hi:
+                    hi = z
+    p = segments[-1][1]  # the last segment holds its start
+    if p < lo:
+        lo = p
+    elif p > hi:
+        hi = p
+    return lo, hi
 
 
 @dataclass(frozen=True, slots=True)
@@ -166,6 +215,9 @@ class PlatformPlan:
     def sample(self, times: FloatArray) -> tuple[FloatArray, FloatArray, FloatArray]:
         return self.motion.sample(times)
 
+    def sample_increasing(self, times: FloatArray) -> tuple[FloatArray, FloatArray, FloatArray]:
+        return self.motion.sample_increasing(times)
+
     def at(self, time: float) -> tuple[float, float, float]:
         return self.motion.at(time)
 
@@ -180,9 +232,9 @@ class TrajectoryResult:
     reason: str  # why the wanted v_p was not feasible ("" when it was)
 
 
-def _segments(traj: Trajectory, t0: float) -> list[tuple[float, float, float, float, float]]:
+def _segments(traj: Trajectory, t0: float) -> list[Segment]:
     """(t, p, v, a, j) of a 1-DoF ruckig trajectory's phases, absolute times."""
-    out: list[tuple[float, float, float, float, float]] = []
+    out: list[Segment] = []
     prof = traj.profiles[0][0]
     t = t0
     br = prof.brake
@@ -193,7 +245,7 @@ def _segments(traj: Trajectory, t0: float) -> list[tuple[float, float, float, fl
 
 
 def _append_phases(
-    out: list[tuple[float, float, float, float, float]],
+    out: list[Segment],
     t: float,
     durations: list[float],
     p: list[float],
@@ -294,11 +346,10 @@ class TrajectoryGenerator:
         segs.append((t3, z3, v_p, 0.0, 0.0))
         segs.extend(_segments(ret, t4))
         segs.append((t_rest, 0.0, 0.0, 0.0, 0.0))
-        arr = np.array(segs, dtype=float)
-        motion = PiecewiseJerk(arr[:, 0], arr[:, 1], arr[:, 2], arr[:, 3], arr[:, 4])
         # ruckig 0.19's position_extrema misses a maximum inside a constant-jerk-free
         # phase (seen: 0.054 m reported, 0.070 m reached); the extrema are computed here
-        z_lo, z_hi = motion.extrema()
+        z_lo, z_hi = _extrema(segs)
+        motion = PiecewiseJerk.of(segs)
         if z_lo < lim.z_min - 1e-12 or z_hi > lim.z_max + 1e-12:
             reasons.append("stroke")
         return PlatformPlan(
@@ -309,15 +360,14 @@ class TrajectoryGenerator:
         """Time-optimal plan to rest at neutral (after a lost ball, or as the fallback)."""
         traj = self._ruckig(start, _REST, None)
         if traj is None:  # cannot happen within the limits; hold the start position
-            arr = np.array([[t0, start.z, 0.0, 0.0, 0.0]])
+            segs: list[Segment] = [(t0, start.z, 0.0, 0.0, 0.0)]
             t_rest = t0
         else:
             segs = _segments(traj, t0)
             t_rest = t0 + traj.duration
             segs.append((t_rest, 0.0, 0.0, 0.0, 0.0))
-            arr = np.array(segs, dtype=float)
-        motion = PiecewiseJerk(arr[:, 0], arr[:, 1], arr[:, 2], arr[:, 3], arr[:, 4])
-        z_lo, z_hi = motion.extrema()
+        z_lo, z_hi = _extrema(segs)
+        motion = PiecewiseJerk.of(segs)
         return PlatformPlan(t0, t_rest, t_rest, t_rest, 0.0, motion, z_lo, z_hi, False, reason)
 
     def _fail(self, req: WindowRequest, reason: str) -> PlatformPlan:
