@@ -208,19 +208,36 @@ def _within(
     """Index of the first sample of the translations ``cols`` (3, m: axis by axis) that
     breaks the velocity or acceleration limit (or -1), and their rates (3, m):
     ``|v[k]| > v_max`` or ``|v[k] - v[k-1]| > a_max h[k]`` on any axis, with
-    ``v[k] = (p[k] - p[k-1]) / h[k]``, ``p[-1] = p0``, ``v[-1] = v0``; each to the slack."""
-    v = np.empty_like(cols)
-    v[:, 0] = cols[:, 0] - p0
-    np.subtract(cols[:, 1:], cols[:, :-1], out=v[:, 1:])
-    v /= h
-    dv = np.empty_like(v)
+    ``v[k] = (p[k] - p[k-1]) / h[k]``, ``p[-1] = p0``, ``v[-1] = v0``; each to the slack.
+    An axis that stays at zero, starting there at rest (x and y of 1D bouncing), has zero
+    rates and breaks no limit: only the others are differenced, each on its own row."""
+    v = np.zeros_like(cols)
+    dv_max = a_max * h
+    dv_max += _TOL
+    v_lim = v_max + _TOL
+    within = True
+    moving: list[bool] = np.asarray(cols.any(axis=1)).tolist()  # (NaN counts as moving)
+    for axis, (moves, x0, w0) in enumerate(zip(moving, p0.tolist(), v0.tolist(), strict=True)):
+        if not (moves or x0 != 0.0 or w0 != 0.0):
+            continue
+        row, rate = cols[axis], v[axis]
+        rate[0] = row[0] - x0
+        np.subtract(row[1:], row[:-1], out=rate[1:])
+        rate /= h
+        dv = np.empty_like(rate)
+        dv[0] = rate[0] - w0
+        np.subtract(rate[1:], rate[:-1], out=dv[1:])
+        np.abs(dv, out=dv)
+        # the largest speed against its limit (NaN compares False either way)
+        within = within and not (np.abs(rate).max() > v_lim or (dv > dv_max).any())
+    if within:
+        return -1, v
+    dv = np.empty_like(v)  # a violation (rare): locate its first sample on all axes
     dv[:, 0] = v[:, 0] - v0
     np.subtract(v[:, 1:], v[:, :-1], out=dv[:, 1:])
     np.abs(dv, out=dv)
-    over = np.abs(v) > v_max + _TOL
-    over |= dv > a_max * h + _TOL
-    if not over.any():
-        return -1, v
+    over = np.abs(v) > v_lim
+    over |= dv > dv_max
     return int(np.argmax(over.any(axis=0))), v
 
 
