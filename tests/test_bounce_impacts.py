@@ -264,3 +264,21 @@ def _batch_until(plant: Any, seconds: float) -> Any:
     while not parts or parts[-1].t[-1] < seconds - 1e-9:
         parts.append(plant.read(until=seconds))
     return SampleBatch.concat(parts) if len(parts) > 1 else parts[0]
+
+
+def test_idle_scan_on_a_drifting_noisy_force() -> None:
+    """A force offset that drifts by newtons with noise on it (a robot's model error):
+    many samples pass the scan's bound on the least baseline, so the candidates come from
+    each sample's own mean; the events are those of the sample-by-sample run."""
+    n = 1500
+    t = H * np.arange(n)
+    rng = np.random.default_rng(11)
+    f = 2.0 + 1.5 * np.sin(3.0 * t) + 0.05 * rng.standard_normal(n)
+    for k0 in (200, 520, 900, 1300):
+        f += pulse(n, k0, 15, 25.0)
+    s = states_from_force(f, x=0.01)
+    det = ImpactDetector(1.0, 5, 40, H)
+    ref = [key(e) for e in run(det, s, list(range(1, n)))]
+    assert len([k for k in ref if k[0] == "Impact"]) == 4
+    assert [key(e) for e in run(det, s, [])] == ref
+    assert [key(e) for e in run(det, s, [260, 700, 701, 1111])] == ref

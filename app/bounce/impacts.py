@@ -68,6 +68,7 @@ from app.plant import FloatArray, PlatformStates
 
 _IDLE, _CONTACT, _TAIL = 0, 1, 2
 _CHUNK = 32  # contact samples converted to floats at a time (a contact: ~20 plus the pad)
+_FEW = 8  # idle scan: candidates confirmed one by one before the means are formed
 
 _Rot = tuple[float, float, float]
 
@@ -108,14 +109,21 @@ class _Chunk:
         b = a + len(sig)
         pose = states.pose[a:b]
         twist = states.twist[a:b].copy()
+        moved: dict[float, FloatArray] = {}  # pose + twist * offset, once per distinct offset
+
+        def at(offset: float) -> FloatArray:
+            if offset not in moved:
+                moved[offset] = pose + twist * offset
+            return moved[offset]
+
         return _Chunk(
             sig=sig,
             rows=sig.tolist(),
             i0=a,
-            end_pose=pose + twist * off1,
-            next_pose=pose + twist * off0,
+            end_pose=at(off1),
+            next_pose=at(off0),
             twist=twist,
-            rot=(pose[:, 3:6] + twist[:, 3:6] * c).tolist(),
+            rot=at(c)[:, 3:6].tolist(),
         )
 
 
@@ -410,10 +418,13 @@ class ImpactDetector:
 
         Sample ``k``'s baseline window ends ``pad`` samples before it and holds
         ``L_k = clip(n_clean + k - pad, 0, B)`` samples: none at first (the last baseline
-        stands in), then growing from the first clean sample on, full from ``k_full`` on;
-        each stretch's means are differences of cumulative sums over plain slices.
-        Candidates are taken with a small tolerance for the cumulative sums' rounding and
-        each is confirmed with an exactly rounded sum."""
+        stands in), then growing from the first clean sample on, full from ``k_full`` on.
+        Candidates first by a bound: every window is a mean of clean samples (or the last
+        baseline), none below the least of them ``lo``, so only a force over
+        ``lo + threshold`` can cross; a flat flight force leaves the contact's samples
+        alone. When more pass (a noisy or drifting force), the candidates are those over
+        each sample's own mean (:meth:`_over_means`). Each candidate is confirmed with an
+        exactly rounded sum."""
         m = max(stop - start, 0)
         if m == 0:
             return None
@@ -422,11 +433,59 @@ class ImpactDetector:
         full[:H] = hist[:, 1]
         force = full[H:]
         np.negative(states.wrench[start:stop, 2], out=force)
+        k_pos = min(max(pad - n_clean + 1, 0), m)  # first sample with a window (L > 0)
+        k_full = min(max(B + pad - n_clean, k_pos), m)  # first sample with a full window
+        k0 = 0 if warm else k_full  # before warm: only samples with a full window
+        if k0 >= m:
+            return None
+        # the bound, lowered by far more than the exact means' rounding (a few ulps)
+        lo = float(full[H - n_clean :].min())
+        if k_pos > 0:
+            lo = min(lo, last_b)
+        lo -= 1e-9 * (1.0 + abs(lo))
+        cand = (k0 + np.flatnonzero(force[k0:] - lo > self.threshold)).tolist()
+        for jj in cand[:_FEW]:
+            if self._crosses(full, H, n_clean, jj, last_b):
+                return jj
+        if len(cand) <= _FEW:
+            return None
+        # many false candidates (a noisy or drifting force): those over their own means
+        k1 = cand[_FEW]
+        over = self._over_means(full, H, n_clean, m, k_pos, k_full, last_b)
+        for jj in (k1 + np.flatnonzero(over[k1:])).tolist():
+            if self._crosses(full, H, n_clean, jj, last_b):
+                return jj
+        return None
+
+    def _crosses(self, full: FloatArray, H: int, n_clean: int, k: int, last_b: float) -> bool:
+        """Whether new sample ``k`` (``full[H + k]``) exceeds the exactly rounded mean of its
+        baseline window (:meth:`_scan`) by more than the threshold."""
+        L = min(max(n_clean + k - self.pad, 0), self.B)
+        if L > 0:
+            e = H + k - self.pad
+            b = math.fsum(full[e - L : e].tolist()) / L
+        else:
+            b = last_b
+        return float(full[H + k]) - b > self.threshold
+
+    def _over_means(
+        self,
+        full: FloatArray,
+        H: int,
+        n_clean: int,
+        m: int,
+        k_pos: int,
+        k_full: int,
+        last_b: float,
+    ) -> np.ndarray:
+        """Which of the ``m`` new samples (``full[H:]``, after ``H`` of history) exceed
+        their window's mean by the threshold, within a small tolerance for the rounding
+        of the means taken as differences of cumulative sums over plain slices (a superset
+        of the crossings, see :meth:`_scan`)."""
+        pad, B = self.pad, self.B
         c = np.zeros(H + m + 1)
         np.add.accumulate(full, out=c[1:])  # np.cumsum's own loop, without its wrapper
         e0 = H - pad  # window end of sample 0 (exclusive, in ``full``)
-        k_pos = min(max(pad - n_clean + 1, 0), m)  # first sample with a window (L > 0)
-        k_full = min(max(B + pad - n_clean, k_pos), m)  # first sample with a full window
         base = np.empty(m)
         base[:k_pos] = last_b  # no window: the last baseline
         if k_pos < k_full:  # a growing window, from the first clean sample on
@@ -435,22 +494,8 @@ class ImpactDetector:
         if k_full < m:  # full windows: e - B >= n_clean + k - pad - B >= 0
             base[k_full:] = (c[e0 + k_full : e0 + m] - c[e0 + k_full - B : e0 + m - B]) / B
         tol = 1e-6 * (1.0 + np.abs(base))
-        over = force - base > self.threshold - tol
-        jj = 0 if warm else k_full  # before warm: only samples with a full window
-        while jj < m:
-            jj += int(np.argmax(over[jj:]))  # the next candidate
-            if not over[jj]:
-                return None
-            Lj = min(max(n_clean + jj - pad, 0), B)
-            if Lj > 0:
-                ej = H + jj - pad
-                b = math.fsum(full[ej - Lj : ej].tolist()) / Lj
-            else:
-                b = last_b
-            if float(force[jj]) - b > self.threshold:
-                return jj
-            jj += 1
-        return None
+        over: np.ndarray = full[H:] - base > self.threshold - tol
+        return over
 
     def _push(
         self, hist: FloatArray, n_clean: int, rows: FloatArray, count: int, clean: bool
