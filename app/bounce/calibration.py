@@ -40,6 +40,7 @@ import numpy as np
 
 from app.bounce.ballistics import fall, launch_from_flight_time
 from app.bounce.impacts import Impact
+from app.plant import FloatArray
 
 V_T_GRID: tuple[float, ...] = (
     math.inf,
@@ -121,10 +122,13 @@ def true_integral(f: Flights, v_t: float, m_b: float, g: float) -> float:
 
 
 @functools.lru_cache(maxsize=4096)
-def grid_row(f: Flights, grid: tuple[float, ...], m_b: float, g: float) -> tuple[float, ...]:
+def grid_row(f: Flights, grid: tuple[float, ...], m_b: float, g: float) -> FloatArray:
     """:func:`true_integral` of one pair for every terminal speed of ``grid``; cached: a
-    pair stays in the window for many bounces, so its row is computed once."""
-    return tuple(true_integral(f, v, m_b, g) for v in grid)
+    pair stays in the window for many bounces, so its row is computed once (read-only:
+    the window's matrix is stacked from the rows at once)."""
+    row = np.array([true_integral(f, v, m_b, g) for v in grid])
+    row.flags.writeable = False
+    return row
 
 
 @dataclass(frozen=True, slots=True)
