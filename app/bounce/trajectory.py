@@ -170,18 +170,19 @@ def _extrema(segments: list[Segment]) -> tuple[float, float]:
         elif p > hi:
             hi = p
         dur = after[0] - t
+        # the segment's end, then the zeros of its velocity
         if abs(j) > 1e-15:
             disc = a * a - 2.0 * j * v
             if disc >= 0.0:
                 r = math.sqrt(disc)
-                r1, r2 = (-a + r) / j, (-a - r) / j
+                cands: tuple[float, ...] = (dur, (-a + r) / j, (-a - r) / j)
             else:
-                r1 = r2 = -1.0
+                cands = (dur,)
         elif abs(a) > 1e-15:
-            r1, r2 = -v / a, -1.0
+            cands = (dur, -v / a)
         else:
-            r1 = r2 = -1.0
-        for d in (dur, r1, r2):
+            cands = (dur,)
+        for d in cands:
             if 0.0 <= d <= dur:
                 z = p + v * d + a * d * d / 2.0 + j * d * d * d / 6.0
                 if z < lo:
@@ -291,10 +292,19 @@ class TrajectoryGenerator:
         self._inp.max_velocity = [limits.v_max]
         self._inp.max_acceleration = [limits.a_max]
         self._inp.max_jerk = [limits.j_max]
+        # ruckig's outputs for a plan's approach and return: each is read into the plan's
+        # segments before it is computed again
+        self._approach = Trajectory(1)
+        self._return = Trajectory(1)
 
     def _ruckig(
-        self, start: Kinematics, target: Kinematics, min_duration: float | None
+        self,
+        start: Kinematics,
+        target: Kinematics,
+        min_duration: float | None,
+        traj: Trajectory,
     ) -> Trajectory | None:
+        """``traj`` computed from ``start`` to ``target`` (None: ruckig failed)."""
         inp = self._inp
         inp.current_position = [start.z]
         inp.current_velocity = [start.v]
@@ -303,7 +313,6 @@ class TrajectoryGenerator:
         inp.target_velocity = [target.v]
         inp.target_acceleration = [target.a]
         inp.minimum_duration = min_duration
-        traj = Trajectory(1)
         try:
             res = self._otg.calculate(inp, traj)
         except Exception:  # ruckig.RuckigError: input outside its limits
@@ -333,12 +342,12 @@ class TrajectoryGenerator:
         T = t3 - req.t0
         if T <= 0.0:
             return "time"
-        app = self._ruckig(req.start, Kinematics(z3, v_p, 0.0), T)
+        app = self._ruckig(req.start, Kinematics(z3, v_p, 0.0), T, self._approach)
         if app is None:
             return "approach"
         if app.duration > T + 1e-9:
             reasons.append("time")
-        ret = self._ruckig(Kinematics(z4, v_p, 0.0), _REST, None)
+        ret = self._ruckig(Kinematics(z4, v_p, 0.0), _REST, None, self._return)
         if ret is None:
             return "return"
         t_rest = t4 + ret.duration
@@ -358,7 +367,7 @@ class TrajectoryGenerator:
 
     def to_rest(self, t0: float, start: Kinematics, reason: str = "") -> PlatformPlan:
         """Time-optimal plan to rest at neutral (after a lost ball, or as the fallback)."""
-        traj = self._ruckig(start, _REST, None)
+        traj = self._ruckig(start, _REST, None, self._return)
         if traj is None:  # cannot happen within the limits; hold the start position
             segs: list[Segment] = [(t0, start.z, 0.0, 0.0, 0.0)]
             t_rest = t0

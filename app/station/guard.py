@@ -109,7 +109,9 @@ class SetpointGuard:
             return GuardResult(horizon, state, ())
         lim = self.limits
         faults: list[Fault] = []
-        pose = horizon.pose.copy()
+        # the request's pose and times leave as they are unless clipped or limited (a
+        # horizon is not changed after it is made): copied only where it changes
+        pose = horizon.pose
 
         trans_in, rot_in = pose[:, :3], pose[:, 3:]
         # the pose axis by axis (6, n): the checks run along contiguous rows
@@ -168,17 +170,19 @@ class SetpointGuard:
                     "warning",
                 )
             )
-        if limited is not trans_in:  # (``trans_in`` and ``rot_in`` are views of ``pose``)
-            pose[:, :3] = limited
-        if rot is not rot_in:
-            pose[:, 3:] = rot
+        if limited is not trans_in or rot is not rot_in:
+            pose = pose.copy()  # (``trans_in`` and ``rot_in`` are views of the request's)
+            if limited is not trans_in:
+                pose[:, :3] = limited
+            if rot is not rot_in:
+                pose[:, 3:] = rot
         # the rotational rates as requested, the translational ones of what leaves
         twist = horizon.twist.copy() if len(horizon.twist) else np.zeros((n, 6))
         if limited is trans and v_in is not None:
             twist[:, :3] = v_in.T  # the request's own rates: nothing was limited
         else:
             twist[:, :3] = _rates(limited, state.pose[:3], h)
-        out = SetpointHorizon(horizon.t.copy(), pose, twist)
+        out = SetpointHorizon(horizon.t, pose, twist)
         new_state = GuardState(float(horizon.t[-1]), pose[-1].copy(), v_last)
         return GuardResult(out, new_state, tuple(faults))
 
