@@ -67,19 +67,26 @@ def _first_order(u: FloatArray, w0: float, alpha: float) -> FloatArray:
     In closed form per block of ``L`` ticks from the value ``w_p`` before it (derived):
     ``w[j] = alpha^j (alpha w_p + sum_{i<=j} alpha^-i (1 - alpha) u[i-1])``, a cumulative
     sum; ``L`` keeps ``alpha^-L`` far from overflow (one block for a horizon at the
-    default suspension), and ``w[j]``'s rounding is that of the inputs up to ``j``."""
-    src = (1.0 - alpha) * np.concatenate(([u[0]], u[:-1]))
+    default suspension), and ``w[j]``'s rounding is that of the inputs up to ``j``. Each
+    block is transformed in place in one buffer."""
+    n = len(u)
+    w = np.empty(n)
+    w[0] = u[0]
+    w[1:] = u[:-1]
+    w *= 1.0 - alpha
     if alpha <= 0.0:
-        return src
-    n = len(src)
+        return w
     L = n if alpha >= 1.0 else int(min(n, max(1, 250.0 / -math.log10(alpha))))
     pw = alpha ** np.arange(min(L, n))
-    w = np.empty(n)
     w_prev = w0
     for a in range(0, n, L):
         m = min(L, n - a)
-        w[a : a + m] = pw[:m] * (alpha * w_prev + np.cumsum(src[a : a + m] / pw[:m]))
-        w_prev = float(w[a + m - 1])
+        block, p = w[a : a + m], pw[:m]
+        block /= p
+        np.cumsum(block, out=block)
+        block += alpha * w_prev
+        block *= p
+        w_prev = float(block[-1])
     return w
 
 
@@ -110,18 +117,32 @@ def suspension_lead(
         e0 = plate[0] - (r[0] - rd[0] * h)
         ed0 = plate[1] - rd[0]
         s = t - (t[0] - h)
-        decay = np.exp(-omega_c * s)
+        decay = np.exp(s * -omega_c)
         c1 = ed0 + omega_c * e0
-        r = r + (e0 + c1 * s) * decay
-        rd = rd + (c1 - omega_c * (e0 + c1 * s)) * decay
+        e = s  # e(s) / decay = e0 + c1 s, in the buffer of s
+        e *= c1
+        e += e0
+        r = e * decay + r
+        e *= -omega_c  # e'(s) / decay = c1 - omega_c (e0 + c1 s)
+        e += c1
+        e *= decay
+        rd = e + rd
         state = DriveState(np.array([t[0] - h]), np.array([middle - plate[0]]))
     # plate acceleration held over each tick: the slope of the rate to the next tick
-    rdd = np.zeros(n)
-    if n > 1:
-        rdd[:-1] = np.diff(rd) / np.diff(t)
-    target = m_p * rdd / k_s
+    rdd = np.empty(n)
+    rdd[-1] = 0.0
+    np.subtract(rd[1:], rd[:-1], out=rdd[:-1])
+    rdd[:-1] /= t[1:] - t[:-1]
+    force = m_p * rdd  # the plate's inertia force m_p r''
+    target = force / k_s
     w_prev = state.lead_at(float(t[0]) - h, k_s, d_s)
     alpha = math.exp(-h * k_s / d_s) if d_s > 0.0 else 0.0
-    w = _first_order(target, w_prev, alpha) if d_s > 0.0 else target.copy()
-    wd = (m_p * rdd - k_s * w) / d_s if d_s > 0.0 else np.gradient(w, h)
-    return r + w, rd + wd, DriveState(t.copy(), w)
+    w = _first_order(target, w_prev, alpha) if d_s > 0.0 else target
+    if d_s > 0.0:  # w' from the ODE: (m_p r'' - k_s w) / d_s
+        wd = k_s * w
+        np.subtract(force, wd, out=wd)
+        wd /= d_s
+    else:
+        wd = np.gradient(w, h)
+    wd += rd
+    return r + w, wd, DriveState(t.copy(), w)

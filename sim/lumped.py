@@ -387,6 +387,11 @@ class LumpedPlantBase:
         self._nstate = mujoco.mj_stateSize(model, FSTATE)
         self._qpos0 = 1
         self._qvel0 = 1 + model.nq
+        # a full state's qpos and qvel columns; the fine step (s); the axes not prescribed
+        self._qs = slice(self._qpos0, self._qpos0 + model.nq)
+        self._vs = slice(self._qvel0, self._qvel0 + model.nv)
+        self._dt_fine = float(self._mf.opt.timestep)
+        self._others = [i for i in range(6) if i not in self._axes]
         # both modes integrate in C (one tick per read when paced)
         self._runner: mujoco.rollout.Rollout | None = mujoco.rollout.Rollout(nthread=0)
         self._hi = np.asarray(limit, dtype=np.float64)
@@ -492,16 +497,20 @@ class LumpedPlantBase:
         """Middle plate setpoints (clamped), rates and clamp flags for ticks k_from..k_to."""
         n = k_to - k_from + 1
         na = len(self._axes)
-        u = np.repeat(self._hold[None, :], n, axis=0)
+        u = np.empty((n, na))
         ud = np.zeros((n, na))
         cl = np.zeros((n, na), dtype=bool)
         a = max(k_from, self._u0)
         b = min(k_to, self._u0 + len(self._u) - 1)
-        if b >= a:
+        if b >= a:  # stored rows a..b, the hold around them
             i, j = a - self._u0, b - self._u0 + 1
+            u[: a - k_from] = self._hold
             u[a - k_from : b - k_from + 1] = self._u[i:j]
+            u[b - k_from + 1 :] = self._hold
             ud[a - k_from : b - k_from + 1] = self._ud[i:j]
             cl[a - k_from : b - k_from + 1] = self._clamped[i:j]
+        else:
+            u[:] = self._hold
         return u, ud, cl
 
     def _setpoint_at(self, k: int) -> FloatArray:
@@ -555,7 +564,7 @@ class LumpedPlantBase:
                     )
                 )
                 pose[:, i] = np.clip(pose[:, i], -limit, limit)
-        rates = np.zeros_like(pose) if twist is None else twist.copy()
+        rates = np.zeros_like(pose) if twist is None else twist  # (indexed: a copy)
         j = math.ceil(horizon.t[0] / self._h - 1e-9) - 1
         qpos, qvel = self._state_at(j)
         middle = self._setpoint_at(j)
@@ -589,10 +598,7 @@ class LumpedPlantBase:
             for k0, states in self._hist:
                 if k0 <= j < k0 + len(states):
                     row = states[j - k0]
-                    nq = self._m.nq
-                    return row[self._qpos0 : self._qpos0 + nq], row[
-                        self._qvel0 : self._qvel0 + self._m.nv
-                    ]
+                    return row[self._qs], row[self._vs]
         return self._d.qpos, self._d.qvel
 
     def command(self, horizon: SetpointHorizon) -> None:
@@ -608,9 +614,9 @@ class LumpedPlantBase:
             return
         tw_given = len(horizon.twist) > 0
         if not (
-            np.all(np.isfinite(horizon.t))
-            and np.all(np.isfinite(horizon.pose))
-            and (not tw_given or np.all(np.isfinite(horizon.twist)))
+            np.isfinite(horizon.t).all()
+            and np.isfinite(horizon.pose).all()
+            and (not tw_given or np.isfinite(horizon.twist).all())
         ):
             self._faults.append(
                 Fault("setpoint.invalid", "setpoint horizon with non-finite values refused")
@@ -618,7 +624,7 @@ class LumpedPlantBase:
             return
         h = self._h
         na = len(self._axes)
-        others = [i for i in range(6) if i not in self._axes]
+        others = self._others
         # (a reduction over the whole of a few columns: numpy's per-column one is slower)
         if others and float(np.abs(horizon.pose[:, others]).max()) > 1e-9:
             self._faults.append(
@@ -642,7 +648,7 @@ class LumpedPlantBase:
             self._u0 = k0
         ticks = np.arange(k0, k_last + 1) * h
         # a horizon on the tick grid (a planner's) is its own interpolation
-        on_grid = len(ticks) == len(horizon) and np.array_equal(ticks, horizon.t)
+        on_grid = len(ticks) == len(horizon) and bool((ticks == horizon.t).all())
         if on_grid:
             u_new = pose
         else:
@@ -660,18 +666,19 @@ class LumpedPlantBase:
             slope = np.diff(pose, axis=0) / np.diff(horizon.t)[:, None]
             seg = np.clip(np.searchsorted(horizon.t, ticks, side="right") - 1, 0, len(horizon) - 2)
             ud_new = slope[seg]
-        ud_new[ticks >= horizon.t[-1]] = 0.0  # holding still after the last setpoint
+        # holding still after the last setpoint (ticks ascending: from the first at it on)
+        ud_new[np.searchsorted(ticks, horizon.t[-1]) :] = 0.0
         hold = pose[-1]
-        hold_cl = np.clip(hold, self._lo, self._hi)
-        if np.any(hold_cl != hold):  # one flagged row of the clamped hold
-            u_new = np.vstack([u_new, hold])
-            ud_new = np.vstack([ud_new, np.zeros((1, na))])
+        hold_cl = hold.clip(self._lo, self._hi)
+        if (hold_cl != hold).any():  # one flagged row of the clamped hold
+            u_new = np.concatenate((u_new, hold[None, :]))
+            ud_new = np.concatenate((ud_new, np.zeros((1, na))))
         cl_new = (u_new < self._lo) | (u_new > self._hi)
-        u_new = np.clip(u_new, self._lo, self._hi)
+        u_new.clip(self._lo, self._hi, out=u_new)  # u_new is this call's own array
         ud_new[cl_new] = 0.0
-        self._u = np.vstack([keep_u, u_new])
-        self._ud = np.vstack([keep_ud, ud_new])
-        self._clamped = np.vstack([keep_cl, cl_new])
+        self._u = np.concatenate((keep_u, u_new))
+        self._ud = np.concatenate((keep_ud, ud_new))
+        self._clamped = np.concatenate((keep_cl, cl_new))
         self._hold = hold_cl
         # lookahead: rewind to the sample one tick before the new setpoints; paced (and
         # beyond the saved history) the ticks already stepped cannot change
@@ -724,10 +731,19 @@ class LumpedPlantBase:
     def _near(self, states: FloatArray) -> BoolArray:
         """The fine-tick predicate on full states (rows), see :data:`NEAR_GAP`: gap along
         the plate normal <= 2 h max(0, approach speed) + NEAR_GAP."""
-        q0, v0 = self._qpos0, self._qvel0
-        gap, approach = self._gap(states[:, q0 : q0 + self._m.nq], states[:, v0 : v0 + self._m.nv])
+        gap, approach = self._gap(states[:, self._qs], states[:, self._vs])
         result: BoolArray = gap <= 2 * self._h * np.maximum(approach, 0.0) + NEAR_GAP
         return result
+
+    def _gap_at(self, s: FloatArray) -> tuple[float, float]:
+        """:meth:`_gap` of one full state ``s``, as floats."""
+        gap, approach = self._gap(s[None, self._qs], s[None, self._vs])
+        return float(gap[0]), float(approach[0])
+
+    def _near_at(self, s: FloatArray) -> bool:
+        """:meth:`_near` of one full state ``s`` (the same float operations)."""
+        gap, approach = self._gap_at(s)
+        return gap <= 2 * self._h * max(approach, 0.0) + NEAR_GAP
 
     def _raw(
         self,
@@ -735,26 +751,25 @@ class LumpedPlantBase:
         d: mujoco.MjData,
         s0: FloatArray,
         rows: FloatArray,
-        sensors: bool = True,
-    ) -> tuple[FloatArray, FloatArray]:
-        """One rollout in C from the state ``s0``, a step per control row: the states after
-        the steps and each step's sensors (those of the state it starts from); without
-        ``sensors`` (the flight model has none) the second array has no columns."""
+        states: FloatArray,
+        sens: FloatArray | None = None,
+    ) -> None:
+        """One rollout in C from the state ``s0``, a step per control row, written in place:
+        ``states`` (one row per step, C-contiguous) the states after the steps, ``sens``
+        each step's sensors (those of the state it starts from; None: not recorded, as for
+        the flight model, which has none). Both are blocks of the callers' buffers, so
+        that the rows around them (the start state, a redone step) need no copies."""
         assert self._runner is not None
-        nstep = len(rows)
-        states = np.empty((1, nstep, self._nstate))
-        sens = np.empty((1, nstep, m.nsensordata if sensors else 0))
         self._runner.rollout(
             [m],
             [d],
             s0[None, :],
             np.ascontiguousarray(rows[None, :, :]),
-            nstep=nstep,
+            nstep=len(rows),
             skip_checks=True,  # shapes are built here; saves ~50 us per read
-            state=states,
-            sensordata=sens if sensors else None,
+            state=states[None, :, :],
+            sensordata=None if sens is None else sens[None, :, :],
         )
-        return states[0], sens[0]
 
     def _roll(
         self, fine: bool, s0: FloatArray, ctrl: FloatArray
@@ -772,15 +787,19 @@ class LumpedPlantBase:
             # the flight model: ticks clear of the plate, no contact force (module docstring)
             if n < 2:
                 return np.empty((0, self._nstate)), np.zeros((n, 6)), np.zeros(n)
-            states, _ = self._raw(self._mc, self._d, s0, np.repeat(ctrl[:-1], N, axis=0), False)
+            states = np.empty(((n - 1) * N, self._nstate))
+            rows = ctrl[:-1] if N == 1 else np.repeat(ctrl[:-1], N, axis=0)
+            self._raw(self._mc, self._d, s0, rows, states)
             return states[N - 1 :: N], np.zeros((n, 6)), np.zeros(n)
         rows = ctrl if N == 1 else np.concatenate([np.repeat(ctrl[:-1], N, axis=0), ctrl[-1:]])
-        states, sens = self._raw(self._m, self._d, s0, rows)
-        q0, nq = self._qpos0, self._m.nq
-        ends = states[N - 1 : (n - 1) * N : N]
-        pre = np.concatenate([s0[None, q0 : q0 + nq], ends[:, q0 : q0 + nq]])
-        tau, f = self._wrench(pre, sens[::N])
-        return ends, tau, f
+        # row i: the state before step i (s0 first), so every tick's start state is a row
+        buf = np.empty((len(rows) + 1, self._nstate))
+        buf[0] = s0
+        sens = np.empty((len(rows), self._m.nsensordata))
+        self._raw(self._m, self._d, s0, rows, buf[1:], sens)
+        last = (n - 1) * N  # the row of the last tick's start state
+        tau, f = self._wrench(buf[0 : last + 1 : N, self._qs], sens[::N])
+        return buf[N : last + 1 : N], tau, f
 
     def _roll_fine(
         self, s0: FloatArray, ctrl: FloatArray
@@ -797,18 +816,20 @@ class LumpedPlantBase:
         dependence on where the contact starts). Everything depends on the tick's start
         state only: any cut of the ticks into pieces gives the same result."""
         N = self._nf
-        dt = float(self._mf.opt.timestep)
-        q0, v0, nq, nv = self._qpos0, self._qvel0, self._m.nq, self._m.nv
-        states, sens = self._raw(self._mf, self._df, s0, np.repeat(ctrl, N, axis=0))
-        pre = np.concatenate([s0[None, :], states[:-1]])  # the state each step starts from
-        gap, approach = self._gap(
-            np.concatenate([pre[:1, q0 : q0 + nq], states[:, q0 : q0 + nq]]),
-            np.concatenate([pre[:1, v0 : v0 + nv], states[:, v0 : v0 + nv]]),
-        )
+        dt = self._dt_fine
+        nstep = len(ctrl) * N
+        # row i: the state before step i (s0 first, the end state last), and one spare row
+        # for the step a tick with a contact start has more; sensors: those of row i
+        buf = np.empty((nstep + 2, self._nstate))
+        buf[0] = s0
+        sens = np.empty((nstep + 1, self._mf.nsensordata))
+        rows = np.repeat(ctrl, N, axis=0)
+        self._raw(self._mf, self._df, s0, rows, buf[1 : nstep + 1], sens[:nstep])
+        gap, approach = self._gap(buf[: nstep + 1, self._qs], buf[: nstep + 1, self._vs])
         cross = (gap[:-1] > 0) & (gap[1:] <= 0)
+        p = int(np.argmax(cross))  # the first step from buf[p] that reaches the surface
         tau1 = math.inf
-        if cross.any():
-            p = int(np.argmax(cross))  # the step from pre[p] reaches the surface
+        if cross[p]:
             # the shortened step: gap g0 + r tau + a_n tau^2 = -TOUCH_DEPTH after a
             # semi-implicit Euler step, a_n = -g (the ball's fall; a plate acceleration of
             # 4 g moves the end by < 4e-7 m in the <= 0.1 ms step, inside TOUCH_DEPTH)
@@ -816,35 +837,37 @@ class LumpedPlantBase:
             r = -float(approach[p])
             tau1 = 2 * c / (-r + math.sqrt(r * r + 4 * G * c))
         if not tau1 < dt:  # no contact start, or one the full step just reaches: as is
-            tau, f = self._wrench(pre[:, q0 : q0 + nq], sens)
-            m = tick_mean(np.column_stack([tau, f]), N)  # one summation order for both
-            return states[N - 1 :: N], m[:, :6], m[:, 6]
+            tau, f = self._wrench(buf[:nstep, self._qs], sens[:nstep])
+            m = tick_mean(np.concatenate((tau, f[:, None]), axis=1), N)  # one summation order
+            return buf[N : nstep + 1 : N], m[:, :6], m[:, 6]
         T, a = divmod(p, N)  # in tick T, after a steps
         b = N - a
         rest = (b * dt - tau1) / b
+        # tick T redone from buf[p] in place: the shortened step to row p + 1, b steps
+        # of the rest to rows p + 2 .. e; its N + 1 steps start at rows T N .. e - 1
+        e = p + b + 1
+        row = ctrl[T][None, :]
         self._ma.opt.timestep = tau1
-        st1, se1 = self._raw(self._ma, self._df, pre[p], ctrl[T][None, :])
+        self._raw(self._ma, self._df, buf[p], row, buf[p + 1 : p + 2], sens[p : p + 1])
         self._ma.opt.timestep = rest
-        st2, se2 = self._raw(self._ma, self._df, st1[-1], np.repeat(ctrl[T][None, :], b, axis=0))
-        pre_t = np.concatenate([pre[T * N : p + 1], st1, st2[:-1]])[:, q0 : q0 + nq]
-        sens_t = np.concatenate([sens[T * N : p], se1, se2])
-        w = np.concatenate([np.full(a, dt), [tau1], np.full(b, rest)]) / (N * dt)
-        tau_t, f_t = self._wrench(pre_t, sens_t)
-        tau_b, f_b = self._wrench(pre[: T * N, q0 : q0 + nq], sens[: T * N])
-        ends = np.concatenate([states[N - 1 : T * N : N], st2[-1:]])
-        m = np.concatenate(
-            [
-                tick_mean(np.column_stack([tau_b, f_b]), N),
-                weighted_sum(np.column_stack([tau_t, f_t]), w),
-            ]
-        )
+        rows = np.repeat(row, b, axis=0)
+        self._raw(self._ma, self._df, buf[p + 1], rows, buf[p + 2 : e + 1], sens[p + 1 : e])
+        w = np.empty(N + 1)  # the steps' lengths, as fractions of the tick
+        w[:a] = dt
+        w[a] = tau1
+        w[a + 1 :] = rest
+        w /= N * dt
+        tau, f = self._wrench(buf[:e, self._qs], sens[:e])
+        x = np.concatenate((tau, f[:, None]), axis=1)  # one summation order for both
+        m = np.empty((T + 1, x.shape[1]))
+        m[:T] = tick_mean(x[: T * N], N)
+        m[T] = weighted_sum(x[T * N :], w)[0]
+        ends = np.concatenate((buf[N : T * N + 1 : N], buf[e : e + 1]))
         return ends, m[:, :6], m[:, 6]
 
     def _piece_ticks(self, s: FloatArray) -> int:
         """The size of a fine piece from the state ``s`` (see :data:`FINE_TICKS`)."""
-        q0, v0 = self._qpos0, self._qvel0
-        gap, approach = self._gap(s[None, q0 : q0 + self._m.nq], s[None, v0 : v0 + self._m.nv])
-        g, v = float(gap[0]), float(approach[0])
+        g, v = self._gap_at(s)
         if g <= 0:
             return self._contact_ticks
         if v <= 0:
@@ -871,15 +894,16 @@ class LumpedPlantBase:
         out_tau = np.empty((n, 6))
         out_f = np.empty(n)
         s = self._state()
-        fine = self._nf > self._ns and bool(self._near(s[None, :])[0])
+        fine = self._nf > self._ns and self._near_at(s)
         j = 0  # the tick (relative to k) whose start state is s
         while j <= n:
             if fine:
                 L = min(n - j + 1, self._piece_ticks(s))
                 ends, tau, f = self._roll(True, s, ctrl[j : j + L])
                 still = self._near(ends)
-                stay = bool(still.all())  # near to the end of the piece: stays fine
-                stop = j + len(ends) if stay else j + 1 + int(np.argmin(still))
+                i = int(np.argmin(still))  # the first state no longer near, if any
+                stay = bool(still[i])  # near to the end of the piece: stays fine
+                stop = j + len(ends) if stay else j + 1 + i
             else:
                 L = n - j + 1
                 if self._nf > self._ns:
@@ -949,11 +973,8 @@ class LumpedPlantBase:
 
     def _batch(self, states: FloatArray, tau: FloatArray, f: FloatArray, k1: int) -> SampleBatch:
         n = states.shape[0]
-        t = ((k1 + np.arange(n)) * self._h).astype(np.float64)
-        q0, v0 = self._qpos0, self._qvel0
-        q, qd, ball, ball_v = self._kinematics(
-            states[:, q0 : q0 + self._m.nq], states[:, v0 : v0 + self._m.nv]
-        )
+        t = np.arange(k1, k1 + n) * self._h
+        q, qd, ball, ball_v = self._kinematics(states[:, self._qs], states[:, self._vs])
         faults = tuple(self._faults)
         self._faults = []
         return SampleBatch(t, q, qd, tau, faults, Truth(ball, ball_v, f, q.copy()))
@@ -1000,6 +1021,9 @@ class LumpedPlant1D(LumpedPlantBase):
         self._vp = model.jnt_dofadr[model.joint(JOINT_PLATE).id]
         self._vb = model.jnt_dofadr[model.joint(JOINT_BALL).id]
         self._sf = model.sensor_adr[model.sensor(SENSOR_CONTACT).id]
+        # the same joints' columns in a full state (for :meth:`_gap_at`)
+        self._sjp, self._sjb = self._qpos0 + int(self._jp), self._qpos0 + int(self._jb)
+        self._svp, self._svb = self._qvel0 + int(self._vp), self._qvel0 + int(self._vb)
         self._spec = PlantSpec(
             name="lumped-1d",
             tick=p.timestep,
@@ -1023,12 +1047,15 @@ class LumpedPlant1D(LumpedPlantBase):
     def command(self, horizon: SetpointHorizon) -> None:
         super().command(horizon)
         foresees = self._lookahead and self._mc is not self._m  # paced: one tick a read
-        if foresees and len(horizon) and np.all(np.isfinite(horizon.pose[:, 2])):
+        if foresees and len(horizon) and np.isfinite(horizon.pose[:, 2]).all():
             # the wanted plate path, only to foresee contacts (:meth:`_coarse_rows`)
             k0 = math.ceil(horizon.t[0] / self._h - 1e-9)
             ticks = np.arange(k0, math.floor(horizon.t[-1] / self._h + 1e-9) + 1) * self._h
-            z = np.clip(horizon.pose[:, 2], -self.params.stroke, self.params.stroke)
-            path = np.interp(ticks, horizon.t, z) if len(ticks) else z[-1:]
+            z = horizon.pose[:, 2].clip(-self.params.stroke, self.params.stroke)
+            if len(ticks) == len(horizon) and (ticks == horizon.t).all():
+                path = z  # on the tick grid: its own interpolation (np.interp's values there)
+            else:
+                path = np.interp(ticks, horizon.t, z) if len(ticks) else z[-1:]
             self._path: tuple[int, FloatArray] = (k0, path)
 
     def reset(self) -> None:
@@ -1060,9 +1087,9 @@ class LumpedPlant1D(LumpedPlantBase):
             return rows
         m = np.arange(m_lo, rows)
         ball = z + m * h * v - G * h * h * m * (m + 1) / 2
-        idx = np.clip(k + m - k0, 0, len(path) - 1)
         speed = np.abs(v - G * h * m)
-        near = ball - path[idx] <= 2 * h * speed + NEAR_GAP + COARSE_MARGIN
+        wanted = np.take(path, k - k0 + m, mode="clip")  # held at the path's ends
+        near = ball - wanted <= 2 * h * speed + NEAR_GAP + COARSE_MARGIN
         near &= m * G * h >= v  # from the apex on: a ball leaving the plate is not landing
         if not near.any():
             return rows
@@ -1101,6 +1128,10 @@ class LumpedPlant1D(LumpedPlantBase):
         # the ball joint is its lowest point, the plate joint its surface (both from neutral)
         gap = qpos[:, self._jb] - qpos[:, self._jp]
         return gap, qvel[:, self._vp] - qvel[:, self._vb]
+
+    def _gap_at(self, s: FloatArray) -> tuple[float, float]:
+        # :meth:`_gap` of one full state, in floats
+        return s.item(self._sjb) - s.item(self._sjp), s.item(self._svp) - s.item(self._svb)
 
     def _park(self) -> None:
         self._d.qpos[self._jb] = PARK_HEIGHT
