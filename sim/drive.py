@@ -83,7 +83,7 @@ def _first_order(u: FloatArray, w0: float, alpha: float) -> FloatArray:
         m = min(L, n - a)
         block, p = w[a : a + m], pw[:m]
         block /= p
-        np.cumsum(block, out=block)
+        np.add.accumulate(block, out=block)  # the cumulative sum
         block += alpha * w_prev
         block *= p
         w_prev = float(block[-1])

@@ -387,11 +387,10 @@ class LumpedPlantBase:
         self._nstate = mujoco.mj_stateSize(model, FSTATE)
         self._qpos0 = 1
         self._qvel0 = 1 + model.nq
-        # a full state's qpos and qvel columns; the fine step (s); the axes not prescribed
+        # a full state's qpos and qvel columns; the fine step (s)
         self._qs = slice(self._qpos0, self._qpos0 + model.nq)
         self._vs = slice(self._qvel0, self._qvel0 + model.nv)
         self._dt_fine = float(self._mf.opt.timestep)
-        self._others = [i for i in range(6) if i not in self._axes]
         # both modes integrate in C (one tick per read when paced)
         self._runner: mujoco.rollout.Rollout | None = mujoco.rollout.Rollout(nthread=0)
         self._hi = np.asarray(limit, dtype=np.float64)
@@ -624,9 +623,11 @@ class LumpedPlantBase:
             return
         h = self._h
         na = len(self._axes)
-        others = self._others
-        # (a reduction over the whole of a few columns: numpy's per-column one is slower)
-        if others and float(np.abs(horizon.pose[:, others]).max()) > 1e-9:
+        # the other axes' largest |value|: |pose| with the prescribed columns zeroed, one
+        # reduction over the whole array (numpy's per-column one, or a gather, is slower)
+        off = np.abs(horizon.pose)
+        off[:, self._axes] = 0.0
+        if float(off.max()) > 1e-9:
             self._faults.append(
                 Fault(
                     "setpoint.dof",
@@ -1072,8 +1073,7 @@ class LumpedPlant1D(LumpedPlantBase):
         if self._held or rows <= COARSE_SHORT:
             return rows  # a short stretch: foreseeing would cost more than it saves
         h = self._h
-        z = float(s[self._qpos0 + self._jb])
-        v = float(s[self._qvel0 + self._vb])
+        z, v = s.item(self._sjb), s.item(self._svb)
         k0, path = self._path
         window = path[max(k - k0, 0) : k - k0 + rows]
         top = float(window.max()) if len(window) else float(path[-1])
@@ -1085,16 +1085,18 @@ class LumpedPlant1D(LumpedPlantBase):
         m_lo = max(int((v + math.sqrt(disc)) / (G * h)) - 2, 1) if disc > 0 else 1
         if m_lo >= rows:
             return rows
-        m = np.arange(m_lo, rows)
-        ball = z + m * h * v - G * h * h * m * (m + 1) / 2
-        speed = np.abs(v - G * h * m)
-        wanted = np.take(path, k - k0 + m, mode="clip")  # held at the path's ends
-        near = ball - wanted <= 2 * h * speed + NEAR_GAP + COARSE_MARGIN
-        near &= m * G * h >= v  # from the apex on: a ball leaving the plate is not landing
-        if not near.any():
-            return rows
-        first = m_lo - 1 + int(np.argmax(near))  # tick k + first + 1 foreseen near
-        return int(min(rows, max(first + 1 + COARSE_PAST, COARSE_MIN_TICKS + 1)))
+        # tick by tick from m_lo: the first one foreseen near is mostly a few ticks on (3-37
+        # in the thesis sweep, median 10), fewer operations than on arrays of all the rows
+        last = len(path) - 1
+        for m in range(m_lo, rows):
+            if m * G * h < v:
+                continue  # before the apex: a ball leaving the plate is not landing
+            ball = z + m * h * v - G * h * h * m * (m + 1) / 2
+            wanted = path.item(min(max(k - k0 + m, 0), last))  # held at the path's ends
+            if ball - wanted <= 2 * h * abs(v - G * h * m) + NEAR_GAP + COARSE_MARGIN:
+                # the state of tick k + m (the end of row m - 1) foreseen near
+                return min(rows, max(m + COARSE_PAST, COARSE_MIN_TICKS + 1))
+        return rows
 
     def _controls(self, u: FloatArray, ud: FloatArray, held: bool) -> FloatArray:
         # actuators: spring (ctrl z_m), damper (ctrl zd_m), holder (1: ball held)
