@@ -21,6 +21,7 @@ from __future__ import annotations
 import itertools
 import math
 import time
+from bisect import bisect_left
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -133,17 +134,28 @@ def _touch(rec: Record, k: int, direction: int) -> tuple[float, float]:
     return t_free - dt, v_free + G * dt
 
 
+def _nearest(times: list[float], t: float) -> int:
+    """Index of the time nearest ``t`` in the increasing ``times`` (the earlier of two as
+    near), by bisection: the distance falls up to ``t`` and rises after it."""
+    i = bisect_left(times, t)
+    if i == 0:
+        return 0
+    if i == len(times) or abs(times[i - 1] - t) <= abs(times[i] - t):
+        return i - 1
+    return i
+
+
 def estimate_errors(rec: Record, contacts: list[Contact]) -> dict[str, FloatArray]:
     """Relative errors (percent) of each estimate against the truth, thesis discards applied."""
     out: dict[str, list[float]] = {"v_in": [], "v_out": [], "v_in_pred": [], "dt_pred": []}
     if not contacts:
         return {k: np.zeros(0) for k in out}
     n = len(rec.t)
-    starts = np.array([rec.t[c.k0] for c in contacts])
+    starts: list[float] = [rec.t.item(c.k0) for c in contacts]
     for est in rec.estimates:
         if est.index == 0:
             continue  # first bounce: altered backward estimate, no trajectory (thesis 3.8.2)
-        j = int(np.argmin(np.abs(starts - est.t_i)))
+        j = _nearest(starts, est.t_i)
         c = contacts[j]
         if abs(starts[j] - est.t_i) > 0.02 or c.k0 == 0 or c.k1 + 2 >= n:
             continue
@@ -224,7 +236,7 @@ def _joined(parts: dict[str, list[FloatArray]], t_end: float) -> dict[str, Float
     n = len(cat["t"])
     keep = int(cat["t"].searchsorted(t_end, side="right"))
     cat = {k: v[:keep] if len(v) == n else v for k, v in cat.items()}
-    cat["force_measured"] = np.negative(cat["force_measured"])
+    np.negative(cat["force_measured"], out=cat["force_measured"])  # (its own joined copy)
     return cat
 
 
