@@ -38,7 +38,7 @@ from __future__ import annotations
 import math
 from bisect import bisect_right
 from dataclasses import dataclass
-from itertools import pairwise
+from itertools import chain, pairwise
 from typing import TypeGuard
 
 import numpy as np
@@ -88,8 +88,10 @@ class PiecewiseJerk:
 
     @staticmethod
     def of(segments: list[Segment]) -> PiecewiseJerk:
-        """The motion of ``(t, p, v, a, j)`` segments in time order."""
-        return PiecewiseJerk(np.array(segments, dtype=float).T)
+        """The motion of ``(t, p, v, a, j)`` segments in time order (read as one stream
+        of floats: faster than from the tuples)."""
+        flat = np.fromiter(chain.from_iterable(segments), float, 5 * len(segments))
+        return PiecewiseJerk(flat.reshape(-1, 5).T)
 
     @property
     def t(self) -> FloatArray:
