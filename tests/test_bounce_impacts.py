@@ -282,3 +282,16 @@ def test_idle_scan_on_a_drifting_noisy_force() -> None:
     assert len([k for k in ref if k[0] == "Impact"]) == 4
     assert [key(e) for e in run(det, s, [])] == ref
     assert [key(e) for e in run(det, s, [260, 700, 701, 1111])] == ref
+
+
+def test_idle_scan_past_a_lost_force_sample() -> None:
+    """A NaN force sample (a lost reading) crosses nowhere and leaves the scan's bound
+    alone: the contact after it is found, as sample by sample."""
+    n = 400
+    f = pulse(n, 300, 15, 25.0)
+    f[120] = math.nan
+    s = states_from_force(f)
+    det = ImpactDetector(1.0, 5, 40, H)
+    ref = [key(e) for e in run(det, s, list(range(1, n)))]
+    assert len([k for k in ref if k[0] == "Impact"]) == 1
+    assert [key(e) for e in run(det, s, [])] == ref

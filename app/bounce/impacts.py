@@ -438,8 +438,9 @@ class ImpactDetector:
         k0 = 0 if warm else k_full  # before warm: only samples with a full window
         if k0 >= m:
             return None
-        # the bound, lowered by far more than the exact means' rounding (a few ulps)
-        lo = float(full[H - n_clean :].min())
+        # the bound (NaN samples left out: no sample crosses over them), lowered by far
+        # more than the exact means' rounding (a few ulps)
+        lo = float(np.fmin.reduce(full[H - n_clean :]))
         if k_pos > 0:
             lo = min(lo, last_b)
         lo -= 1e-9 * (1.0 + abs(lo))
