@@ -109,21 +109,18 @@ class _Chunk:
         b = a + len(sig)
         pose = states.pose[a:b]
         twist = states.twist[a:b].copy()
-        moved: dict[float, FloatArray] = {}  # pose + twist * offset, once per distinct offset
-
-        def at(offset: float) -> FloatArray:
-            if offset not in moved:
-                moved[offset] = pose + twist * offset
-            return moved[offset]
-
+        # pose + twist * offset, once per distinct offset (with "next" all three are equal)
+        end_pose = pose + twist * off1
+        next_pose = end_pose if off0 == off1 else pose + twist * off0
+        at_c = end_pose if c == off1 else next_pose if c == off0 else pose + twist * c
         return _Chunk(
             sig=sig,
             rows=sig.tolist(),
             i0=a,
-            end_pose=at(off1),
-            next_pose=at(off0),
+            end_pose=end_pose,
+            next_pose=next_pose,
             twist=twist,
-            rot=at(c)[:, 3:6].tolist(),
+            rot=at_c[:, 3:6].tolist(),
         )
 
 
@@ -444,7 +441,7 @@ class ImpactDetector:
         if k_pos > 0:
             lo = min(lo, last_b)
         lo -= 1e-9 * (1.0 + abs(lo))
-        cand = (k0 + np.flatnonzero(force[k0:] - lo > self.threshold)).tolist()
+        cand = (k0 + (force[k0:] - lo > self.threshold).nonzero()[0]).tolist()
         for jj in cand[:_FEW]:
             if self._crosses(full, H, n_clean, jj, last_b):
                 return jj
@@ -453,7 +450,7 @@ class ImpactDetector:
         # many false candidates (a noisy or drifting force): those over their own means
         k1 = cand[_FEW]
         over = self._over_means(full, H, n_clean, m, k_pos, k_full, last_b)
-        for jj in (k1 + np.flatnonzero(over[k1:])).tolist():
+        for jj in (k1 + over[k1:].nonzero()[0]).tolist():
             if self._crosses(full, H, n_clean, jj, last_b):
                 return jj
         return None
