@@ -31,6 +31,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from functools import lru_cache
 
 import numpy as np
 
@@ -60,6 +61,17 @@ class DriveState:
         return float(self.w[-1] * math.exp(-(t - self.t[-1]) * k_s / d_s))
 
 
+@lru_cache(maxsize=16)
+def _powers(alpha: float, size: int) -> FloatArray:
+    """``alpha ** [0, 1, .., size - 1]``, read-only (a pure function, kept per argument pair:
+    a plant's suspension has one ``alpha``, and :func:`_first_order` asks for sizes rounded
+    up to a power of two). numpy's elementwise power gives each element the same bits in
+    any length of array, so a prefix is ``alpha ** np.arange(m)``."""
+    pw: FloatArray = alpha ** np.arange(size, dtype=np.float64)
+    pw.flags.writeable = False
+    return pw
+
+
 def _first_order(u: FloatArray, w0: float, alpha: float) -> FloatArray:
     """``w[k] = alpha w[k-1] + (1 - alpha) u[k-1]`` (``u[-1] := u[0]``, ``w[-1] = w0``):
     the exact step response of ``d_s w' + k_s w = k_s u`` for ``u`` held per tick.
@@ -77,7 +89,7 @@ def _first_order(u: FloatArray, w0: float, alpha: float) -> FloatArray:
     if alpha <= 0.0:
         return w
     L = n if alpha >= 1.0 else int(min(n, max(1, 250.0 / -math.log10(alpha))))
-    pw = alpha ** np.arange(min(L, n))
+    pw = _powers(alpha, min(L, 1 << (n - 1).bit_length()))  # at least min(L, n) long
     w_prev = w0
     for a in range(0, n, L):
         m = min(L, n - a)

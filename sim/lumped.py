@@ -668,7 +668,7 @@ class LumpedPlantBase:
             seg = np.clip(np.searchsorted(horizon.t, ticks, side="right") - 1, 0, len(horizon) - 2)
             ud_new = slope[seg]
         # holding still after the last setpoint (ticks ascending: from the first at it on)
-        ud_new[np.searchsorted(ticks, horizon.t[-1]) :] = 0.0
+        ud_new[ticks.searchsorted(horizon.t[-1]) :] = 0.0
         hold = pose[-1]
         hold_cl = hold.clip(self._lo, self._hi)
         if (hold_cl != hold).any():  # one flagged row of the clamped hold
@@ -789,10 +789,10 @@ class LumpedPlantBase:
             if n < 2:
                 return np.empty((0, self._nstate)), np.zeros((n, 6)), np.zeros(n)
             states = np.empty(((n - 1) * N, self._nstate))
-            rows = ctrl[:-1] if N == 1 else np.repeat(ctrl[:-1], N, axis=0)
+            rows = ctrl[:-1] if N == 1 else ctrl[:-1].repeat(N, axis=0)
             self._raw(self._mc, self._d, s0, rows, states)
             return states[N - 1 :: N], np.zeros((n, 6)), np.zeros(n)
-        rows = ctrl if N == 1 else np.concatenate([np.repeat(ctrl[:-1], N, axis=0), ctrl[-1:]])
+        rows = ctrl if N == 1 else np.concatenate((ctrl[:-1].repeat(N, axis=0), ctrl[-1:]))
         # row i: the state before step i (s0 first), so every tick's start state is a row
         buf = np.empty((len(rows) + 1, self._nstate))
         buf[0] = s0
@@ -824,11 +824,11 @@ class LumpedPlantBase:
         buf = np.empty((nstep + 2, self._nstate))
         buf[0] = s0
         sens = np.empty((nstep + 1, self._mf.nsensordata))
-        rows = np.repeat(ctrl, N, axis=0)
+        rows = ctrl.repeat(N, axis=0)
         self._raw(self._mf, self._df, s0, rows, buf[1 : nstep + 1], sens[:nstep])
         gap, approach = self._gap(buf[: nstep + 1, self._qs], buf[: nstep + 1, self._vs])
         cross = (gap[:-1] > 0) & (gap[1:] <= 0)
-        p = int(np.argmax(cross))  # the first step from buf[p] that reaches the surface
+        p = int(cross.argmax())  # the first step from buf[p] that reaches the surface
         tau1 = math.inf
         if cross[p]:
             # the shortened step: gap g0 + r tau + a_n tau^2 = -TOUCH_DEPTH after a
@@ -851,7 +851,7 @@ class LumpedPlantBase:
         self._ma.opt.timestep = tau1
         self._raw(self._ma, self._df, buf[p], row, buf[p + 1 : p + 2], sens[p : p + 1])
         self._ma.opt.timestep = rest
-        rows = np.repeat(row, b, axis=0)
+        rows = row.repeat(b, axis=0)
         self._raw(self._ma, self._df, buf[p + 1], rows, buf[p + 2 : e + 1], sens[p + 1 : e])
         w = np.empty(N + 1)  # the steps' lengths, as fractions of the tick
         w[:a] = dt
@@ -902,7 +902,7 @@ class LumpedPlantBase:
                 L = min(n - j + 1, self._piece_ticks(s))
                 ends, tau, f = self._roll(True, s, ctrl[j : j + L])
                 still = self._near(ends)
-                i = int(np.argmin(still))  # the first state no longer near, if any
+                i = int(still.argmin())  # the first state no longer near, if any
                 stay = bool(still[i])  # near to the end of the piece: stays fine
                 stop = j + len(ends) if stay else j + 1 + i
             else:
@@ -913,7 +913,7 @@ class LumpedPlantBase:
                 near = self._near(ends) if self._nf > self._ns else np.zeros(len(ends), bool)
                 if near.any():
                     stay = False  # a near state ends a coarse stretch
-                    stop = j + 1 + int(np.argmax(near))
+                    stop = j + 1 + int(near.argmax())
                 elif j + L - 1 >= n:
                     stay, stop = False, n + 1
                 else:  # a shortened stretch that met no near state: coarse goes on
