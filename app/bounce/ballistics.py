@@ -76,32 +76,23 @@ def _arrival(
 ) -> tuple[float, float, float, bool]:
     """:func:`arrival` as a plain ``(tau, v, apex, reaches)`` tuple, for the root
     searches that evaluate it many times."""
-    if not math.isfinite(v_t):
-        if v_o >= 0.0:
-            t_up, rise = apex_rise(v_o, g, v_t)
-        else:  # going down already: the virtual apex it would have fallen from
-            t_up, rise = v_o / g, v_o * v_o / (2.0 * g)
-        apex = z_o + rise
-        d = apex - z_n
-        if d < 0.0:
-            return t_up, 0.0, apex, False
-        t_down, v = fall(d, g, v_t)
-        return t_up + t_down, v, apex, True
-    # with drag: the closed forms of apex_rise and fall (their arguments in range here),
-    # written in place as the root searches evaluate this some twenty times a bounce
     if v_o >= 0.0:
-        t_up = (v_t / g) * math.atan(v_o / v_t)
-        rise = (v_t * v_t / (2.0 * g)) * math.log1p((v_o / v_t) ** 2)
+        t_up, rise = apex_rise(v_o, g, v_t)
     else:  # going down already: the virtual apex it would have fallen from
-        t0 = (v_t / g) * math.atanh(min(-v_o / v_t, 1.0 - 1e-12))
-        rise = (v_t * v_t / g) * math.log(math.cosh(g * t0 / v_t))
+        if math.isfinite(v_t):
+            s = min(-v_o / v_t, 1.0 - 1e-12)
+            t0 = (v_t / g) * math.atanh(s)
+            rise = (v_t * v_t / g) * math.log(math.cosh(g * t0 / v_t))
+        else:
+            t0 = -v_o / g
+            rise = v_o * v_o / (2.0 * g)
         t_up = -t0
     apex = z_o + rise
     d = apex - z_n
     if d < 0.0:
         return t_up, 0.0, apex, False
-    t_down = (v_t / g) * math.acosh(math.exp(g * d / (v_t * v_t)))
-    return t_up + t_down, -v_t * math.tanh(g * t_down / v_t), apex, True
+    t_down, v = fall(d, g, v_t)
+    return t_up + t_down, v, apex, True
 
 
 def launch_from_flight_time(
