@@ -761,6 +761,8 @@ class LumpedPlantBase:
         the flight model, which has none). Both are blocks of the callers' buffers, so
         that the rows around them (the start state, a redone step) need no copies."""
         assert self._runner is not None
+        # (a block that is not C-contiguous would be copied by the binding, its rows lost)
+        assert states.flags.c_contiguous and (sens is None or sens.flags.c_contiguous)
         self._runner.rollout(
             [m],
             [d],
