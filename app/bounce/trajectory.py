@@ -132,10 +132,10 @@ class PiecewiseJerk:
     def sample(self, times: FloatArray) -> tuple[FloatArray, FloatArray, FloatArray]:
         """Position, velocity and acceleration at ``times`` (before ``t[0]``: the first
         segment's polynomial)."""
-        k = np.searchsorted(self.rows[0], times, side="right") - 1
+        t, p, v, a, j = self.rows
+        k = np.searchsorted(t, times, side="right") - 1
         np.maximum(k, 0, out=k)
-        t, p, v, a, j = self.rows[:, k]
-        return _polynomials(times - t, p, v, a, j)
+        return _polynomials(times - t[k], p[k], v[k], a[k], j[k])
 
     def sample_increasing(self, times: FloatArray) -> tuple[FloatArray, FloatArray, FloatArray]:
         """:meth:`sample` at increasing ``times`` (a horizon's tick grid), to the bit:
