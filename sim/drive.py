@@ -83,9 +83,8 @@ def _first_order(u: FloatArray, w0: float, alpha: float) -> FloatArray:
     block is transformed in place in one buffer."""
     n = len(u)
     w = np.empty(n)
-    w[0] = u[0]
-    w[1:] = u[:-1]
-    w *= 1.0 - alpha
+    w[0] = u[0] * (1.0 - alpha)
+    np.multiply(u[:-1], 1.0 - alpha, out=w[1:])
     if alpha <= 0.0:
         return w
     L = n if alpha >= 1.0 else int(min(n, max(1, 250.0 / -math.log10(alpha))))

@@ -626,7 +626,8 @@ class LumpedPlantBase:
         # the other axes' largest |value|: |pose| with the prescribed columns zeroed, one
         # reduction over the whole array (numpy's per-column one, or a gather, is slower)
         off = np.abs(horizon.pose)
-        off[:, self._axes] = 0.0
+        for i in self._axes:
+            off[:, i] = 0.0
         if float(off.max()) > 1e-9:
             self._faults.append(
                 Fault(
@@ -776,12 +777,13 @@ class LumpedPlantBase:
 
     def _roll(
         self, fine: bool, s0: FloatArray, ctrl: FloatArray
-    ) -> tuple[FloatArray, FloatArray, FloatArray]:
+    ) -> tuple[FloatArray, FloatArray | None, FloatArray | None]:
         """Integrate the ticks whose controls are the rows of ``ctrl`` from the state
         ``s0``, in C. Returns the states at the ends of the ticks and each tick's wrench
-        and contact force. Coarse: ``len(ctrl) - 1`` ticks of ``substeps`` steps and one
-        more step for the last state's sensors; each tick's force is the one its start
-        state produces (the sample convention). Fine: see :meth:`_roll_fine`."""
+        and contact force (None, None from the flight model: no contact force). Coarse:
+        ``len(ctrl) - 1`` ticks of ``substeps`` steps and one more step for the last
+        state's sensors; each tick's force is the one its start state produces (the
+        sample convention). Fine: see :meth:`_roll_fine`."""
         if fine:
             return self._roll_fine(s0, ctrl)
         n = len(ctrl)
@@ -789,11 +791,11 @@ class LumpedPlantBase:
         if self._mc is not self._m:
             # the flight model: ticks clear of the plate, no contact force (module docstring)
             if n < 2:
-                return np.empty((0, self._nstate)), np.zeros((n, 6)), np.zeros(n)
+                return np.empty((0, self._nstate)), None, None
             states = np.empty(((n - 1) * N, self._nstate))
             rows = ctrl[:-1] if N == 1 else ctrl[:-1].repeat(N, axis=0)
             self._raw(self._mc, self._d, s0, rows, states)
-            return states[N - 1 :: N], np.zeros((n, 6)), np.zeros(n)
+            return states[N - 1 :: N], None, None
         rows = ctrl if N == 1 else np.concatenate((ctrl[:-1].repeat(N, axis=0), ctrl[-1:]))
         # row i: the state before step i (s0 first), so every tick's start state is a row
         buf = np.empty((len(rows) + 1, self._nstate))
@@ -894,8 +896,8 @@ class LumpedPlantBase:
         first state that is no longer near; then the other kind continues from there."""
         n = len(ctrl) - 1
         out_s = np.empty((n, self._nstate))
-        out_tau = np.empty((n, 6))
-        out_f = np.empty(n)
+        out_tau = np.zeros((n, 6))  # rows of flight model ticks stay 0
+        out_f = np.zeros(n)
         s = self._state()
         fine = self._nf > self._ns and self._near_at(s)
         j = 0  # the tick (relative to k) whose start state is s
@@ -922,8 +924,9 @@ class LumpedPlantBase:
                     stay, stop = True, j + L - 1
             # ticks j .. stop - 1 done: forces of ticks j.., states of ticks j + 1 .. stop
             a = max(j, 1)  # tick 0's sample was handed out before
-            out_tau[a - 1 : stop - 1] = tau[a - j : stop - j]
-            out_f[a - 1 : stop - 1] = f[a - j : stop - j]
+            if tau is not None and f is not None:
+                out_tau[a - 1 : stop - 1] = tau[a - j : stop - j]
+                out_f[a - 1 : stop - 1] = f[a - j : stop - j]
             last = min(stop, n)
             out_s[j:last] = ends[: last - j]
             if stop <= n:
