@@ -1014,12 +1014,13 @@ class Bouncer:
         # on the tick grid n·h, so that two plans name the same tick by the same float
         n0 = round(t0 / h)
         times = h * np.arange(n0 + 1, n0 + m + 1, dtype=np.float64)
-        # pose and twist axis by axis (12, m), handed over transposed (m, 6): each axis a
-        # contiguous row to write, and the guard checks the pose's rows without a copy
-        rows = np.zeros((12, m))
+        pose = np.zeros((m, 6))
+        twist = np.zeros((m, 6))
         for axis, plan in self._plans.items():
-            rows[axis], rows[6 + axis], _a = plan.sample_increasing(times)
-        return SetpointHorizon(times, rows[:6].T, rows[6:].T)
+            z, v, _a = plan.sample_increasing(times)
+            pose[:, axis] = z
+            twist[:, axis] = v
+        return SetpointHorizon(times, pose, twist)
 
     def _hint(self) -> float | None:
         """Plant time by which the next decision is expected (see BouncerOutput)."""

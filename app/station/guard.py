@@ -177,8 +177,7 @@ class SetpointGuard:
             if rot is not rot_in:
                 pose[:, 3:] = rot
         # the rotational rates as requested, the translational ones of what leaves
-        # (in the request's memory layout: the bouncer's is axis by axis)
-        twist = horizon.twist.copy(order="K") if len(horizon.twist) else np.zeros((n, 6))
+        twist = horizon.twist.copy() if len(horizon.twist) else np.zeros((n, 6))
         if limited is trans and v_in is not None:
             twist[:, :3] = v_in.T  # the request's own rates: nothing was limited
         else:
