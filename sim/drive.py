@@ -138,7 +138,9 @@ def suspension_lead(
         e += c1
         e *= decay
         rd = e + rd
-        state = DriveState(np.array([t[0] - h]), np.array([middle - plate[0]]))
+        w_prev = middle - plate[0]  # the drive restarts from the actual lead at t0 - h
+    else:
+        w_prev = state.lead_at(float(t[0]) - h, k_s, d_s)
     # plate acceleration held over each tick: the slope of the rate to the next tick
     rdd = np.empty(n)
     rdd[-1] = 0.0
@@ -146,7 +148,6 @@ def suspension_lead(
     rdd[:-1] /= t[1:] - t[:-1]
     force = m_p * rdd  # the plate's inertia force m_p r''
     target = force / k_s
-    w_prev = state.lead_at(float(t[0]) - h, k_s, d_s)
     alpha = math.exp(-h * k_s / d_s) if d_s > 0.0 else 0.0
     w = _first_order(target, w_prev, alpha) if d_s > 0.0 else target
     if d_s > 0.0:  # w' from the ODE: (m_p r'' - k_s w) / d_s

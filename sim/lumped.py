@@ -580,7 +580,7 @@ class LumpedPlantBase:
                 horizon.t,
                 pose[:, i],
                 rd,
-                self._drives.get(axis, DriveState.at_rest()),
+                self._drives.get(axis) or DriveState.at_rest(),
                 k,
                 d,
                 m,
