@@ -600,6 +600,16 @@ class LumpedPlantBase:
                     return row[self._qs], row[self._vs]
         return self._d.qpos, self._d.qvel
 
+    def _tick_grid(self, horizon: SetpointHorizon) -> tuple[int, FloatArray, bool]:
+        """The ticks a horizon covers: the first one at or after ``horizon.t[0]``, the
+        tick times up to the last at or before ``horizon.t[-1]``, and whether the horizon
+        lies on them (then it is its own interpolation)."""
+        h = self._h
+        k0 = math.ceil(horizon.t[0] / h - 1e-9)
+        ticks = np.arange(k0, math.floor(horizon.t[-1] / h + 1e-9) + 1) * h
+        on_grid = len(ticks) == len(horizon) and bool((ticks == horizon.t).all())
+        return k0, ticks, on_grid
+
     def command(self, horizon: SetpointHorizon) -> None:
         """Replace the setpoints from ``horizon.t[0]`` on (see the module docstring).
 
@@ -637,8 +647,7 @@ class LumpedPlantBase:
                 )
             )
         pose, twist = self._feedforward(horizon)
-        k0 = math.ceil(horizon.t[0] / h - 1e-9)
-        k_last = math.floor(horizon.t[-1] / h + 1e-9)
+        k0, ticks, on_grid = self._tick_grid(horizon)
         # the rows before k0 stay (the hold materialised up to k0 - 1)
         if self._u0 < k0 <= self._u0 + len(self._u):  # the kept rows are stored rows
             cut = k0 - self._u0
@@ -648,10 +657,7 @@ class LumpedPlantBase:
         else:
             keep_u, keep_ud, keep_cl = self._u[:0], self._ud[:0], self._clamped[:0]
             self._u0 = k0
-        ticks = np.arange(k0, k_last + 1) * h
-        # a horizon on the tick grid (a planner's) is its own interpolation
-        on_grid = len(ticks) == len(horizon) and bool((ticks == horizon.t).all())
-        if on_grid:
+        if on_grid:  # a horizon on the tick grid (a planner's) is its own interpolation
             u_new = pose
         else:
             u_new = np.empty((len(ticks), na))
@@ -1055,13 +1061,10 @@ class LumpedPlant1D(LumpedPlantBase):
         foresees = self._lookahead and self._mc is not self._m  # paced: one tick a read
         if foresees and len(horizon) and np.isfinite(horizon.pose[:, 2]).all():
             # the wanted plate path, only to foresee contacts (:meth:`_coarse_rows`)
-            k0 = math.ceil(horizon.t[0] / self._h - 1e-9)
-            ticks = np.arange(k0, math.floor(horizon.t[-1] / self._h + 1e-9) + 1) * self._h
+            k0, ticks, on_grid = self._tick_grid(horizon)
             z = horizon.pose[:, 2].clip(-self.params.stroke, self.params.stroke)
-            if len(ticks) == len(horizon) and (ticks == horizon.t).all():
-                path = z  # on the tick grid: its own interpolation (np.interp's values there)
-            else:
-                path = np.interp(ticks, horizon.t, z) if len(ticks) else z[-1:]
+            # on the tick grid the horizon is its own interpolation (np.interp's values there)
+            path = z if on_grid else np.interp(ticks, horizon.t, z) if len(ticks) else z[-1:]
             self._path: tuple[int, FloatArray] = (k0, path)
 
     def reset(self) -> None:
