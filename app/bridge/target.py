@@ -27,9 +27,10 @@ import time
 from collections import deque
 from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Any
+from typing import Any, TypeVar
 
 import numpy as np
+from numpy.typing import NDArray
 
 from app.bridge.protocol import (
     MAX_DATAGRAM,
@@ -53,7 +54,7 @@ from app.bridge.protocol import (
     encode,
 )
 from app.bridge.track import SetpointTrack, neutral_ramp, window_rows
-from app.plant import Fault, Plant, PlantSpec, SetpointHorizon
+from app.plant import Fault, FloatArray, Plant, PlantSpec, SetpointHorizon
 
 DEFAULT_PORT = 47600
 _NO_TWIST = np.zeros((0, 6))
@@ -124,6 +125,18 @@ def set_realtime(priority: int | None) -> bool:
     return True
 
 
+_SampleColumns = tuple[FloatArray, FloatArray, FloatArray, FloatArray, NDArray[np.uint32]]
+"""One batch's new samples: t, q, qd, tau and the per-sample status."""
+
+_Scalar = TypeVar("_Scalar", bound=np.generic)
+
+
+def _newest(parts: list[NDArray[_Scalar]]) -> NDArray[_Scalar]:
+    """The last MAX_SAMPLES rows of the parts joined in order (one datagram's room)."""
+    joined = np.concatenate(parts)
+    return joined[max(0, len(joined) - MAX_SAMPLES) :]
+
+
 def _newer(a: int, b: int) -> bool:
     """Serial-number comparison (RFC 1982) of 32-bit ids: ``a`` after ``b``."""
     d = (a - b) & 0xFFFFFFFF
@@ -179,7 +192,7 @@ class VirtualTarget:
         self._plant_faults: set[str] = set()
         self._plant_error = False  # an error/estop fault of the plant is active
         self._overrun_flag = False
-        self._recent: deque[tuple[np.ndarray, ...]] = deque(maxlen=self.config.repeat_batches)
+        self._recent: deque[_SampleColumns] = deque(maxlen=self.config.repeat_batches)
         self._c = dict.fromkeys(
             [f.name for f in dataclasses.fields(TargetStats) if f.name not in _STATE_FIELDS], 0
         )
@@ -308,7 +321,7 @@ class VirtualTarget:
         st = np.concatenate(sts)
         status = int(self._status())
         for i in range(0, max(1, len(t)), MAX_SAMPLES):
-            new = (
+            new: _SampleColumns = (
                 t[i : i + MAX_SAMPLES],
                 q[i : i + MAX_SAMPLES],
                 qd[i : i + MAX_SAMPLES],
@@ -318,8 +331,6 @@ class VirtualTarget:
             # repeat the new samples of the previous batches (room permitting, newest
             # first): a lost datagram's samples arrive with the next one
             chunks = [*self._recent, new]
-            cols = [np.concatenate([c[j] for c in chunks]) for j in range(5)]
-            cols = [c[max(0, len(c) - MAX_SAMPLES) :] for c in cols]
             msg = SampleBatchMsg(
                 self.clock(),
                 self._ack_time,
@@ -327,7 +338,11 @@ class VirtualTarget:
                 self._ack_seq,
                 self._cmd_ack,
                 status,
-                *cols,
+                _newest([c[0] for c in chunks]),
+                _newest([c[1] for c in chunks]),
+                _newest([c[2] for c in chunks]),
+                _newest([c[3] for c in chunks]),
+                _newest([c[4] for c in chunks]),
             )
             self._send(msg, self._peer)
             self._recent.append(new)

@@ -142,13 +142,16 @@ def run_weights(params: dict[str, Any] | None = None) -> dict[str, Any]:
             }
         )
     err = {
-        f"{round(1000 * m)}g": float(np.mean([r["err_pct"] for r in rows if r["mass"] == m]))
+        f"{round(1000 * m)}g": float(
+            np.array([r["err_pct"] for r in rows if r["mass"] == m], dtype=np.float64).mean()
+        )
         for m in (0.1, 0.2)
     }
+    loc_err_mm = np.array([r["loc_err_mm"] for r in rows], dtype=np.float64)
     return {
         "mass_abs_error_pct": err,
-        "location_error_mm": float(np.mean([r["loc_err_mm"] for r in rows])),
-        "location_error_max_mm": float(np.max([r["loc_err_mm"] for r in rows])),
+        "location_error_mm": float(loc_err_mm.mean()),
+        "location_error_max_mm": float(loc_err_mm.max()),
         "steps": rows,
         "simulated_s": t_end,
         "realtime_factor": t_end / cpu if cpu > 0 else float("inf"),
