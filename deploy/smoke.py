@@ -25,6 +25,7 @@ import sys
 import time
 import urllib.error
 import urllib.request
+from pathlib import Path
 from typing import Any
 
 from websockets.sync.client import connect
@@ -89,7 +90,9 @@ def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--timeout", type=float, default=120.0, help="seconds to wait for start")
     args = ap.parse_args(argv)
-    exe = shutil.which("tflex")
+    # the tflex beside this interpreter (a venv run without activating it), else PATH's
+    beside = Path(sys.executable).parent / "tflex"
+    exe = str(beside) if beside.exists() else shutil.which("tflex")
     if exe is None:
         print("smoke: no tflex command on PATH (install the station first)", file=sys.stderr)
         return 1
