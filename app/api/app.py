@@ -12,11 +12,14 @@ from contextlib import asynccontextmanager
 from typing import Protocol
 
 from fastapi import FastAPI
+from fastapi.exceptions import RequestValidationError
 from fastapi.staticfiles import StaticFiles
 
 from app.api import pages, routes_auth, routes_control, routes_status, telemetry
 from app.api.auth import Sessions
 from app.api.deps import Station
+from app.api.errors import validation_error
+from app.api.middleware import StationGuard
 from app.station.runtime import RuntimeView
 from app.station.settings import StationSettings
 
@@ -68,4 +71,6 @@ def create_app(
     for r in (routes_auth, routes_status, routes_control, telemetry, pages):
         app.include_router(r.router)
     app.mount("/static", StaticFiles(directory=pages.STATIC), name="static")
+    app.add_exception_handler(RequestValidationError, validation_error)  # type: ignore[arg-type]
+    app.add_middleware(StationGuard, max_body=settings.max_body_bytes)
     return app

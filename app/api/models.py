@@ -2,16 +2,28 @@
 
 from __future__ import annotations
 
-from typing import Literal
+from typing import Annotated, Literal
 
-from pydantic import BaseModel, ConfigDict, Field
+from pydantic import AfterValidator, BaseModel, ConfigDict, Field
 
 from app.station.runtime import PeriodStats, Snapshot
 
 
+def _encodable(text: str) -> str:
+    """Text that is valid Unicode (JSON lets a string carry a lone surrogate)."""
+    try:
+        text.encode("utf-8")
+    except UnicodeEncodeError:
+        raise ValueError("must be valid Unicode text") from None
+    return text
+
+
+Text = Annotated[str, AfterValidator(_encodable)]
+
+
 class LoginIn(BaseModel):
     model_config = ConfigDict(extra="forbid")
-    pin: str = Field(min_length=1, max_length=32)
+    pin: Text = Field(min_length=1, max_length=32)
 
 
 class LoginOut(BaseModel):
@@ -23,7 +35,7 @@ class SettingsIn(BaseModel):
     """Operator settings; a field left out keeps its value. Ranges depend on the plant
     (GET /api/info): a value outside them is 422 naming the allowed range."""
 
-    model_config = ConfigDict(extra="forbid")
+    model_config = ConfigDict(extra="forbid", allow_inf_nan=False)
     mode: Literal["1d", "2d"] | None = None
     drop_height: float | None = Field(None, description="m above the neutral platform")
     reference_height: float | None = Field(None, description="wanted apex, m")

@@ -30,6 +30,8 @@ class StationSettings(BaseSettings):
     session_ttl_s: float = Field(8 * 3600.0, gt=0)  # one booth day
     login_max_failures: int = Field(5, ge=1)  # wrong PINs allowed per window before 429
     login_window_s: float = Field(60.0, gt=0)
+    max_body_bytes: int = Field(4096, ge=256, le=1_000_000)
+    """Request bodies over this are refused (413) unread; the API's largest is ~100 B."""
 
     loop_process: bool = True
     """Run the control loop in a process of its own (no GIL shared with the server)."""
