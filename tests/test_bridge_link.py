@@ -482,3 +482,34 @@ def test_late_setpoints_are_applied_from_the_next_tick(target: VirtualTarget) ->
         assert np.allclose(z[mid], expected, atol=1e-9)  # on the original line
     finally:
         bp.close()
+
+
+def test_a_target_that_stops_on_its_own_is_an_error_with_the_batch_that_shows_it(
+    target: VirtualTarget,
+) -> None:
+    """The target's own stop (its panel, a drive): the station reads the status bits of
+    every batch and reports ``bridge.disabled`` (an error: the station goes to fault) in
+    the very read whose batch first shows the target disabled; never before it was
+    enabled, nor after the station's own reset."""
+    bp = BridgePlant(target.address)
+    try:
+        start = _until(bp, _at(0.01), z=0.01)  # enabled, tracking
+        assert not {"bridge.disabled", "bridge.not_tracking"} & _codes(start)
+        target.local_stop()
+        end = time.monotonic() + 5.0
+        while True:
+            assert time.monotonic() < end, bp.stats()
+            b = bp.read()
+            if len(b):
+                _hold(bp, 0.01)
+            if not bp.stats().target_status & pr.Status.ENABLED:
+                break
+            assert "bridge.disabled" not in _codes([b])
+        faults = [f for f in b.faults if f.code == "bridge.disabled"]
+        assert len(faults) == 1 and faults[0].severity == "error"
+        assert "bridge.disabled" in _codes(_pump(bp, 0.02, z=0.01))  # while it lasts
+        bp.reset()  # the operator resets: enabled again, no fault
+        after = _until(bp, _at(0.01), z=0.01)
+        assert not {"bridge.disabled", "bridge.not_tracking"} & _codes(after[-1:])
+    finally:
+        bp.close()

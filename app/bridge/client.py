@@ -48,6 +48,7 @@ from app.bridge.protocol import (
     encode,
     max_points,
 )
+from app.bridge.status import StatusWatch
 from app.bridge.track import SetpointTrack, window_rows
 from app.plant import Fault, FloatArray, PlantSpec, SampleBatch, SetpointHorizon
 
@@ -263,6 +264,7 @@ class BridgePlant:
         self._hi: int | None = None
         self._mask = 0
         self._status = 0
+        self._watch = StatusWatch()
         self._target_spec: PlantSpec | None = None
         self._simulated = False
         now = time.monotonic()
@@ -353,8 +355,10 @@ class BridgePlant:
 
         Faults in the batch: conditions active now (``bridge.watchdog``,
         ``bridge.version``, ``bridge.setpoint_timeout``, ``bridge.estop``,
-        ``bridge.target_fault``) and, once each, events since the previous read
-        (``bridge.restart``, the target's ERROR reports, unacknowledged commands).
+        ``bridge.target_fault``, ``bridge.disabled``, ``bridge.not_tracking``: the
+        status bits of the newest batch, app.bridge.status) and, once each, events
+        since the previous read (``bridge.restart``, the target's ERROR reports,
+        unacknowledged commands).
         """
         now = time.monotonic()
         self._loop_alive = now
@@ -513,6 +517,7 @@ class BridgePlant:
 
     def _command(self, kind: MsgType) -> int:
         self._cmd_id = (self._cmd_id % 0xFFFFFFFF) + 1
+        self._watch.commanded(kind, self._cmd_id)
         self._queue(Command(kind, self._cmd_id, self._station_time()))
         return self._cmd_id
 
@@ -698,6 +703,7 @@ class BridgePlant:
             Fault("bridge.restart", f"target restarted (boot {boot:#010x})", "error")
         )
         self._boot = boot
+        self._watch.forget()
         self._hi = None
         self._mask = 0
         self._last_t = -math.inf
@@ -743,9 +749,10 @@ class BridgePlant:
                     c["reordered"] += 1
                     in_order = False
         c["received"] += 1
-        self._status = msg.status
         self._ack(msg, arrival)
-        if in_order:
+        if in_order:  # a reordered batch's status is old news
+            self._status = msg.status
+            self._watch.observe(msg.status)
             if self._prev_arrival is not None:
                 a0, t0 = self._prev_arrival
                 dev = (arrival - a0) * 1e-9 - (msg.target_time - t0)
@@ -771,6 +778,7 @@ class BridgePlant:
     def _ack(self, msg: SampleBatchMsg, arrival: int) -> None:
         if self._commands and self._commands[0].msg.cmd_id == msg.cmd_ack:
             done = self._commands.popleft()
+            self._watch.acknowledged(done.msg.cmd_id)
             if isinstance(done.msg, Command) and done.msg.kind is MsgType.RESET:
                 self._last_t = -math.inf  # a simulator's clock may restart
                 self._pending.clear()
@@ -822,18 +830,7 @@ class BridgePlant:
                     "its datagrams are ignored",
                 )
             )
-        s = self._status
-        if s & Status.SETPOINT_TIMEOUT:
-            out.append(
-                Fault(
-                    "bridge.setpoint_timeout",
-                    "the target heard no setpoint for 50 ms and ramps to neutral; reset",
-                )
-            )
-        if s & Status.ESTOP:
-            out.append(Fault("bridge.estop", "the target is in e-stop; reset", "estop"))
-        if s & Status.FAULT:
-            out.append(Fault("bridge.target_fault", "the target reports a fault"))
+        out += self._watch.faults(self._status)  # the status bits, read on every batch
         seen = {f.code for f in out}
         while self._events:
             f = self._events.popleft()

@@ -192,6 +192,7 @@ class VirtualTarget:
         self._plant_faults: set[str] = set()
         self._plant_error = False  # an error/estop fault of the plant is active
         self._overrun_flag = False
+        self._local_stop = False
         self._recent: deque[_SampleColumns] = deque(maxlen=self.config.repeat_batches)
         self._c = dict.fromkeys(
             [f.name for f in dataclasses.fields(TargetStats) if f.name not in _STATE_FIELDS], 0
@@ -222,6 +223,12 @@ class VirtualTarget:
 
     def __exit__(self, *exc: object) -> None:
         self.stop()
+
+    def local_stop(self) -> None:
+        """The target stops on its own (its operator panel, a drive's enable input, its
+        own supervision): at its next tick it is disabled and ramps to neutral, as on a
+        DISABLE; the station learns it from the status bits only."""
+        self._local_stop = True  # applied by the serving thread
 
     def clock(self) -> float:
         """The target's clock (s since start)."""
@@ -288,6 +295,11 @@ class VirtualTarget:
                 self._report(ErrorCode.PLANT, "bridge.plant", f"{type(e).__name__}: {e}")
 
     def _tick(self, n_ticks: int) -> None:
+        if self._local_stop:
+            self._local_stop = False
+            if self._tracking:
+                self._start_ramp()
+            self._enabled = False
         ts, qs, qds, taus, sts = [], [], [], [], []
         faults: list[Fault] = []
         for _ in range(n_ticks):
