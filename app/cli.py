@@ -46,6 +46,19 @@ def _write_json(path: str | None, data: dict[str, Any]) -> None:
         raise CliError(f"cannot write {path}: {exc.strerror}") from None
 
 
+def _cell(value: Any) -> str:
+    """One summary value as the table shows it: floats to 4 digits, a dict as its items
+    (a nested dict, e.g. a percentile pair, in brackets)."""
+    if isinstance(value, float):
+        return f"{value:.4g}"
+    if isinstance(value, dict):
+        return ", ".join(
+            f"{k}=[{_cell(v)}]" if isinstance(v, dict) else f"{k}={_cell(v)}"
+            for k, v in value.items()
+        )
+    return str(value)
+
+
 def _print_run(summary: dict[str, Any]) -> None:
     from rich.console import Console
     from rich.table import Table
@@ -53,17 +66,13 @@ def _print_run(summary: dict[str, Any]) -> None:
     table = Table(title=f"run {summary.get('scenario')}", show_header=False)
     skip = {"apexes", "apex_times", "parameters"}
     for key, value in summary.items():
-        if key in skip:
+        if key in skip or (isinstance(value, list) and len(value) > 8):
             continue
-        if isinstance(value, float):
-            value = f"{value:.4g}"
-        elif isinstance(value, list) and len(value) > 8:
+        if key == "abs_rel_error":  # the spread: one row per estimate
+            for name, pct in value.items():
+                table.add_row(f"|rel error| {name} (%)", _cell(pct))
             continue
-        elif isinstance(value, dict):
-            value = ", ".join(
-                f"{k}={v:.4g}" if isinstance(v, float) else f"{k}={v}" for k, v in value.items()
-            )
-        table.add_row(key, str(value))
+        table.add_row(key, _cell(value))
     if summary.get("apexes"):
         table.add_row("last apexes", ", ".join(f"{a:.3f}" for a in summary["apexes"][-5:]))
     Console(stderr=False).print(table)

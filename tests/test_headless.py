@@ -172,6 +172,24 @@ def test_thesis_1d_closed_loop_reaches_the_reference() -> None:
     for key, value in s["rel_error_median"].items():
         assert value is not None and abs(value) < 1.0, key
     assert s["evaluated_bounces"]["v_in"] >= 10
+    # the spread: each estimate's |error| percentiles from its per-bounce errors, within 1 %
+    for key, errs in r.errors.items():
+        p50, p95 = np.percentile(np.abs(errs), [50, 95])
+        got = s["abs_rel_error"][key]
+        assert got["p50"] == pytest.approx(p50) and got["p95"] == pytest.approx(p95), key
+        assert got["bounces"] == len(errs) == s["evaluated_bounces"][key]
+        assert got["p95"] < 1.0, key
+    # every true contact detected once, no detection without one
+    assert s["missed_impacts"] == 0 and s["false_impacts"] == 0
+    assert s["detected_impacts"] == s["bounces"]
+    # the settled apexes: from the listed apexes (rounded to 0.01 mm), from the settling on
+    ref = s["reference_height"]
+    rel = 100.0 * (np.array(s["apexes"]) - ref) / ref
+    settled = rel[s["settle_bounces"] :]
+    np.testing.assert_allclose(r.apex_errors, settled, atol=1e-2)
+    assert s["apex_abs_error_p95"] == pytest.approx(np.percentile(np.abs(settled), 95), abs=1e-2)
+    assert s["tracking"] == bool(np.all(np.abs(rel[-5:]) <= 5.0))
+    assert s["tracking"]
 
 
 def test_low_drop_high_reference_climbs_instead_of_losing_the_ball() -> None:
@@ -184,16 +202,62 @@ def test_low_drop_high_reference_climbs_instead_of_losing_the_ball() -> None:
     assert max(r.summary["apexes"]) > 0.9
 
 
-def test_sweep_runs_cases_and_aggregates(tmp_path: Path) -> None:
+def test_sweep_pools_every_bounce_of_every_case(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """Two cases: 15 s (sustained, tracking) and 6 s (too few bounces to be sustained, its
+    last five apexes within 5 % all the same). The spread pools the bounces of both, the
+    signed medians those of the sustained case only (the thesis's figure), and the 6 s
+    case counts as outside in ``apex_within_5pct``."""
+    import app.headless.sweep as sweep_mod
+    from app.headless.report import plot_sweep
+
+    calls: list[int] = []
+    rates = iter([100.0, 300.0, 250.0])  # before the cases, after them, one thread
+
+    def fake_bare_rate(base: object, workers: int, seconds: float = 3.0) -> float:
+        calls.append(workers)
+        return next(rates)
+
+    monkeypatch.setattr(sweep_mod, "bare_rate", fake_bare_rate)
     sw = tmp_path / "two.toml"
-    sw.write_text('scenario = "thesis-1d"\nduration = 4.0\n[grid]\nk_c = [2000, 5000]\n')
-    res = run_sweep(load_sweep(str(sw)), workers=1, show_progress=False)
-    assert res["cases"] == 2
-    assert res["sustained"] + len(res["failed"]) == 2
-    assert res["steps"] == 2 * 4000
-    assert res["bare_steps_per_second"] is not None and res["bare_steps_per_second"] > 0
-    # one worker: the one-thread yardstick is the same measurement
-    assert res["bare_steps_per_second_one_thread"] == res["bare_steps_per_second"]
+    sw.write_text('scenario = "thesis-1d"\n[grid]\nduration = [15.0, 6.0]\n')
+    res = run_sweep(load_sweep(str(sw)), workers=2, show_progress=False)
+    by_duration = {c["duration"]: r for c, r in res["_cases"]}
+    long, short = by_duration[15.0], by_duration[6.0]
+    assert long["summary"]["tracking"] and long["summary"]["sustained"]
+    assert not short["summary"]["sustained"] and short["summary"]["last5_within_5pct"]
+    assert not short["summary"]["tracking"]  # a case that is not sustained is not tracking
+    assert res["cases"] == 2 and res["sustained"] == 1 and res["tracking_cases"] == 1
+    assert res["apex_within_5pct"] == 0.5
+    assert [c["duration"] for c in res["failed"]] == [6.0]
+    assert res["steps"] == 15_000 + 6_000
+    for key in ("v_in", "v_out", "v_in_pred", "dt_pred"):
+        both = np.abs(np.concatenate([long["errors"][key], short["errors"][key]]))
+        assert len(short["errors"][key]) > 0, key
+        p50, p95 = np.percentile(both, [50, 95])
+        got = res["abs_rel_error"][key]
+        assert got["bounces"] == len(both), key
+        assert got["p50"] == pytest.approx(p50) and got["p95"] == pytest.approx(p95), key
+        assert res["evaluated_bounces"][key] == len(long["errors"][key]), key
+        assert res["rel_error_median"][key] == pytest.approx(np.median(long["errors"][key]))
+    apex = np.abs(np.concatenate([long["apex_errors"], short["apex_errors"]]))
+    assert res["apex_abs_error_p95"] == pytest.approx(np.percentile(apex, 95))
+    assert res["settled_apexes"] == len(apex)
+    for key in ("missed_impacts", "false_impacts", "detected_impacts"):
+        assert res[key] == long["summary"][key] + short["summary"][key], key
+    assert res["missed_impacts"] == 0 and res["false_impacts"] == 0
+    assert res["detected_impacts"] == long["summary"]["bounces"] + short["summary"]["bounces"]
+    # the yardstick: the mean of a sample before and one after the cases with all the
+    # workers, then one thread alone; the speed ratio against that mean
+    assert calls == [2, 2, 1]
+    assert res["bare_steps_per_second_samples"] == [100.0, 300.0]
+    assert res["bare_steps_per_second"] == 200.0
+    assert res["bare_steps_per_second_one_thread"] == 250.0
+    assert res["speed_ratio"] == pytest.approx(res["steps_per_second"] / 200.0)
+    png = tmp_path / "sweep.png"
+    plot_sweep(res, png)
+    assert png.stat().st_size > 10_000
 
 
 def test_sweep_tasks_cover_every_case_once_in_grid_order() -> None:
@@ -243,6 +307,13 @@ def test_cli_run_writes_json_and_plot(tmp_path: Path) -> None:
     for key in ("bounces", "sustained", "apexes", "apex_rel_error_median", "settle_bounces"):
         assert key in data
     assert set(data["rel_error_median"]) == {"v_in", "v_out", "v_in_pred", "dt_pred"}
+    assert set(data["abs_rel_error"]) == set(data["rel_error_median"])
+    for spread in data["abs_rel_error"].values():
+        assert set(spread) == {"p50", "p95", "bounces"}
+    for key in ("missed_impacts", "false_impacts", "tracking", "apex_abs_error_p95"):
+        assert key in data
+    assert data["tracking"] is False  # 3 s: too few bounces to be sustained
+    assert "|rel error| v_in (%)" in p.stdout  # the spread in the summary table
     assert png.stat().st_size > 10_000
 
 

@@ -14,6 +14,18 @@ velocity is the free flight's there, ``v_in = v_free - g (t_touch - t_free)``; l
 backwards from the first free sample after the contact for ``t_sep`` and ``v_out``. The
 flight time is ``t_touch[i+1] - t_sep[i]``. So the figures do not depend on which sample
 an estimator calls the start or end of a contact.
+
+Detections and true contacts are paired one to one (:func:`match_impacts`): a detection
+whose start lies within :data:`MATCH_WINDOW` of a true contact's first sample is that
+contact's, the nearest pairs first. A true contact left without a detection is a missed
+impact, a detection left without a true contact a false one; each estimate is scored
+against the contact its own detection was paired with. Whatever the figures leave out is
+counted: missed and false impacts, detected contacts without an estimate, and the
+estimates left unscored, by reason.
+
+The spread: besides the signed medians (the bias, as the thesis reports it) each estimate's
+|relative error| at the 50th and 95th percentile, and the settled apexes' |error| at the
+95th. A run is *tracking* when it is sustained and its last five apexes are within +-5 %.
 """
 
 from __future__ import annotations
@@ -22,12 +34,14 @@ import itertools
 import math
 import time
 from bisect import bisect_left
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
 
 from app.bounce.bouncer import BounceEstimate
+from app.bounce.impacts import ImpactStart
 from app.headless.scenarios import Scenario
 from app.plant import FloatArray, Plant, PlatformStates, SampleBatch
 from app.station.loop import build_loop
@@ -58,6 +72,8 @@ class Record:
     ball_y: FloatArray = field(default_factory=lambda: np.zeros(0))
     estimates: list[BounceEstimate] = field(default_factory=list)
     fault_counts: dict[str, int] = field(default_factory=dict)
+    detections: list[float] = field(default_factory=list)
+    """Start times of the detected impacts (each :class:`ImpactStart`, in order)."""
 
 
 @dataclass(slots=True)
@@ -66,6 +82,9 @@ class RunResult:
     record: Record
     errors: dict[str, FloatArray]
     """Per-bounce relative errors (percent) after the thesis's discards."""
+    apex_errors: FloatArray = field(default_factory=lambda: np.zeros(0))
+    """Relative errors (percent) of the settled apexes (the first within the band and
+    every later one; none if the run never settled)."""
 
 
 def true_contacts(force: FloatArray) -> list[Contact]:
@@ -134,48 +153,153 @@ def _touch(rec: Record, k: int, direction: int) -> tuple[float, float]:
     return t_free - dt, v_free + G * dt
 
 
-def _nearest(times: list[float], t: float) -> int:
-    """Index of the time nearest ``t`` in the increasing ``times`` (the earlier of two as
-    near), by bisection: the distance falls up to ``t`` and rises after it."""
-    i = bisect_left(times, t)
-    if i == 0:
-        return 0
-    if i == len(times) or abs(times[i - 1] - t) <= abs(times[i] - t):
-        return i - 1
-    return i
+MATCH_WINDOW = 0.02
+"""A detection and a true contact are one impact when their starts lie within 20 ms: a
+detection starts within a few ms of the touch, a contact lasts 10-20 ms and a flight
+more than 0.1 s."""
+
+ERROR_KEYS = ("v_in", "v_out", "v_in_pred", "dt_pred")
+
+
+def match_impacts(
+    true_starts: Sequence[float], detections: Sequence[float], window: float = MATCH_WINDOW
+) -> list[int]:
+    """For each detection, the index of its true contact, or -1 (a false impact).
+
+    One to one: a true contact is paired with at most one detection, the pairs with the
+    nearest starts first (of two as near, the earlier detection, then the earlier
+    contact), and only pairs within ``window``. ``true_starts`` increases."""
+    pairs: list[tuple[float, int, int]] = []
+    n = len(true_starts)
+    for i, t in enumerate(detections):
+        j = bisect_left(true_starts, t - window)
+        while j < n and true_starts[j] <= t + window:
+            d = abs(true_starts[j] - t)
+            if d <= window:
+                pairs.append((d, i, j))
+            j += 1
+    pairs.sort()
+    of = [-1] * len(detections)
+    taken = [False] * n
+    for _, i, j in pairs:
+        if of[i] < 0 and not taken[j]:
+            of[i], taken[j] = j, True
+    return of
+
+
+@dataclass(frozen=True, slots=True)
+class Scores:
+    """A run's estimates against the truth, and what was left out of the figures."""
+
+    errors: dict[str, FloatArray]
+    """Per-bounce relative errors (percent) of each estimate (:data:`ERROR_KEYS`)."""
+    missed: int
+    """True contacts that no detection was paired with."""
+    false: int
+    """Detections paired with no true contact."""
+    unestimated: int
+    """True contacts detected, but without an estimate (the controller was not bouncing)."""
+    late: int
+    """True contacts begun within :data:`MATCH_WINDOW` of the record's end and not detected
+    by then: neither missed nor detected yet."""
+    unscored: dict[str, int]
+    """Estimates (or their predictions) left unscored, by reason."""
+
+
+def score(
+    rec: Record, contacts: list[Contact], detections: Sequence[float] | None = None
+) -> Scores:
+    """Relative errors (percent) of each estimate against the truth, thesis discards
+    applied, and the counts of what they leave out. ``detections``: the detected impacts'
+    start times (default: those of the estimates, one detection each)."""
+    out: dict[str, list[float]] = {k: [] for k in ERROR_KEYS}
+    unscored = dict.fromkeys(
+        (
+            "first_bounce",
+            "no_true_contact",
+            "at_record_edge",
+            "ball_at_rest",
+            "last_prediction",
+            "no_prediction",
+        ),
+        0,
+    )
+    det = [e.t_i for e in rec.estimates] if detections is None else list(detections)
+    starts: list[float] = [rec.t.item(c.k0) for c in contacts]
+    paired = match_impacts(starts, det)
+    contact_of = dict(zip(det, paired, strict=True))  # an estimate's t_i is its detection's
+    estimated: set[int] = set()
+    n = len(rec.t)
+    for est in rec.estimates:
+        j = contact_of.get(est.t_i, -1)
+        if j >= 0:
+            estimated.add(j)
+        if est.index == 0:
+            unscored["first_bounce"] += 1  # altered backward estimate, no trajectory (3.8.2)
+            continue
+        if j < 0:
+            unscored["no_true_contact"] += 1
+            continue
+        reason = _score_one(rec, contacts, j, est, out, n)
+        if reason is not None:
+            unscored[reason] += 1
+    detected = {j for j in paired if j >= 0}
+    t_last = rec.t.item(n - 1) if n else 0.0
+    undetected = [j for j in range(len(contacts)) if j not in detected]
+    late = sum(1 for j in undetected if starts[j] > t_last - MATCH_WINDOW)
+    return Scores(
+        errors={k: np.asarray(v) for k, v in out.items()},
+        missed=len(undetected) - late,
+        false=paired.count(-1),
+        unestimated=len(detected - estimated),
+        late=late,
+        unscored=unscored,
+    )
+
+
+def _score_one(
+    rec: Record,
+    contacts: list[Contact],
+    j: int,
+    est: BounceEstimate,
+    out: dict[str, list[float]],
+    n: int,
+) -> str | None:
+    """Append one estimate's errors against contact ``j``; the reason if (part of) it is
+    left unscored."""
+    c = contacts[j]
+    if c.k0 == 0 or c.k1 + 2 >= n:
+        return "at_record_edge"
+    _t_in, v_in_gt = _touch(rec, c.k0, -1)
+    t_sep, v_out_gt = _touch(rec, c.k1, +1)
+    if v_in_gt == 0.0 or v_out_gt == 0.0:
+        return "ball_at_rest"  # on the platform: no relative error to take
+    out["v_in"].append(100.0 * (v_in_gt - est.v_i) / v_in_gt)
+    out["v_out"].append(100.0 * (v_out_gt - est.v_o) / v_out_gt)
+    if j + 1 == len(contacts):
+        return "last_prediction"  # nothing to meet
+    if not (math.isfinite(est.v_i_pred) and math.isfinite(est.dt_pred)):
+        return "no_prediction"  # a merged or lost bounce
+    t_next, v_pred_gt = _touch(rec, contacts[j + 1].k0, -1)
+    dt_gt = t_next - t_sep
+    if v_pred_gt == 0.0 or dt_gt == 0.0:
+        return "ball_at_rest"
+    out["v_in_pred"].append(100.0 * (v_pred_gt - est.v_i_pred) / v_pred_gt)
+    out["dt_pred"].append(100.0 * (dt_gt - est.dt_pred) / dt_gt)
+    return None
 
 
 def estimate_errors(rec: Record, contacts: list[Contact]) -> dict[str, FloatArray]:
     """Relative errors (percent) of each estimate against the truth, thesis discards applied."""
-    out: dict[str, list[float]] = {"v_in": [], "v_out": [], "v_in_pred": [], "dt_pred": []}
-    if not contacts:
-        return {k: np.zeros(0) for k in out}
-    n = len(rec.t)
-    starts: list[float] = [rec.t.item(c.k0) for c in contacts]
-    for est in rec.estimates:
-        if est.index == 0:
-            continue  # first bounce: altered backward estimate, no trajectory (thesis 3.8.2)
-        j = _nearest(starts, est.t_i)
-        c = contacts[j]
-        if abs(starts[j] - est.t_i) > 0.02 or c.k0 == 0 or c.k1 + 2 >= n:
-            continue
-        _t_in, v_in_gt = _touch(rec, c.k0, -1)
-        t_sep, v_out_gt = _touch(rec, c.k1, +1)
-        if v_in_gt == 0.0 or v_out_gt == 0.0:
-            continue  # a ball at rest on the platform: no relative error to take
-        out["v_in"].append(100.0 * (v_in_gt - est.v_i) / v_in_gt)
-        out["v_out"].append(100.0 * (v_out_gt - est.v_o) / v_out_gt)
-        if j + 1 < len(contacts):  # the last prediction of a run has nothing to meet
-            nxt = contacts[j + 1]
-            t_next, v_pred_gt = _touch(rec, nxt.k0, -1)
-            if not (math.isfinite(est.v_i_pred) and math.isfinite(est.dt_pred)):
-                continue  # no prediction was made (a merged or lost bounce)
-            dt_gt = t_next - t_sep
-            if v_pred_gt == 0.0 or dt_gt == 0.0:
-                continue
-            out["v_in_pred"].append(100.0 * (v_pred_gt - est.v_i_pred) / v_pred_gt)
-            out["dt_pred"].append(100.0 * (dt_gt - est.dt_pred) / dt_gt)
-    return {k: np.asarray(v) for k, v in out.items()}
+    return score(rec, contacts).errors
+
+
+def spread(x: FloatArray) -> dict[str, float | None]:
+    """The 50th and 95th percentiles of |x| (None for no values)."""
+    if not len(x):
+        return {"p50": None, "p95": None}
+    p50, p95 = np.percentile(np.abs(x), [50.0, 95.0])
+    return {"p50": float(p50), "p95": float(p95)}
 
 
 INTERMEDIATE_MM = 25.0
@@ -263,6 +387,7 @@ def run_scenario(scenario: Scenario, progress: Any = None, plant: Plant | None =
         k: [] for k in (*keys, "platform_z", "platform_x", "ball_y")
     }
     estimates: list[BounceEstimate] = []
+    detections: list[float] = []
     fault_counts: dict[str, int] = {}
     wall0 = time.perf_counter()
     empty_reads = 0
@@ -277,6 +402,8 @@ def run_scenario(scenario: Scenario, progress: Any = None, plant: Plant | None =
         for ev in tick.events:
             if isinstance(ev, BounceEstimate):
                 estimates.append(ev)
+            elif isinstance(ev, ImpactStart):
+                detections.append(ev.t_start)
         for f in tick.faults:
             fault_counts[f.code] = fault_counts.get(f.code, 0) + 1
         if progress is not None:
@@ -284,17 +411,47 @@ def run_scenario(scenario: Scenario, progress: Any = None, plant: Plant | None =
     wall = time.perf_counter() - wall0
     if plant is None:
         loop.plant.close()
-
+    t_end = rs.duration + 1e-9
     rec = Record(
-        **_joined(parts, rs.duration + 1e-9), estimates=estimates, fault_counts=fault_counts
+        **_joined(parts, t_end),
+        estimates=[e for e in estimates if e.t_i <= t_end],  # as the samples: to the end
+        fault_counts=fault_counts,
+        detections=[t for t in detections if t <= t_end],
     )
+    return summarize(scenario, rec, wall, _gain(loop))
+
+
+def _sideways(rec: Record, contacts: list[Contact], mode: str) -> dict[str, Any]:
+    """2D/3D: the landings against their aimed points."""
+    if mode == "1d":
+        return {}
+    pts, lerr = landing_errors(rec, contacts)
+    return {
+        "mode": mode,
+        "landing_error_median_mm": _median(lerr),
+        "intermediate_bounces": int(np.sum(lerr > INTERMEDIATE_MM)),
+        "landings": [[round(float(x), 5), round(float(y), 5)] for x, y in pts],
+        "landing_errors_mm": [round(float(e), 2) for e in lerr],
+        "tilt_clipped_bounces": sum(1 for e in rec.estimates if e.tilt_clipped),
+    }
+
+
+def summarize(
+    scenario: Scenario, rec: Record, wall: float = 0.0, gain: float | None = None
+) -> RunResult:
+    """A run's record scored against its truth: the summary (the run JSON) and the
+    per-bounce errors behind it. ``wall``: the run's wall time (s); ``gain``: the
+    calibrated impulse gain."""
+    rs = scenario.run
     contacts = true_contacts(rec.force_true)
     apex_t, apex_h = apexes(rec, contacts)
     ref = rs.reference_height
     settle = settle_index(apex_h, ref, rs.settle_band)
     rel = 100.0 * (apex_h - ref) / ref
     after = rel[settle:] if settle is not None else rel[min(3, len(rel)) :]
-    errors = estimate_errors(rec, contacts)
+    settled = rel[settle:] if settle is not None else rel[:0]
+    scores = score(rec, contacts, rec.detections)
+    errors = scores.errors
     last_contact_t = rec.t[contacts[-1].k1] if contacts else 0.0
     sustained = bool(
         len(contacts) >= 10
@@ -302,45 +459,44 @@ def run_scenario(scenario: Scenario, progress: Any = None, plant: Plant | None =
         and len(apex_h) >= 3
         and np.all(apex_h[-3:] >= 0.25 * ref)
     )
+    last5 = bool(len(rel) >= 5 and np.all(np.abs(rel[-5:]) <= 5.0))
     steps = len(rec.t)
-    mode = str(scenario.controller.get("mode", "1d"))
-    sideways: dict[str, Any] = {}
-    if mode != "1d":
-        pts, lerr = landing_errors(rec, contacts)
-        sideways = {
-            "mode": mode,
-            "landing_error_median_mm": _median(lerr),
-            "intermediate_bounces": int(np.sum(lerr > INTERMEDIATE_MM)),
-            "landings": [[round(float(x), 5), round(float(y), 5)] for x, y in pts],
-            "landing_errors_mm": [round(float(e), 2) for e in lerr],
-            "tilt_clipped_bounces": sum(1 for e in estimates if e.tilt_clipped),
-        }
     summary: dict[str, Any] = {
         "scenario": scenario.name,
         "plant": scenario.plant,
         "parameters": {**rs.model_dump(), **scenario.plant_params, **scenario.controller},
         "bounces": len(contacts),
         "sustained": sustained,
+        "tracking": sustained and last5,
         "reference_height": ref,
         "apexes": [round(h, 5) for h in apex_h.tolist()],
         "apex_times": [round(x, 4) for x in apex_t.tolist()],
         "apex_rel_error_median": _median(after),
+        "apex_abs_error_p95": spread(settled)["p95"],
         "settled": settle is not None,
         "settle_bounces": settle,
+        "settled_apexes": len(settled),
         "apex_within_band_after_settling": (
             float(np.mean(np.abs(after) <= rs.settle_band)) if len(after) else None
         ),
-        "last5_within_5pct": bool(len(rel) >= 5 and np.all(np.abs(rel[-5:]) <= 5.0)),
+        "last5_within_5pct": last5,
         "rel_error_median": {k: _median(v) for k, v in errors.items()},
+        "abs_rel_error": {k: {**spread(v), "bounces": len(v)} for k, v in errors.items()},
         "evaluated_bounces": {k: len(v) for k, v in errors.items()},
-        "saturated_bounces": sum(1 for e in estimates if e.saturated),
-        "faults": fault_counts,
-        "impulse_gain_estimate": _gain(loop),
+        "detected_impacts": len(rec.detections),
+        "missed_impacts": scores.missed,
+        "false_impacts": scores.false,
+        "unestimated_impacts": scores.unestimated,
+        "late_contacts": scores.late,
+        "unscored_estimates": scores.unscored,
+        "saturated_bounces": sum(1 for e in rec.estimates if e.saturated),
+        "faults": rec.fault_counts,
+        "impulse_gain_estimate": gain,
         "sim_seconds": float(rec.t[-1]) if steps else 0.0,
         "steps": steps,
         "wall_seconds": wall,
         "steps_per_second": steps / wall if wall > 0 else None,
         "realtime_factor": (float(rec.t[-1]) / wall) if wall > 0 and steps else None,
-        **sideways,
+        **_sideways(rec, contacts, str(scenario.controller.get("mode", "1d"))),
     }
-    return RunResult(summary, rec, errors)
+    return RunResult(summary, rec, errors, settled)

@@ -1,10 +1,17 @@
 """Sweeps: every case of a parameter grid through the headless runner, on all cores.
 
-Aggregates as the thesis's table 3.1 study (section 3.8.2): sustained cases, the median
-relative estimation errors over every evaluated bounce of the sustained cases, and how many
-sustained cases end with their last five apexes within +-5 % of the reference. The speed
-figure is set beside a bare C-loop rollout of the same model, measured in the same run
-with the same number of workers: the mean of a sample before the cases and one after.
+Aggregates as the thesis's table 3.1 study (section 3.8.2): sustained cases and the
+signed median relative estimation errors over every evaluated bounce of the sustained cases
+(the bias, as the thesis reports it). The spread pools every evaluated bounce of every case
+(not medians of per-case figures): the 50th and 95th percentiles of each estimate's
+|relative error|, the 95th of the settled apexes' |error|; missed and false impacts and
+everything else left out of the figures are summed over all cases. A case is tracking when
+it is sustained and its last five apexes are within +-5 % of the reference;
+``apex_within_5pct`` is the tracking cases' share of all cases (a case that lost the ball,
+or crashed, counts as outside). The speed figure is set beside a bare C-loop rollout of
+the same model, measured in the same run with the same number of workers: the mean of a
+sample before the cases and one after (``speed_ratio``: the sweep's steps per second over
+it).
 """
 
 from __future__ import annotations
@@ -17,7 +24,7 @@ from typing import Any
 import numpy as np
 from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
 
-from app.headless.run import run_scenario
+from app.headless.run import ERROR_KEYS, run_scenario, spread
 from app.headless.scenarios import Scenario, Sweep, with_params
 
 
@@ -35,7 +42,8 @@ def _run_group(
         for case in cases:
             try:
                 result = run_scenario(with_params(base, case), plant=plant)
-                out.append((case, {"summary": result.summary, "errors": result.errors}))
+                res = {"summary": result.summary, "errors": result.errors}
+                out.append((case, {**res, "apex_errors": result.apex_errors}))
             except Exception as exc:  # a case that crashed is a result, not the end
                 out.append((case, f"{type(exc).__name__}: {exc}"))
     finally:
@@ -119,60 +127,99 @@ def run_sweep(
                         done.append((case, res))
                 bar.advance(task, len(rows))
     wall = time.perf_counter() - wall0
-    steps = sum(r["summary"]["steps"] for _, r in done)
-    sustained = [(c, r) for c, r in done if r["summary"]["sustained"]]
-    failed = [c for c, r in done if not r["summary"]["sustained"]] + failed_to_run
-    errs = {
-        k: np.concatenate([r["errors"][k] for _, r in sustained]) if sustained else np.zeros(0)
-        for k in ("v_in", "v_out", "v_in_pred", "dt_pred")
-    }
-    within = [r["summary"]["last5_within_5pct"] for _, r in sustained]
-    apex_err = [
-        r["summary"]["apex_rel_error_median"]
-        for _, r in sustained
-        if r["summary"]["apex_rel_error_median"] is not None
-    ]
     bare_after = bare_rate(sweep.base, workers)
     samples = [b for b in (bare_before, bare_after) if b is not None]
     bare = sum(samples) / len(samples) if samples else None
     # one thread beside all of them: what the machine's second core adds just now (its
     # speed, and so the wall time, moves by tens of percent on a shared machine)
     bare_one = bare_rate(sweep.base, 1) if workers > 1 else bare
-    sideways: dict[str, Any] = {}
-    if str(sweep.base.controller.get("mode", "1d")) != "1d":
-        landing = [
-            r["summary"]["landing_error_median_mm"]
-            for _, r in sustained
-            if r["summary"].get("landing_error_median_mm") is not None
-        ]
-        sideways = {
-            "landing_error_median_mm": float(np.median(landing)) if landing else None,
-            "landing_error_worst_case_mm": float(np.max(landing)) if landing else None,
-            "cases_with_intermediate_bounces": sum(
-                1 for _, r in done if r["summary"].get("intermediate_bounces", 0) > 0
-            ),
-            "intermediate_bounces": sum(
-                r["summary"].get("intermediate_bounces", 0) for _, r in done
-            ),
-        }
+    steps = sum(r["summary"]["steps"] for _, r in done)
+    rate = steps / wall if wall > 0 else None
     return {
         "sweep": sweep.name,
-        "cases": len(cases),
-        "sustained": len(sustained),
-        "failed": failed,
-        "rel_error_median": {k: float(np.median(v)) if len(v) else None for k, v in errs.items()},
-        "evaluated_bounces": {k: len(v) for k, v in errs.items()},
-        "apex_within_5pct": (sum(within) / len(within)) if within else 0.0,
-        "apex_rel_error_median": float(np.median(apex_err)) if apex_err else None,
-        "saturated_bounces": sum(r["summary"]["saturated_bounces"] for _, r in done),
+        **aggregate(done, failed_to_run, len(cases), sideways=sweep.base.controller.get("mode")),
         "workers": workers,
         "wall_seconds": wall,
         "steps": steps,
-        "steps_per_second": steps / wall if wall > 0 else None,
+        "steps_per_second": rate,
         "bare_steps_per_second": bare,
         "bare_steps_per_second_samples": samples,  # before and after the cases
         "bare_steps_per_second_one_thread": bare_one,
-        **sideways,
+        "speed_ratio": rate / bare if rate is not None and bare else None,
+    }
+
+
+Done = list[tuple[dict[str, Any], dict[str, Any]]]
+
+
+def _sum(done: Done, key: str) -> int:
+    return sum(int(r["summary"].get(key, 0)) for _, r in done)
+
+
+def aggregate(
+    done: Done, failed_to_run: list[dict[str, Any]], n_cases: int, sideways: Any = None
+) -> dict[str, Any]:
+    """The sweep's figures from its cases' results (``{"summary", "errors",
+    "apex_errors"}`` each); ``failed_to_run``: the cases that crashed, with their error.
+    ``sideways``: the controller's mode (2D/3D adds the landing figures)."""
+    sustained = [(c, r) for c, r in done if r["summary"]["sustained"]]
+    failed = [c for c, r in done if not r["summary"]["sustained"]] + failed_to_run
+    errs = {k: _pooled([r["errors"][k] for _, r in done]) for k in ERROR_KEYS}
+    errs_sustained = {k: _pooled([r["errors"][k] for _, r in sustained]) for k in ERROR_KEYS}
+    apex = _pooled([r.get("apex_errors", np.zeros(0)) for _, r in done])
+    apex_err = [
+        r["summary"]["apex_rel_error_median"]
+        for _, r in sustained
+        if r["summary"]["apex_rel_error_median"] is not None
+    ]
+    tracking = sum(1 for _, r in done if r["summary"]["tracking"])
+    unscored: dict[str, int] = {}
+    for _, r in done:
+        for reason, count in r["summary"]["unscored_estimates"].items():
+            unscored[reason] = unscored.get(reason, 0) + count
+    return {
+        "cases": n_cases,
+        "sustained": len(sustained),
+        "failed": failed,
+        "tracking_cases": tracking,
+        "rel_error_median": {
+            k: float(np.median(v)) if len(v) else None for k, v in errs_sustained.items()
+        },
+        "evaluated_bounces": {k: len(v) for k, v in errs_sustained.items()},
+        "abs_rel_error": {k: {**spread(v), "bounces": len(v)} for k, v in errs.items()},
+        "apex_within_5pct": tracking / n_cases if n_cases else 0.0,
+        "apex_rel_error_median": float(np.median(apex_err)) if apex_err else None,
+        "apex_abs_error_p95": spread(apex)["p95"],
+        "settled_apexes": len(apex),
+        "detected_impacts": _sum(done, "detected_impacts"),
+        "missed_impacts": _sum(done, "missed_impacts"),
+        "false_impacts": _sum(done, "false_impacts"),
+        "unestimated_impacts": _sum(done, "unestimated_impacts"),
+        "late_contacts": _sum(done, "late_contacts"),
+        "unscored_estimates": unscored,
+        "saturated_bounces": _sum(done, "saturated_bounces"),
+        **(_sideways(done, sustained) if sideways not in (None, "1d") else {}),
         "_errors": errs,
+        "_apex_errors": apex,
         "_cases": done,
+    }
+
+
+def _pooled(parts: list[Any]) -> Any:
+    return np.concatenate(parts) if parts else np.zeros(0)
+
+
+def _sideways(done: Done, sustained: Done) -> dict[str, Any]:
+    landing = [
+        r["summary"]["landing_error_median_mm"]
+        for _, r in sustained
+        if r["summary"].get("landing_error_median_mm") is not None
+    ]
+    return {
+        "landing_error_median_mm": float(np.median(landing)) if landing else None,
+        "landing_error_worst_case_mm": float(np.max(landing)) if landing else None,
+        "cases_with_intermediate_bounces": sum(
+            1 for _, r in done if r["summary"].get("intermediate_bounces", 0) > 0
+        ),
+        "intermediate_bounces": _sum(done, "intermediate_bounces"),
     }
