@@ -31,6 +31,7 @@ Frames and units (SI, radians):
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 from typing import Literal, Protocol, runtime_checkable
 
@@ -61,8 +62,12 @@ class PlatformLimits:
     """The robot's limits, enforced where a setpoint leaves the station.
 
     ``stroke`` bounds ``|x|, |y|, |z|`` of the pose (m) together; ``stroke_single``
-    allows more along one axis while the other two are near zero (T-Flex: 100 mm along
-    one axis, 50 mm in x, y, z together). ``tilt`` bounds the rotation-vector norm (rad).
+    allows more along one axis while the other two stay within a tenth of their stroke
+    (T-Flex: 100 mm along one axis, 50 mm in x, y, z together). ``tilt`` bounds the
+    rotation-vector norm (rad). ``velocity`` (m/s) and ``acceleration`` (m/s^2) bound each
+    translational axis; ``angular_velocity`` (rad/s) and ``angular_acceleration``
+    (rad/s^2) each component of the rotation vector's rate; ``inf``: the plant names no
+    such limit (the thesis's lumped models prescribe the plate's tilt directly).
     """
 
     stroke: tuple[float, float, float]
@@ -70,6 +75,8 @@ class PlatformLimits:
     velocity: float
     acceleration: float
     stroke_single: float | None = None
+    angular_velocity: float = math.inf
+    angular_acceleration: float = math.inf
 
 
 @dataclass(frozen=True, slots=True)

@@ -25,7 +25,7 @@ from app.bounce.bouncer import BounceParams, Bouncer
 from app.bounce.calibration import OnlineCalibration
 from app.plant import Fault, Plant, PlatformStates, SampleBatch, SetpointHorizon
 from app.sensing import SensingBlock, sensing_for
-from app.station.guard import GuardState, SetpointGuard
+from app.station.guard import GuardState, SetpointGuard, state_before
 
 
 @dataclass(frozen=True, slots=True)
@@ -71,6 +71,8 @@ class ControlLoop:
         impulse absorbed); fed with every tick's events, it sets the bouncer's gain."""
         self._guard_state = GuardState.at_rest()
         self._plan: SetpointHorizon | None = None
+        self._plan_start = self._guard_state
+        """The state the current plan continues from (where a new one may start before it)."""
         self._hint: float | None = None
         self._t = 0.0
         self._drop_height: float | None = None
@@ -149,6 +151,7 @@ class ControlLoop:
         self.plant.reset()
         self._guard_state = GuardState.at_rest()
         self._plan = None
+        self._plan_start = self._guard_state
         self._hint = None
         self._t = 0.0
         self._paced_until = 0.0
@@ -194,8 +197,9 @@ class ControlLoop:
 
     def _send(self, plan: SetpointHorizon) -> tuple[Fault, ...]:
         """Guard a new plan, keep it, and send it (whole, or its first window)."""
-        result = self.guard.apply(plan, self._guard_state_at(float(plan.t[0])))
-        self._plan = result.horizon
+        start = self._guard_state_at(float(plan.t[0]))
+        result = self.guard.apply(plan, start)
+        self._plan, self._plan_start = result.horizon, start
         if self.plant.spec.horizon is None:
             self.plant.command(result.horizon)
             self._guard_state = result.state
@@ -204,18 +208,14 @@ class ControlLoop:
         return result.faults
 
     def _guard_state_at(self, t0: float) -> GuardState:
-        """The commanded pose and velocity one tick before ``t0``: where a new plan starts."""
+        """The commanded pose and rates one tick before ``t0``: where a new plan starts."""
         tick = self.plant.spec.tick
         plan = self._plan
         if plan is None:
-            return GuardState(t0 - tick, self._guard_state.pose.copy(), np.zeros(3))
-        # the setpoint one tick before t0 (half a tick of slack: plan times carry rounding)
-        before = t0 - 0.5 * tick
-        times = plan.t
-        k = min(max(int(times.searchsorted(before)) - 1, 0), len(times) - 1)
-        moving = float(times[0]) < before <= float(times[-1]) and len(plan.twist) > 0
-        vel = plan.twist[k, :3].copy() if moving else np.zeros(3)
-        return GuardState(t0 - tick, plan.pose[k].copy(), vel)
+            return GuardState(t0 - tick, self._guard_state.pose.copy(), np.zeros(6))
+        # the setpoint before t0 (half a tick of slack: plan times carry rounding)
+        last = state_before(plan, t0 - 0.5 * tick, self._plan_start)
+        return GuardState(t0 - tick, last.pose, last.velocity)
 
     def _send_window(self) -> None:
         plan = self._plan

@@ -276,7 +276,22 @@ class TFlexDescription:
             velocity=self.max_velocity,
             acceleration=self.max_acceleration,
             stroke_single=self.stroke_single,
+            angular_velocity=self.max_angular_velocity,
+            angular_acceleration=self.max_angular_acceleration,
         )
+
+    @property
+    def max_angular_velocity(self) -> float:
+        """Rotation-rate limit (rad/s): ``v_max / r_p``. A platform turning at w moves its
+        rod anchors (at ``platform_radius``) at up to w r_p, so at this rate the anchors
+        and the actuators move no faster than in a translation at the velocity limit."""
+        return self.max_velocity / self.platform_radius
+
+    @property
+    def max_angular_acceleration(self) -> float:
+        """Rotational acceleration limit (rad/s^2): ``a_max / r_p``, the anchors'
+        acceleration at the translational limit (the same reasoning as the rate)."""
+        return self.max_acceleration / self.platform_radius
 
 
 TFLEX = TFlexDescription()
@@ -285,5 +300,6 @@ TFLEX = TFlexDescription()
 
 def limits(desc: TFlexDescription = TFLEX) -> PlatformLimits:
     """The T-Flex's limits: stroke +-50 mm in x, y, z together (+-100 mm along one axis),
-    tilt 10 deg, 1 m/s, 18 g."""
+    tilt 10 deg, 1 m/s, 18 g; rotation 8.3 rad/s and 1470 rad/s^2 (v_max and a_max at the
+    platform's anchor radius, 0.12 m)."""
     return desc.limits()
