@@ -1,7 +1,11 @@
-"""The bridge over loopback UDP: client, virtual target and fault relay, for real.
+"""The bridge over loopback UDP: client, virtual target and fault relay.
 
 The target serves the ideal kinematic platform (app.bridge.kinematic): what the client
-reads is exactly what it commanded, so every fault shows up as a clean difference.
+reads is exactly what it commanded, so every fault shows up as a clean difference. The
+tests run on one simulated clock (app.bridge.lockstep): real sockets and datagrams, the
+target's plant read one tick at a time while the station waits, so an outcome never
+depends on the machine's load; two tests run the same on the real clock, the target
+serving from a thread of its own.
 """
 
 from __future__ import annotations
@@ -16,17 +20,58 @@ import pytest
 
 from app.bridge import protocol as pr
 from app.bridge.client import BridgeConfig, BridgeError, BridgePlant
+from app.bridge.clock import Address
 from app.bridge.kinematic import KinematicPlant
+from app.bridge.lockstep import Lockstep
 from app.bridge.relay import FaultRelay, LinkFaults, RelayConfig
 from app.bridge.target import TargetConfig, VirtualTarget
 from app.plant import Plant, SampleBatch, SetpointHorizon
 
 
 @pytest.fixture
-def target() -> Iterator[VirtualTarget]:
+def world() -> Lockstep:
+    return Lockstep()
+
+
+@pytest.fixture
+def target(world: Lockstep) -> Iterator[VirtualTarget]:
+    t = VirtualTarget(KinematicPlant(), port=0, clock=world).start()
+    yield t
+    t.stop()
+
+
+@pytest.fixture
+def real_target() -> Iterator[VirtualTarget]:
     t = VirtualTarget(KinematicPlant(), port=0).start()
     yield t
     t.stop()
+
+
+class Raw:
+    """A bare UDP socket on loopback that speaks to the target on the lockstep clock."""
+
+    def __init__(self, world: Lockstep) -> None:
+        self.world = world
+        self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        self.sock.bind(("127.0.0.1", 0))
+        h, p = self.sock.getsockname()[:2]
+        self.address: Address = (str(h), int(p))
+
+    def send(self, data: bytes, to: Address) -> None:
+        self.sock.sendto(data, to)
+        self.world.sent(to)
+
+    def recv_all(self) -> list[bytes]:
+        """What the target sent here so far."""
+        out = []
+        self.sock.settimeout(self.world.grace)
+        while self.world.in_flight(self.address):
+            out.append(self.sock.recv(2048))
+            self.world.received(self.address)
+        return out
+
+    def close(self) -> None:
+        self.sock.close()
 
 
 def _hold(bp: BridgePlant, z: float) -> None:
@@ -38,10 +83,10 @@ def _hold(bp: BridgePlant, z: float) -> None:
 
 
 def _pump(bp: BridgePlant, seconds: float, z: float | None = None) -> list[SampleBatch]:
-    """Read for ``seconds`` (wall clock), commanding height ``z`` after each batch."""
+    """Read for ``seconds`` (the plant's clock), commanding height ``z`` after each batch."""
     out = []
-    end = time.monotonic() + seconds
-    while time.monotonic() < end:
+    end = bp._clock.now() + seconds
+    while bp._clock.now() < end:
         b = bp.read()
         out.append(b)
         if z is not None and len(b):
@@ -55,11 +100,10 @@ def _until(
     z: float | None = None,
     timeout: float = 5.0,
 ) -> list[SampleBatch]:
-    """Read (commanding ``z``) until ``done(batches)``; a generous deadline, so that a
-    loaded machine makes the test slower, not wrong."""
+    """Read (commanding ``z``) until ``done(batches)``, for at most ``timeout`` s."""
     out: list[SampleBatch] = []
-    end = time.monotonic() + timeout
-    while time.monotonic() < end:
+    end = bp._clock.now() + timeout
+    while bp._clock.now() < end:
         out += _pump(bp, 0.01, z)
         if done(out):
             return out
@@ -76,6 +120,7 @@ def _at(z: float) -> Callable[[list[SampleBatch]], bool]:
 
 
 def _wait(cond: Callable[[], bool], timeout: float = 5.0) -> None:
+    """On the real clock: wait for ``cond`` (a thread's doing), for at most ``timeout``."""
     end = time.monotonic() + timeout
     while not cond():
         if time.monotonic() > end:
@@ -91,7 +136,10 @@ def _times(batches: list[SampleBatch]) -> np.ndarray:
     return np.concatenate([b.t for b in batches]) if batches else np.zeros(0)
 
 
-def test_spec_samples_and_setpoints_flow(target: VirtualTarget) -> None:
+def test_spec_samples_and_setpoints_flow(real_target: VirtualTarget) -> None:
+    """On the real clock: the target serving from its thread, the station's re-sender in
+    a thread of its own."""
+    target = real_target
     bp = BridgePlant(target.address)
     try:
         assert isinstance(bp, Plant)
@@ -114,29 +162,33 @@ def test_spec_samples_and_setpoints_flow(target: VirtualTarget) -> None:
     assert target.stats().setpoints_applied > 0
 
 
-def test_watchdog_after_20_ms_without_samples(target: VirtualTarget) -> None:
-    bp = BridgePlant(target.address)
+def test_watchdog_after_20_ms_without_samples(world: Lockstep, target: VirtualTarget) -> None:
+    bp = BridgePlant(target.address, clock=world)
     try:
         _until(bp, lambda bs: sum(len(b) for b in bs) > 20)
         target.stop()
-        t_stop = time.monotonic()
-        batches = _pump(bp, 0.08)
-        empty = [b for b in batches if len(b) == 0]
-        assert empty, "reads must return (empty) without the target"
-        wd = [b for b in batches if any(f.code == "bridge.watchdog" for f in b.faults)]
-        assert wd and all(len(b) == 0 for b in wd)
-        t_stats = time.monotonic()
+        age = bp.stats().last_sample_age
+        assert age is not None
+        t_last = world.now() - age  # the last sample's arrival
+        reads = []
+        while world.now() < t_last + 0.08:
+            b = bp.read()
+            reads.append((world.now(), b))
+        assert all(len(b) == 0 for _, b in reads), "reads return (empty) without the target"
+        up = [t for t, b in reads if "bridge.watchdog" in _codes([b])]
+        # up with the first read more than 20 ms after the last sample, and it stays up
+        assert t_last + 0.02 < up[0] <= t_last + 0.02 + bp.config.read_timeout + 1e-9
+        assert up == [t for t, _ in reads if t >= up[0]]
         s = bp.stats()
-        assert s.watchdog_active and s.watchdog_trips >= 1 and not s.connected
-        # a datagram already in flight when the target stopped may land just after
-        assert s.last_sample_age is not None and s.last_sample_age >= t_stats - t_stop - 0.005
+        assert s.watchdog_active and s.watchdog_trips == 1 and not s.connected
+        assert s.last_sample_age == pytest.approx(world.now() - t_last, abs=1e-9)
     finally:
         bp.close()
 
 
-def test_foreign_datagrams_are_ignored_and_counted(target: VirtualTarget) -> None:
-    bp = BridgePlant(target.address)
-    intruder = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+def test_foreign_datagrams_are_ignored_and_counted(world: Lockstep, target: VirtualTarget) -> None:
+    bp = BridgePlant(target.address, clock=world)
+    intruder = Raw(world)
     try:
         _pump(bp, 0.05)
         z = np.zeros((1, 6))
@@ -144,7 +196,7 @@ def test_foreign_datagrams_are_ignored_and_counted(target: VirtualTarget) -> Non
             0, 0, target.boot, 0, 0, 0, np.array([1e6]), z + 9, z, z, np.zeros(1, np.uint32)
         )
         for data in (pr.encode(fake, 123456), b"garbage", pr.encode(pr.Heartbeat(0.0), 1)):
-            intruder.sendto(data, bp.local_address)
+            intruder.send(data, bp.local_address)
         batches = _pump(bp, 0.1)
         s = bp.stats()
         assert s.foreign == 3
@@ -155,7 +207,9 @@ def test_foreign_datagrams_are_ignored_and_counted(target: VirtualTarget) -> Non
         bp.close()
 
 
-def test_relay_faults_are_survived_counted_and_ignored(target: VirtualTarget) -> None:
+def test_relay_faults_are_survived_counted_and_ignored(
+    world: Lockstep, target: VirtualTarget
+) -> None:
     faults = LinkFaults(
         loss=0.1,
         delay=0.001,
@@ -165,16 +219,14 @@ def test_relay_faults_are_survived_counted_and_ignored(target: VirtualTarget) ->
         garbage=0.1,
         corrupt=0.05,
     )
-    with FaultRelay(target.address, config=RelayConfig(faults, faults, seed=7)) as relay:
-        bp = BridgePlant(relay.address)
+    cfg = RelayConfig(faults, faults, seed=7)
+    with FaultRelay(target.address, config=cfg, clock=world) as relay:
+        bp = BridgePlant(relay.address, clock=world)
         try:
             batches = _pump(bp, 1.0, z=0.02)
             t = _times(batches)
-            # setpoints get through (again, should a starved machine have let the target
-            # time out: then after a reset)
-            if target.stats().timeouts:
-                bp.reset()
-            _until(bp, _at(0.02), z=0.02)
+            assert _at(0.02)(batches)  # setpoints got through
+            assert target.stats().timeouts == 0
         finally:
             bp.close()
         rs = relay.stats()
@@ -182,8 +234,7 @@ def test_relay_faults_are_survived_counted_and_ignored(target: VirtualTarget) ->
     assert np.all(np.diff(t) > 0)  # in order, no duplicate, whatever the link did
     assert s.batches_lost > 0 and 0.03 < s.loss < 0.3, s
     # each batch repeats the previous two batches' samples: lost batches cost fewer
-    # samples (none at one sample a batch unless three in a row are lost; a loaded
-    # machine's catch-up batches of several samples are repeated only partly)
+    # samples (none at one sample a batch unless three in a row are lost)
     assert s.samples_missing < s.batches_lost, s
     assert s.stale_samples > 0
     assert s.duplicates > 0 and s.reordered > 0
@@ -193,10 +244,12 @@ def test_relay_faults_are_survived_counted_and_ignored(target: VirtualTarget) ->
     assert target.stats().garbage > 0  # the target saw (and survived) junk too
 
 
-def test_wrong_protocol_version_is_a_fault_and_ignored(target: VirtualTarget) -> None:
+def test_wrong_protocol_version_is_a_fault_and_ignored(
+    world: Lockstep, target: VirtualTarget
+) -> None:
     cfg = BridgeConfig(fault_hold=0.1)
-    with FaultRelay(target.address) as relay:
-        bp = BridgePlant(relay.address, config=cfg)
+    with FaultRelay(target.address, clock=world) as relay:
+        bp = BridgePlant(relay.address, config=cfg, clock=world)
         try:
             _until(bp, _at(0.01), z=0.01)
             relay.set_faults(to_station=LinkFaults(wrong_version=1.0))
@@ -227,19 +280,22 @@ def test_wrong_protocol_version_is_a_fault_and_ignored(target: VirtualTarget) ->
 
 @pytest.mark.parametrize("same_boot", [False, True], ids=["new-boot", "sequence-reset"])
 def test_target_restart_is_detected_and_the_link_resumes(
-    target: VirtualTarget, same_boot: bool
+    world: Lockstep, target: VirtualTarget, same_boot: bool
 ) -> None:
     """A restarted target: a new boot id, or (a target without one) only its sequence
     numbers starting again."""
     host, port = target.address
-    bp = BridgePlant((host, port))
+    bp = BridgePlant((host, port), clock=world)
     try:
         _until(bp, _at(0.01), z=0.01)
         _until(bp, lambda bs: sum(len(b) for b in bs) > 100)  # sequence well past 64
         boot = bp.stats().boot
         target.stop()
-        time.sleep(0.03)
-        with VirtualTarget(KinematicPlant(), host, port, boot=boot if same_boot else None) as t2:
+        world.advance(0.03)
+        again = VirtualTarget(
+            KinematicPlant(), host, port, boot=boot if same_boot else None, clock=world
+        )
+        with again as t2:
             batches = _until(
                 bp,
                 lambda bs: (
@@ -257,13 +313,13 @@ def test_target_restart_is_detected_and_the_link_resumes(
         bp.close()
 
 
-def test_target_ramps_to_neutral_when_setpoints_stop() -> None:
+def test_target_ramps_to_neutral_when_setpoints_stop(world: Lockstep) -> None:
     cfg = TargetConfig(ramp_min_time=0.2)
-    with VirtualTarget(KinematicPlant(), port=0, config=cfg) as target:
-        bp = BridgePlant(target.address, config=BridgeConfig(loop_stall=0.05))
+    with VirtualTarget(KinematicPlant(), port=0, config=cfg, clock=world) as target:
+        bp = BridgePlant(target.address, config=BridgeConfig(loop_stall=0.05), clock=world)
         try:
             _until(bp, _at(0.03), z=0.03)
-            time.sleep(0.2)  # the loop stalls: keepalive stops after 50 ms, then silence
+            world.advance(0.2)  # the loop stalls: keepalive stops after 50 ms, then silence
             batches = _until(  # setpoints again: ignored while latched
                 bp, lambda bs: _at(0.0)(bs) and "AT_NEUTRAL" in bp.stats().target_state, z=0.03
             )
@@ -282,8 +338,8 @@ def test_target_ramps_to_neutral_when_setpoints_stop() -> None:
             bp.close()
 
 
-def test_estop_latches_until_reset(target: VirtualTarget) -> None:
-    bp = BridgePlant(target.address)
+def test_estop_latches_until_reset(world: Lockstep, target: VirtualTarget) -> None:
+    bp = BridgePlant(target.address, clock=world)
     try:
         _until(bp, _at(0.01), z=0.01)
         bp.estop()
@@ -299,9 +355,9 @@ def test_estop_latches_until_reset(target: VirtualTarget) -> None:
 
 
 def test_setpoints_outside_the_workspace_are_refused_by_the_target(
-    target: VirtualTarget,
+    world: Lockstep, target: VirtualTarget
 ) -> None:
-    bp = BridgePlant(target.address)
+    bp = BridgePlant(target.address, clock=world)
     try:
         _until(bp, _at(0.01), z=0.01)
         # far beyond any stroke, as if the station's guard had failed
@@ -311,61 +367,59 @@ def test_setpoints_outside_the_workspace_are_refused_by_the_target(
         bp.close()
 
 
-def test_partial_and_stale_horizons_are_not_applied(target: VirtualTarget) -> None:
+def test_partial_and_stale_horizons_are_not_applied(world: Lockstep, target: VirtualTarget) -> None:
     """A raw station: part 1 without part 0, and an older horizon after a newer one."""
-    s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-    s.settimeout(1.0)
+    s = Raw(world)
     try:
-        s.sendto(pr.encode(pr.Hello(0.0), 1), target.address)
-        s.sendto(pr.encode(pr.Command(pr.MsgType.ENABLE, 1, 0.0), 2), target.address)
-        time.sleep(0.02)
+        s.send(pr.encode(pr.Hello(0.0), 1), target.address)
+        s.send(pr.encode(pr.Command(pr.MsgType.ENABLE, 1, 0.0), 2), target.address)
+        world.advance(0.02)
         one = np.ones((1, 6)) * 0.001
 
         def sp(seq: int, hid: int, part: int, parts: int) -> None:
             msg = pr.SetpointHorizonMsg(0.0, hid, part, parts, np.array([100.0]), one)
-            s.sendto(pr.encode(msg, seq), target.address)
+            s.send(pr.encode(msg, seq), target.address)
 
         sp(3, 10, 0, 1)
         sp(4, 12, 1, 2)  # part 0 of horizon 12 never came
         sp(5, 9, 0, 1)  # older than 10
         sp(6, 10, 0, 1)  # a duplicate of the applied one
-        time.sleep(0.05)
+        world.advance(0.002)
         st = target.stats()
         assert st.setpoints_applied == 1 and st.setpoints_ignored == 3
     finally:
         s.close()
 
 
-def test_target_survives_garbage_and_answers_hello(target: VirtualTarget) -> None:
-    s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-    s.settimeout(1.0)
+def test_target_survives_garbage_and_answers_hello(world: Lockstep, target: VirtualTarget) -> None:
+    s = Raw(world)
     try:
-        s.sendto(pr.encode(pr.Hello(0.0), 1), target.address)
+        s.send(pr.encode(pr.Hello(0.0), 1), target.address)
         for junk in (b"", b"TFLX", b"\xff" * 100, pr.encode(pr.Hello(0.0), 2)[:-1]):
-            s.sendto(junk, target.address)
-        s.sendto(pr.encode(pr.Hello(0.0), 3, version=7), target.address)
-        s.sendto(pr.encode(pr.Hello(0.0), 4), target.address)
+            s.send(junk, target.address)
+        s.send(pr.encode(pr.Hello(0.0), 3, version=7), target.address)
+        s.send(pr.encode(pr.Hello(0.0), 4), target.address)
+        world.advance(0.002)
         kinds = set()
-        for _ in range(50):
-            dg = pr.decode(s.recv(2048))
+        for data in s.recv_all():
+            dg = pr.decode(data)
             kinds.add(type(dg.message).__name__)
             if isinstance(dg.message, pr.ErrorReport):
                 kinds.add(dg.message.fault_code)
-            if {"Spec", "bridge.version"} <= kinds:
-                break
-        assert {"Spec", "bridge.version"} <= kinds
+        assert {"Spec", "bridge.version", "SampleBatchMsg"} <= kinds
         st = target.stats()
         assert st.garbage == 4 and st.wrong_version == 1 and st.handler_errors == 0
     finally:
         s.close()
 
 
-def test_bad_target_addresses_are_clear_errors() -> None:
+def test_bad_target_addresses_are_clear_errors(world: Lockstep) -> None:
     quiet = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
     quiet.bind(("127.0.0.1", 0))
     try:
         with pytest.raises(BridgeError, match=r"no SPEC from the target .* within 0.2 s"):
-            BridgePlant(quiet.getsockname(), config=BridgeConfig(hello_timeout=0.2))
+            BridgePlant(quiet.getsockname(), config=BridgeConfig(hello_timeout=0.2), clock=world)
+        assert world.now() == pytest.approx(0.2)
     finally:
         quiet.close()
     with pytest.raises(BridgeError, match="port 0"):
@@ -382,28 +436,41 @@ def test_bad_target_addresses_are_clear_errors() -> None:
         bp.close()
 
 
-def test_a_loop_that_plans_for_100_ms_does_not_trip_the_target(target: VirtualTarget) -> None:
-    bp = BridgePlant(target.address)  # keepalive on, loop_stall 0.15 s
+@pytest.mark.parametrize("stall", [0.1, 0.2])
+def test_a_loop_that_plans_for_100_ms_does_not_trip_the_target(
+    world: Lockstep, target: VirtualTarget, stall: float
+) -> None:
+    """The re-sender keeps the target fed through a long loop iteration (up to
+    ``loop_stall``, 0.15 s); a loop stalled for longer lets the target time out."""
+    bp = BridgePlant(target.address, clock=world)  # keepalive on, loop_stall 0.15 s
     try:
         _until(bp, _at(0.02), z=0.02)
-        bp.clear_response_times()
-        time.sleep(0.1)  # one long iteration (a plan computed on a loaded machine)
+        sent = bp.stats().setpoint_datagrams
+        world.advance(stall)  # one long iteration (a plan computed on a loaded machine)
+        resent = bp.stats().setpoint_datagrams - sent
         batches = _pump(bp, 0.1, z=0.02)
-        if bp.stats().stall_max > 0.04:
-            pytest.skip(f"the process was not scheduled for {bp.stats().stall_max:.3f} s")
-        assert "bridge.setpoint_timeout" not in _codes(batches)
-        assert target.stats().timeouts == 0
-        assert _at(0.02)(batches)
+        if stall < bp.config.loop_stall:
+            # checked every 5 ms, sent when the last went 10 ms ago or more: every 10-15 ms
+            assert resent >= stall / (1.5 * bp.config.resend_interval) - 1
+            assert "bridge.setpoint_timeout" not in _codes(batches)
+            assert target.stats().timeouts == 0
+            assert _at(0.02)(batches)
+        else:  # re-sent for loop_stall, then silence: the target's 50 ms timeout acts
+            assert 0 < resent <= bp.config.loop_stall / bp.config.resend_interval + 1
+            assert "bridge.setpoint_timeout" in _codes(batches)
+            assert target.stats().timeouts == 1
     finally:
         bp.close()
 
 
-def test_bridge_params_build_the_plant_and_name_bad_addresses(target: VirtualTarget) -> None:
+def test_bridge_params_build_the_plant_and_name_bad_addresses(
+    real_target: VirtualTarget,
+) -> None:
     from pydantic import ValidationError
 
     from app.bridge.client import BridgeParams, make_bridge, parse_hostport
 
-    host, port = target.address
+    host, port = real_target.address
     bp = make_bridge({"target": f"{host}:{port}", "local": "127.0.0.1:0"})
     try:
         assert bp.spec.name == "bridge:kinematic" and bp.paces_loop
@@ -419,16 +486,19 @@ def test_bridge_params_build_the_plant_and_name_bad_addresses(target: VirtualTar
         BridgeParams(target="a:1", watchdog=0.0)
 
 
-def test_each_batch_repeats_the_previous_two_batches(target: VirtualTarget) -> None:
-    s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-    s.settimeout(1.0)
+def test_each_batch_repeats_the_previous_two_batches(
+    world: Lockstep, target: VirtualTarget
+) -> None:
+    s = Raw(world)
     try:
-        s.sendto(pr.encode(pr.Hello(0.0), 1), target.address)
+        s.send(pr.encode(pr.Hello(0.0), 1), target.address)
+        world.advance(0.06)
         batches: list[np.ndarray] = []
-        while len(batches) < 60:
-            m = pr.decode(s.recv(2048)).message
+        for data in s.recv_all():
+            m = pr.decode(data).message
             if isinstance(m, pr.SampleBatchMsg):
                 batches.append(m.t)
+        assert len(batches) == 60
         new = [batches[0]]  # the samples each batch adds
         for prev, b in itertools.pairwise(batches):
             new.append(b[b > prev[-1]])
@@ -439,13 +509,13 @@ def test_each_batch_repeats_the_previous_two_batches(target: VirtualTarget) -> N
         s.close()
 
 
-def test_drop_ball_over_the_protocol_on_a_simulation_target() -> None:
+def test_drop_ball_over_the_protocol_on_a_simulation_target(world: Lockstep) -> None:
     """DROP_BALL (simulation targets only): the lumped plant's ball falls and hits the
     plate; the contact force comes back through the bridge in tau_z = -F_c."""
     from sim.lumped import LumpedParams, LumpedPlant1D
 
-    with VirtualTarget(LumpedPlant1D(LumpedParams()), port=0) as target:
-        bp = BridgePlant(target.address)
+    with VirtualTarget(LumpedPlant1D(LumpedParams()), port=0, clock=world) as target:
+        bp = BridgePlant(target.address, clock=world)
         try:
             assert bp.spec.can_drop_ball and bp.simulated
             _until(bp, lambda bs: sum(len(b) for b in bs) > 10)
@@ -456,25 +526,30 @@ def test_drop_ball_over_the_protocol_on_a_simulation_target() -> None:
             f = -np.concatenate([b.tau[:, 2] for b in batches])
             t_hit = t[np.argmax(f > 1.0)]
             assert 0.1 < t_hit - t[0] < 0.5
-            assert target.stats().commands_applied >= 2  # ENABLE, DROP_BALL (once)
+            assert target.stats().commands_applied == 2  # ENABLE, DROP_BALL (once)
         finally:
             bp.close()
 
 
-def test_late_setpoints_are_applied_from_the_next_tick(target: VirtualTarget) -> None:
+def test_late_setpoints_are_applied_from_the_next_tick(
+    world: Lockstep, target: VirtualTarget
+) -> None:
     """A horizon whose start already passed at the target (link latency): the target
     applies the rest from its next tick on, the pose there interpolated."""
-    bp = BridgePlant(target.address)
+    # every datagram to the target 3 ms late: the horizon's first 3 ms are past on arrival
+    late = RelayConfig(to_target=LinkFaults(delay=0.003))
+    relay = FaultRelay(target.address, config=late, clock=world).start()
+    bp = BridgePlant(relay.address, clock=world)
     try:
         batches = _until(bp, lambda bs: sum(len(b) for b in bs) > 10)
         t_now = _times(batches)[-1]
         pose = np.zeros((2, 6))
         pose[:, 2] = [0.0, 0.02]  # a ramp that began 50 ms ago and ends in 50 ms
         bp.command(SetpointHorizon(np.array([t_now - 0.05, t_now + 0.05]), pose))
+        applied = target.stats().setpoints_applied
         after = _until(bp, _at(0.02))
-        # whether the target counts the horizon late depends on which datagram reaches it
-        # first: command() sends it whole, while the client's re-sender sends only what
-        # is still ahead; either way the pose must continue on the original line
+        st = target.stats()
+        assert st.setpoints_late == st.setpoints_applied > applied
         z = np.concatenate([b.q[:, 2] for b in after if len(b)])
         tz = _times([b for b in after if len(b)])
         mid = (tz > t_now + 0.01) & (tz < t_now + 0.04)
@@ -482,23 +557,24 @@ def test_late_setpoints_are_applied_from_the_next_tick(target: VirtualTarget) ->
         assert np.allclose(z[mid], expected, atol=1e-9)  # on the original line
     finally:
         bp.close()
+        relay.stop()
 
 
 def test_a_target_that_stops_on_its_own_is_an_error_with_the_batch_that_shows_it(
-    target: VirtualTarget,
+    world: Lockstep, target: VirtualTarget
 ) -> None:
     """The target's own stop (its panel, a drive): the station reads the status bits of
     every batch and reports ``bridge.disabled`` (an error: the station goes to fault) in
     the very read whose batch first shows the target disabled; never before it was
     enabled, nor after the station's own reset."""
-    bp = BridgePlant(target.address)
+    bp = BridgePlant(target.address, clock=world)
     try:
         start = _until(bp, _at(0.01), z=0.01)  # enabled, tracking
         assert not {"bridge.disabled", "bridge.not_tracking"} & _codes(start)
         target.local_stop()
-        end = time.monotonic() + 5.0
+        t_stop = world.now()
         while True:
-            assert time.monotonic() < end, bp.stats()
+            assert world.now() < t_stop + 0.01, bp.stats()
             b = bp.read()
             if len(b):
                 _hold(bp, 0.01)
@@ -507,6 +583,7 @@ def test_a_target_that_stops_on_its_own_is_an_error_with_the_batch_that_shows_it
             assert "bridge.disabled" not in _codes([b])
         faults = [f for f in b.faults if f.code == "bridge.disabled"]
         assert len(faults) == 1 and faults[0].severity == "error"
+        assert world.now() == pytest.approx(t_stop + 0.001)  # the target's next tick
         assert "bridge.disabled" in _codes(_pump(bp, 0.02, z=0.01))  # while it lasts
         bp.reset()  # the operator resets: enabled again, no fault
         after = _until(bp, _at(0.01), z=0.01)

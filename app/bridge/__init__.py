@@ -8,4 +8,9 @@
 - ``app.bridge.relay``: a fault-injecting UDP relay for tests and benchmarks.
 - ``app.bridge.bench``: ``python -m app.bridge.bench``, sample arrival to setpoint
   departure.
+- ``app.bridge.clock``: the time every end lives on (the real clock by default);
+  ``app.bridge.lockstep``: simulated time for all ends in one thread, the target
+  stepped with the station over real UDP (the tests).
+- ``app.bridge.status``: the target's status bits as faults; ``app.bridge.udp``: the
+  station's socket; ``app.bridge.track``: setpoint bookkeeping of both ends.
 """

@@ -12,24 +12,20 @@ are ignored and counted. Faults are data in every batch (see :meth:`BridgePlant.
 
 from __future__ import annotations
 
-import contextlib
 import dataclasses
 import math
-import select
-import socket
-import struct
 import threading
-import time
 from collections import deque
+from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field, field_validator
 
+from app.bridge.clock import REAL_CLOCK, Clock, Periodic
 from app.bridge.protocol import (
     ERROR_FAULT_CODES,
-    MAX_DATAGRAM,
     MAX_POINTS,
     Command,
     DropBall,
@@ -50,15 +46,10 @@ from app.bridge.protocol import (
 )
 from app.bridge.status import StatusWatch
 from app.bridge.track import SetpointTrack, window_rows
+from app.bridge.udp import BridgeError, StationSocket, resolve
 from app.plant import Fault, FloatArray, PlantSpec, SampleBatch, SetpointHorizon
 
-# Linux: SO_TIMESTAMPNS (kernel receive time, CLOCK_REALTIME); Python does not export it.
-_SO_TIMESTAMPNS = 35
 _REORDER_WINDOW = 64  # datagrams; a sequence further back than this is a target restart
-
-
-class BridgeError(RuntimeError):
-    """The bridge could not be set up (no target answering, bad address)."""
 
 
 @dataclass(frozen=True, slots=True)
@@ -191,6 +182,28 @@ def make_bridge(params: dict[str, Any]) -> BridgePlant:
     return BridgeParams(**params).plant()
 
 
+_COUNTERS = (
+    "datagrams_in",
+    "datagrams_out",
+    "samples_in",
+    "expected",
+    "received",
+    "duplicates",
+    "reordered",
+    "stale",
+    "missing",
+    "overflow",
+    "garbage",
+    "wrong_version",
+    "foreign",
+    "restarts",
+    "watchdog_trips",
+    "setpoint_datagrams",
+    "commands_sent",
+    "target_errors",
+)
+
+
 class _Pending:
     __slots__ = ("msg", "sent", "tries")
 
@@ -198,18 +211,6 @@ class _Pending:
         self.msg = msg
         self.sent = -math.inf
         self.tries = 0
-
-
-def _resolve(addr: tuple[str, int]) -> tuple[str, int]:
-    host, port = addr
-    if not 0 < int(port) < 65536:
-        raise BridgeError(f"target port {port}: must be 1..65535")
-    try:
-        info = socket.getaddrinfo(host, int(port), socket.AF_INET, socket.SOCK_DGRAM)
-    except socket.gaierror as e:
-        raise BridgeError(f"target host {host!r}: {e}") from e
-    ip, p = info[0][4][:2]
-    return str(ip), int(p)
 
 
 class BridgePlant:
@@ -229,27 +230,31 @@ class BridgePlant:
         spec: PlantSpec | None = None,
         *,
         config: BridgeConfig | None = None,
+        clock: Clock = REAL_CLOCK,
     ) -> None:
         self.config = cfg = config or BridgeConfig()
-        self.target = _resolve(target)
-        self._sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-        try:
-            self._sock.bind(local)
-        except OSError as e:
-            self._sock.close()
-            raise BridgeError(f"cannot bind the bridge socket to {local}: {e}") from e
-        self._sock.setblocking(False)
-        with contextlib.suppress(OSError):
-            self._sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 1 << 20)
-        try:
-            self._sock.setsockopt(socket.SOL_SOCKET, _SO_TIMESTAMPNS, 1)
-            self._kernel_ts = True
-        except OSError:
-            self._kernel_ts = False
+        self._clock = clock
+        self.target = resolve(target)
+        self._udp = StationSocket(local, clock)
+        self._init_state()
+        self._hello(self._t_open)
+        if spec is None:
+            spec = self._await_spec()
+        self._spec = dataclasses.replace(spec, lookahead=False, horizon=None)
+        self._loop_alive = clock.now()
+        if cfg.enable:
+            self.enable()
+        self._keepalive: Periodic | None = None
+        if cfg.keepalive:
+            self._ka_last = clock.now()
+            self._keepalive = clock.every(
+                cfg.resend_interval / 2, self._keepalive_once, "bridge-keepalive"
+            )
+
+    def _init_state(self) -> None:
         self._lock = threading.Lock()
         self._io = threading.RLock()  # socket sends and the plan: loop and keepalive threads
         self._closed = threading.Event()
-        self._keepalive: threading.Thread | None = None
         self._seq = 0
         self._cmd_id = 0
         self._horizon_id = 0
@@ -267,7 +272,7 @@ class BridgePlant:
         self._watch = StatusWatch()
         self._target_spec: PlantSpec | None = None
         self._simulated = False
-        now = time.monotonic()
+        now = self._clock.now()
         self._t_open = now
         self._last_sample = -math.inf
         self._last_hello = -math.inf
@@ -280,58 +285,31 @@ class BridgePlant:
         self._resp_arrival: int | None = None  # oldest arrival in the last batch read
         self._pending_arrival: int | None = None  # oldest arrival not yet read
         self._responses: deque[float] = deque(maxlen=20_000)
-        self._c = dict.fromkeys(
-            [
-                "datagrams_in",
-                "samples_in",
-                "expected",
-                "received",
-                "duplicates",
-                "reordered",
-                "stale",
-                "missing",
-                "overflow",
-                "garbage",
-                "wrong_version",
-                "foreign",
-                "restarts",
-                "watchdog_trips",
-                "setpoint_datagrams",
-                "commands_sent",
-                "target_errors",
-            ],
-            0,
-        )
+        self._c = dict.fromkeys(_COUNTERS, 0)
         self._latency: float | None = None
         self._stall_max = 0.0
         self._rtt_min: float | None = None
         self._jitter = 0.0
         self._last_error: str | None = None
 
-        self._hello(now)
-        if spec is None:
-            deadline = now + cfg.hello_timeout
-            while self._target_spec is None:
-                t = time.monotonic()
-                if t >= deadline:
-                    self._sock.close()
-                    h, p = self.target
-                    raise BridgeError(
-                        f"no SPEC from the target at {h}:{p} within {cfg.hello_timeout:g} s"
-                    )
-                if t - self._last_hello >= cfg.hello_interval:
-                    self._hello(t)
-                self._receive(min(deadline, t + cfg.hello_interval))
-            spec = dataclasses.replace(self._target_spec, name=f"bridge:{self._target_spec.name}")
-        self._spec = dataclasses.replace(spec, lookahead=False, horizon=None)
-        self._loop_alive = time.monotonic()
-        if cfg.enable:
-            self.enable()
-        if cfg.keepalive:
-            self._keepalive = threading.Thread(
-                target=self._keepalive_run, name="bridge-keepalive", daemon=True
+    def _await_spec(self) -> PlantSpec:
+        """HELLO every ``hello_interval`` until the SPEC comes, for ``hello_timeout``."""
+        cfg = self.config
+        deadline = self._t_open + cfg.hello_timeout
+        while self._target_spec is None:
+            t = self._clock.now()
+            if t >= deadline:
+                self._udp.close()
+                h, p = self.target
+                raise BridgeError(
+                    f"no SPEC from the target at {h}:{p} within {cfg.hello_timeout:g} s"
+                )
+            if t - self._last_hello >= cfg.hello_interval:
+                self._hello(t)
+            self._receive(
+                min(deadline, t + cfg.hello_interval), done=lambda: self._target_spec is not None
             )
-            self._keepalive.start()
+        return dataclasses.replace(self._target_spec, name=f"bridge:{self._target_spec.name}")
 
     # ------------------------------------------------------------------- Plant
 
@@ -341,8 +319,7 @@ class BridgePlant:
 
     @property
     def local_address(self) -> tuple[str, int]:
-        h, p = self._sock.getsockname()[:2]
-        return str(h), int(p)
+        return self._udp.address
 
     @property
     def simulated(self) -> bool:
@@ -360,7 +337,7 @@ class BridgePlant:
         since the previous read (``bridge.restart``, the target's ERROR reports,
         unacknowledged commands).
         """
-        now = time.monotonic()
+        now = self._clock.now()
         self._loop_alive = now
         self._housekeeping(now)
         if not self._pending:
@@ -411,10 +388,12 @@ class BridgePlant:
         reset_id = self._command(MsgType.RESET)
         if self.config.enable:
             self.enable()
-        deadline = time.monotonic() + self.config.reset_timeout
-        while time.monotonic() < deadline and any(p.msg.cmd_id == reset_id for p in self._commands):
-            self._housekeeping(time.monotonic())
-            self._receive(min(deadline, time.monotonic() + self.config.command_retry))
+        deadline = self._clock.now() + self.config.reset_timeout
+        while self._clock.now() < deadline and any(
+            p.msg.cmd_id == reset_id for p in self._commands
+        ):
+            self._housekeeping(self._clock.now())
+            self._receive(min(deadline, self._clock.now() + self.config.command_retry))
         self._wrong_version_at = -math.inf
 
     def close(self) -> None:
@@ -423,10 +402,10 @@ class BridgePlant:
             return
         self._closed.set()
         if self._keepalive is not None:
-            self._keepalive.join(1.0)
+            self._keepalive.cancel()
         self._cmd_id = (self._cmd_id % 0xFFFFFFFF) + 1
         self._send(Command(MsgType.DISABLE, self._cmd_id, self._station_time()))
-        self._sock.close()
+        self._udp.close()
 
     # ------------------------------------------------------------ more commands
 
@@ -440,13 +419,13 @@ class BridgePlant:
         """ESTOP ahead of every queued command; the target latches it until RESET."""
         self._commands.clear()
         self._command(MsgType.ESTOP)
-        self._housekeeping(time.monotonic())
+        self._housekeeping(self._clock.now())
 
     # ------------------------------------------------------------------ stats
 
     def stats(self) -> BridgeStats:
         c = self._c
-        now = time.monotonic()
+        now = self._clock.now()
         with self._lock:
             resp = np.array(self._responses) if self._responses else None
         lost = max(0, c["expected"] - c["received"])
@@ -496,17 +475,16 @@ class BridgePlant:
     # ---------------------------------------------------------------- sending
 
     def _station_time(self) -> float:
-        return time.monotonic() - self._t_open
+        return self._clock.now() - self._t_open
 
     def _send(self, msg: Message) -> None:
         with self._io:
             self._seq = seq = (self._seq + 1) & 0xFFFFFFFF
             data = encode(msg, seq)
-            try:
-                self._sock.sendto(data, self.target)
-            except OSError:
-                return  # buffer full / network down: the watchdogs on both ends see it
-            self._sent_ns[seq] = time.time_ns()
+            if not self._udp.send(data, self.target):
+                return
+            self._c["datagrams_out"] += 1
+            self._sent_ns[seq] = self._clock.ns()
             self._sent_order.append(seq)
             if len(self._sent_order) > 512:
                 self._sent_ns.pop(self._sent_order.popleft(), None)
@@ -523,7 +501,7 @@ class BridgePlant:
 
     def _queue(self, msg: Command | DropBall) -> None:
         self._commands.append(_Pending(msg))
-        self._pump_commands(time.monotonic())
+        self._pump_commands(self._clock.now())
 
     def _pump_commands(self, now: float) -> None:
         """Send the head of the command queue; re-send it every ``command_retry`` until
@@ -553,18 +531,21 @@ class BridgePlant:
             rows = self._track.window_rows(t_from, cfg.max_parts * MAX_POINTS, t_from + cfg.window)
             self._send_rows(rows)
 
-    def _keepalive_run(self) -> None:
+    def _keepalive_once(self) -> None:
+        """Every ``resend_interval / 2`` (a thread of its own on the real clock): the
+        plan window again if the loop has not sent one lately, while the loop is alive
+        and the robot seen. Measures the longest the process went unscheduled."""
         cfg = self.config
-        last = time.monotonic()
-        while not self._closed.wait(cfg.resend_interval / 2):
-            now = time.monotonic()
-            self._stall_max = max(self._stall_max, now - last - cfg.resend_interval / 2)
-            last = now
-            if now - self._loop_alive > cfg.loop_stall or self._watchdog_active:
-                continue  # loop stalled, or the robot unseen: let the target's timeout act
-            with self._io:
-                if now - self._last_send_sp >= cfg.resend_interval:
-                    self._send_window(self._last_t + self._spec.tick)
+        now = self._clock.now()
+        self._stall_max = max(self._stall_max, now - self._ka_last - cfg.resend_interval / 2)
+        self._ka_last = now
+        if self._closed.is_set():
+            return
+        if now - self._loop_alive > cfg.loop_stall or self._watchdog_active:
+            return  # loop stalled, or the robot unseen: let the target's timeout act
+        with self._io:
+            if now - self._last_send_sp >= cfg.resend_interval:
+                self._send_window(self._last_t + self._spec.tick)
 
     def _send_rows(self, rows: FloatArray) -> int:
         """Rows ``[t, pose[, twist]]`` as one horizon of up to ``max_parts`` datagrams;
@@ -583,8 +564,8 @@ class BridgePlant:
             )
             self._send(msg)
             self._c["setpoint_datagrams"] += 1
-            departed = departed or time.time_ns()
-        self._last_send_sp = time.monotonic()
+            departed = departed or self._clock.ns()
+        self._last_send_sp = self._clock.now()
         return departed
 
     def _housekeeping(self, now: float) -> None:
@@ -609,43 +590,23 @@ class BridgePlant:
 
     # -------------------------------------------------------------- receiving
 
-    def _recv_one(self) -> tuple[bytes, tuple[str, int], int] | None:
-        try:
-            if self._kernel_ts:
-                data, anc, _, addr = self._sock.recvmsg(MAX_DATAGRAM + 64, 64)
-                arrival = 0
-                for level, kind, cdata in anc:
-                    if level == socket.SOL_SOCKET and kind == _SO_TIMESTAMPNS:
-                        sec, nsec = struct.unpack("qq", cdata[:16])
-                        arrival = sec * 1_000_000_000 + nsec
-                if not arrival:
-                    arrival = time.time_ns()
-            else:
-                data, addr = self._sock.recvfrom(MAX_DATAGRAM + 64)
-                arrival = time.time_ns()
-        except (BlockingIOError, InterruptedError):
-            return None
-        except OSError:
-            return None
-        return data, (str(addr[0]), int(addr[1])), arrival
-
-    def _receive(self, deadline: float, stop_on_samples: bool = False, limit: int = 256) -> None:
+    def _receive(
+        self,
+        deadline: float,
+        stop_on_samples: bool = False,
+        limit: int = 256,
+        done: Callable[[], bool] | None = None,
+    ) -> None:
         """Handle datagrams until ``deadline`` (monotonic; 0: only what is waiting),
-        at most ``limit``; return early once samples are pending if asked."""
+        at most ``limit``; return early once samples are pending if asked, or ``done()``."""
         handled = 0
         while handled < limit:
-            got = self._recv_one()
+            got = self._udp.recv()
             if got is None:
-                if stop_on_samples and self._pending:
+                if (stop_on_samples and self._pending) or (done is not None and done()):
                     return
-                rem = deadline - time.monotonic()
-                if rem <= 0:
-                    return
-                try:
-                    r, _, _ = select.select([self._sock], [], [], rem)
-                except (OSError, ValueError):
-                    return
-                if not r:
+                rem = deadline - self._clock.now()
+                if rem <= 0 or not self._udp.wait(rem):
                     return
                 continue
             handled += 1
@@ -660,7 +621,7 @@ class BridgePlant:
             dg = decode(data)
         except WrongVersionError as e:
             self._c["wrong_version"] += 1
-            self._wrong_version_at = time.monotonic()
+            self._wrong_version_at = self._clock.now()
             self._wrong_version_v = e.version
             return
         except ProtocolError:
@@ -770,7 +731,7 @@ class BridgePlant:
             span = round((t_last - self._last_t) / self._spec_tick())
             c["missing"] += max(0, span - n_fresh)
         self._last_t = t_last
-        self._last_sample = time.monotonic()
+        self._last_sample = self._clock.now()
         if self._pending_arrival is None:
             self._pending_arrival = arrival
         self._pending.append((msg.t[i:], msg.q[i:], msg.qd[i:], msg.tau[i:]))
@@ -783,7 +744,7 @@ class BridgePlant:
                 self._last_t = -math.inf  # a simulator's clock may restart
                 self._pending.clear()
                 self._pending_arrival = None
-            self._pump_commands(time.monotonic())
+            self._pump_commands(self._clock.now())
         sent = self._sent_ns.pop(msg.ack_seq, None)
         if sent is not None:
             rtt = (arrival - sent) * 1e-9 - (msg.target_time - msg.ack_time)
@@ -792,7 +753,7 @@ class BridgePlant:
                 self._rtt_min = rtt if self._rtt_min is None else min(self._rtt_min, rtt)
 
     def _take_batch(self) -> SampleBatch:
-        now = time.monotonic()
+        now = self._clock.now()
         pend = self._pending
         self._pending = deque()
         faults = self._faults(now)

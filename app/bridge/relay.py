@@ -27,6 +27,7 @@ import time
 import zlib
 from dataclasses import dataclass
 
+from app.bridge.clock import REAL_CLOCK, Clock, Periodic
 from app.bridge.protocol import CRC, MAGIC, MAX_DATAGRAM, VERSION
 
 
@@ -101,8 +102,12 @@ class FaultRelay:
         target: tuple[str, int],
         listen: tuple[str, int] = ("127.0.0.1", 0),
         config: RelayConfig | None = None,
+        clock: Clock = REAL_CLOCK,
     ) -> None:
         self.config = config or RelayConfig()
+        self._clock = clock
+        self._task: Periodic | None = None
+        self._last_rx = -1.0
         self.target = (socket.gethostbyname(target[0]), int(target[1]))
         self._front = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         self._front.bind(listen)
@@ -112,6 +117,7 @@ class FaultRelay:
         self._third.bind((listen[0], 0))
         for s in (self._front, self._back, self._third):
             s.setblocking(False)
+        self._names = {s: _name(s) for s in (self._front, self._back, self._third)}
         self._faults = {"t": self.config.to_target, "s": self.config.to_station}
         self._rng = random.Random(self.config.seed)
         self._station: tuple[str, int] | None = None
@@ -140,13 +146,26 @@ class FaultRelay:
         return RelayStats(**self._c)
 
     def start(self) -> FaultRelay:
-        if self._thread is None:
+        """Relay in a daemon thread, or on a simulated clock: datagrams forwarded as
+        they arrive, delayed ones released every 0.5 ms of its time."""
+        if self._clock.simulated:
+            if self._task is None:
+                self._clock.attach(self._front, lambda: self._drain(self._front))
+                self._clock.attach(self._back, lambda: self._drain(self._back))
+                self._task = self._clock.every(
+                    0.0005, lambda: self._release(self._clock.now()), "fault-relay"
+                )
+        elif self._thread is None:
             self._thread = threading.Thread(target=self.run, name="fault-relay", daemon=True)
             self._thread.start()
         return self
 
     def stop(self) -> None:
         self._stop.set()
+        if self._task is not None:
+            self._task.cancel()
+            for s in (self._front, self._back):
+                self._clock.detach(s)
         if self._thread is not None and self._thread is not threading.current_thread():
             self._thread.join(2.0)
         for s in (self._front, self._back, self._third):
@@ -174,15 +193,19 @@ class FaultRelay:
             except (OSError, ValueError):
                 return
             for s in r:
-                for _ in range(64):
-                    try:
-                        data, addr = s.recvfrom(MAX_DATAGRAM + 64)
-                    except (BlockingIOError, InterruptedError):
-                        break
-                    except OSError:
-                        break
-                    last_rx = time.monotonic()
-                    self._on(s, data, (str(addr[0]), int(addr[1])), last_rx)
+                self._drain(s)
+            last_rx = max(last_rx, self._last_rx)
+
+    def _drain(self, s: socket.socket) -> None:
+        """Relay what waits on ``s`` (at most 64 datagrams)."""
+        for _ in range(64):
+            try:
+                data, addr = s.recvfrom(MAX_DATAGRAM + 64)
+            except OSError:  # nothing waiting (BlockingIOError), interrupted, closed
+                break
+            self._clock.received(self._names[s])
+            self._last_rx = now = self._clock.now()
+            self._on(s, data, (str(addr[0]), int(addr[1])), now)
 
     def _on(self, s: socket.socket, data: bytes, addr: tuple[str, int], now: float) -> None:
         if s is self._front:
@@ -234,7 +257,7 @@ class FaultRelay:
             self._schedule(now + delay, self._third, data, dest)
 
     def _schedule(self, at: float, out: socket.socket, data: bytes, dest: tuple[str, int]) -> None:
-        if at <= time.monotonic() and not self._heap:
+        if at <= self._clock.now() and not self._heap:
             self._send(out, data, dest)
             return
         if len(self._heap) >= self.config.max_pending:
@@ -251,9 +274,16 @@ class FaultRelay:
     def _send(self, out: socket.socket, data: bytes, dest: tuple[str, int]) -> None:
         try:
             out.sendto(data, dest)
-            self._c["forwarded"] += 1
         except OSError:
             self._c["overflow"] += 1
+            return
+        self._clock.sent(dest)
+        self._c["forwarded"] += 1
+
+
+def _name(s: socket.socket) -> tuple[str, int]:
+    h, p = s.getsockname()[:2]
+    return str(h), int(p)
 
 
 def _hostport(s: str) -> tuple[str, int]:

@@ -32,6 +32,7 @@ from typing import Any, TypeVar
 import numpy as np
 from numpy.typing import NDArray
 
+from app.bridge.clock import REAL_CLOCK, Clock, Periodic
 from app.bridge.protocol import (
     MAX_DATAGRAM,
     MAX_SAMPLES,
@@ -155,6 +156,7 @@ class VirtualTarget:
         config: TargetConfig | None = None,
         boot: int | None = None,
         simulated: bool = True,
+        clock: Clock = REAL_CLOCK,
     ) -> None:
         spec = plant.spec
         if spec.lookahead:
@@ -164,13 +166,17 @@ class VirtualTarget:
         self.config = config or TargetConfig()
         self.simulated = simulated
         self.boot = boot if boot else (secrets.randbits(32) or 1)
+        self._clock = clock
         self._sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         self._sock.bind((host, port))
         self._sock.setblocking(False)
+        h, p = self._sock.getsockname()[:2]
+        self._address = (str(h), int(p))
         self._stop = threading.Event()
         self._thread: threading.Thread | None = None
+        self._task: Periodic | None = None
         self.realtime = False
-        self._t_start = time.monotonic()
+        self._t_start = clock.now()
         self._seq = 0
         self._peer: tuple[str, int] | None = None
         self._peer_rx = -math.inf
@@ -202,21 +208,35 @@ class VirtualTarget:
 
     @property
     def address(self) -> tuple[str, int]:
-        host, port = self._sock.getsockname()[:2]
-        return str(host), int(port)
+        return self._address
 
     def start(self) -> VirtualTarget:
-        """Run in a daemon thread (tests, benchmarks)."""
-        if self._thread is None:
+        """Serve in a daemon thread (benchmarks, the real clock), or on a simulated
+        clock one tick every ``spec.tick`` of its time (:meth:`step`, tests)."""
+        if self._clock.simulated:
+            if self._task is None:
+                self._clock.attach(self._sock, self.drain)
+                self._task = self._clock.every(self.spec.tick, self.step, "virtual-target")
+        elif self._thread is None:
             self._thread = threading.Thread(target=self.run, name="virtual-target", daemon=True)
             self._thread.start()
         return self
 
     def stop(self, timeout: float = 2.0) -> None:
         self._stop.set()
+        if self._task is not None:
+            self._task.cancel()
+            self._clock.detach(self._sock)
         if self._thread is not None and self._thread is not threading.current_thread():
             self._thread.join(timeout)
         self._sock.close()
+
+    def step(self) -> None:
+        """One tick on a simulated clock: what arrived is applied, then the plant is read
+        for one tick and the batch sent."""
+        self.drain()
+        if not self._stop.is_set():
+            self._tick(1)
 
     def __enter__(self) -> VirtualTarget:
         return self.start()
@@ -232,7 +252,7 @@ class VirtualTarget:
 
     def clock(self) -> float:
         """The target's clock (s since start)."""
-        return time.monotonic() - self._t_start
+        return self._clock.now() - self._t_start
 
     def stats(self) -> TargetStats:
         return TargetStats(boot=self.boot, peer=self._peer, status=int(self._status()), **self._c)
@@ -253,7 +273,7 @@ class VirtualTarget:
                 k += 1
                 deadline = t0 + k * tick
                 self._wait_until(deadline)
-                self._drain()  # even when late: judge the setpoint timeout on what arrived
+                self.drain()  # even when late: judge the setpoint timeout on what arrived
                 if self._stop.is_set():
                     break
                 behind = int((time.monotonic() - deadline) / tick)
@@ -277,16 +297,16 @@ class VirtualTarget:
                 return
             r, _, _ = select.select([self._sock], [], [], rem)
             if r:
-                self._drain()
+                self.drain()
 
-    def _drain(self, limit: int = 64) -> None:
+    def drain(self, limit: int = 64) -> None:
+        """Apply the datagrams waiting on the socket (at most ``limit``)."""
         for _ in range(limit):
             try:
                 data, addr = self._sock.recvfrom(MAX_DATAGRAM + 64)
-            except (BlockingIOError, InterruptedError):
+            except OSError:  # nothing waiting (BlockingIOError), interrupted, closed
                 return
-            except OSError:
-                return
+            self._clock.received(self._address)
             self._c["datagrams_in"] += 1
             try:
                 self._on_datagram(data, (str(addr[0]), int(addr[1])))
@@ -432,9 +452,10 @@ class VirtualTarget:
         self._seq = (self._seq + 1) & 0xFFFFFFFF
         try:
             self._sock.sendto(encode(msg, self._seq), addr)
-            self._c["datagrams_out"] += 1
         except OSError:
-            pass  # a full buffer or a vanished station: the station's watchdog sees it
+            return  # a full buffer or a vanished station: the station's watchdog sees it
+        self._clock.sent(addr)
+        self._c["datagrams_out"] += 1
 
     def _report(
         self,
