@@ -20,6 +20,11 @@ class StationSettings(BaseSettings):
     plant: PlantName = "hexapod"
     target: str | None = None
     """The robot's real-time target, HOST:PORT (plant ``bridge``)."""
+    bridge_key: str | None = None
+    """Path of the file holding the robot link's pre-shared key (``TFLEX_BRIDGE_KEY``;
+    app/bridge/PROTOCOL.md, section 2). The key itself is never logged or printed.
+    Unset: the simulator-only development key, which a real robot's target refuses
+    and the station refuses for a target that is not a simulator."""
     host: str = "0.0.0.0"
     port: int = Field(8000, ge=0, le=65535)
     viser_port: int = Field(8080, ge=0, le=65535)
