@@ -1,8 +1,10 @@
 """POST /api/arm, /api/drop, /api/stop, /api/estop, /api/reset, PUT /api/settings.
 
 Each request is queued to the loop and answered once the loop applied or refused it at
-a tick boundary: refused by the state machine is 409 with the reason; an operator value
-outside the plant's limits is 422 naming the allowed range, and nothing changes.
+a tick boundary: refused by the state machine is 409 with the reason; refused by the
+plant or the robot (a reset that did not take: it still reports its fault, or does not
+answer) is 503 with the reason; an operator value outside the plant's limits is 422
+naming the allowed range, and nothing changes.
 """
 
 from __future__ import annotations
@@ -40,7 +42,8 @@ async def ask(station: Station, req: Request) -> Outcome:
 async def act(station: Station, action: Action) -> ActionOut:
     out = await ask(station, Request(action))
     if not out.accepted:
-        raise HTTPException(status.HTTP_409_CONFLICT, out.reason)
+        code = status.HTTP_503_SERVICE_UNAVAILABLE if out.unavailable else status.HTTP_409_CONFLICT
+        raise HTTPException(code, out.reason)
     return ActionOut(accepted=True, state=str(out.state))
 
 
@@ -74,9 +77,16 @@ async def estop(_: Operator, station: StationDep) -> ActionOut:
     return await act(station, Action.ESTOP)
 
 
-@router.post("/reset", responses=_CONFLICT)
+@router.post(
+    "/reset",
+    responses={
+        **_CONFLICT,
+        503: {"description": "the reset did not take: the plant's fault, or no answer"},
+    },
+)
 async def reset(_: Operator, station: StationDep) -> ActionOut:
-    """After lost, stopped, fault or e-stop: plant and controller back to idle."""
+    """After lost, stopped, fault or e-stop: plant and controller back to idle, answered
+    once the plant's next samples show no fault."""
     return await act(station, Action.RESET)
 
 

@@ -579,6 +579,23 @@ class Bouncer:
             raise ValueError(f"reference height {reference_height!r} m is outside (0.05, 3] m")
         self._pending_ref = float(reference_height)
 
+    def set_x_amplitude(self, amplitude: float) -> None:
+        """Sideways landings alternate at ±``amplitude`` (m) from now on, call between
+        steps: the flight under way keeps its aim, the landing after it is aimed at the
+        new amplitude on the side the alternation chose. Raises ValueError (and changes
+        nothing) outside the range of ``BounceParams.x_amplitude``."""
+        if not (isinstance(amplitude, int | float) and 0.0 < amplitude <= 0.2):
+            raise ValueError(f"landing amplitude {amplitude!r} m is outside (0, 0.2] m")
+        a = float(amplitude)
+        self.params = self.params.model_copy(update={"x_amplitude": a})
+        if not self.sideways:
+            return
+        self.landing_ref.A = a
+        st = self._landing
+        if self.landing_ref.mode == "alternate" and st is not None:
+            side = 1.0 if float(st.target[0]) >= 0.0 else -1.0
+            self._landing = LandingState(np.array([side * a, 0.0]), st.index)
+
     def set_impulse_gain(self, gain: float) -> None:
         """Measured impulse = gain x true (from a calibration); applied at the next step."""
         if not (isinstance(gain, int | float) and 0.05 < gain <= 20.0):

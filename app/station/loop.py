@@ -124,14 +124,16 @@ class ControlLoop:
         self.reset()
 
     def set_target(self, x: float) -> None:
-        """Sideways: land alternately at +-|x| (m); 0 keeps the thesis's +-0.05 m."""
-        amplitude = abs(x) if x != 0.0 else 0.05
-        p = self.bouncer.params.model_copy(update={"x_amplitude": amplitude})
-        ref = self.bouncer.reference_height
-        gain = self.bouncer.forward.gain
-        self.bouncer = Bouncer(p, self.bouncer.limits, self.bouncer.tick)
-        self.bouncer.set_reference(ref)
-        self.bouncer.set_impulse_gain(gain)
+        """Sideways: land alternately at +-|x| (m); 0 keeps the thesis's +-0.05 m. The
+        running controller takes it over (a bouncing ball goes on, towards the new
+        landings); in 1D it is kept for the next sideways run."""
+        self.bouncer.set_x_amplitude(abs(x) if x != 0.0 else 0.05)
+
+    @property
+    def controller_phase(self) -> str:
+        """The controller's own phase (``idle``, ``armed``, ``bouncing``, ``lost``): what
+        the station may show."""
+        return self.bouncer.phase
 
     def stop(self) -> None:
         """Controller idle, platform ramped back to neutral."""

@@ -40,6 +40,10 @@ from app.station.limits import OperatorLimits
 
 Mode = Literal["1d", "2d"]
 
+RESET_ANSWER_S = 0.5
+"""A reset is answered once the plant's next samples show no error; none this long after
+it, and the reset did not take (a robot that does not answer)."""
+
 NOTE_HOLD_S = 5.0
 """A warning (e.g. a setpoint limited by the guard) stays on the operator's list this long
 after it last occurred: long enough to read, short enough not to look permanent."""
@@ -155,6 +159,9 @@ class Outcome:
     accepted: bool
     state: StationState
     reason: str = ""
+    unavailable: bool = False
+    """Refused by the plant or the robot (a reset that did not take), not by the state
+    machine: the API answers 503 instead of 409."""
 
 
 class LatencyHistogram:
@@ -384,6 +391,8 @@ class StationRuntime:
         so it makes one only for those (and at every state change)."""
 
         self._requests: queue.SimpleQueue[tuple[Request, Future[Outcome]]] = queue.SimpleQueue()
+        self._resets: list[Future[Outcome]] = []
+        self._reset_until = 0
         self._state = StationState.IDLE
         self._settings = initial or OperatorSettings()
         self._bounces = 0
@@ -505,6 +514,10 @@ class StationRuntime:
             except queue.Empty:
                 break
             fut.set_result(Outcome(False, self._state, "the station is shutting down"))
+        for fut in self._resets:
+            if not fut.done():
+                fut.set_result(Outcome(False, self._state, "the station is shutting down"))
+        self._resets.clear()
 
     # ---- the loop thread ---------------------------------------------------------
     def _set_scheduling(self) -> None:
@@ -582,6 +595,8 @@ class StationRuntime:
         self._ticks += 1
         if tick is not None:
             self._take_tick(tick)
+            self._check_controller()
+        self._answer_resets(tick)
         self._attract()
         if self._ticks % self._snapshot_every == 0 or self._dirty:
             self._snapshot = self._make_snapshot()
@@ -598,9 +613,11 @@ class StationRuntime:
             except Exception as exc:  # a loop method failing must not kill the thread
                 self._fault(Fault("station.request", f"{req.action} failed: {exc}"))
                 out = Outcome(False, self._state, f"{req.action} failed: {exc}")
-            if not fut.done():
-                fut.set_result(out)
             self._dirty = True  # whoever asked sees the result in the next snapshot
+            if req.action is Action.RESET and out.accepted:
+                self._resets.append(fut)  # answered once the plant shows it came back
+            elif not fut.done():
+                fut.set_result(out)
 
     def _apply(self, req: Request) -> Outcome:
         if req.operator and req.action is not Action.SETTINGS:
@@ -635,10 +652,54 @@ class StationRuntime:
             self.loop.stop()
             self._set_state(StationState.ESTOP)
         elif a is Action.RESET:
-            self._latched.clear()
-            self._awaiting_pin = False
-            self._to_idle()
+            return self._reset()
         return Outcome(True, self._state)
+
+    def _reset(self) -> Outcome:
+        """Plant and controller back to the start; the answer waits for the plant's next
+        samples (:meth:`_answer_resets`). A plant that fails to reset is a fault."""
+        self._latched.clear()
+        self._awaiting_pin = False
+        try:
+            self._to_idle()
+        except Exception as exc:
+            f = Fault("station.reset", f"reset failed: {type(exc).__name__}: {exc}")
+            self._fault(f)
+            return Outcome(False, self._state, f.message, unavailable=True)
+        self._reset_until = self._ticks + max(1, round(RESET_ANSWER_S / self.period_s))
+        return Outcome(True, self._state)
+
+    def _answer_resets(self, tick: Any) -> None:
+        """Answer the resets applied: refused with the reason when an error came back
+        since (the plant still reports it), accepted once the plant delivered samples
+        without one; no sample by ``RESET_ANSWER_S`` after the reset is a fault."""
+        if not self._resets:
+            return
+        if not self._latched and tick is not None and len(tick.batch):
+            out = Outcome(True, self._state)
+        elif not self._latched and self._ticks < self._reset_until:
+            return
+        else:
+            if not self._latched:
+                self._fault(
+                    Fault("station.reset", f"no sample from the plant within {RESET_ANSWER_S:g} s")
+                )
+            why = "; ".join(f"{f.code}: {f.message}" for f in self._latched.values())
+            out = Outcome(False, self._state, f"the reset did not take: {why}", unavailable=True)
+        for fut in self._resets:
+            if not fut.done():
+                fut.set_result(out)
+        self._resets.clear()
+        self._dirty = True
+
+    def _check_controller(self) -> None:
+        """The station shows armed or bouncing only while its controller is: one that went
+        idle under it (it plans no more bounces) is a fault, never a silent state."""
+        if self._state not in (StationState.ARMED, StationState.BOUNCING):
+            return
+        if getattr(self.loop, "controller_phase", None) == "idle":
+            msg = f"the controller went idle while the station was {self._state}"
+            self._fault(Fault("controller.idle", msg))
 
     def _apply_settings(self, s: OperatorSettings) -> Outcome:
         old = self._settings
@@ -736,13 +797,13 @@ class StationRuntime:
                 if self._state is StationState.ARMED and self._awaiting_pin:
                     self._awaiting_pin = False
                     self._set_state(StationState.BOUNCING)
-                if self._state is StationState.BOUNCING:
-                    self._bounces += 1
             elif kind == "apex" and self._state is StationState.BOUNCING:
                 apex = _apex_of(rec)
                 if apex is not None:
                     self._apexes.append((self._plant_time, apex, self._settings.reference_height))
             elif kind == "bounceestimate":
+                if self._state is StationState.BOUNCING:
+                    self._bounces += 1  # a bounce the controller itself estimated
                 t_o, z_o, v_o = rec.get("t_o"), rec.get("z_o"), rec.get("v_o")
                 num = float | int
                 if isinstance(t_o, num) and isinstance(z_o, num) and isinstance(v_o, num):
