@@ -148,6 +148,23 @@ def test_a_contact_begun_at_the_record_end_is_late_not_missed() -> None:
         assert (s.late, s.missed, s.false) == (late, missed, 0), before_end
 
 
+def test_a_next_contact_on_the_last_sample_leaves_the_prediction_unscored() -> None:
+    """The record ends on the first sample of the next contact: the estimate's own
+    velocities are scored, its prediction has no touch to meet (counted, no crash)."""
+    full = bouncing_record(3)
+    k0_last = true_contacts(full.force_true)[-1].k0
+    rec = _head(full, k0_last + 1)
+    contacts = true_contacts(rec.force_true)
+    assert contacts[-1].k0 == len(rec.t) - 1
+    t1 = rec.t[contacts[1].k0] + 0.002
+    rec.estimates = [estimate(1, t1, (0.5, 0.6, 0.7, 0.8))]
+    s = score(rec, contacts, [t1])
+    np.testing.assert_allclose(s.errors["v_in"], [0.5], atol=1e-6)
+    np.testing.assert_allclose(s.errors["v_out"], [0.6], atol=1e-6)
+    assert len(s.errors["v_in_pred"]) == 0 and s.unscored["at_record_edge"] == 1
+    assert (s.missed, s.late) == (1, 1)  # c0 never detected; c2 begun on the last sample
+
+
 def test_estimates_without_detections_are_their_own_detections() -> None:
     """Scored without a detection list, each estimate stands for its detection: an
     estimate far from every contact is a false impact, not a silent drop."""

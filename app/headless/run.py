@@ -280,7 +280,10 @@ def _score_one(
         return "last_prediction"  # nothing to meet
     if not (math.isfinite(est.v_i_pred) and math.isfinite(est.dt_pred)):
         return "no_prediction"  # a merged or lost bounce
-    t_next, v_pred_gt = _touch(rec, contacts[j + 1].k0, -1)
+    nxt = contacts[j + 1]
+    if nxt.k0 + 1 >= n:
+        return "at_record_edge"  # the next touch on the last sample: its flight is cut off
+    t_next, v_pred_gt = _touch(rec, nxt.k0, -1)
     dt_gt = t_next - t_sep
     if v_pred_gt == 0.0 or dt_gt == 0.0:
         return "ball_at_rest"
