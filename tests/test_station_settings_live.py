@@ -313,3 +313,28 @@ def test_a_state_machine_refusal_stays_409() -> None:
         out = st.rt.submit(Request(Action.DROP))
         st.rt.tick_once()
         assert not out.result(timeout=0).unavailable
+
+
+def test_a_reset_against_a_dead_robot_target_is_503_with_the_reason() -> None:
+    from app.bridge.kinematic import KinematicPlant
+    from app.bridge.target import VirtualTarget
+
+    target = VirtualTarget(KinematicPlant(), port=0).start()
+    try:
+        host, port = target.address
+        loop = build_loop("bridge", plant_params={"target": f"{host}:{port}"})
+        with Station(loop, loop.plant.spec) as st:
+            st.rt.run_for(0.3)  # the target's samples are the clock: the start settles
+            assert st.status()["state"] == "idle"
+            target.stop()  # the robot's target dies
+            for _ in range(2000):  # a read waits at most a few ms for samples
+                st.rt.tick_once()
+                if st.status()["state"] == "fault":
+                    break
+            assert [f["code"] for f in st.status()["faults"]][:1] == ["bridge.watchdog"]
+            r = st.post("reset")
+            assert r.status_code == 503
+            assert "bridge.watchdog: no sample from the target" in r.json()["detail"]
+            assert st.status()["state"] == "fault"
+    finally:
+        target.stop()

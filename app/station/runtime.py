@@ -12,7 +12,7 @@ States::
     idle --arm--> armed --drop--> bouncing --lost--> lost  --reset--> idle
                     |  (robot: first impact)   \\--stop--> stopped --reset--> idle
                     \\--stop--> stopped
-    any --fault(error)--> fault --reset--> idle
+    any --fault(error)--> fault --reset--> idle   (while starting: shown only, see startup)
     any --estop (operator or fault severity "estop")--> estop --reset--> idle
 """
 
@@ -37,8 +37,17 @@ import numpy as np
 
 from app.plant import Fault, PlantSpec
 from app.station.limits import OperatorLimits
+from app.station.startup import LATE_PERIODS, StartUp, behind_ns
+from app.station.timing import SLOW_TICK_NS, LatencyHistogram, SlowTick
+from app.station.timing import PeriodStats as PeriodStats
+from app.station.timing import hold_cpu_wake_latency as hold_cpu_wake_latency
 
 Mode = Literal["1d", "2d"]
+
+BACKLOG_READS = 16
+BACKLOG_SAMPLES = 8
+"""At the start, reads of a robot's samples are dropped until one brings at most this
+many (16 reads at most: the link's queue holds 256 samples a read)."""
 
 RESET_ANSWER_S = 0.5
 """A reset is answered once the plant's next samples show no error; none this long after
@@ -47,29 +56,6 @@ it, and the reset did not take (a robot that does not answer)."""
 NOTE_HOLD_S = 5.0
 """A warning (e.g. a setpoint limited by the guard) stays on the operator's list this long
 after it last occurred: long enough to read, short enough not to look permanent."""
-
-
-CPU_LATENCY_DEVICE = "/dev/cpu_dma_latency"
-
-
-def hold_cpu_wake_latency(us: int, device: str = CPU_LATENCY_DEVICE) -> tuple[int | None, str]:
-    """Ask the kernel (PM QoS, ``device``) to keep every CPU in idle states that wake
-    within ``us`` microseconds, for as long as the returned descriptor stays open; 0
-    means the polling idle state. Returns (descriptor or None, what was done).
-
-    Why: with the booth's browser running, a loop whose CPU had halted woke late (the
-    periods over 1.2 ms were 1.4 % of them) and ran its ticks 2x slower; with the CPUs
-    polling, 0.2 % (``python -m app.station.bench``). Costs power while idle."""
-    try:
-        fd = os.open(device, os.O_WRONLY)
-    except OSError as exc:
-        return None, f"CPU idle states as the OS sets them ({device}: {exc.strerror})"
-    try:
-        os.write(fd, us.to_bytes(4, "little", signed=True))
-    except OSError as exc:
-        os.close(fd)
-        return None, f"CPU idle states as the OS sets them ({device}: {exc.strerror})"
-    return fd, f"CPUs held in idle states waking within {us} us"
 
 
 class StationState(enum.StrEnum):
@@ -162,69 +148,6 @@ class Outcome:
     unavailable: bool = False
     """Refused by the plant or the robot (a reset that did not take), not by the state
     machine: the API answers 503 instead of 409."""
-
-
-class LatencyHistogram:
-    """Durations in 10 µs bins up to 100 ms (the last bin holds everything longer), with
-    the exact count, sum and maximum: O(1) per sample, percentiles in O(bins); a window of
-    any length costs 80 kB."""
-
-    BIN_NS = 10_000
-    BINS = 10_000
-
-    def __init__(self) -> None:
-        self.bins = np.zeros(self.BINS, dtype=np.int64)
-        self.count = 0
-        self.sum_ns = 0
-        self.max_ns = 0
-
-    def add(self, ns: int) -> None:
-        self.bins[min(ns // self.BIN_NS, self.BINS - 1)] += 1
-        self.count += 1
-        self.sum_ns += ns
-        if ns > self.max_ns:
-            self.max_ns = ns
-
-    def mean_ms(self) -> float:
-        return self.sum_ns / self.count / 1e6 if self.count else 0.0
-
-    def percentile_ms(self, q: float) -> float:
-        """Upper edge of the bin holding the q-th percentile (at most 10 µs high)."""
-        if not self.count:
-            return 0.0
-        k = int(np.searchsorted(np.cumsum(self.bins), q / 100.0 * self.count))
-        return min((k + 1) * self.BIN_NS, max(self.max_ns, 1)) / 1e6
-
-
-SLOW_TICK_NS = 5_000_000  # a tick (or a gap between ticks) over 5 ms is recorded
-
-
-@dataclass(frozen=True, slots=True)
-class SlowTick:
-    """A tick that took long, or started long after the previous one ended."""
-
-    plant_time: float
-    total_ms: float
-    tick_ms: float  # of which tick_once (requests, control loop, snapshot)
-    gap_ms: float  # from the end of the previous tick to the start of this one
-    state: str
-
-
-@dataclass(frozen=True, slots=True)
-class PeriodStats:
-    """Loop period statistics over the recorded window (ms)."""
-
-    count: int
-    mean_ms: float
-    p50_ms: float
-    p99_ms: float
-    max_ms: float
-    overruns: int
-    """Ticks that started more than one period late."""
-    compute_p99_ms: float
-    scheduling: str
-    slow: tuple[SlowTick, ...] = ()
-    """The most recent slow ticks (diagnosis)."""
 
 
 @dataclass(frozen=True, slots=True)
@@ -369,8 +292,11 @@ class StationRuntime:
         on_close: Callable[[], None] | None = None,
         on_tick: Callable[[StationRuntime], None] | None = None,
         snapshot_every: int = 1,
+        startup: StartUp | None = None,
     ) -> None:
         self.loop = loop
+        self._startup = startup if startup is not None else StartUp()
+        """Until the plant's samples flow, its errors are shown, not latched."""
         plant = getattr(loop, "plant", None)
         self._plant_paces = bool(getattr(plant, "paces_loop", False))
         """The bridge: ``read`` waits for the target's samples, which are the clock."""
@@ -535,8 +461,11 @@ class StationRuntime:
 
     def _run(self) -> None:
         """Absolute deadlines: tick k starts at t0 + k * period (perf_counter_ns); a
-        tick more than 50 periods behind resynchronises instead of bursting."""
+        tick more than 50 periods behind resynchronises instead of bursting. A plant that
+        paces the loop is the schedule itself (:func:`behind_ns`). The schedule starts
+        when the station has (:class:`StartUp`): a start's first ticks are not late."""
         self._set_scheduling()
+        self._skip_backlog()
         period = round(self.period_s * 1e9)
         deadline = time.perf_counter_ns()
         last_start = 0
@@ -563,23 +492,44 @@ class StationRuntime:
                         str(self._state),
                     )
                 )
+            behind = behind_ns(self._plant_paces, end, last_end, deadline + period)
             last_end = end
             self._compute.add(end - start)
             deadline += period
-            if end - deadline > 50 * period:
-                behind_ms = (end - deadline) / 1e6
+            if self._startup.active:
+                deadline = max(deadline, end)  # paced as ever, but no lateness kept
+            elif behind > LATE_PERIODS * period:
                 deadline = end
-                self._note(
-                    Fault(
-                        "loop.late",
-                        f"the control loop fell {behind_ms:.0f} ms behind its "
-                        f"{1 / self.period_s:.0f} Hz schedule and skipped ahead",
-                        "warning",
-                    )
-                )
+                self._note(self._late(behind))
             delay = deadline - time.perf_counter_ns()
             if delay > 0 and not self._plant_paces:
                 time.sleep(delay / 1e9)
+
+    def _late(self, behind: int) -> Fault:
+        if self._plant_paces:
+            why = f"took {behind / 1e6:.0f} ms from one read of the robot's samples to the next"
+        else:
+            why = (
+                f"fell {behind / 1e6:.0f} ms behind its {1 / self.period_s:.0f} Hz "
+                "schedule and skipped ahead"
+            )
+        return Fault("loop.late", f"the control loop {why}", "warning")
+
+    def _skip_backlog(self) -> None:
+        """A plant that paces the loop (the robot) sends from the moment it is built: what
+        queued before the loop starts is old. Read it away (its faults are taken, under
+        the start's rules) until a read brings no more than a few ticks' samples."""
+        plant = getattr(self.loop, "plant", None)
+        if not self._plant_paces or plant is None:
+            return
+        for _ in range(BACKLOG_READS):
+            try:
+                batch = plant.read()
+            except Exception:
+                return  # the loop's first step meets it and reports it
+            self._plant_faults(batch.faults)
+            if len(batch) <= BACKLOG_SAMPLES:
+                return
 
     def tick_once(self) -> None:
         """One tick: apply queued requests, step the control loop, take its events and
@@ -628,6 +578,7 @@ class StationRuntime:
             )
             if self._attract_active:
                 self._end_attract()
+            self._startup.end()  # from the operator's first action, errors latch
         a = req.action
         if a not in ALLOWED[self._state]:
             return Outcome(False, self._state, f"{a} is not allowed in state {self._state}")
@@ -813,8 +764,16 @@ class StationRuntime:
             elif kind == "lost" and self._state is StationState.BOUNCING:
                 self.loop.stop()
                 self._set_state(StationState.LOST)
-        for f in tick.faults:
-            if f.severity in ("error", "estop"):
+        if self._startup.active:
+            error = any(f.severity in ("error", "estop") for f in tick.faults)
+            self._startup.observe(self._plant_time if len(states) else None, error)
+        self._plant_faults(tick.faults)
+
+    def _plant_faults(self, faults: Sequence[Fault]) -> None:
+        """Errors and e-stops change the state; while the station starts, an error is
+        only shown (:class:`StartUp`); info and warnings are shown."""
+        for f in faults:
+            if f.severity == "estop" or (f.severity == "error" and not self._startup.active):
                 self._fault(f)
             else:
                 self._note(f)
