@@ -2,7 +2,8 @@
 
 Aggregates as the thesis's table 3.1 study (section 3.8.2): sustained cases and the
 signed median relative estimation errors over every evaluated bounce of the sustained cases
-(the bias, as the thesis reports it). The spread pools every evaluated bounce of every case
+(the bias, as the thesis reports it; ``apex_rel_error_median`` stays the median of the
+sustained cases' own medians). The spread pools every evaluated bounce of every case
 (not medians of per-case figures): the 50th and 95th percentiles of each estimate's
 |relative error|, the 95th of the settled apexes' |error|; missed and false impacts and
 everything else left out of the figures are summed over all cases. A case is tracking when
