@@ -31,7 +31,27 @@ async function api(method, path, body) {
 function showLogin() {
   $("login").classList.toggle("hidden", !!token);
   $("controls").classList.toggle("hidden", !token);
+  if (!token) showPinWarning(0, 0);
 }
+
+// Someone guessing the PIN: the station counts wrong PINs from every address.
+function showPinWarning(wrong, lockedFor) {
+  const w = $("pin-warning");
+  let text = "";
+  if (wrong > 0) text = `${wrong} wrong PIN${wrong === 1 ? "" : "s"} in the last hour`;
+  if (lockedFor > 0) text += `; new logins refused for ${Math.ceil(lockedFor)} s`;
+  w.textContent = text;
+  w.classList.toggle("hidden", !text);
+}
+
+async function checkPins() {
+  if (!token) return;
+  try {
+    const r = await api("GET", "/api/session");
+    showPinWarning(r.wrong_pins_last_hour, r.logins_locked_for_s);
+  } catch (e) { /* shown by the next check */ }
+}
+setInterval(checkPins, 15000);
 
 $("login-form").addEventListener("submit", async (ev) => {
   ev.preventDefault();
@@ -42,6 +62,7 @@ $("login-form").addEventListener("submit", async (ev) => {
     $("pin").value = "";
     $("login-message").textContent = "";
     showLogin();
+    showPinWarning(out.wrong_pins_last_hour || 0, 0);
   } catch (e) {
     $("login-message").textContent = e.message;
   }
@@ -141,6 +162,7 @@ function render(m) {
 }
 
 function onStatus(connected) {
+  if (connected) checkPins();
   $("link").textContent = connected ? "station connected" : "station unreachable – retrying";
   $("link").style.color = connected ? "var(--ok)" : "var(--bad)";
   if (connected) loadInfo().catch(() => {});

@@ -212,6 +212,9 @@ def test_no_default_pin_exists() -> None:
     pin_a, made_a = s.resolved_pin()
     assert made_a and len(pin_a) == 6 and pin_a.isdigit()
     assert len({s.resolved_pin()[0] for _ in range(3)}) > 1  # random, not a default
-    assert StationSettings.without_env_file(operator_pin="8800").resolved_pin() == ("8800", False)
+    assert StationSettings.without_env_file(operator_pin="880011").resolved_pin() == (
+        "880011",
+        False,
+    )
     with pytest.raises(ValueError, match="PIN"):
         create_app(s, StationRuntime(ScriptedLoop(lumped_like_spec()), lumped_like_spec()), pin="")

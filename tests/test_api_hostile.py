@@ -11,6 +11,7 @@ import pytest
 from fastapi.testclient import TestClient
 
 from tests.conftest import ScriptedLoop, lumped_like_spec
+from tests.support.served import served
 from tests.test_api import PIN, auth, make_client
 
 HOSTILE = [
@@ -120,35 +121,13 @@ def test_a_body_over_the_limit_is_413_whether_its_length_is_given_or_not(
 def test_a_huge_body_is_refused_by_its_length_before_it_is_sent() -> None:
     """Over a real socket: the 413 comes back while the client has sent only the headers
     of a 20 MB body, and the server closes the connection."""
-    from app.station.serve import BackgroundServer
-
-    server = _background(BackgroundServer)
-    try:
-        with socket.create_connection((server.host, server.port), timeout=10) as s:
-            s.sendall(
-                b"POST /api/login HTTP/1.1\r\nhost: x\r\ncontent-type: application/json\r\n"
-                b"content-length: 20000000\r\n\r\n" + b"{" * 1000
-            )
-            answer = b""
-            while chunk := s.recv(65536):
-                answer += chunk
-        assert answer.startswith(b"HTTP/1.1 413 ")
-        assert b"connection: close" in answer.lower()
-    finally:
-        server.stop()
-
-
-def _background(cls):  # type: ignore[no-untyped-def]
-    from app.station.serve import assemble_station
-    from app.station.settings import StationSettings
-
-    loop = ScriptedLoop(lumped_like_spec())
-    settings = StationSettings.without_env_file(
-        plant="lumped",
-        operator_pin=PIN,
-        attract=False,
-        realtime=False,
-        viser_host="127.0.0.1",
-        viser_port=0,
-    )
-    return cls(assemble_station(settings, loop, loop.spec)).start()
+    with served() as server, socket.create_connection((server.host, server.port), 10) as s:
+        s.sendall(
+            b"POST /api/login HTTP/1.1\r\nhost: x\r\ncontent-type: application/json\r\n"
+            b"content-length: 20000000\r\n\r\n" + b"{" * 1000
+        )
+        answer = b""
+        while chunk := s.recv(65536):
+            answer += chunk
+    assert answer.startswith(b"HTTP/1.1 413 ")
+    assert b"connection: close" in answer.lower()

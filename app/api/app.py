@@ -47,6 +47,7 @@ def create_app(
         ttl_s=settings.session_ttl_s,
         max_failures=settings.login_max_failures,
         window_s=settings.login_window_s,
+        station_max_failures=settings.login_station_max_failures,
     )
 
     @asynccontextmanager

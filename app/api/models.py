@@ -29,6 +29,13 @@ class LoginIn(BaseModel):
 class LoginOut(BaseModel):
     token: str
     expires_in: float = Field(description="seconds the session stays valid")
+    wrong_pins_last_hour: int = Field(0, description="at this station, from any address")
+
+
+class PinReportOut(BaseModel):
+    wrong_pins_last_hour: int = Field(description="at this station, from any address")
+    refused_last_hour: int = Field(description="logins refused (429) while a limit held")
+    logins_locked_for_s: float = Field(description="new logins refused for this long")
 
 
 class SettingsIn(BaseModel):

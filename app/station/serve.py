@@ -137,7 +137,7 @@ def assemble_station(
 
 
 def _with_scene_and_app(settings: StationSettings, runtime: RuntimeView) -> Station:
-    server = viser.ViserServer(host=settings.viser_host, port=settings.viser_port, verbose=False)
+    server = viser.ViserServer(host=settings.scene_host, port=settings.viser_port, verbose=False)
     scene = StationScene(server, runtime, _shape(settings.plant), settings.scene_hz)
     pin, generated = settings.resolved_pin()
     app = create_app(settings, runtime, pin=pin, viser_port=server.get_port(), scene=scene)
@@ -206,7 +206,7 @@ def serve(
     print(f"  kiosk     http://{shown}:{settings.port}/kiosk")
     print(f"  operator  http://{shown}:{settings.port}/operator")
     print(f"  API docs  http://{shown}:{settings.port}/docs")
-    print(f"  scene     http://{shown}:{vport}/")
+    print(f"  scene     http://{_shown_host(settings.scene_host)}:{vport}/")
     if station.pin_generated:
         print(f"  operator PIN (random, set TFLEX_OPERATOR_PIN to fix it): {station.pin}")
     else:
@@ -217,11 +217,26 @@ def serve(
     sys.stdout.flush()
     prepare_server_process(settings)
     try:
-        uvicorn.run(station.app, host=settings.host, port=settings.port, log_level="warning")
+        uvicorn.Server(http_config(station.app, settings, settings.host, settings.port)).run()
     finally:
         station.viser_server.stop()
     print(f"loop: {station.runtime.scheduling}; {station.runtime.period_stats()}")
     return 0
+
+
+def http_config(app: FastAPI, settings: StationSettings, host: str, port: int) -> uvicorn.Config:
+    """uvicorn's configuration for the station: proxy headers only from the proxies
+    ``forwarded_allow_ips`` names (none by default: uvicorn would believe
+    ``X-Forwarded-For`` from 127.0.0.1 and let one client pose as many)."""
+    proxies = settings.forwarded_allow_ips.strip()
+    return uvicorn.Config(
+        app,
+        host=host,
+        port=port,
+        log_level="warning",
+        proxy_headers=bool(proxies),
+        forwarded_allow_ips=proxies,
+    )
 
 
 def free_port(host: str = "127.0.0.1") -> int:
@@ -239,7 +254,7 @@ class BackgroundServer:
         self.station = station
         self.host = host
         self.port = port or free_port(host)
-        config = uvicorn.Config(station.app, host=host, port=self.port, log_level="warning")
+        config = http_config(station.app, station.settings, host, self.port)
         self._server = uvicorn.Server(config)
         self._thread = threading.Thread(target=self._server.run, name="station-http", daemon=True)
 

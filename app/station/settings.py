@@ -5,10 +5,13 @@ from __future__ import annotations
 import secrets
 from typing import Any, Literal
 
-from pydantic import Field, SecretStr, model_validator
+from pydantic import Field, SecretStr, field_validator, model_validator
 from pydantic_settings import BaseSettings, SettingsConfigDict
 
 PlantName = Literal["hexapod", "lumped", "bridge"]
+MIN_PIN = 6
+MAX_PIN = 32  # the login's limit
+EXAMPLE_PIN = "change-me"  # deploy/station.env.example's placeholder
 
 
 class StationSettings(BaseSettings):
@@ -28,13 +31,22 @@ class StationSettings(BaseSettings):
     host: str = "0.0.0.0"
     port: int = Field(8000, ge=0, le=65535)
     viser_port: int = Field(8080, ge=0, le=65535)
-    viser_host: str = "0.0.0.0"
+    viser_host: str | None = None
+    """Where the 3D scene listens; unset, it follows ``host`` (and ``--host``)."""
+    forwarded_allow_ips: str = ""
+    """Addresses of a reverse proxy in front of the station whose ``X-Forwarded-For``
+    is believed (comma-separated). Empty: proxy headers are ignored, and a client's
+    address is that of its connection (the PIN limits count by it)."""
 
     operator_pin: SecretStr | None = None
-    """No default PIN exists: with none set, :meth:`resolved_pin` makes a random one."""
+    """No default PIN exists: with none set, :meth:`resolved_pin` makes a random one
+    (6 digits). A configured PIN has 6 to 32 characters."""
     session_ttl_s: float = Field(8 * 3600.0, gt=0)  # one booth day
     login_max_failures: int = Field(5, ge=1)  # wrong PINs allowed per window before 429
     login_window_s: float = Field(60.0, gt=0)
+    login_station_max_failures: int = Field(10, ge=1, le=10)
+    """Wrong PINs a minute for the whole station, whatever the addresses, before every
+    new login is refused (429) for the rest of the minute."""
     max_body_bytes: int = Field(4096, ge=256, le=1_000_000)
     """Request bodies over this are refused (413) unread; the API's largest is ~100 B."""
 
@@ -58,6 +70,23 @@ class StationSettings(BaseSettings):
     /dev/cpu_dma_latency, writable by root or the group the udev rule in deploy/ names):
     a halted CPU woke the loop late and ran it slower beside the kiosk browser. Applied
     only with ``realtime``; without the permission the OS's idle states stay."""
+
+    @field_validator("operator_pin")
+    @classmethod
+    def _pin_long_enough(cls, pin: SecretStr | None) -> SecretStr | None:
+        value = "" if pin is None else pin.get_secret_value()
+        if not value:
+            return None  # unset: a random 6-digit PIN is made at start
+        if value == EXAMPLE_PIN:
+            raise ValueError("is still the example's placeholder: set a PIN of your own")
+        if not MIN_PIN <= len(value) <= MAX_PIN:
+            raise ValueError(f"must have {MIN_PIN} to {MAX_PIN} characters, not {len(value)}")
+        return pin
+
+    @property
+    def scene_host(self) -> str:
+        """The 3D scene's listen address: ``viser_host`` if set on its own, else ``host``."""
+        return self.viser_host if self.viser_host is not None else self.host
 
     @model_validator(mode="after")
     def _server_below_loop(self) -> StationSettings:
