@@ -37,6 +37,13 @@ class RunningStation:
     viser_port: int
     pid: int
     pin: str
+    log: Any = None
+    """The server's stdout and stderr, a file."""
+
+    def log_text(self) -> str:
+        self.log.flush()
+        self.log.seek(0)
+        return str(self.log.read().decode(errors="replace"))
 
     def rss_mb(self) -> float:
         """The server process's resident memory."""
@@ -83,8 +90,8 @@ def station(**env: str) -> Iterator[RunningStation]:
     ]  # fmt: skip
     # the server's output to a file: a pipe nobody reads would fill and block the server
     with tempfile.TemporaryFile() as log:
-        proc = subprocess.Popen(cmd, env=environ, stdout=subprocess.DEVNULL, stderr=log)
-        st = RunningStation(f"http://{HOST}:{port}", port, vport, proc.pid, pin)
+        proc = subprocess.Popen(cmd, env=environ, stdout=log, stderr=subprocess.STDOUT)
+        st = RunningStation(f"http://{HOST}:{port}", port, vport, proc.pid, pin, log)
         try:
             _wait_for(st, proc, log)
             yield st

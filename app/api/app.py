@@ -68,7 +68,15 @@ def create_app(
         version="0.1.0",
         lifespan=lifespan,
     )
-    app.state.station = Station(settings, runtime, sessions, viser_port, secrets.token_hex(8))
+    guard = getattr(scene, "input_guard", None)
+    app.state.station = Station(
+        settings,
+        runtime,
+        sessions,
+        viser_port,
+        secrets.token_hex(8),
+        scene_input=guard.counts if guard is not None else None,
+    )
     for r in (routes_auth, routes_status, routes_control, telemetry, pages):
         app.include_router(r.router)
     app.mount("/static", StaticFiles(directory=pages.STATIC), name="static")

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Annotated
 
@@ -22,6 +23,8 @@ class Station:
     viser_port: int | None
     boot_id: str
     """New at every start: a page that sees it change knows the station restarted."""
+    scene_input: Callable[[], dict[str, int]] | None = None
+    """What the scene's guard dropped from its clients (malformed, refused)."""
 
 
 def get_station(request: Request) -> Station:

@@ -147,6 +147,11 @@ class InfoOut(BaseModel):
     boot_id: str
     telemetry_hz: float
     loop: LoopStatsOut
+    scene_input: dict[str, int] = Field(
+        default_factory=dict,
+        description="messages the 3D scene's clients sent that were dropped: malformed, "
+        "refused (a share tunnel), and how many clients were logged",
+    )
 
 
 class ActionOut(BaseModel):

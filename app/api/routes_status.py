@@ -34,4 +34,5 @@ def get_info(station: StationDep) -> InfoOut:
         boot_id=station.boot_id,
         telemetry_hz=station.settings.telemetry_hz,
         loop=LoopStatsOut.of(rt.period_stats()),
+        scene_input=station.scene_input() if station.scene_input else {},
     )

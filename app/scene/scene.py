@@ -24,6 +24,7 @@ from app.scene.geometry import (
     platform_world,
     rotvec_to_wxyz,
 )
+from app.scene.guard import guard_scene
 from app.station.runtime import RuntimeView, Snapshot
 from app.tflex.description import TFLEX, TFlexDescription
 
@@ -61,6 +62,7 @@ class StationScene:
         rate_hz: float = 30.0,
     ) -> None:
         self.server = server
+        self.input_guard = guard_scene(server)  # no share tunnel, malformed input dropped
         self.runtime = runtime
         self.shape = shape
         self.rate_hz = rate_hz
