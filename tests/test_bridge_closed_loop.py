@@ -18,6 +18,7 @@ import pytest
 from app.bounce.bouncer import BounceParams, Bouncer
 from app.bridge.client import BridgePlant
 from app.bridge.lockstep import Lockstep
+from app.bridge.protocol import Status
 from app.bridge.relay import FaultRelay, LinkFaults, RelayConfig
 from app.bridge.target import VirtualTarget
 from app.station.loop import ControlLoop
@@ -117,4 +118,41 @@ def test_bouncing_through_a_faulty_link_and_again_after_a_target_restart() -> No
         _assert_sustained(again, 6.0, allow_lost=True)
     finally:
         relay.stop()
+        target.stop()
+
+
+def test_a_target_that_stops_on_its_own_puts_the_bouncing_station_in_fault_at_once() -> None:
+    """Issue 13: the station runtime on the bridge, bouncing; the target disables itself
+    (its own stop). The tick that reads the first batch showing it is the tick the
+    station leaves ``bouncing`` for ``fault``, and no bounce is counted after it."""
+    from app.station.runtime import Action, Request, StationRuntime, StationState
+
+    world = Lockstep()
+    target = _target(world)
+    bp = BridgePlant(target.address, clock=world)
+    try:
+        rt = StationRuntime(_loop(bp), bp.spec, realtime=False)
+        for action in (Action.ARM, Action.DROP):
+            fut = rt.submit(Request(action))
+            rt.tick_once()
+            assert fut.result(0).accepted
+        end = world.now() + 3.0
+        while world.now() < end:
+            rt.tick_once()
+        snap = rt.snapshot()
+        assert snap.state is StationState.BOUNCING and snap.bounces >= 3
+        target.local_stop()
+        t_stop = world.now()
+        while bp.stats().target_status & Status.ENABLED:
+            assert rt.snapshot().state is StationState.BOUNCING
+            rt.tick_once()
+        assert rt.snapshot().state is StationState.FAULT  # the same tick
+        assert world.now() == pytest.approx(t_stop + 0.001)  # the target's next tick
+        bounces = rt.snapshot().bounces
+        end = world.now() + 2.0
+        while world.now() < end:
+            rt.tick_once()
+        assert rt.snapshot().state is StationState.FAULT and rt.snapshot().bounces == bounces
+    finally:
+        bp.close()
         target.stop()

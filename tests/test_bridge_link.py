@@ -14,16 +14,19 @@ import itertools
 import socket
 import time
 from collections.abc import Callable, Iterator
+from pathlib import Path
 
 import numpy as np
 import pytest
 
 from app.bridge import protocol as pr
+from app.bridge.auth import DEVELOPMENT_KEY, BridgeKey, hello_keys
 from app.bridge.client import BridgeConfig, BridgeError, BridgePlant
 from app.bridge.clock import Address
 from app.bridge.kinematic import KinematicPlant
 from app.bridge.lockstep import Lockstep
 from app.bridge.relay import FaultRelay, LinkFaults, RelayConfig
+from app.bridge.session import Dropped, StationSession
 from app.bridge.target import TargetConfig, VirtualTarget
 from app.plant import Plant, SampleBatch, SetpointHorizon
 
@@ -72,6 +75,36 @@ class Raw:
 
     def close(self) -> None:
         self.sock.close()
+
+
+class RawStation(Raw):
+    """A bare station speaking protocol 2 by hand (a session of app.bridge.session)."""
+
+    def __init__(self, world: Lockstep, key: BridgeKey = DEVELOPMENT_KEY) -> None:
+        super().__init__(world)
+        self.session = StationSession(key)
+
+    def connect(self, target: Address) -> pr.Spec:
+        """HELLO, the SPEC, and the confirmation: a session."""
+        self.send(self.session.hello(0.0), target)
+        self.world.advance(0.0)  # the target reads it and answers
+        specs = [m for m in self.messages() if isinstance(m, pr.Spec)]
+        assert len(specs) == 1
+        self.send_msg(pr.Heartbeat(0.0), target)  # confirms the session
+        return specs[0]
+
+    def send_msg(self, msg: pr.Message, to: Address) -> None:
+        sealed = self.session.seal(msg)
+        assert sealed is not None
+        self.send(sealed[1], to)
+
+    def messages(self) -> list[pr.Message]:
+        out = []
+        for data in self.recv_all():
+            got = self.session.open(data)
+            assert not isinstance(got, Dropped), got
+            out.append(got.message)
+        return out
 
 
 def _hold(bp: BridgePlant, z: float) -> None:
@@ -187,6 +220,8 @@ def test_watchdog_after_20_ms_without_samples(world: Lockstep, target: VirtualTa
 
 
 def test_foreign_datagrams_are_ignored_and_counted(world: Lockstep, target: VirtualTarget) -> None:
+    """Datagrams from another address are dropped before anything else, even one whose
+    MAC checks out (someone with the key, or a recording, sent from elsewhere)."""
     bp = BridgePlant(target.address, clock=world)
     intruder = Raw(world)
     try:
@@ -195,12 +230,16 @@ def test_foreign_datagrams_are_ignored_and_counted(world: Lockstep, target: Virt
         fake = pr.SampleBatchMsg(
             0, 0, target.boot, 0, 0, 0, np.array([1e6]), z + 9, z, z, np.zeros(1, np.uint32)
         )
-        for data in (pr.encode(fake, 123456), b"garbage", pr.encode(pr.Heartbeat(0.0), 1)):
+        keys = bp._session.keys
+        assert keys is not None
+        forged = pr.encode(fake, 10**6, keys.to_station, keys.session)  # a key holder's
+        hb = pr.encode(pr.Heartbeat(0.0), 1, hello_keys(DEVELOPMENT_KEY)[1])
+        for data in (forged, b"garbage", hb):
             intruder.send(data, bp.local_address)
         batches = _pump(bp, 0.1)
         s = bp.stats()
         assert s.foreign == 3
-        assert s.garbage == 0 and s.restarts == 0
+        assert s.garbage == s.unauthenticated == s.restarts == 0
         assert np.all(_times(batches) < 1e6)  # the forged sample never reached the loop
     finally:
         intruder.close()
@@ -238,18 +277,22 @@ def test_relay_faults_are_survived_counted_and_ignored(
     assert s.samples_missing < s.batches_lost, s
     assert s.stale_samples > 0
     assert s.duplicates > 0 and s.reordered > 0
-    assert s.garbage > 0  # injected junk and corrupted datagrams, counted ...
+    assert s.garbage > 0  # injected junk, counted ...
+    assert s.unauthenticated > 0  # ... and corrupted datagrams, whose MAC fails ...
     assert s.foreign == 0  # ... and not mistaken for another sender
     assert rs.garbage > 0 and rs.corrupted > 0 and rs.dropped > 0
-    assert target.stats().garbage > 0  # the target saw (and survived) junk too
+    ts = target.stats()
+    assert ts.garbage > 0 and ts.unauthenticated > 0  # the target saw (and survived) both
 
 
-def test_wrong_protocol_version_is_a_fault_and_ignored(
+def test_wrong_protocol_version_is_a_warning_and_ignored(
     world: Lockstep, target: VirtualTarget
 ) -> None:
-    cfg = BridgeConfig(fault_hold=0.1)
+    """Datagrams of another version cannot be authenticated: they change nothing (their
+    samples never get in, so the watchdog trips of itself), and a run of them is a
+    warning."""
     with FaultRelay(target.address, clock=world) as relay:
-        bp = BridgePlant(relay.address, config=cfg, clock=world)
+        bp = BridgePlant(relay.address, clock=world)
         try:
             _until(bp, _at(0.01), z=0.01)
             relay.set_faults(to_station=LinkFaults(wrong_version=1.0))
@@ -263,8 +306,11 @@ def test_wrong_protocol_version_is_a_fault_and_ignored(
             )
             first = next(i for i, b in enumerate(bad) if "bridge.version" in _codes([b]))
             assert all(len(b) == 0 for b in bad[first:])  # their samples never got in
+            assert {f.severity for b in bad for f in b.faults if f.code == "bridge.version"} == {
+                "warning"
+            }
             s = bp.stats()
-            assert s.wrong_version > 20 and s.garbage == 0
+            assert s.wrong_version > 20 and s.garbage == s.unauthenticated == 0
             relay.set_faults(to_station=LinkFaults())
             good = _until(bp, lambda bs: _at(0.0)(bs) and "bridge.version" not in _codes(bs[-1:]))
             assert "bridge.watchdog" not in _codes(good[-1:])
@@ -278,12 +324,12 @@ def test_wrong_protocol_version_is_a_fault_and_ignored(
             bp.close()
 
 
-@pytest.mark.parametrize("same_boot", [False, True], ids=["new-boot", "sequence-reset"])
+@pytest.mark.parametrize("same_boot", [False, True], ids=["new-boot", "clock-restart"])
 def test_target_restart_is_detected_and_the_link_resumes(
     world: Lockstep, target: VirtualTarget, same_boot: bool
 ) -> None:
-    """A restarted target: a new boot id, or (a target without one) only its sequence
-    numbers starting again."""
+    """A restarted target: a new boot id, or (a target that keeps its boot id) only its
+    clock starting again, seen in the new session's SPEC."""
     host, port = target.address
     bp = BridgePlant((host, port), clock=world)
     try:
@@ -369,21 +415,21 @@ def test_setpoints_outside_the_workspace_are_refused_by_the_target(
 
 def test_partial_and_stale_horizons_are_not_applied(world: Lockstep, target: VirtualTarget) -> None:
     """A raw station: part 1 without part 0, and an older horizon after a newer one."""
-    s = Raw(world)
+    s = RawStation(world)
     try:
-        s.send(pr.encode(pr.Hello(0.0), 1), target.address)
-        s.send(pr.encode(pr.Command(pr.MsgType.ENABLE, 1, 0.0), 2), target.address)
+        s.connect(target.address)
+        s.send_msg(pr.Command(pr.MsgType.ENABLE, 1, 0.0), target.address)
         world.advance(0.02)
         one = np.ones((1, 6)) * 0.001
 
-        def sp(seq: int, hid: int, part: int, parts: int) -> None:
+        def sp(hid: int, part: int, parts: int) -> None:
             msg = pr.SetpointHorizonMsg(0.0, hid, part, parts, np.array([100.0]), one)
-            s.send(pr.encode(msg, seq), target.address)
+            s.send_msg(msg, target.address)
 
-        sp(3, 10, 0, 1)
-        sp(4, 12, 1, 2)  # part 0 of horizon 12 never came
-        sp(5, 9, 0, 1)  # older than 10
-        sp(6, 10, 0, 1)  # a duplicate of the applied one
+        sp(10, 0, 1)
+        sp(12, 1, 2)  # part 0 of horizon 12 never came
+        sp(9, 0, 1)  # older than 10
+        sp(10, 0, 1)  # a duplicate of the applied one
         world.advance(0.002)
         st = target.stats()
         assert st.setpoints_applied == 1 and st.setpoints_ignored == 3
@@ -392,23 +438,25 @@ def test_partial_and_stale_horizons_are_not_applied(world: Lockstep, target: Vir
 
 
 def test_target_survives_garbage_and_answers_hello(world: Lockstep, target: VirtualTarget) -> None:
-    s = Raw(world)
+    """Junk, another version and a HELLO under another key: counted, never answered;
+    a HELLO with the key: a SPEC."""
+    s = RawStation(world)
+    other = StationSession(BridgeKey(b"another booth's key!", "test"))
     try:
-        s.send(pr.encode(pr.Hello(0.0), 1), target.address)
-        for junk in (b"", b"TFLX", b"\xff" * 100, pr.encode(pr.Hello(0.0), 2)[:-1]):
+        hello = s.session.hello(0.0)
+        for junk in (b"", b"TFLX", b"\xff" * 100, hello[:-1]):
             s.send(junk, target.address)
-        s.send(pr.encode(pr.Hello(0.0), 3, version=7), target.address)
-        s.send(pr.encode(pr.Hello(0.0), 4), target.address)
+        s.send(hello[:4] + b"\x07\x00" + hello[6:], target.address)
+        s.send(other.hello(0.0), target.address)
         world.advance(0.002)
-        kinds = set()
-        for data in s.recv_all():
-            dg = pr.decode(data)
-            kinds.add(type(dg.message).__name__)
-            if isinstance(dg.message, pr.ErrorReport):
-                kinds.add(dg.message.fault_code)
-        assert {"Spec", "bridge.version", "SampleBatchMsg"} <= kinds
+        assert s.recv_all() == []  # none of them answered
+        spec = s.connect(target.address)
+        assert spec.boot == target.boot and spec.spec.name == "kinematic"
+        world.advance(0.002)
+        assert {type(m) for m in s.messages()} == {pr.SampleBatchMsg}
         st = target.stats()
-        assert st.garbage == 4 and st.wrong_version == 1 and st.handler_errors == 0
+        assert (st.garbage, st.wrong_version, st.unauthenticated) == (4, 1, 1)
+        assert st.handler_errors == 0 and st.peer == s.address
     finally:
         s.close()
 
@@ -471,11 +519,14 @@ def test_bridge_params_build_the_plant_and_name_bad_addresses(
     from app.bridge.client import BridgeParams, make_bridge, parse_hostport
 
     host, port = real_target.address
-    bp = make_bridge({"target": f"{host}:{port}", "local": "127.0.0.1:0"})
+    bp = make_bridge({"target": f"{host}:{port}"})
     try:
         assert bp.spec.name == "bridge:kinematic" and bp.paces_loop
+        assert bp.local_address[0] == "127.0.0.1"  # the interface that reaches the target
     finally:
         bp.close()
+    with pytest.raises(ValidationError, match="not every one"):
+        BridgeParams(target="a:1", local="0.0.0.0:0")
     assert parse_hostport("robot.local:47600") == ("robot.local", 47600)
     for bad in ("47600", "robot:", "robot:http", "robot:70000"):
         with pytest.raises(ValueError, match="target"):
@@ -486,18 +537,51 @@ def test_bridge_params_build_the_plant_and_name_bad_addresses(
         BridgeParams(target="a:1", watchdog=0.0)
 
 
+def test_the_link_key_comes_from_a_file_and_the_development_key_only_simulates(
+    world: Lockstep, tmp_path: Path
+) -> None:
+    """Both ends with the key file: served. The station with another key (the
+    development one): no answer at all. The development key and a target that is not a
+    simulator: refused at both ends."""
+    from app.bridge.auth import read_key_file
+    from app.bridge.client import make_bridge
+
+    path = tmp_path / "bridge.key"
+    path.write_text("5a" * 32)
+    path.chmod(0o600)
+    key = read_key_file(path)
+    with pytest.raises(ValueError, match="simulation targets only"):
+        VirtualTarget(KinematicPlant(), port=0, simulated=False)  # the development key
+    with VirtualTarget(KinematicPlant(), port=0, clock=world, key=key, simulated=False) as t:
+        with pytest.raises(BridgeError, match="another key does not answer"):
+            BridgePlant(t.address, clock=world, config=BridgeConfig(hello_timeout=0.2))
+        assert t.stats().unauthenticated >= 2 and t.stats().peer is None
+        bp = BridgePlant(t.address, clock=world, key=key)
+        bp.close()
+    with VirtualTarget(KinematicPlant(), port=0, key=key, simulated=False) as t:  # real clock
+        host, port = t.address
+        bp = make_bridge({"target": f"{host}:{port}", "key_file": str(path)})
+        try:
+            assert not bp.simulated and key.key_id in bp.stats().key
+        finally:
+            bp.close()
+    target = VirtualTarget(KinematicPlant(), port=0, clock=world).start()
+    try:
+        target.simulated = False  # a real target someone gave the development key
+        with pytest.raises(BridgeError, match="development key is for simulation"):
+            BridgePlant(target.address, clock=world)
+    finally:
+        target.stop()
+
+
 def test_each_batch_repeats_the_previous_two_batches(
     world: Lockstep, target: VirtualTarget
 ) -> None:
-    s = Raw(world)
+    s = RawStation(world)
     try:
-        s.send(pr.encode(pr.Hello(0.0), 1), target.address)
+        s.connect(target.address)
         world.advance(0.06)
-        batches: list[np.ndarray] = []
-        for data in s.recv_all():
-            m = pr.decode(data).message
-            if isinstance(m, pr.SampleBatchMsg):
-                batches.append(m.t)
+        batches = [m.t for m in s.messages() if isinstance(m, pr.SampleBatchMsg)]
         assert len(batches) == 60
         new = [batches[0]]  # the samples each batch adds
         for prev, b in itertools.pairwise(batches):

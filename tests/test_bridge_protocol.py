@@ -3,9 +3,10 @@
 from __future__ import annotations
 
 import contextlib
+import hashlib
+import hmac
 import math
 import struct
-import zlib
 
 import numpy as np
 import pytest
@@ -19,6 +20,9 @@ from app.plant import PlantSpec, PlatformLimits, SetpointHorizon
 
 finite = st.floats(-1e6, 1e6, allow_nan=False, allow_infinity=False)
 u32 = st.integers(0, 2**32 - 1)
+u64 = st.integers(0, 2**64 - 1)
+nonces = st.binary(min_size=16, max_size=16)
+KEY = hashlib.sha256(b"a test key").digest()
 
 
 def _increasing(draw: st.DrawFn, n: int) -> np.ndarray:
@@ -66,7 +70,7 @@ def horizons(draw: st.DrawFn) -> pr.SetpointHorizonMsg:
 def _specs() -> st.SearchStrategy[pr.Spec]:
     pos = st.floats(0.0, 10.0)
     return st.builds(
-        lambda name, tick, sensing, dofs, drop, lim, single, hor, boot, tt, sim: pr.Spec(
+        lambda name, tick, sensing, dofs, drop, lim, single, hor, boot, tt, sim, ns, nt: pr.Spec(
             PlantSpec(
                 name,
                 tick,
@@ -80,6 +84,8 @@ def _specs() -> st.SearchStrategy[pr.Spec]:
             boot,
             tt,
             sim,
+            ns,
+            nt,
         ),
         st.text(st.characters(codec="utf-8", exclude_characters="\0"), max_size=8),
         st.floats(1e-5, 1.0),
@@ -92,6 +98,8 @@ def _specs() -> st.SearchStrategy[pr.Spec]:
         u32,
         finite,
         st.booleans(),
+        nonces,
+        nonces,
     )
 
 
@@ -100,7 +108,8 @@ def _small_messages() -> st.SearchStrategy[pr.Message]:
         [pr.MsgType.ENABLE, pr.MsgType.DISABLE, pr.MsgType.ESTOP, pr.MsgType.RESET]
     )
     return st.one_of(
-        st.builds(pr.Hello, finite),
+        st.builds(pr.Hello, finite, nonces),
+        st.builds(pr.Busy, finite, nonces),
         st.builds(pr.Heartbeat, finite, u32),
         st.builds(pr.Command, cmd_kinds, u32, finite),
         st.builds(pr.DropBall, u32, finite, finite, finite, finite),
@@ -125,12 +134,12 @@ def _same(a: object, b: object) -> bool:
 
 
 @settings(max_examples=150, deadline=None)
-@given(msg=st.one_of(sample_batches(), horizons(), _small_messages()), seq=u32)
-def test_round_trip(msg: pr.Message, seq: int) -> None:
-    data = pr.encode(msg, seq)
+@given(msg=st.one_of(sample_batches(), horizons(), _small_messages()), seq=u64, session=u32)
+def test_round_trip(msg: pr.Message, seq: int, session: int) -> None:
+    data = pr.encode(msg, seq, KEY, session)
     assert len(data) <= pr.MAX_DATAGRAM
-    dg = pr.decode(data)
-    assert dg.seq == seq
+    dg = pr.decode(data, KEY)
+    assert dg.seq == seq and dg.session == session
     assert type(dg.message) is type(msg)
     for name in msg.__slots__:
         assert _same(getattr(dg.message, name), getattr(msg, name)), name
@@ -139,34 +148,40 @@ def test_round_trip(msg: pr.Message, seq: int) -> None:
 def test_fixed_strings_truncate_at_a_character_boundary() -> None:
     long = "é" * 40  # 80 bytes of UTF-8
     r = pr.ErrorReport(0.0, pr.ErrorCode.PLANT, "error", "x" * 40, long)
-    m = pr.decode(pr.encode(r, 1)).message
+    m = pr.decode(pr.encode(r, 1, KEY), KEY).message
     assert isinstance(m, pr.ErrorReport)
     assert m.fault_code == "x" * pr.FAULT_CODE_LEN
     assert m.message == long  # 80 B fit the 96 B field
     r2 = pr.ErrorReport(0.0, pr.ErrorCode.PLANT, "error", "", "é" * 60)
-    m2 = pr.decode(pr.encode(r2, 1)).message
+    m2 = pr.decode(pr.encode(r2, 1, KEY), KEY).message
     assert isinstance(m2, pr.ErrorReport) and m2.message == "é" * 48
 
 
 def test_wire_layout_of_a_heartbeat() -> None:
     """The header and trailer as PROTOCOL.md writes them, byte by byte."""
-    data = pr.encode(pr.Heartbeat(1.5, 7), 0x01020304)
+    data = pr.encode(pr.Heartbeat(1.5, 7), 0x0102030405060708, KEY, 0xA1B2C3D4)
     payload = struct.pack("<d", 1.5) + (7).to_bytes(4, "little") + b"\0" * 4
-    head = b"TFLX" + b"\x01\x00" + b"\x05\x00" + b"\x04\x03\x02\x01" + b"\x10\x00\x00\x00"
+    head = (
+        b"TFLX"
+        + b"\x02\x00"  # version
+        + b"\x05\x00"  # type
+        + b"\x10\x00\x00\x00"  # payload length
+        + b"\xd4\xc3\xb2\xa1"  # session
+        + b"\x08\x07\x06\x05\x04\x03\x02\x01"  # sequence number
+    )
     body = head + payload
-    assert data == body + zlib.crc32(body).to_bytes(4, "little")
-    assert zlib.crc32(b"123456789") == 0xCBF43926  # the CRC-32 check value in PROTOCOL.md
+    assert data == body + hmac.new(KEY, body, "sha256").digest()[:16]
 
 
 def test_largest_messages_fit_one_unfragmented_datagram() -> None:
     z = np.zeros((pr.MAX_SAMPLES, 6))
     t = np.arange(pr.MAX_SAMPLES, dtype=float)
     b = pr.SampleBatchMsg(0, 0, 1, 0, 0, 0, t, z, z, z, np.zeros(pr.MAX_SAMPLES, np.uint32))
-    assert len(pr.encode(b, 0)) <= pr.MAX_DATAGRAM
+    assert len(pr.encode(b, 0, KEY)) <= pr.MAX_DATAGRAM
     for tw, n in ((False, pr.MAX_POINTS), (True, pr.MAX_POINTS_TWIST)):
         z = np.zeros((n, 6))
         h = pr.SetpointHorizonMsg(0, 1, 0, 1, np.arange(n, dtype=float), z, z if tw else None)
-        assert len(pr.encode(h, 0)) <= pr.MAX_DATAGRAM
+        assert len(pr.encode(h, 0, KEY)) <= pr.MAX_DATAGRAM
     assert (pr.MAX_SAMPLES, pr.MAX_POINTS, pr.MAX_POINTS_TWIST) == (8, 25, 13)
 
 
@@ -177,70 +192,78 @@ def test_encode_refuses_what_does_not_fit() -> None:
         0, 0, 1, 0, 0, 0, np.arange(n, dtype=float), z, z, z, np.zeros(n, np.uint32)
     )
     with pytest.raises(pr.BadPayloadError, match="samples"):
-        pr.encode(b, 0)
+        pr.encode(b, 0, KEY)
     with pytest.raises(pr.BadPayloadError, match="points"):
-        pr.encode(pr.SetpointHorizonMsg(0, 1, 0, 1, np.zeros(0), np.zeros((0, 6))), 0)
+        pr.encode(pr.SetpointHorizonMsg(0, 1, 0, 1, np.zeros(0), np.zeros((0, 6))), 0, KEY)
     with pytest.raises(pr.BadPayloadError, match="part"):
-        pr.encode(pr.SetpointHorizonMsg(0, 1, 2, 2, np.zeros(1), np.zeros((1, 6))), 0)
+        pr.encode(pr.SetpointHorizonMsg(0, 1, 2, 2, np.zeros(1), np.zeros((1, 6))), 0, KEY)
+    with pytest.raises(pr.BadPayloadError, match="nonce"):
+        pr.encode(pr.Hello(0.0, b"short"), 0, KEY)
+    with pytest.raises(pr.BadPayloadError, match="out of range"):
+        pr.encode(pr.Heartbeat(0.0), 2**64, KEY)
     with pytest.raises(pr.BadPayloadError, match="not a command"):
         pr.Command(pr.MsgType.HELLO, 1, 0.0)
 
 
 def _reseal(body: bytes) -> bytes:
-    """A datagram with a valid CRC over ``body`` (header and payload)."""
-    return body + pr.CRC.pack(zlib.crc32(body))
+    """A datagram with a valid MAC over ``body`` (header and payload)."""
+    return body + hmac.new(KEY, body, "sha256").digest()[:16]
 
 
 def _good() -> bytes:
-    return pr.encode(pr.Hello(2.0), 9)
+    return pr.encode(pr.Hello(2.0, bytes(range(16))), 9, KEY)
 
 
 def test_each_decode_error_names_what_is_wrong() -> None:
     good = _good()
     with pytest.raises(pr.BadLengthError, match="shorter than header"):
-        pr.decode(good[:10])
+        pr.decode(good[:30], KEY)
     with pytest.raises(pr.BadMagicError, match="magic"):
-        pr.decode(b"XFLX" + good[4:])
-    other = _reseal(good[:4] + struct.pack("<H", 2) + good[6:-4])
-    with pytest.raises(pr.WrongVersionError, match="version 2") as e:
-        pr.decode(other)
-    assert e.value.version == 2
+        pr.decode(b"XFLX" + good[4:], KEY)
+    other = _reseal(good[:4] + struct.pack("<H", 1) + good[6:-16])
+    with pytest.raises(pr.WrongVersionError, match="version 1") as e:
+        pr.decode(other, KEY)
+    assert e.value.version == 1
     with pytest.raises(pr.BadLengthError, match="declares"):
-        pr.decode(good[:-5] + good[-4:])
+        pr.decode(good[:-17] + good[-16:], KEY)
     with pytest.raises(pr.BadLengthError, match="declares"):
-        pr.decode(good + b"\0")
-    with pytest.raises(pr.BadCRCError, match="CRC"):
-        pr.decode(good[:-1] + bytes([good[-1] ^ 1]))
-    unknown = _reseal(good[:6] + struct.pack("<H", 99) + good[8:-4])
+        pr.decode(good + b"\0", KEY)
+    with pytest.raises(pr.BadMACError, match="MAC"):
+        pr.decode(good[:-1] + bytes([good[-1] ^ 1]), KEY)
+    with pytest.raises(pr.BadMACError, match="MAC"):
+        pr.decode(good, hashlib.sha256(b"another key").digest())
+    unknown = _reseal(good[:6] + struct.pack("<H", 99) + good[8:-16])
     with pytest.raises(pr.UnknownTypeError, match="99"):
-        pr.decode(unknown)
-    # a payload of the wrong size for its type, the CRC right
-    short = pr.HEADER.pack(pr.MAGIC, pr.VERSION, pr.MsgType.HELLO, 1, 4) + b"\0" * 4
+        pr.decode(unknown, KEY)
+    # a payload of the wrong size for its type, the MAC right
+    short = pr.HEADER.pack(pr.MAGIC, pr.VERSION, pr.MsgType.HELLO, 4, 0, 1) + b"\0" * 4
     with pytest.raises(pr.BadLengthError, match="HELLO"):
-        pr.decode(_reseal(short))
+        pr.decode(_reseal(short), KEY)
     # a sample batch whose times go back, and one that claims too many samples
     z = np.zeros((2, 6))
     bad_t = pr.SampleBatchMsg(
         0, 0, 1, 0, 0, 0, np.array([1.0, 2.0]), z, z, z, np.zeros(2, np.uint32)
     )
-    raw = bytearray(pr.encode(bad_t, 1)[:-4])
+    raw = bytearray(pr.encode(bad_t, 1, KEY)[:-16])
     struct.pack_into("<d", raw, pr.HEADER.size + pr.BATCH_S.size, 3.0)
     with pytest.raises(pr.BadPayloadError, match="strictly increase"):
-        pr.decode(_reseal(bytes(raw)))
+        pr.decode(_reseal(bytes(raw)), KEY)
     struct.pack_into("<H", raw, pr.HEADER.size + 32, 200)  # n
     with pytest.raises(pr.BadPayloadError, match="200 samples"):
-        pr.decode(_reseal(bytes(raw)))
-    nan = pr.encode(pr.DropBall(1, 0.0, 0.5), 1)[:-4]
+        pr.decode(_reseal(bytes(raw)), KEY)
+    nan = pr.encode(pr.DropBall(1, 0.0, 0.5), 1, KEY)[:-16]
     nan = nan[: pr.HEADER.size + 16] + struct.pack("<d", math.nan) + nan[pr.HEADER.size + 24 :]
     with pytest.raises(pr.BadPayloadError, match="non-finite"):
-        pr.decode(_reseal(nan))
+        pr.decode(_reseal(nan), KEY)
 
 
 @settings(max_examples=300, deadline=None)
 @given(data=st.binary(max_size=2000))
 def test_random_bytes_raise_only_protocol_errors(data: bytes) -> None:
     with contextlib.suppress(pr.ProtocolError):
-        pr.decode(data)
+        pr.decode(data, KEY)
+    with contextlib.suppress(pr.ProtocolError):  # and what a receiver reads before the MAC
+        pr.decode_message(pr.parse_frame(data))
 
 
 @settings(max_examples=300, deadline=None)
@@ -248,21 +271,21 @@ def test_random_bytes_raise_only_protocol_errors(data: bytes) -> None:
     msg=st.one_of(sample_batches(), horizons()), pos=st.integers(0, 10_000), bit=st.integers(0, 7)
 )
 def test_any_flipped_bit_is_caught(msg: pr.Message, pos: int, bit: int) -> None:
-    data = bytearray(pr.encode(msg, 5))
+    data = bytearray(pr.encode(msg, 5, KEY))
     i = pos % len(data)
     data[i] ^= 1 << bit
     with pytest.raises(pr.ProtocolError):
-        pr.decode(bytes(data))
+        pr.decode(bytes(data), KEY)
 
 
 @settings(max_examples=200, deadline=None)
 @given(msg=st.one_of(sample_batches(), horizons()), cut=st.integers(1, 2000))
 def test_truncated_or_padded_datagrams_are_bad_length(msg: pr.Message, cut: int) -> None:
-    data = pr.encode(msg, 5)
+    data = pr.encode(msg, 5, KEY)
     with pytest.raises(pr.BadLengthError):
-        pr.decode(data[: max(0, len(data) - cut)])
+        pr.decode(data[: max(0, len(data) - cut)], KEY)
     with pytest.raises(pr.BadLengthError):
-        pr.decode(data + b"\0" * (cut % 7 + 1))
+        pr.decode(data + b"\0" * (cut % 7 + 1), KEY)
 
 
 # ---------------------------------------------------------------- setpoint track

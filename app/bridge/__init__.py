@@ -1,4 +1,5 @@
-"""The hardware bridge to the T-Flex's real-time target (protocol: PROTOCOL.md).
+"""The hardware bridge to the T-Flex's real-time target (protocol: PROTOCOL.md, version
+2: every datagram authenticated).
 
 - ``app.bridge.client``: :class:`~app.bridge.client.BridgePlant` (the robot as a Plant
   over UDP), ``BridgeParams`` / ``make_bridge`` (``tflex serve --plant bridge``),
@@ -11,6 +12,11 @@
 - ``app.bridge.clock``: the time every end lives on (the real clock by default);
   ``app.bridge.lockstep``: simulated time for all ends in one thread, the target
   stepped with the station over real UDP (the tests).
+- ``app.bridge.auth``: the link's key (``TFLEX_BRIDGE_KEY``), session keys, MAC,
+  replay window; ``app.bridge.session``: the handshake and what each end accepts.
+- ``app.bridge.config``: the bridge plant's timing, statistics and parameters;
+  ``app.bridge.target_config``: the virtual target's; ``app.bridge.serve_target``:
+  ``tflex target``.
 - ``app.bridge.status``: the target's status bits as faults; ``app.bridge.udp``: the
   station's socket; ``app.bridge.track``: setpoint bookkeeping of both ends.
 """

@@ -1,5 +1,9 @@
 """The station's end of the bridge: :class:`BridgePlant`, a Plant over UDP.
 
+Every datagram both ways is authenticated with the link's pre-shared key in a session
+bound to fresh nonces (app.bridge.session); what fails is dropped and counted and
+changes nothing, and a run of it is a warning (``link.unauthenticated``).
+
 ``read()`` blocks (at most ``read_timeout``) until samples arrive: the target is the
 clock. It returns every sample that arrived since the previous read, in time order
 (duplicates, reordered and stale samples dropped and counted), bounded by
@@ -17,185 +21,55 @@ import math
 import threading
 from collections import deque
 from collections.abc import Callable
-from dataclasses import dataclass
-from typing import Any
 
 import numpy as np
-from pydantic import BaseModel, ConfigDict, Field, field_validator
 
+from app.bridge.auth import BridgeKey, DropRun, load_key
 from app.bridge.clock import REAL_CLOCK, Clock, Periodic
+from app.bridge.config import BridgeConfig, BridgeParams, BridgeStats, make_bridge, parse_hostport
 from app.bridge.protocol import (
     ERROR_FAULT_CODES,
     MAX_POINTS,
+    Busy,
     Command,
     DropBall,
     ErrorReport,
     Heartbeat,
-    Hello,
     Message,
     MsgType,
-    ProtocolError,
     SampleBatchMsg,
     SetpointHorizonMsg,
     Spec,
     Status,
-    WrongVersionError,
-    decode,
-    encode,
     max_points,
 )
+from app.bridge.session import DROPS, Dropped, Opened, StationSession
 from app.bridge.status import StatusWatch
 from app.bridge.track import SetpointTrack, window_rows
-from app.bridge.udp import BridgeError, StationSocket, resolve
+from app.bridge.udp import BridgeError, StationSocket, resolve, route_source
 from app.plant import Fault, FloatArray, PlantSpec, SampleBatch, SetpointHorizon
 
-_REORDER_WINDOW = 64  # datagrams; a sequence further back than this is a target restart
-
-
-@dataclass(frozen=True, slots=True)
-class BridgeConfig:
-    """Timing of the station's end of the bridge (s unless stated)."""
-
-    watchdog: float = 0.02
-    """No sample for this long: Fault ``bridge.watchdog`` (issue 6)."""
-    read_timeout: float = 0.005
-    """The longest a read blocks without samples (the loop stays responsive)."""
-    hello_timeout: float = 1.0
-    """How long the constructor waits for the target's SPEC."""
-    hello_interval: float = 0.1
-    heartbeat_interval: float = 0.1
-    resend_interval: float = 0.01
-    """Re-send the plan window this often: 5 chances within the target's 50 ms."""
-    window: float = 0.06
-    """Seconds of plan in each setpoint send, longer than the target's 50 ms setpoint
-    timeout: a station that stalls (a long planning step, a collection pause) leaves the
-    target a plan to follow until it either speaks again or is declared silent."""
-    max_parts: int = 5
-    """Datagrams per window at most (13 setpoints with twist, 25 without, each): 61
-    setpoints at 1 ms spacing."""
-    queue_max: int = 256
-    """Samples held between two reads; beyond, the oldest go (counted: overflow)."""
-    command_retry: float = 0.02
-    reset_timeout: float = 0.5
-    fault_hold: float = 0.5
-    """A wrong-version datagram keeps Fault ``bridge.version`` up this long."""
-    enable: bool = True
-    """Send ENABLE at start, after a reset and after a target restart."""
-    keepalive: bool = True
-    """Re-send the plan window from a thread of its own too, so that a loop iteration
-    that plans for tens of ms does not starve the target; only while the loop has read
-    within ``loop_stall`` and samples arrive (no watchdog): a stalled or dead loop, or a
-    robot the station cannot see, still trips the target's 50 ms and its ramp."""
-    loop_stall: float = 0.15
-
-
-@dataclass(frozen=True, slots=True)
-class BridgeStats:
-    """The bridge's health, for /api/status (JSON-friendly: plain fields)."""
-
-    target: str
-    connected: bool
-    boot: int | None
-    target_status: int
-    target_state: tuple[str, ...]
-    datagrams_in: int
-    samples_in: int
-    batches_expected: int
-    batches_lost: int
-    loss: float
-    duplicates: int
-    reordered: int
-    stale_samples: int
-    """Samples not newer than the last delivered: the target's repeats, reordered."""
-    samples_missing: int
-    """Samples the loop never got (gaps in sample time): loss the repeats did not cover."""
-    overflow: int
-    garbage: int
-    wrong_version: int
-    foreign: int
-    restarts: int
-    watchdog_active: bool
-    watchdog_trips: int
-    last_sample_age: float | None
-    latency: float | None
-    """One-way latency estimate (s): half the round trip measured with the target's
-    acknowledgement, less the target's hold time (NTP-style)."""
-    rtt_min: float | None
-    jitter: float
-    """Interarrival jitter of sample batches (s), RFC 3550 sec. 6.4.1."""
-    response_p50: float | None
-    response_p99: float | None
-    """Sample arrival (kernel timestamp) to the next setpoint's departure (s)."""
-    response_count: int
-    stall_max: float
-    """The longest the station process went unscheduled (s), from the re-sending
-    thread's wake-ups: a loaded machine, not the link."""
-    setpoint_datagrams: int
-    commands_sent: int
-    target_errors: int
-    last_error: str | None
-
-
-def parse_hostport(text: str, what: str = "target") -> tuple[str, int]:
-    """``"HOST:PORT"`` -> ``(host, port)``, with an error naming what is wrong."""
-    host, sep, port = str(text).strip().rpartition(":")
-    if not sep or not host:
-        raise ValueError(f"{what} {text!r}: expected HOST:PORT, e.g. 192.168.10.2:47600")
-    if not port.isdigit() or not 0 <= int(port) < 65536:
-        raise ValueError(f"{what} {text!r}: port must be a number in 0..65535")
-    return host.strip("[]"), int(port)
-
-
-class BridgeParams(BaseModel):
-    """The bridge plant's parameters (``tflex serve --plant bridge --target HOST:PORT``)."""
-
-    model_config = ConfigDict(frozen=True, extra="forbid")
-
-    target: str = Field(description="the robot's real-time target, HOST:PORT")
-    local: str = Field(
-        default="0.0.0.0:0",
-        description="local HOST:PORT to bind (0.0.0.0: the interface to the target)",
-    )
-    watchdog: float = Field(default=0.02, gt=0.0, le=1.0, description="s without a sample: a fault")
-    window: float = Field(
-        default=0.06, gt=0.0, le=1.0, description="s of plan in each setpoint send"
-    )
-    hello_timeout: float = Field(default=2.0, gt=0.0, le=60.0, description="s to wait for the SPEC")
-
-    @field_validator("target", "local")
-    @classmethod
-    def _hostport(cls, v: str) -> str:
-        parse_hostport(v)
-        return v
-
-    def plant(self) -> BridgePlant:
-        cfg = BridgeConfig(
-            watchdog=self.watchdog, window=self.window, hello_timeout=self.hello_timeout
-        )
-        return BridgePlant(
-            parse_hostport(self.target), parse_hostport(self.local, "local"), config=cfg
-        )
-
-
-def make_bridge(params: dict[str, Any]) -> BridgePlant:
-    """The bridge plant from plain parameters (validated by :class:`BridgeParams`)."""
-    return BridgeParams(**params).plant()
-
+__all__ = [
+    "BridgeConfig",
+    "BridgeError",
+    "BridgeParams",
+    "BridgePlant",
+    "BridgeStats",
+    "make_bridge",
+    "parse_hostport",
+]
 
 _COUNTERS = (
+    *DROPS,
     "datagrams_in",
     "datagrams_out",
     "samples_in",
     "expected",
     "received",
-    "duplicates",
     "reordered",
     "stale",
     "missing",
     "overflow",
-    "garbage",
-    "wrong_version",
-    "foreign",
     "restarts",
     "watchdog_trips",
     "setpoint_datagrams",
@@ -226,16 +100,19 @@ class BridgePlant:
     def __init__(
         self,
         target: tuple[str, int],
-        local: tuple[str, int] = ("127.0.0.1", 0),
+        local: tuple[str, int] | None = None,
         spec: PlantSpec | None = None,
         *,
         config: BridgeConfig | None = None,
         clock: Clock = REAL_CLOCK,
+        key: BridgeKey | None = None,
     ) -> None:
         self.config = cfg = config or BridgeConfig()
         self._clock = clock
         self.target = resolve(target)
-        self._udp = StationSocket(local, clock)
+        self._key = key or load_key()
+        self._session = StationSession(self._key)
+        self._udp = StationSocket(local or (route_source(self.target), 0), clock)
         self._init_state()
         self._hello(self._t_open)
         if spec is None:
@@ -255,7 +132,6 @@ class BridgePlant:
         self._lock = threading.Lock()
         self._io = threading.RLock()  # socket sends and the plan: loop and keepalive threads
         self._closed = threading.Event()
-        self._seq = 0
         self._cmd_id = 0
         self._horizon_id = 0
         self._sent_ns: dict[int, int] = {}
@@ -266,8 +142,7 @@ class BridgePlant:
         self._events: deque[Fault] = deque(maxlen=32)
         self._last_t = -math.inf
         self._boot: int | None = None
-        self._hi: int | None = None
-        self._mask = 0
+        self._target_time = -math.inf  # the newest target time seen (SPEC, batches)
         self._status = 0
         self._watch = StatusWatch()
         self._target_spec: PlantSpec | None = None
@@ -278,8 +153,10 @@ class BridgePlant:
         self._last_hello = -math.inf
         self._last_heartbeat = now
         self._last_send_sp = -math.inf
-        self._wrong_version_at = -math.inf
+        self._bad_run = DropRun()
+        self._version_run = DropRun()
         self._wrong_version_v = 0
+        self._refusal: str | None = None  # why the target cannot be served (handshake)
         self._watchdog_active = False
         self._prev_arrival: tuple[int, float] | None = None
         self._resp_arrival: int | None = None  # oldest arrival in the last batch read
@@ -296,18 +173,23 @@ class BridgePlant:
         """HELLO every ``hello_interval`` until the SPEC comes, for ``hello_timeout``."""
         cfg = self.config
         deadline = self._t_open + cfg.hello_timeout
+        h, p = self.target
         while self._target_spec is None:
             t = self._clock.now()
+            if self._refusal is not None:
+                self._udp.close()
+                raise BridgeError(f"the target at {h}:{p}: {self._refusal}")
             if t >= deadline:
                 self._udp.close()
-                h, p = self.target
                 raise BridgeError(
-                    f"no SPEC from the target at {h}:{p} within {cfg.hello_timeout:g} s"
+                    f"no SPEC from the target at {h}:{p} within {cfg.hello_timeout:g} s "
+                    f"(a target with another key does not answer: {self._key!r})"
                 )
             if t - self._last_hello >= cfg.hello_interval:
                 self._hello(t)
             self._receive(
-                min(deadline, t + cfg.hello_interval), done=lambda: self._target_spec is not None
+                min(deadline, t + cfg.hello_interval),
+                done=lambda: self._target_spec is not None or self._refusal is not None,
             )
         return dataclasses.replace(self._target_spec, name=f"bridge:{self._target_spec.name}")
 
@@ -394,7 +276,6 @@ class BridgePlant:
         ):
             self._housekeeping(self._clock.now())
             self._receive(min(deadline, self._clock.now() + self.config.command_retry))
-        self._wrong_version_at = -math.inf
 
     def close(self) -> None:
         """DISABLE the target (it ramps to neutral) and close the socket."""
@@ -448,6 +329,8 @@ class BridgePlant:
             overflow=c["overflow"],
             garbage=c["garbage"],
             wrong_version=c["wrong_version"],
+            unauthenticated=c["unauthenticated"],
+            replayed=c["replayed"],
             foreign=c["foreign"],
             restarts=c["restarts"],
             watchdog_active=self._watchdog_active,
@@ -464,6 +347,7 @@ class BridgePlant:
             commands_sent=c["commands_sent"],
             target_errors=c["target_errors"],
             last_error=self._last_error,
+            key=repr(self._key),
         )
 
     def clear_response_times(self) -> None:
@@ -478,11 +362,12 @@ class BridgePlant:
         return self._clock.now() - self._t_open
 
     def _send(self, msg: Message) -> None:
+        """``msg`` in the current session (nothing before the first SPEC)."""
         with self._io:
-            self._seq = seq = (self._seq + 1) & 0xFFFFFFFF
-            data = encode(msg, seq)
-            if not self._udp.send(data, self.target):
+            sealed = self._session.seal(msg)
+            if sealed is None or not self._udp.send(sealed[1], self.target):
                 return
+            seq = sealed[0] & 0xFFFFFFFF  # what a batch's ack_seq carries
             self._c["datagrams_out"] += 1
             self._sent_ns[seq] = self._clock.ns()
             self._sent_order.append(seq)
@@ -491,7 +376,9 @@ class BridgePlant:
 
     def _hello(self, now: float) -> None:
         self._last_hello = now
-        self._send(Hello(self._station_time()))
+        with self._io:
+            if self._udp.send(self._session.hello(self._station_time()), self.target):
+                self._c["datagrams_out"] += 1
 
     def _command(self, kind: MsgType) -> int:
         self._cmd_id = (self._cmd_id % 0xFFFFFFFF) + 1
@@ -617,19 +504,19 @@ class BridgePlant:
         if addr != self.target:
             self._c["foreign"] += 1
             return
-        try:
-            dg = decode(data)
-        except WrongVersionError as e:
-            self._c["wrong_version"] += 1
-            self._wrong_version_at = self._clock.now()
-            self._wrong_version_v = e.version
+        got = self._session.open(data)
+        if isinstance(got, Dropped):
+            self._dropped(got)
             return
-        except ProtocolError:
-            self._c["garbage"] += 1
+        msg = got.message
+        if isinstance(msg, Busy):
+            self._on_busy()
             return
-        msg = dg.message
+        self._count(got)
+        if got.new_session:
+            self._on_new_session()
         if isinstance(msg, SampleBatchMsg):
-            self._on_batch(dg.seq, msg, arrival)
+            self._on_batch(msg, arrival, in_order=got.advance > 0)
         elif isinstance(msg, ErrorReport):
             self._c["target_errors"] += 1
             code = msg.fault_code or ERROR_FAULT_CODES.get(msg.code, "bridge.target")
@@ -639,11 +526,61 @@ class BridgePlant:
         elif isinstance(msg, Spec):
             self._on_spec(msg)
         elif not isinstance(msg, Heartbeat):
-            self._c["garbage"] += 1  # a message only a station sends
+            self._c["garbage"] += 1  # authentic, but a message only a station sends
+
+    def _dropped(self, d: Dropped) -> None:
+        """Counted, and changes nothing else; a run of them is a warning."""
+        self._c[d.reason] += 1
+        if d.reason == "wrong_version":
+            self._version_run.note(self._clock.now())
+            self._wrong_version_v = d.version
+        elif d.reason in ("garbage", "unauthenticated", "replayed"):
+            self._bad_run.note(self._clock.now())
+
+    def _count(self, got: Opened) -> None:
+        """Link accounting over the target's datagrams in a session: how far the replay
+        window moved on is how many were sent; what arrives older is reordered."""
+        c = self._c
+        c["received"] += 1
+        if got.advance > 0:
+            c["expected"] += got.advance
+        else:
+            c["reordered"] += 1
+
+    def _on_new_session(self) -> None:
+        """The SPEC of a new session: confirm it at once (the target serves the station
+        in it from its first datagram), and forget the old one's sequence numbers."""
+        self._sent_ns.clear()
+        self._sent_order.clear()
+        self._prev_arrival = None
+        self._send(Heartbeat(self._station_time(), 1 if self.config.enable else 0))
+
+    def _on_busy(self) -> None:
+        why = "it serves another station (until that one disables it or falls silent)"
+        if self._target_spec is None:
+            self._refusal = why
+        else:
+            self._events.append(Fault("bridge.peer", f"the target refused a new session: {why}"))
 
     def _on_spec(self, msg: Spec) -> None:
-        if self._boot is not None and msg.boot != self._boot:
-            self._restart(msg.boot)
+        if self._key.dev and not msg.simulated:
+            self._session.forget()
+            why = (
+                "it is not a simulator, and the development key is for simulation targets "
+                "only: set TFLEX_BRIDGE_KEY to the link's key file"
+            )
+            if self._target_spec is None:
+                self._refusal = why
+            else:
+                self._events.append(Fault("bridge.key", f"the station refuses the target: {why}"))
+            return
+        if self._boot is not None and (
+            msg.boot != self._boot or msg.target_time < self._target_time
+        ):
+            self._restart(msg.boot)  # a new boot id, or the target's clock started again
+        elif self._boot is None:
+            self._boot = msg.boot
+        self._target_time = msg.target_time
         self._target_spec = msg.spec
         self._simulated = msg.simulated
         mine = getattr(self, "_spec", None)
@@ -658,15 +595,14 @@ class BridgePlant:
             )
 
     def _restart(self, boot: int) -> None:
-        """The target restarted: its clock, sequence and setpoints are gone."""
+        """The target restarted (a new boot id, or its clock back at a new session): its
+        clock, session and setpoints are gone."""
         self._c["restarts"] += 1
         self._events.append(
             Fault("bridge.restart", f"target restarted (boot {boot:#010x})", "error")
         )
         self._boot = boot
         self._watch.forget()
-        self._hi = None
-        self._mask = 0
         self._last_t = -math.inf
         self._prev_arrival = None
         with self._io:
@@ -677,41 +613,15 @@ class BridgePlant:
         if self.config.enable:
             self.enable()
 
-    def _on_batch(self, seq: int, msg: SampleBatchMsg, arrival: int) -> None:
+    def _on_batch(self, msg: SampleBatchMsg, arrival: int, in_order: bool) -> None:
         if self._boot is None:
             self._boot = msg.boot
         elif msg.boot != self._boot:
             self._restart(msg.boot)
         c = self._c
-        in_order = True
-        if self._hi is None:
-            self._hi, self._mask = seq, 1
-            c["expected"] += 1
-        else:
-            d = (seq - self._hi) & 0xFFFFFFFF
-            if d == 0:
-                c["duplicates"] += 1
-                return
-            if d < 0x80000000:
-                self._mask = ((self._mask << d) | 1) & ((1 << _REORDER_WINDOW) - 1)
-                self._hi = seq
-                c["expected"] += d
-            else:
-                back = (self._hi - seq) & 0xFFFFFFFF
-                if back >= _REORDER_WINDOW:
-                    self._restart(msg.boot)  # a sequence reset under the same boot id
-                    self._hi, self._mask = seq, 1
-                    c["expected"] += 1
-                elif self._mask & (1 << back):
-                    c["duplicates"] += 1
-                    return
-                else:
-                    self._mask |= 1 << back
-                    c["reordered"] += 1
-                    in_order = False
-        c["received"] += 1
         self._ack(msg, arrival)
         if in_order:  # a reordered batch's status is old news
+            self._target_time = msg.target_time
             self._status = msg.status
             self._watch.observe(msg.status)
             if self._prev_arrival is not None:
@@ -783,12 +693,23 @@ class BridgePlant:
             out.append(
                 Fault("bridge.watchdog", f"no sample from the target for {silent * 1e3:.0f} ms")
             )
-        if now - self._wrong_version_at < self.config.fault_hold:
+        if self._version_run.active(now):  # warnings: a datagram changes no state unread
             out.append(
                 Fault(
                     "bridge.version",
-                    f"the target speaks protocol version {self._wrong_version_v}; "
-                    "its datagrams are ignored",
+                    f"{self._version_run.in_window(now)} datagrams in protocol version "
+                    f"{self._wrong_version_v} from the target's address in the last second, "
+                    "ignored",
+                    "warning",
+                )
+            )
+        if self._bad_run.active(now):
+            out.append(
+                Fault(
+                    "link.unauthenticated",
+                    f"{self._bad_run.in_window(now)} datagrams from the target's address "
+                    "failed authentication or were replayed in the last second, ignored",
+                    "warning",
                 )
             )
         out += self._watch.faults(self._status)  # the status bits, read on every batch

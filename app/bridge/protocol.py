@@ -1,39 +1,43 @@
-"""The bridge protocol, version 1: fixed little-endian binary datagrams over UDP.
+"""The bridge protocol, version 2: fixed little-endian binary datagrams over UDP, each
+authenticated.
 
 Specified in ``PROTOCOL.md`` beside this file; this module is its reference codec.
-Every datagram is ``header | payload | crc32``:
+Every datagram is ``header | payload | mac``:
 
-- header (16 bytes, ``<4sHHII``): magic ``b"TFLX"``, protocol version, message type,
-  sequence number (per sender, +1 a datagram, wraps at 2**32), payload length in bytes;
+- header (24 bytes, ``<4sHHIIQ``): magic ``b"TFLX"``, protocol version, message type,
+  payload length in bytes, session id (0 in the handshake's first datagrams), sequence
+  number (per sender and session, from 1, +1 a datagram);
 - payload: one fixed layout per message type (counted arrays have a fixed maximum);
-- crc32 (4 bytes, ``<I``): IEEE 802.3 CRC-32 (zlib's) of header and payload.
+- mac (16 bytes): HMAC-SHA256 of header and payload, truncated (app.bridge.auth).
 
-``decode`` never raises anything but a :class:`ProtocolError` subclass, whatever the
-bytes; ``encode`` raises :class:`BadPayloadError` for a message that does not fit.
+:func:`parse_frame` reads the header (no key needed), :func:`decode_message` the payload
+of a frame whose MAC checked out; :func:`decode` does both with a given key. None raises
+anything but a :class:`ProtocolError` subclass, whatever the bytes; ``encode`` raises
+:class:`BadPayloadError` for a message that does not fit. Who holds which key, and which
+datagram a receiver accepts, is app.bridge.session's.
 """
 
 from __future__ import annotations
 
 import math
 import struct
-import zlib
 from dataclasses import dataclass
 from enum import IntEnum, IntFlag
 
 import numpy as np
 from numpy.typing import NDArray
 
+from app.bridge.auth import MAC_SIZE, NONCE_SIZE, mac, verify
 from app.plant import POSE_AXES, FloatArray, PlantSpec, PlatformLimits, Sensing
 
 MAGIC = b"TFLX"
-VERSION = 1
+VERSION = 2
 MAX_DATAGRAM = 1472
 """Bytes: an Ethernet MTU (1500) less the IPv4 (20) and UDP (8) headers, so that no
 datagram is ever fragmented on the link to the target."""
 
-HEADER = struct.Struct("<4sHHII")
-CRC = struct.Struct("<I")
-OVERHEAD = HEADER.size + CRC.size
+HEADER = struct.Struct("<4sHHIIQ")
+OVERHEAD = HEADER.size + MAC_SIZE
 MAX_PAYLOAD = MAX_DATAGRAM - OVERHEAD
 
 
@@ -49,6 +53,7 @@ class MsgType(IntEnum):
     RESET = 9
     ERROR = 10
     DROP_BALL = 11
+    BUSY = 12
 
 
 class Status(IntFlag):
@@ -77,6 +82,7 @@ class ErrorCode(IntEnum):
     OVERRUN = 8
     VERSION = 9
     PEER = 10
+    UNAUTHENTICATED = 11
 
 
 ERROR_FAULT_CODES: dict[ErrorCode, str] = {
@@ -90,6 +96,7 @@ ERROR_FAULT_CODES: dict[ErrorCode, str] = {
     ErrorCode.OVERRUN: "bridge.target_overrun",
     ErrorCode.VERSION: "bridge.version",
     ErrorCode.PEER: "bridge.peer",
+    ErrorCode.UNAUTHENTICATED: "link.unauthenticated",
 }
 
 SEVERITIES: tuple[str, ...] = ("info", "warning", "error", "estop")
@@ -100,7 +107,7 @@ SENSINGS: tuple[Sensing, ...] = ("wrench", "joint")
 
 
 class ProtocolError(ValueError):
-    """A datagram that is not a valid protocol-1 message (or a message that cannot be
+    """A datagram that is not a valid protocol-2 message (or a message that cannot be
     encoded). Subclasses name what is wrong."""
 
 
@@ -118,8 +125,9 @@ class BadLengthError(ProtocolError):
     pass
 
 
-class BadCRCError(ProtocolError):
-    pass
+class BadMACError(ProtocolError):
+    """The MAC does not check out with the key tried: not from a holder of the key, or
+    changed on the way."""
 
 
 class UnknownTypeError(ProtocolError):
@@ -135,9 +143,11 @@ class BadPayloadError(ProtocolError):
 
 @dataclass(frozen=True, slots=True)
 class Hello:
-    """Station -> target: "send me your SPEC and stream samples to my address"."""
+    """Station -> target, the handshake's first datagram: "a session with this nonce",
+    under the hello key (session 0)."""
 
     station_time: float
+    nonce: bytes = bytes(NONCE_SIZE)
 
 
 @dataclass(frozen=True, slots=True)
@@ -148,6 +158,11 @@ class Spec:
     boot: int
     target_time: float
     simulated: bool
+    station_nonce: bytes = bytes(NONCE_SIZE)
+    """The HELLO's nonce this SPEC answers."""
+    target_nonce: bytes = bytes(NONCE_SIZE)
+    """The target's fresh nonce; with the station's it makes the session's keys, under
+    which this SPEC (in the header's new session) is authenticated."""
 
 
 @dataclass(frozen=True, slots=True)
@@ -229,9 +244,19 @@ class ErrorReport:
     message: str
 
 
+@dataclass(frozen=True, slots=True)
+class Busy:
+    """Target -> station, under the hello key (session 0): the answer to a HELLO while
+    the target serves another station (PROTOCOL.md, section 4)."""
+
+    target_time: float
+    station_nonce: bytes
+
+
 Message = (
     Hello
     | Spec
+    | Busy
     | SampleBatchMsg
     | SetpointHorizonMsg
     | Heartbeat
@@ -247,12 +272,27 @@ _COMMAND_KINDS = (MsgType.ENABLE, MsgType.DISABLE, MsgType.ESTOP, MsgType.RESET)
 class Datagram:
     seq: int
     message: Message
+    session: int = 0
+
+
+@dataclass(frozen=True, slots=True)
+class Frame:
+    """A datagram's header read, its MAC not yet checked."""
+
+    kind: int
+    session: int
+    seq: int
+    body: memoryview
+    """Header and payload: what the MAC covers."""
+    payload: bytes
+    tag: bytes
 
 
 # --------------------------------------------------------------------------- layouts
 
-HELLO_S = struct.Struct("<d")
-SPEC_S = struct.Struct("<32sdBBBBI3ddddddd")
+HELLO_S = struct.Struct("<d16s")
+SPEC_S = struct.Struct("<32sdBBBBI3ddddddd16s16s")
+BUSY_S = struct.Struct("<d16s")
 BATCH_S = struct.Struct("<ddIIIIHHI")
 SAMPLE_DTYPE = np.dtype(
     [
@@ -310,6 +350,12 @@ def _none_nan(v: float) -> float | None:
     return None if math.isnan(v) else v
 
 
+def _nonce(n: bytes) -> bytes:
+    if len(n) != NONCE_SIZE:
+        raise BadPayloadError(f"a nonce of {len(n)} B, {NONCE_SIZE} B expected")
+    return n
+
+
 def _dof_mask(dofs: tuple[str, ...]) -> int:
     return sum(1 << POSE_AXES.index(a) for a in dofs)
 
@@ -321,64 +367,28 @@ def _mask_dofs(mask: int) -> tuple[str, ...]:
 # --------------------------------------------------------------------------- encode
 
 
-def encode(msg: Message, seq: int, version: int = VERSION) -> bytes:
-    """One datagram for ``msg`` with sequence number ``seq`` (taken modulo 2**32).
-    ``version`` other than VERSION exists only for fault injection in tests."""
+def encode(msg: Message, seq: int, key: bytes, session: int = 0, version: int = VERSION) -> bytes:
+    """One datagram for ``msg`` with sequence number ``seq`` in session ``session``,
+    authenticated with ``key``. ``version`` other than VERSION exists only for fault
+    injection in tests."""
     mtype, payload = _encode_payload(msg)
     if len(payload) > MAX_PAYLOAD:
         raise BadPayloadError(f"{mtype.name}: payload {len(payload)} B > {MAX_PAYLOAD} B")
-    head = HEADER.pack(MAGIC, version, mtype, seq & 0xFFFFFFFF, len(payload))
-    body = head + payload
-    return body + CRC.pack(zlib.crc32(body))
+    if not (0 <= seq < 1 << 64 and 0 <= session < 1 << 32):
+        raise BadPayloadError(f"sequence number {seq} or session {session} out of range")
+    body = HEADER.pack(MAGIC, version, mtype, len(payload), session, seq) + payload
+    return body + mac(key, body)
 
 
 def _encode_payload(msg: Message) -> tuple[MsgType, bytes]:
     if isinstance(msg, SampleBatchMsg):
-        n = len(msg)
-        if n > MAX_SAMPLES:
-            raise BadPayloadError(f"SAMPLE_BATCH: {n} samples > {MAX_SAMPLES}")
-        rows = np.zeros(n, SAMPLE_DTYPE)
-        rows["t"] = msg.t
-        rows["q"] = msg.q
-        rows["qd"] = msg.qd
-        rows["tau"] = msg.tau
-        rows["status"] = msg.sample_status
-        head = BATCH_S.pack(
-            msg.target_time,
-            msg.ack_time,
-            msg.boot,
-            msg.ack_seq & 0xFFFFFFFF,
-            msg.cmd_ack & 0xFFFFFFFF,
-            msg.status,
-            n,
-            0,
-            0,
-        )
-        return MsgType.SAMPLE_BATCH, head + rows.tobytes()
+        return _encode_batch(msg)
     if isinstance(msg, SetpointHorizonMsg):
-        n = len(msg)
-        tw = msg.twist is not None
-        if n < 1 or n > max_points(tw):
-            raise BadPayloadError(f"SETPOINT_HORIZON: {n} points, allowed 1..{max_points(tw)}")
-        if not 0 <= msg.part < msg.parts:
-            raise BadPayloadError(f"SETPOINT_HORIZON: part {msg.part} of {msg.parts}")
-        pts = np.empty((n, 13 if tw else 7))
-        pts[:, 0] = msg.t
-        pts[:, 1:7] = msg.pose
-        if msg.twist is not None:
-            pts[:, 7:13] = msg.twist
-        head = SETPOINT_S.pack(
-            msg.station_time,
-            msg.horizon_id & 0xFFFFFFFF,
-            msg.part,
-            msg.parts,
-            n,
-            _FLAG_TWIST if tw else 0,
-            0,
-        )
-        return MsgType.SETPOINT_HORIZON, head + pts.astype("<f8", copy=False).tobytes()
+        return _encode_horizon(msg)
     if isinstance(msg, Hello):
-        return MsgType.HELLO, HELLO_S.pack(msg.station_time)
+        return MsgType.HELLO, HELLO_S.pack(msg.station_time, _nonce(msg.nonce))
+    if isinstance(msg, Busy):
+        return MsgType.BUSY, BUSY_S.pack(msg.target_time, _nonce(msg.station_nonce))
     if isinstance(msg, Heartbeat):
         return MsgType.HEARTBEAT, HEARTBEAT_S.pack(msg.sender_time, msg.state)
     if isinstance(msg, Command):
@@ -387,39 +397,106 @@ def _encode_payload(msg: Message) -> tuple[MsgType, bytes]:
         p = DROP_S.pack(msg.cmd_id & 0xFFFFFFFF, msg.station_time, msg.height, msg.x, msg.y)
         return MsgType.DROP_BALL, p
     if isinstance(msg, ErrorReport):
-        p = ERROR_S.pack(
-            msg.target_time,
-            int(msg.code),
-            SEVERITIES.index(msg.severity),
-            0,
-            _fixed_str(msg.fault_code, FAULT_CODE_LEN),
-            _fixed_str(msg.message, MESSAGE_LEN),
-        )
-        return MsgType.ERROR, p
+        return _encode_error(msg)
     if isinstance(msg, Spec):
-        s, lim = msg.spec, msg.spec.limits
-        flags = (_SPEC_DROP if s.can_drop_ball else 0) | (_SPEC_SIM if msg.simulated else 0)
-        p = SPEC_S.pack(
-            _fixed_str(s.name, NAME_LEN),
-            s.tick,
-            SENSINGS.index(s.sensing),
-            _dof_mask(s.dofs),
-            flags,
-            0,
-            msg.boot,
-            *lim.stroke,
-            lim.tilt,
-            lim.velocity,
-            lim.acceleration,
-            _nan_none(lim.stroke_single),
-            _nan_none(s.horizon),
-            msg.target_time,
-        )
-        return MsgType.SPEC, p
+        return _encode_spec(msg)
     raise BadPayloadError(f"not a protocol message: {type(msg).__name__}")
 
 
+def _encode_batch(msg: SampleBatchMsg) -> tuple[MsgType, bytes]:
+    n = len(msg)
+    if n > MAX_SAMPLES:
+        raise BadPayloadError(f"SAMPLE_BATCH: {n} samples > {MAX_SAMPLES}")
+    rows = np.zeros(n, SAMPLE_DTYPE)
+    rows["t"] = msg.t
+    rows["q"] = msg.q
+    rows["qd"] = msg.qd
+    rows["tau"] = msg.tau
+    rows["status"] = msg.sample_status
+    head = BATCH_S.pack(
+        msg.target_time,
+        msg.ack_time,
+        msg.boot,
+        msg.ack_seq & 0xFFFFFFFF,
+        msg.cmd_ack & 0xFFFFFFFF,
+        msg.status,
+        n,
+        0,
+        0,
+    )
+    return MsgType.SAMPLE_BATCH, head + rows.tobytes()
+
+
+def _encode_horizon(msg: SetpointHorizonMsg) -> tuple[MsgType, bytes]:
+    n = len(msg)
+    tw = msg.twist is not None
+    if n < 1 or n > max_points(tw):
+        raise BadPayloadError(f"SETPOINT_HORIZON: {n} points, allowed 1..{max_points(tw)}")
+    if not 0 <= msg.part < msg.parts:
+        raise BadPayloadError(f"SETPOINT_HORIZON: part {msg.part} of {msg.parts}")
+    pts = np.empty((n, 13 if tw else 7))
+    pts[:, 0] = msg.t
+    pts[:, 1:7] = msg.pose
+    if msg.twist is not None:
+        pts[:, 7:13] = msg.twist
+    head = SETPOINT_S.pack(
+        msg.station_time,
+        msg.horizon_id & 0xFFFFFFFF,
+        msg.part,
+        msg.parts,
+        n,
+        _FLAG_TWIST if tw else 0,
+        0,
+    )
+    return MsgType.SETPOINT_HORIZON, head + pts.astype("<f8", copy=False).tobytes()
+
+
+def _encode_error(msg: ErrorReport) -> tuple[MsgType, bytes]:
+    p = ERROR_S.pack(
+        msg.target_time,
+        int(msg.code),
+        SEVERITIES.index(msg.severity),
+        0,
+        _fixed_str(msg.fault_code, FAULT_CODE_LEN),
+        _fixed_str(msg.message, MESSAGE_LEN),
+    )
+    return MsgType.ERROR, p
+
+
+def _encode_spec(msg: Spec) -> tuple[MsgType, bytes]:
+    s, lim = msg.spec, msg.spec.limits
+    flags = (_SPEC_DROP if s.can_drop_ball else 0) | (_SPEC_SIM if msg.simulated else 0)
+    p = SPEC_S.pack(
+        _fixed_str(s.name, NAME_LEN),
+        s.tick,
+        SENSINGS.index(s.sensing),
+        _dof_mask(s.dofs),
+        flags,
+        0,
+        msg.boot,
+        *lim.stroke,
+        lim.tilt,
+        lim.velocity,
+        lim.acceleration,
+        _nan_none(lim.stroke_single),
+        _nan_none(s.horizon),
+        msg.target_time,
+        _nonce(msg.station_nonce),
+        _nonce(msg.target_nonce),
+    )
+    return MsgType.SPEC, p
+
+
 # --------------------------------------------------------------------------- decode
+
+
+def spec_nonces(payload: bytes) -> tuple[bytes, bytes] | None:
+    """A SPEC payload's station and target nonces, read before its MAC is checked (the
+    session keys that check it are made from them), or None for a payload of the wrong
+    size."""
+    if len(payload) != SPEC_S.size:
+        return None
+    return payload[-2 * NONCE_SIZE : -NONCE_SIZE], payload[-NONCE_SIZE:]
 
 
 def peek_version(data: bytes) -> int | None:
@@ -429,30 +506,41 @@ def peek_version(data: bytes) -> int | None:
     return None
 
 
-def decode(data: bytes) -> Datagram:
-    """Parse one datagram. Raises only ProtocolError subclasses, checked in this
-    order: length >= 20, magic, version, declared length, CRC, type, payload."""
+def parse_frame(data: bytes) -> Frame:
+    """A datagram's header, checked in this order: length >= 40, magic, version, the
+    declared length. Its MAC is the receiver's to check (with the key the session
+    names), then its payload (:func:`decode_message`)."""
     size = len(data)
     if size < OVERHEAD:
-        raise BadLengthError(f"datagram of {size} B, shorter than header and CRC ({OVERHEAD} B)")
-    magic, version, mtype, seq, length = HEADER.unpack_from(data)
+        raise BadLengthError(f"datagram of {size} B, shorter than header and MAC ({OVERHEAD} B)")
+    magic, version, mtype, length, session, seq = HEADER.unpack_from(data)
     if magic != MAGIC:
         raise BadMagicError(f"magic {bytes(magic)!r}, expected {MAGIC!r}")
     if version != VERSION:
         raise WrongVersionError(version)
     if size != OVERHEAD + length:
         raise BadLengthError(f"datagram of {size} B, header declares {length} B of payload")
-    (crc,) = CRC.unpack_from(data, size - CRC.size)
-    if zlib.crc32(memoryview(data)[: size - CRC.size]) != crc:
-        raise BadCRCError(f"CRC mismatch in a {size} B datagram")
+    end = size - MAC_SIZE
+    view = memoryview(data)
+    return Frame(mtype, session, seq, view[:end], bytes(view[HEADER.size : end]), bytes(view[end:]))
+
+
+def decode_message(frame: Frame) -> Message:
+    """The message of a frame whose MAC checked out: its type, then its payload."""
     try:
-        kind = MsgType(mtype)
+        kind = MsgType(frame.kind)
     except ValueError:
-        raise UnknownTypeError(f"message type {mtype}") from None
-    payload = data[HEADER.size : size - CRC.size]
-    return Datagram(
-        seq, _decode_payload(kind, payload if type(payload) is bytes else bytes(payload))
-    )
+        raise UnknownTypeError(f"message type {frame.kind}") from None
+    return _decode_payload(kind, frame.payload)
+
+
+def decode(data: bytes, key: bytes) -> Datagram:
+    """Parse one datagram and check its MAC with ``key`` (tests, tools: the ends use
+    app.bridge.session, which knows which key a datagram must carry)."""
+    fr = parse_frame(data)
+    if not verify(key, fr.body, fr.tag):
+        raise BadMACError(f"MAC mismatch in a {len(data)} B datagram")
+    return Datagram(fr.seq, decode_message(fr), fr.session)
 
 
 def _need(kind: MsgType, payload: bytes, size: int) -> None:
@@ -467,49 +555,19 @@ def _finite(kind: MsgType, *values: float) -> None:
 
 def _decode_payload(kind: MsgType, p: bytes) -> Message:
     if kind is MsgType.SAMPLE_BATCH:
-        if len(p) < BATCH_S.size:
-            raise BadLengthError(f"SAMPLE_BATCH: payload {len(p)} B < {BATCH_S.size} B")
-        tt, at, boot, ack, cmd, status, n, _, _ = BATCH_S.unpack_from(p)
-        if n > MAX_SAMPLES:
-            raise BadPayloadError(f"SAMPLE_BATCH: {n} samples > {MAX_SAMPLES}")
-        _need(kind, p, BATCH_S.size + n * SAMPLE_DTYPE.itemsize)
-        _finite(kind, tt, at)
-        # one copy of the rows, 20 float64 a sample: t, q(6), qd(6), tau(6), status word
-        cols = np.frombuffer(p, "<f8", n * 20, BATCH_S.size).reshape(n, 20).astype(np.float64)
-        vals = cols[:, :19]
-        if not np.isfinite(vals).all():
-            raise BadPayloadError("SAMPLE_BATCH: non-finite sample")
-        t, q, qd, tau = vals[:, 0], vals[:, 1:7], vals[:, 7:13], vals[:, 13:19]
-        if n > 1 and not (t[1:] > t[:-1]).all():
-            raise BadPayloadError("SAMPLE_BATCH: sample times must strictly increase")
-        st = np.frombuffer(p, "<u4", n * 40, BATCH_S.size).reshape(n, 40)[:, 38].astype(np.uint32)
-        return SampleBatchMsg(tt, at, boot, ack, cmd, status, t, q, qd, tau, st)
+        return _decode_batch(kind, p)
     if kind is MsgType.SETPOINT_HORIZON:
-        if len(p) < SETPOINT_S.size:
-            raise BadLengthError(f"SETPOINT_HORIZON: payload {len(p)} B < {SETPOINT_S.size} B")
-        st_, hid, part, parts, n, flags, _ = SETPOINT_S.unpack_from(p)
-        tw = bool(flags & _FLAG_TWIST)
-        dt = POINT_TWIST_DTYPE if tw else POINT_DTYPE
-        if not 1 <= n <= max_points(tw):
-            raise BadPayloadError(f"SETPOINT_HORIZON: {n} points, allowed 1..{max_points(tw)}")
-        if not 0 <= part < parts:
-            raise BadPayloadError(f"SETPOINT_HORIZON: part {part} of {parts}")
-        _need(kind, p, SETPOINT_S.size + n * dt.itemsize)
-        _finite(kind, st_)
-        rows = np.frombuffer(p, dt, n, SETPOINT_S.size)
-        t, pose = rows["t"].copy(), rows["pose"].copy()
-        twist = rows["twist"].copy() if tw else None
-        ok = np.isfinite(t).all() and np.isfinite(pose).all()
-        if not ok or (twist is not None and not np.isfinite(twist).all()):
-            raise BadPayloadError("SETPOINT_HORIZON: non-finite setpoint")
-        if n > 1 and not (t[1:] > t[:-1]).all():
-            raise BadPayloadError("SETPOINT_HORIZON: setpoint times must strictly increase")
-        return SetpointHorizonMsg(st_, hid, part, parts, t, pose, twist)
+        return _decode_horizon(kind, p)
     if kind is MsgType.HELLO:
         _need(kind, p, HELLO_S.size)
-        (t0,) = HELLO_S.unpack(p)
+        t0, nonce = HELLO_S.unpack(p)
         _finite(kind, t0)
-        return Hello(t0)
+        return Hello(t0, nonce)
+    if kind is MsgType.BUSY:
+        _need(kind, p, BUSY_S.size)
+        t0, nonce = BUSY_S.unpack(p)
+        _finite(kind, t0)
+        return Busy(t0, nonce)
     if kind is MsgType.HEARTBEAT:
         _need(kind, p, HEARTBEAT_S.size)
         t0, state = HEARTBEAT_S.unpack(p)
@@ -526,38 +584,89 @@ def _decode_payload(kind: MsgType, p: bytes) -> Message:
         _finite(kind, t0, h, x, y)
         return DropBall(cid, t0, h, x, y)
     if kind is MsgType.ERROR:
-        _need(kind, p, ERROR_S.size)
-        tt, code, sev, _, fc, text = ERROR_S.unpack(p)
-        _finite(kind, tt)
-        try:
-            ecode = ErrorCode(code)
-        except ValueError:
-            raise BadPayloadError(f"ERROR: unknown error code {code}") from None
-        if sev >= len(SEVERITIES):
-            raise BadPayloadError(f"ERROR: unknown severity {sev}")
-        return ErrorReport(
-            tt, ecode, SEVERITIES[sev], _read_str(fc, "ERROR fault code"), _read_str(text, "ERROR")
-        )
+        return _decode_error(kind, p)
     if kind is MsgType.SPEC:
-        _need(kind, p, SPEC_S.size)
-        name, tick, sensing, dmask, flags, _, boot, *f = SPEC_S.unpack(p)
-        sx, sy, sz, tilt, vel, acc, single, horizon, tt = f
-        _finite(kind, tick, sx, sy, sz, tilt, vel, acc, tt)
-        if sensing >= len(SENSINGS):
-            raise BadPayloadError(f"SPEC: unknown sensing {sensing}")
-        if not 0 < dmask < 64:
-            raise BadPayloadError(f"SPEC: dof mask {dmask:#x}")
-        if not (tick > 0 and min(sx, sy, sz, tilt, vel, acc) >= 0):
-            raise BadPayloadError("SPEC: tick and limits must be positive")
-        spec = PlantSpec(
-            name=_read_str(name, "SPEC name"),
-            tick=tick,
-            sensing=SENSINGS[sensing],
-            limits=PlatformLimits((sx, sy, sz), tilt, vel, acc, _none_nan(single)),
-            dofs=_mask_dofs(dmask),
-            can_drop_ball=bool(flags & _SPEC_DROP),
-            lookahead=False,
-            horizon=_none_nan(horizon),
-        )
-        return Spec(spec, boot, tt, bool(flags & _SPEC_SIM))
+        return _decode_spec(kind, p)
     raise UnknownTypeError(f"message type {kind}")  # pragma: no cover - every type handled
+
+
+def _decode_batch(kind: MsgType, p: bytes) -> SampleBatchMsg:
+    if len(p) < BATCH_S.size:
+        raise BadLengthError(f"SAMPLE_BATCH: payload {len(p)} B < {BATCH_S.size} B")
+    tt, at, boot, ack, cmd, status, n, _, _ = BATCH_S.unpack_from(p)
+    if n > MAX_SAMPLES:
+        raise BadPayloadError(f"SAMPLE_BATCH: {n} samples > {MAX_SAMPLES}")
+    _need(kind, p, BATCH_S.size + n * SAMPLE_DTYPE.itemsize)
+    _finite(kind, tt, at)
+    # one copy of the rows, 20 float64 a sample: t, q(6), qd(6), tau(6), status word
+    cols = np.frombuffer(p, "<f8", n * 20, BATCH_S.size).reshape(n, 20).astype(np.float64)
+    vals = cols[:, :19]
+    if not np.isfinite(vals).all():
+        raise BadPayloadError("SAMPLE_BATCH: non-finite sample")
+    t, q, qd, tau = vals[:, 0], vals[:, 1:7], vals[:, 7:13], vals[:, 13:19]
+    if n > 1 and not (t[1:] > t[:-1]).all():
+        raise BadPayloadError("SAMPLE_BATCH: sample times must strictly increase")
+    st = np.frombuffer(p, "<u4", n * 40, BATCH_S.size).reshape(n, 40)[:, 38].astype(np.uint32)
+    return SampleBatchMsg(tt, at, boot, ack, cmd, status, t, q, qd, tau, st)
+
+
+def _decode_horizon(kind: MsgType, p: bytes) -> SetpointHorizonMsg:
+    if len(p) < SETPOINT_S.size:
+        raise BadLengthError(f"SETPOINT_HORIZON: payload {len(p)} B < {SETPOINT_S.size} B")
+    st_, hid, part, parts, n, flags, _ = SETPOINT_S.unpack_from(p)
+    tw = bool(flags & _FLAG_TWIST)
+    dt = POINT_TWIST_DTYPE if tw else POINT_DTYPE
+    if not 1 <= n <= max_points(tw):
+        raise BadPayloadError(f"SETPOINT_HORIZON: {n} points, allowed 1..{max_points(tw)}")
+    if not 0 <= part < parts:
+        raise BadPayloadError(f"SETPOINT_HORIZON: part {part} of {parts}")
+    _need(kind, p, SETPOINT_S.size + n * dt.itemsize)
+    _finite(kind, st_)
+    rows = np.frombuffer(p, dt, n, SETPOINT_S.size)
+    t, pose = rows["t"].copy(), rows["pose"].copy()
+    twist = rows["twist"].copy() if tw else None
+    ok = np.isfinite(t).all() and np.isfinite(pose).all()
+    if not ok or (twist is not None and not np.isfinite(twist).all()):
+        raise BadPayloadError("SETPOINT_HORIZON: non-finite setpoint")
+    if n > 1 and not (t[1:] > t[:-1]).all():
+        raise BadPayloadError("SETPOINT_HORIZON: setpoint times must strictly increase")
+    return SetpointHorizonMsg(st_, hid, part, parts, t, pose, twist)
+
+
+def _decode_error(kind: MsgType, p: bytes) -> ErrorReport:
+    _need(kind, p, ERROR_S.size)
+    tt, code, sev, _, fc, text = ERROR_S.unpack(p)
+    _finite(kind, tt)
+    try:
+        ecode = ErrorCode(code)
+    except ValueError:
+        raise BadPayloadError(f"ERROR: unknown error code {code}") from None
+    if sev >= len(SEVERITIES):
+        raise BadPayloadError(f"ERROR: unknown severity {sev}")
+    return ErrorReport(
+        tt, ecode, SEVERITIES[sev], _read_str(fc, "ERROR fault code"), _read_str(text, "ERROR")
+    )
+
+
+def _decode_spec(kind: MsgType, p: bytes) -> Spec:
+    _need(kind, p, SPEC_S.size)
+    name, tick, sensing, dmask, flags, _, boot, *f, n_s, n_t = SPEC_S.unpack(p)
+    sx, sy, sz, tilt, vel, acc, single, horizon, tt = f
+    _finite(kind, tick, sx, sy, sz, tilt, vel, acc, tt)
+    if sensing >= len(SENSINGS):
+        raise BadPayloadError(f"SPEC: unknown sensing {sensing}")
+    if not 0 < dmask < 64:
+        raise BadPayloadError(f"SPEC: dof mask {dmask:#x}")
+    if not (tick > 0 and min(sx, sy, sz, tilt, vel, acc) >= 0):
+        raise BadPayloadError("SPEC: tick and limits must be positive")
+    spec = PlantSpec(
+        name=_read_str(name, "SPEC name"),
+        tick=tick,
+        sensing=SENSINGS[sensing],
+        limits=PlatformLimits((sx, sy, sz), tilt, vel, acc, _none_nan(single)),
+        dofs=_mask_dofs(dmask),
+        can_drop_ball=bool(flags & _SPEC_DROP),
+        lookahead=False,
+        horizon=_none_nan(horizon),
+    )
+    return Spec(spec, boot, tt, bool(flags & _SPEC_SIM), n_s, n_t)

@@ -4,8 +4,8 @@ The station talks to the relay's address as if it were the target; the relay for
 to the target from its own socket and back to the station (the address that sent to
 it first, or last after 0.5 s of silence). Each direction has its own
 :class:`LinkFaults`: loss, fixed delay and jitter, reordering (some datagrams held
-back), duplicates, injected garbage, corrupted bytes (CRC errors), a rewritten protocol
-version (valid CRC), and copies sent from a third socket (foreign address). The
+back), duplicates, injected garbage, corrupted bytes (MAC failures), a rewritten protocol
+version, and copies sent from a third socket (foreign address). The
 randomness is a seeded ``random.Random``; the pending queue is bounded; the relay stops
 by itself after ``lifetime`` seconds or ``idle_timeout`` without traffic.
 
@@ -24,11 +24,10 @@ import struct
 import sys
 import threading
 import time
-import zlib
 from dataclasses import dataclass
 
 from app.bridge.clock import REAL_CLOCK, Clock, Periodic
-from app.bridge.protocol import CRC, MAGIC, MAX_DATAGRAM, VERSION
+from app.bridge.protocol import MAGIC, MAX_DATAGRAM, VERSION
 
 
 @dataclass(frozen=True, slots=True)
@@ -87,11 +86,11 @@ class RelayStats:
 
 
 def _wrong_version(data: bytes) -> bytes:
-    """The same datagram with another protocol version and a valid CRC."""
+    """The same datagram with another protocol version (its MAC no longer fits, but a
+    receiver sees the version first)."""
     if len(data) < 8 or data[:4] != MAGIC:
         return data
-    body = data[:4] + struct.pack("<H", VERSION + 1) + data[6 : len(data) - CRC.size]
-    return body + CRC.pack(zlib.crc32(body))
+    return data[:4] + struct.pack("<H", VERSION + 1) + data[6:]
 
 
 class FaultRelay:
@@ -103,10 +102,14 @@ class FaultRelay:
         listen: tuple[str, int] = ("127.0.0.1", 0),
         config: RelayConfig | None = None,
         clock: Clock = REAL_CLOCK,
+        record: bool = False,
     ) -> None:
         self.config = config or RelayConfig()
         self._clock = clock
         self._task: Periodic | None = None
+        self.captured: list[tuple[str, bytes]] | None = [] if record else None
+        """With ``record``: every datagram relayed, as ("t", to the target) or ("s", to
+        the station), before any fault: what someone on the wire could record."""
         self._last_rx = -1.0
         self.target = (socket.gethostbyname(target[0]), int(target[1]))
         self._front = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
@@ -215,12 +218,25 @@ class FaultRelay:
                 self._c["ignored"] += 1
                 return
             self._station_rx = now
+            if self.captured is not None:
+                self.captured.append(("t", data))
             self._relay(data, "t", self._back, self.target, now)
         else:
             if addr != self.target or self._station is None:
                 self._c["ignored"] += 1
                 return
+            if self.captured is not None:
+                self.captured.append(("s", data))
             self._relay(data, "s", self._front, self._station, now)
+
+    def inject(self, to: str, data: bytes) -> None:
+        """Send ``data`` to the target (``to`` "t", from the address the target knows as
+        the station's) or to the station ("s", from the address it knows as the
+        target's): a datagram forged or replayed on the wire with its peer's source."""
+        if to == "t":
+            self._send(self._back, data, self.target)
+        elif self._station is not None:
+            self._send(self._front, data, self._station)
 
     def _relay(
         self, data: bytes, way: str, out: socket.socket, dest: tuple[str, int], now: float

@@ -8,36 +8,35 @@ DROP_BALL are applied once per command id. When it hears no setpoint for
 ``setpoint_timeout`` (50 ms) while tracking, it latches SETPOINT_TIMEOUT, ramps the
 platform to neutral and reports it (ERROR message and status bits) until a RESET.
 
-``serve_target(plant_name, host, port)`` is the entry point of ``tflex target``.
+Every datagram is authenticated (app.bridge.session): the target needs the link's key,
+serves one station at a time, and takes another only once the first has disabled it
+with an authenticated DISABLE or been silent for ``peer_silence``. What fails
+authentication changes nothing; it is counted, and a run of it reported to the station
+as a warning. ``serve_target`` (app.bridge.serve_target) is ``tflex target``.
 """
 
 from __future__ import annotations
 
-import contextlib
 import dataclasses
 import math
-import os
 import secrets
 import select
-import signal
 import socket
-import sys
 import threading
 import time
 from collections import deque
-from collections.abc import Callable
-from dataclasses import dataclass
 from typing import Any, TypeVar
 
 import numpy as np
 from numpy.typing import NDArray
 
+from app.bridge.auth import BridgeKey, DropRun, load_key
 from app.bridge.clock import REAL_CLOCK, Clock, Periodic
 from app.bridge.protocol import (
     MAX_DATAGRAM,
     MAX_SAMPLES,
+    Busy,
     Command,
-    Datagram,
     DropBall,
     ErrorCode,
     ErrorReport,
@@ -45,85 +44,27 @@ from app.bridge.protocol import (
     Hello,
     Message,
     MsgType,
-    ProtocolError,
     SampleBatchMsg,
     SetpointHorizonMsg,
     Spec,
     Status,
-    WrongVersionError,
-    decode,
-    encode,
 )
+from app.bridge.session import DROPS, Dropped, Peer, TargetSessions
+from app.bridge.target_config import _STATE_FIELDS, TargetConfig, TargetStats, set_realtime
 from app.bridge.track import SetpointTrack, neutral_ramp, window_rows
 from app.plant import Fault, FloatArray, Plant, PlantSpec, SetpointHorizon
 
+__all__ = [
+    "DEFAULT_PORT",
+    "TargetConfig",
+    "TargetStats",
+    "VirtualTarget",
+    "serve_target",
+    "set_realtime",
+]
+
 DEFAULT_PORT = 47600
 _NO_TWIST = np.zeros((0, 6))
-
-
-@dataclass(frozen=True, slots=True)
-class TargetConfig:
-    """Timing and reactions of the virtual target."""
-
-    setpoint_timeout: float = 0.05
-    """s without a setpoint while tracking before the ramp to neutral (issue 6)."""
-    ramp_fraction: float = 0.25
-    """Share of the velocity and acceleration limits a ramp to neutral may use: a
-    controlled stop, gentle on the flexures (chosen; the thesis is silent)."""
-    ramp_min_time: float = 0.3
-    """s, the shortest ramp to neutral (chosen: visibly smooth at the booth)."""
-    peer_silence: float = 1.0
-    """s a station must be silent before another address may take the target over."""
-    error_interval: float = 0.1
-    """s between two reports of the same error code (rate limit)."""
-    max_catchup: int = MAX_SAMPLES
-    """Ticks read in one go after a late wake-up; further behind, the target skips
-    ahead (counted as an overrun and flagged in the batch)."""
-    enabled_at_start: bool = False
-    realtime_priority: int | None = None
-    """SCHED_FIFO priority for the serving thread (1..99) where permitted, as a real
-    target's servo task has; None: the normal scheduler."""
-    repeat_batches: int = 2
-    """Each batch repeats the new samples of this many previous batches (up to 8 samples
-    in all): with independent loss p a sample is lost with p**3 (5 % loss: 1.3e-4), for
-    320 B more per datagram at one sample a tick."""
-
-
-@dataclass(frozen=True, slots=True)
-class TargetStats:
-    boot: int
-    peer: tuple[str, int] | None
-    status: int
-    ticks: int
-    overruns: int
-    datagrams_in: int
-    datagrams_out: int
-    garbage: int
-    wrong_version: int
-    foreign: int
-    setpoints_applied: int
-    setpoints_ignored: int
-    setpoints_late: int
-    commands_applied: int
-    timeouts: int
-    handler_errors: int
-
-
-_STATE_FIELDS = ("boot", "peer", "status")
-
-
-def set_realtime(priority: int | None) -> bool:
-    """Ask SCHED_FIFO at ``priority`` for the calling thread; False where not permitted
-    (not root, no CAP_SYS_NICE) or not asked. Threads it starts inherit it; processes it
-    starts do not (SCHED_RESET_ON_FORK)."""
-    if not priority:
-        return False
-    try:
-        policy = os.SCHED_FIFO | getattr(os, "SCHED_RESET_ON_FORK", 0)
-        os.sched_setscheduler(0, policy, os.sched_param(int(priority)))
-    except (AttributeError, OSError, ValueError):
-        return False
-    return True
 
 
 _SampleColumns = tuple[FloatArray, FloatArray, FloatArray, FloatArray, NDArray[np.uint32]]
@@ -157,10 +98,17 @@ class VirtualTarget:
         boot: int | None = None,
         simulated: bool = True,
         clock: Clock = REAL_CLOCK,
+        key: BridgeKey | None = None,
     ) -> None:
         spec = plant.spec
         if spec.lookahead:
             raise ValueError(f"plant {spec.name!r} computes ahead; a target needs a paced plant")
+        self.key = key or load_key()
+        if self.key.dev and not simulated:
+            raise ValueError(
+                "the development key serves simulation targets only: give the link's key "
+                "(TFLEX_BRIDGE_KEY, a key file)"
+            )
         self.plant = plant
         self.spec: PlantSpec = spec
         self.config = config or TargetConfig()
@@ -177,9 +125,10 @@ class VirtualTarget:
         self._task: Periodic | None = None
         self.realtime = False
         self._t_start = clock.now()
-        self._seq = 0
+        self._sessions = TargetSessions(self.key, self.config.peer_silence)
+        self._bad_run = DropRun()
+        self._version_run = DropRun()
         self._peer: tuple[str, int] | None = None
-        self._peer_rx = -math.inf
         self._ack_seq = 0
         self._ack_time = 0.0
         self._last_err: dict[tuple[ErrorCode, str], float] = {}
@@ -203,6 +152,7 @@ class VirtualTarget:
         self._c = dict.fromkeys(
             [f.name for f in dataclasses.fields(TargetStats) if f.name not in _STATE_FIELDS], 0
         )
+        assert set(DROPS) <= set(self._c)
 
     # ------------------------------------------------------------------ lifecycle
 
@@ -345,7 +295,7 @@ class VirtualTarget:
             self._ramp_end = None
         if self._tracking:
             self._track.prune(self._t_plant - 2 * self.spec.tick)
-        if self._peer is None or not ts:
+        if self._sessions.current is None or not ts:
             self._overrun_flag = False
             return
         t = np.concatenate(ts)
@@ -376,7 +326,7 @@ class VirtualTarget:
                 _newest([c[3] for c in chunks]),
                 _newest([c[4] for c in chunks]),
             )
-            self._send(msg, self._peer)
+            self._send(msg)
             self._recent.append(new)
         self._overrun_flag = False
 
@@ -448,71 +398,95 @@ class VirtualTarget:
 
     # --------------------------------------------------------------- datagrams
 
-    def _send(self, msg: Message, addr: tuple[str, int]) -> None:
-        self._seq = (self._seq + 1) & 0xFFFFFFFF
+    def _send(self, msg: Message, peer: Peer | None = None) -> None:
+        """``msg`` to ``peer`` (the current one by default), in its session."""
+        to = peer or self._sessions.current
+        data = self._sessions.seal(msg, to)
+        if data is not None and to is not None:
+            self._transmit(data, to.address)
+
+    def _transmit(self, data: bytes, addr: tuple[str, int]) -> None:
         try:
-            self._sock.sendto(encode(msg, self._seq), addr)
+            self._sock.sendto(data, addr)
         except OSError:
             return  # a full buffer or a vanished station: the station's watchdog sees it
         self._clock.sent(addr)
         self._c["datagrams_out"] += 1
 
     def _report(
-        self,
-        code: ErrorCode,
-        fault_code: str,
-        message: str,
-        severity: str = "error",
-        addr: tuple[str, int] | None = None,
+        self, code: ErrorCode, fault_code: str, message: str, severity: str = "error"
     ) -> None:
-        to = addr or self._peer
+        """An ERROR to the current peer, each (code, fault code) at most every
+        ``error_interval``."""
         now = self.clock()
         key = (code, fault_code)
-        if to is None or now - self._last_err.get(key, -math.inf) < self.config.error_interval:
+        if self._sessions.current is None or (
+            now - self._last_err.get(key, -math.inf) < self.config.error_interval
+        ):
             return
         self._last_err[key] = now
-        self._send(ErrorReport(now, code, severity, fault_code, message), to)
+        self._send(ErrorReport(now, code, severity, fault_code, message))
 
     def _on_datagram(self, data: bytes, addr: tuple[str, int]) -> None:
-        ours = self._peer is None or addr == self._peer
-        try:
-            dg: Datagram = decode(data)
-        except WrongVersionError as e:
-            self._c["wrong_version"] += 1
-            if ours:
-                self._report(ErrorCode.VERSION, "bridge.version", str(e), addr=addr)
-            return
-        except ProtocolError as e:
-            self._c["garbage"] += 1
-            if ours:
-                self._report(ErrorCode.BAD_DATAGRAM, "bridge.target_rx", str(e), "warning")
-            return
-        msg = dg.message
         now = self.clock()
+        got = self._sessions.open(data, addr, now)
+        if isinstance(got, Dropped):
+            self._dropped(got, now)
+            return
+        msg = got.message
         if isinstance(msg, Hello):
-            if ours or now - self._peer_rx > self.config.peer_silence:
-                self._peer = addr
-                self._peer_rx = now
-                self._last_hid = None  # a (re)started station numbers its horizons anew
-                self._recent.clear()
-                self._send(Spec(self.spec, self.boot, now, self.simulated), addr)
-            else:
-                self._c["foreign"] += 1
-                self._report(
-                    ErrorCode.PEER, "bridge.peer", "target serves another station", addr=addr
-                )
+            self._on_hello(msg, addr, now)
             return
-        if self._peer is None or addr != self._peer:
-            self._c["foreign"] += 1
-            return
-        self._peer_rx = now
-        self._ack_seq, self._ack_time = dg.seq, now
+        if got.new_session:
+            self._on_new_peer(addr)
+        self._ack_seq, self._ack_time = got.seq & 0xFFFFFFFF, now
         if isinstance(msg, SetpointHorizonMsg):
             self._on_setpoints(msg, now)
         elif isinstance(msg, Command | DropBall):
             self._on_command(msg)
         elif not isinstance(msg, Heartbeat):
-            self._c["garbage"] += 1  # a message only a target sends
+            self._c["garbage"] += 1  # authentic, but a message only a target sends
+
+    def _dropped(self, d: Dropped, now: float) -> None:
+        """Counted, nothing else; a run of them is reported to the peer as a warning."""
+        self._c[d.reason] += 1
+        if d.reason == "wrong_version":
+            run, code, fc, what = (
+                self._version_run,
+                ErrorCode.VERSION,
+                "bridge.version",
+                (f"in protocol version {d.version}"),
+            )
+        elif d.reason in ("garbage", "unauthenticated", "replayed"):
+            run, code, fc, what = (
+                self._bad_run,
+                ErrorCode.UNAUTHENTICATED,
+                ("link.unauthenticated"),
+                "that failed authentication or were replayed",
+            )
+        else:
+            return
+        run.note(now)
+        if run.active(now):
+            n = run.in_window(now)
+            self._report(code, fc, f"{n} datagrams {what} in the last second", "warning")
+
+    def _on_hello(self, msg: Hello, addr: tuple[str, int], now: float) -> None:
+        """A HELLO (authentic, perhaps a recording): a session offered, pending until
+        the station confirms it; or BUSY while another station is served."""
+        if not self._sessions.may_serve(addr, now):
+            self._c["foreign"] += 1
+            self._transmit(self._sessions.seal_busy(Busy(now, msg.nonce)), addr)
+            return
+        peer, n_t = self._sessions.offer(msg, addr, now)
+        self._send(Spec(self.spec, self.boot, now, self.simulated, msg.nonce, n_t), peer)
+
+    def _on_new_peer(self, addr: tuple[str, int]) -> None:
+        """A session confirmed: the station (new, or the same one again) numbers its
+        horizons anew; the target's state (enabled, latched faults) stays."""
+        self._peer = addr
+        self._last_hid = None
+        self._recent.clear()
 
     def _on_setpoints(self, msg: SetpointHorizonMsg, now: float) -> None:
         hid, part = msg.horizon_id, msg.part
@@ -571,13 +545,17 @@ class VirtualTarget:
                 )
             return
         kind = msg.kind
+        peer = self._sessions.current
         if kind is MsgType.ENABLE:
             self._enabled = not self._estop
+            if peer is not None:
+                peer.released = False
         elif kind is MsgType.DISABLE:
             if self._tracking:
                 self._start_ramp()
             self._enabled = False
-            self._peer_rx = -math.inf  # a disabled target may be taken over at once
+            if peer is not None:
+                peer.released = True  # a disabled target may be taken over at once
         elif kind is MsgType.ESTOP:
             if not self._estop:
                 self._estop = True
@@ -599,67 +577,9 @@ class VirtualTarget:
 
 # ------------------------------------------------------------------------ entry point
 
-PLANTS: tuple[str, ...] = ("hexapod", "lumped-1d", "lumped-2d", "kinematic")
 
+def serve_target(*args: Any, **kwargs: Any) -> int:
+    """``tflex target`` (app.bridge.serve_target.serve_target)."""
+    from app.bridge.serve_target import serve_target as serve
 
-def make_plant(name: str, params: dict[str, Any] | None = None) -> Plant:
-    """A paced simulator by name: those of app.headless.plants (``hexapod``,
-    ``lumped-1d`` alias ``lumped``, ``lumped-2d``; ``params`` validated by the plant's
-    parameter model) or ``kinematic`` (an ideal platform without a ball)."""
-    if name == "kinematic":
-        from app.bridge.kinematic import KinematicPlant
-
-        return KinematicPlant(**(params or {}))
-    from app.headless import plants
-
-    try:
-        return plants.make_plant(name, params or {}, lookahead=False)
-    except ImportError as e:
-        raise ValueError(f"plant {name!r} is not available: {e}") from e
-
-
-def serve_target(
-    plant_name: str = "hexapod",
-    host: str = "127.0.0.1",
-    port: int = DEFAULT_PORT,
-    *,
-    plant_params: dict[str, Any] | None = None,
-    realtime_priority: int | None = None,
-    duration: float | None = None,
-    config: TargetConfig | None = None,
-    log: Callable[[str], None] | None = None,
-) -> int:
-    """``tflex target``: serve a simulator over the bridge protocol until Ctrl-C (or for
-    ``duration`` s). Returns the process exit code."""
-    say = log or (lambda s: print(s, file=sys.stderr, flush=True))
-    plant = make_plant(plant_name, plant_params)
-    try:
-        cfg = config or TargetConfig()
-        if realtime_priority is not None:
-            cfg = dataclasses.replace(cfg, realtime_priority=realtime_priority)
-        target = VirtualTarget(plant, host, port, config=cfg)
-    except OSError as e:
-        plant.close()
-        say(f"tflex target: cannot listen on {host}:{port}: {e}")
-        return 1
-    with contextlib.suppress(ValueError):  # only the main thread may set handlers
-        signal.signal(signal.SIGTERM, lambda *_: target._stop.set())  # systemd's stop
-    h, p = target.address
-    say(
-        f"tflex target: {plant.spec.name} ({plant_name}) on udp://{h}:{p}, "
-        f"tick {plant.spec.tick * 1e3:g} ms, boot {target.boot:#010x}"
-    )
-    try:
-        target.run(duration)
-    except KeyboardInterrupt:
-        pass
-    finally:
-        s = target.stats()
-        target.stop()
-        plant.close()
-        say(
-            f"tflex target: stopped after {s.ticks} ticks, {s.overruns} overruns, "
-            f"{s.timeouts} setpoint timeouts, {s.setpoints_late} late setpoints, "
-            f"{s.garbage} garbage, {s.foreign} foreign"
-        )
-    return 0
+    return serve(*args, **kwargs)

@@ -31,6 +31,17 @@ def resolve(addr: tuple[str, int], what: str = "target") -> Address:
     return str(ip), int(p)
 
 
+def route_source(target: Address) -> str:
+    """The address of the interface the kernel sends to ``target`` from (the station's
+    socket binds to it, not to every interface): a UDP socket's connect sends nothing."""
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+        try:
+            s.connect(target)
+        except OSError as e:
+            raise BridgeError(f"no route to the target {target[0]}:{target[1]}: {e}") from e
+        return str(s.getsockname()[0])
+
+
 class StationSocket:
     """A non-blocking UDP socket bound to ``local``, with kernel receive timestamps where
     the clock is the wall clock they are taken on."""

@@ -90,6 +90,8 @@ def build_station(settings: StationSettings, **loop_kwargs: Any) -> Station:
             raise ValueError("the bridge plant needs the robot's target: --target HOST:PORT")
         params = dict(loop_kwargs.pop("plant_params", None) or {})
         params.setdefault("target", settings.target)
+        if settings.bridge_key:
+            params.setdefault("key_file", settings.bridge_key)  # read by the bridge plant
         loop_kwargs["plant_params"] = params
     if settings.plant == "hexapod":
         loop_kwargs.setdefault("pace", settings.sim_batch_s)

@@ -1,0 +1,90 @@
+"""``tflex target``: a simulator served over the bridge protocol (app.bridge.target).
+
+The link's key comes from the file ``TFLEX_BRIDGE_KEY`` names, as at the station; with
+none set, the development key (public, simulation targets only: every simulator here
+is one). The key itself is never printed: only where it came from and its id.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import dataclasses
+import signal
+import sys
+from collections.abc import Callable
+from typing import Any
+
+from app.bridge.auth import BridgeKeyError, load_key
+from app.bridge.target import DEFAULT_PORT, TargetConfig, VirtualTarget
+from app.plant import Plant
+
+PLANTS: tuple[str, ...] = ("hexapod", "lumped-1d", "lumped-2d", "kinematic")
+
+
+def make_plant(name: str, params: dict[str, Any] | None = None) -> Plant:
+    """A paced simulator by name: those of app.headless.plants (``hexapod``,
+    ``lumped-1d`` alias ``lumped``, ``lumped-2d``; ``params`` validated by the plant's
+    parameter model) or ``kinematic`` (an ideal platform without a ball)."""
+    if name == "kinematic":
+        from app.bridge.kinematic import KinematicPlant
+
+        return KinematicPlant(**(params or {}))
+    from app.headless import plants
+
+    try:
+        return plants.make_plant(name, params or {}, lookahead=False)
+    except ImportError as e:
+        raise ValueError(f"plant {name!r} is not available: {e}") from e
+
+
+def serve_target(
+    plant_name: str = "hexapod",
+    host: str = "127.0.0.1",
+    port: int = DEFAULT_PORT,
+    *,
+    plant_params: dict[str, Any] | None = None,
+    realtime_priority: int | None = None,
+    duration: float | None = None,
+    config: TargetConfig | None = None,
+    log: Callable[[str], None] | None = None,
+) -> int:
+    """``tflex target``: serve a simulator over the bridge protocol until Ctrl-C (or for
+    ``duration`` s). Returns the process exit code."""
+    say = log or (lambda s: print(s, file=sys.stderr, flush=True))
+    try:
+        key = load_key()
+    except BridgeKeyError as e:
+        say(f"tflex target: {e}")
+        return 1
+    plant = make_plant(plant_name, plant_params)
+    try:
+        cfg = config or TargetConfig()
+        if realtime_priority is not None:
+            cfg = dataclasses.replace(cfg, realtime_priority=realtime_priority)
+        target = VirtualTarget(plant, host, port, config=cfg, key=key)
+    except OSError as e:
+        plant.close()
+        say(f"tflex target: cannot listen on {host}:{port}: {e}")
+        return 1
+    with contextlib.suppress(ValueError):  # only the main thread may set handlers
+        signal.signal(signal.SIGTERM, lambda *_: target._stop.set())  # systemd's stop
+    h, p = target.address
+    say(
+        f"tflex target: {plant.spec.name} ({plant_name}) on udp://{h}:{p}, "
+        f"tick {plant.spec.tick * 1e3:g} ms, boot {target.boot:#010x}, key: {key!r}"
+    )
+    try:
+        target.run(duration)
+    except KeyboardInterrupt:
+        pass
+    finally:
+        s = target.stats()
+        target.stop()
+        plant.close()
+        say(
+            f"tflex target: stopped after {s.ticks} ticks, {s.overruns} overruns, "
+            f"{s.timeouts} setpoint timeouts, {s.setpoints_late} late setpoints, "
+            f"{s.garbage} garbage, {s.unauthenticated} unauthenticated, {s.replayed} replayed, "
+            f"{s.foreign} foreign"
+        )
+    return 0

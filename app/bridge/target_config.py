@@ -1,0 +1,78 @@
+"""The virtual target's configuration, its statistics, and real-time scheduling for the
+thread that serves it (app.bridge.target)."""
+
+from __future__ import annotations
+
+import os
+from dataclasses import dataclass
+
+from app.bridge.protocol import MAX_SAMPLES
+
+
+@dataclass(frozen=True, slots=True)
+class TargetConfig:
+    """Timing and reactions of the virtual target."""
+
+    setpoint_timeout: float = 0.05
+    """s without a setpoint while tracking before the ramp to neutral (issue 6)."""
+    ramp_fraction: float = 0.25
+    """Share of the velocity and acceleration limits a ramp to neutral may use: a
+    controlled stop, gentle on the flexures (chosen; the thesis is silent)."""
+    ramp_min_time: float = 0.3
+    """s, the shortest ramp to neutral (chosen: visibly smooth at the booth)."""
+    peer_silence: float = 1.0
+    """s a station must be silent (the target's peer watchdog) before another may take
+    the target over, unless it disabled the target first."""
+    error_interval: float = 0.1
+    """s between two reports of the same error code (rate limit)."""
+    max_catchup: int = MAX_SAMPLES
+    """Ticks read in one go after a late wake-up; further behind, the target skips
+    ahead (counted as an overrun and flagged in the batch)."""
+    enabled_at_start: bool = False
+    realtime_priority: int | None = None
+    """SCHED_FIFO priority for the serving thread (1..99) where permitted, as a real
+    target's servo task has; None: the normal scheduler."""
+    repeat_batches: int = 2
+    """Each batch repeats the new samples of this many previous batches (up to 8 samples
+    in all): with independent loss p a sample is lost with p**3 (5 % loss: 1.3e-4), for
+    320 B more per datagram at one sample a tick."""
+
+
+@dataclass(frozen=True, slots=True)
+class TargetStats:
+    boot: int
+    peer: tuple[str, int] | None
+    status: int
+    ticks: int
+    overruns: int
+    datagrams_in: int
+    datagrams_out: int
+    garbage: int
+    wrong_version: int
+    unauthenticated: int
+    duplicates: int
+    replayed: int
+    foreign: int
+    setpoints_applied: int
+    setpoints_ignored: int
+    setpoints_late: int
+    commands_applied: int
+    timeouts: int
+    handler_errors: int
+
+
+_STATE_FIELDS = ("boot", "peer", "status")
+
+
+def set_realtime(priority: int | None) -> bool:
+    """Ask SCHED_FIFO at ``priority`` for the calling thread; False where not permitted
+    (not root, no CAP_SYS_NICE) or not asked. Threads it starts inherit it; processes it
+    starts do not (SCHED_RESET_ON_FORK)."""
+    if not priority:
+        return False
+    try:
+        policy = os.SCHED_FIFO | getattr(os, "SCHED_RESET_ON_FORK", 0)
+        os.sched_setscheduler(0, policy, os.sched_param(int(priority)))
+    except (AttributeError, OSError, ValueError):
+        return False
+    return True
