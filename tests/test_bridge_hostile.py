@@ -434,3 +434,39 @@ def test_the_target_decoder_never_raises_and_counts_what_it_drops() -> None:
         wire.bp.close()
         wire.relay.stop()
         target.stop()
+
+
+def test_a_run_of_forgeries_at_the_target_is_reported_to_its_station_as_a_warning() -> None:
+    """30 forged commands with the station's address: the target counts them, changes
+    nothing, and tells its station (authenticated) of the run: a warning, no state."""
+    world = Lockstep()
+    target = VirtualTarget(KinematicPlant(), port=0, clock=world).start()
+    relay = FaultRelay(target.address, clock=world, record=True).start()
+    bp = BridgePlant(relay.address, clock=world)
+    wire = Wire(world, relay, bp, target)
+    try:
+        for _ in range(30):
+            b = bp.read()
+            if len(b):
+                _hold(bp, float(b.t[-1]))
+        before = _target_state(target)
+        for k in range(30):
+            forged = pr.Command(pr.MsgType.ESTOP, 500 + k, 0.0)
+            relay.inject("t", _forged(forged, wire, seq=2**40 + k))
+        faults = []
+        for _ in range(20):
+            b = bp.read()
+            faults += b.faults
+            if len(b):
+                _hold(bp, float(b.t[-1]))
+        assert {(f.code, f.severity) for f in faults} == {("link.unauthenticated", "warning")}
+        assert target.stats().unauthenticated == 30 and bp.stats().target_errors == 1
+        after = _target_state(target)
+        # the same session, peer and commands; only the station's setpoints went on
+        same = (0, 1, 2, 6, 7, 8, 9, 10, 11, 12, 13, 17)
+        assert [after[i] for i in same] == [before[i] for i in same]
+        assert target.stats().status & pr.Status.ENABLED and not target._estop
+    finally:
+        bp.close()
+        relay.stop()
+        target.stop()

@@ -347,7 +347,7 @@ class BridgePlant:
             commands_sent=c["commands_sent"],
             target_errors=c["target_errors"],
             last_error=self._last_error,
-            key=repr(self._key),
+            key=f"{'development key' if self._key.dev else 'key file'}, id {self._key.key_id}",
         )
 
     def clear_response_times(self) -> None:
@@ -504,7 +504,8 @@ class BridgePlant:
         if addr != self.target:
             self._c["foreign"] += 1
             return
-        got = self._session.open(data)
+        with self._io:  # a new session's keys, not half of them, for the re-sending thread
+            got = self._session.open(data)
         if isinstance(got, Dropped):
             self._dropped(got)
             return

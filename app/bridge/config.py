@@ -98,7 +98,8 @@ class BridgeStats:
     target_errors: int
     last_error: str | None
     key: str
-    """Where the link's key came from, and its id (never the key)."""
+    """Which key the link uses (a key file or the development key) and its id, never
+    the key."""
 
 
 def parse_hostport(text: str, what: str = "target") -> tuple[str, int]:
