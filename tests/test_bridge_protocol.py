@@ -69,13 +69,14 @@ def horizons(draw: st.DrawFn) -> pr.SetpointHorizonMsg:
 
 def _specs() -> st.SearchStrategy[pr.Spec]:
     pos = st.floats(0.0, 10.0)
+    rot = st.floats(1e-3, 1e4) | st.just(math.inf)  # rotation limits: inf for none
     return st.builds(
         lambda name, tick, sensing, dofs, drop, lim, single, hor, boot, tt, sim, ns, nt: pr.Spec(
             PlantSpec(
                 name,
                 tick,
                 sensing,
-                PlatformLimits(lim[:3], lim[3], lim[4], lim[5], single),
+                PlatformLimits(lim[:3], lim[3], lim[4], lim[5], single, lim[6], lim[7]),
                 dofs,
                 drop,
                 False,
@@ -92,7 +93,7 @@ def _specs() -> st.SearchStrategy[pr.Spec]:
         st.sampled_from(pr.SENSINGS),
         st.sampled_from([("z",), ("x", "y", "z"), ("x", "y", "z", "rx", "ry", "rz")]),
         st.booleans(),
-        st.tuples(pos, pos, pos, pos, pos, pos),
+        st.tuples(pos, pos, pos, pos, pos, pos, rot, rot),
         st.none() | pos,
         st.none() | st.floats(0.001, 10.0),
         u32,

@@ -13,6 +13,7 @@ import numpy as np
 
 from app.bridge.track import SetpointTrack
 from app.plant import PlantSpec, PlatformLimits, SampleBatch, SetpointHorizon
+from app.tflex.description import TFLEX
 
 KINEMATIC_LIMITS = PlatformLimits(
     stroke=(0.05, 0.05, 0.05),  # T-Flex: +-50 mm simultaneous in x, y, z (thesis sec. 2)
@@ -20,6 +21,8 @@ KINEMATIC_LIMITS = PlatformLimits(
     velocity=2.0,  # m/s; the thesis gives none; a 1 m bounce needs < 1 m/s (eq. 3.15)
     acceleration=176.0,  # 18 g, the T-Flex's potential acceleration (thesis sec. 1)
     stroke_single=0.1,  # 100 mm along one axis
+    angular_velocity=TFLEX.max_angular_velocity,  # the T-Flex's (app.tflex.description)
+    angular_acceleration=TFLEX.max_angular_acceleration,
 )
 
 

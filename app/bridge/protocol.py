@@ -291,7 +291,7 @@ class Frame:
 # --------------------------------------------------------------------------- layouts
 
 HELLO_S = struct.Struct("<d16s")
-SPEC_S = struct.Struct("<32sdBBBBI3ddddddd16s16s")
+SPEC_S = struct.Struct("<32sdBBBBI3ddddddddd16s16s")
 BUSY_S = struct.Struct("<d16s")
 BATCH_S = struct.Struct("<ddIIIIHHI")
 SAMPLE_DTYPE = np.dtype(
@@ -478,6 +478,8 @@ def _encode_spec(msg: Spec) -> tuple[MsgType, bytes]:
         lim.tilt,
         lim.velocity,
         lim.acceleration,
+        lim.angular_velocity,
+        lim.angular_acceleration,
         _nan_none(lim.stroke_single),
         _nan_none(s.horizon),
         msg.target_time,
@@ -651,8 +653,10 @@ def _decode_error(kind: MsgType, p: bytes) -> ErrorReport:
 def _decode_spec(kind: MsgType, p: bytes) -> Spec:
     _need(kind, p, SPEC_S.size)
     name, tick, sensing, dmask, flags, _, boot, *f, n_s, n_t = SPEC_S.unpack(p)
-    sx, sy, sz, tilt, vel, acc, single, horizon, tt = f
+    sx, sy, sz, tilt, vel, acc, ang_vel, ang_acc, single, horizon, tt = f
     _finite(kind, tick, sx, sy, sz, tilt, vel, acc, tt)
+    if not (ang_vel > 0 and ang_acc > 0):  # (inf: no such limit; NaN fails)
+        raise BadPayloadError("SPEC: rotation limits must be positive (inf: none)")
     if sensing >= len(SENSINGS):
         raise BadPayloadError(f"SPEC: unknown sensing {sensing}")
     if not 0 < dmask < 64:
@@ -663,7 +667,7 @@ def _decode_spec(kind: MsgType, p: bytes) -> Spec:
         name=_read_str(name, "SPEC name"),
         tick=tick,
         sensing=SENSINGS[sensing],
-        limits=PlatformLimits((sx, sy, sz), tilt, vel, acc, _none_nan(single)),
+        limits=PlatformLimits((sx, sy, sz), tilt, vel, acc, _none_nan(single), ang_vel, ang_acc),
         dofs=_mask_dofs(dmask),
         can_drop_ball=bool(flags & _SPEC_DROP),
         lookahead=False,
