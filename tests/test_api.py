@@ -88,9 +88,10 @@ def test_every_write_needs_a_session(client: TestClient) -> None:
 
 def test_session_cookie_also_works(client: TestClient) -> None:
     client.post("/api/login", json={"pin": PIN})  # sets the cookie on the client
-    assert client.post("/api/arm").status_code == 200
-    client.post("/api/logout")
-    assert client.post("/api/stop").status_code == 401
+    page = {"origin": "http://testserver"}  # as the operator page's browser sends it
+    assert client.post("/api/arm", headers=page).status_code == 200
+    client.post("/api/logout", headers=page)
+    assert client.post("/api/stop", headers=page).status_code == 401
 
 
 def test_settings_out_of_range_is_422_naming_the_range_and_changes_nothing(

@@ -116,7 +116,7 @@ def test_over_the_api_a_logged_in_operator_keeps_working_and_sees_the_warning() 
             r = guesser.post("/api/login", json={"pin": "999999"})
             assert r.status_code == (401 if i < 10 else 429)
         assert "at this station" in r.json()["detail"] and int(r.headers["retry-after"]) > 0
-        assert op.post("/api/login", json={"pin": PIN}).status_code == 429  # new logins
+        assert op.post("/api/login", json={"pin": PIN}, headers=h).status_code == 429  # new logins
         assert op.post("/api/arm", headers=h).status_code == 200  # the session works
         report = op.get("/api/session", headers=h).json()
         assert report["wrong_pins_last_hour"] == 10 and report["refused_last_hour"] == 3

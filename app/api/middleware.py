@@ -3,13 +3,28 @@
 - **Body limit:** a body over ``max_body`` bytes is refused with 413 and the connection
   closed: by its ``Content-Length`` before a byte of it is read, or, sent in chunks,
   as soon as the bytes read pass the limit (never more than that is buffered).
+- **Cross-site requests:** a request that changes state (POST, PUT, PATCH, DELETE) and
+  a WebSocket handshake must come from the station's own origin: an ``Origin`` (or,
+  without one, a ``Referer``) naming another site is refused (403; a handshake is
+  closed with 1008). A state-changing request with neither that rides on the session
+  cookie alone is refused too; scripts and tools (a bearer token, or no credentials)
+  pass. This is on top of the cookie's ``SameSite=Strict``.
+- **Security headers** on every answer: ``X-Content-Type-Options: nosniff``, framing
+  by the station only (``frame-ancestors 'self'``, ``X-Frame-Options``), a
+  Content-Security-Policy per page (the station's pages load nothing from elsewhere;
+  the scene page may reach viser's websocket on its own port; the API docs load
+  Swagger UI from its CDN) and ``Referrer-Policy: same-origin``.
 """
 
 from __future__ import annotations
 
 import json
+import re
 from collections.abc import Awaitable, Callable, MutableMapping
 from typing import Any
+from urllib.parse import urlsplit
+
+from app.api.auth import COOKIE
 
 Scope = MutableMapping[str, Any]
 Message = MutableMapping[str, Any]
@@ -41,21 +56,138 @@ async def send_json(
     await send({"type": "http.response.body", "body": body})
 
 
-class StationGuard:
-    """The middleware; ``max_body`` in bytes."""
+UNSAFE_METHODS = frozenset({"POST", "PUT", "PATCH", "DELETE"})
+HOST_RE = re.compile(r"^[A-Za-z0-9.-]+(:[0-9]{1,5})?$|^\[[0-9A-Fa-f:.]+\](:[0-9]{1,5})?$")
+"""A Host header fit to be compared and written into a policy (no spaces, quotes, ;)."""
+DEFAULT_PORTS = {"http": "80", "https": "443", "ws": "80", "wss": "443"}
 
-    def __init__(self, app: ASGIApp, *, max_body: int) -> None:
+_COMMON = "object-src 'none'; base-uri 'none'; frame-ancestors 'self'; form-action 'self'"
+PAGE_CSP = (
+    "default-src 'self'; script-src 'self'; style-src 'self' 'unsafe-inline'; "
+    "img-src 'self' data:; connect-src 'self' {ws}; frame-src 'self'; " + _COMMON
+)
+"""The operator page, the files and the API: nothing from elsewhere, no inline or
+evaluated script; the telemetry websocket on the page's own host."""
+KIOSK_CSP = PAGE_CSP.replace("script-src 'self';", "script-src 'self' 'unsafe-eval';")
+"""The kiosk as the operator page, but evaluated script allowed: its same-origin scene
+frame (viser's client) needs it anyway, so it grants the page nothing that frame could
+not reach, and it lets browser automation poll the page (the booth's browser tests)."""
+SCENE_CSP = (
+    "default-src 'self'; script-src 'self' 'unsafe-inline' 'unsafe-eval' "
+    "'wasm-unsafe-eval' blob:; worker-src 'self' blob:; style-src 'self' 'unsafe-inline'; "
+    "img-src 'self' data: blob:; font-src 'self' data:; connect-src 'self' data: blob: {ws}; "
+    + _COMMON
+)
+"""viser's self-contained client (inline, compressed scripts that unpack themselves and
+WebAssembly): its websocket on the scene's own port, nothing from other hosts."""
+DOCS_CSP = (
+    "default-src 'self'; script-src 'self' 'unsafe-inline' https://cdn.jsdelivr.net; "
+    "style-src 'self' 'unsafe-inline' https://cdn.jsdelivr.net; "
+    "img-src 'self' data: https://fastapi.tiangolo.com; connect-src 'self'; " + _COMMON
+)
+
+
+def split_host(host: str, scheme: str) -> tuple[str, str]:
+    """``(hostname, port)`` of a Host header or an origin's netloc, port filled in."""
+    if host.startswith("["):
+        name, _, rest = host[1:].partition("]")
+        port = rest[1:] if rest.startswith(":") else ""
+        name = f"[{name}]"
+    else:
+        name, _, port = host.partition(":")
+    return name.lower(), port or DEFAULT_PORTS.get(scheme, "")
+
+
+def same_origin(url: str, scheme: str, host: str) -> bool:
+    """``url`` (an Origin or a Referer) is the station's own origin ``scheme://host``."""
+    try:
+        parts = urlsplit(url)
+    except ValueError:
+        return False
+    if parts.scheme != scheme or not parts.netloc or "@" in parts.netloc:
+        return False
+    return split_host(parts.netloc, parts.scheme) == split_host(host, scheme)
+
+
+class StationGuard:
+    """The middleware; ``max_body`` in bytes, ``viser_port`` the scene's websocket."""
+
+    def __init__(self, app: ASGIApp, *, max_body: int, viser_port: int | None = None) -> None:
         self.app = app
         self.max_body = max_body
+        self.viser_port = viser_port
 
     async def __call__(self, scope: Scope, receive: Receive, send: Send) -> None:
-        if scope["type"] != "http":
+        if scope["type"] not in ("http", "websocket"):
+            await self.app(scope, receive, send)
+            return
+        refused = self.cross_site(scope)
+        if refused is not None:
+            if scope["type"] == "websocket":
+                await send({"type": "websocket.close", "code": 1008, "reason": refused})
+            else:
+                await send_json(send, 403, refused)
+            return
+        if scope["type"] == "websocket":
             await self.app(scope, receive, send)
             return
         limited = await self._limit_body(scope, receive, send)
         if limited is None:
             return
-        await self.app(scope, limited, send)
+        await self.app(scope, limited, self._with_headers(scope, send))
+
+    def cross_site(self, scope: Scope) -> str | None:
+        """Why the request is refused as cross-site, or None."""
+        if scope["type"] == "http" and scope["method"] not in UNSAFE_METHODS:
+            return None
+        scheme = str(scope.get("scheme", "http"))
+        scheme = {"ws": "http", "wss": "https"}.get(scheme, scheme)
+        host = (header(scope, b"host") or b"").decode("latin-1")
+        origin = header(scope, b"origin")
+        referer = header(scope, b"referer")
+        if origin is not None:
+            seen = origin.decode("latin-1")
+            if same_origin(seen, scheme, host):
+                return None
+            return f"cross-site request refused: Origin {seen[:80]!r} is not this station"
+        if referer is not None:
+            if same_origin(referer.decode("latin-1"), scheme, host):
+                return None
+            return "cross-site request refused: the Referer is not this station"
+        if scope["type"] == "websocket":
+            return None  # browsers send an Origin with every handshake
+        cookie = header(scope, b"cookie") or b""
+        if f"{COOKIE}=".encode() in cookie and header(scope, b"authorization") is None:
+            return "a request on the session cookie must carry the station's Origin"
+        return None
+
+    def _with_headers(self, scope: Scope, send: Send) -> Send:
+        path = scope.get("path", "")
+        host = (header(scope, b"host") or b"").decode("latin-1")
+        good_host = bool(HOST_RE.match(host))
+        if path.startswith("/viser/"):
+            name = split_host(host, "http")[0] if good_host else ""
+            ws = f"ws://{name}:{self.viser_port}" if name and self.viser_port else ""
+            csp = SCENE_CSP.format(ws=ws)
+        elif path in ("/docs", "/redoc") or path.startswith("/docs/"):
+            csp = DOCS_CSP
+        else:
+            page = KIOSK_CSP if path == "/kiosk" else PAGE_CSP
+            csp = page.format(ws=f"ws://{host} wss://{host}" if good_host else "")
+        extra = [
+            (b"x-content-type-options", b"nosniff"),
+            (b"x-frame-options", b"SAMEORIGIN"),
+            (b"referrer-policy", b"same-origin"),
+            (b"content-security-policy", csp.encode()),
+        ]
+
+        async def sending(message: Message) -> None:
+            if message["type"] == "http.response.start":
+                message = dict(message)
+                message["headers"] = list(message.get("headers", ())) + extra
+            await send(message)
+
+        return sending
 
     async def _limit_body(self, scope: Scope, receive: Receive, send: Send) -> Receive | None:
         """``receive`` for the app, or None when the body was refused (answer sent)."""

@@ -218,10 +218,15 @@ def serve(
     print(settings.describe())
     sys.stdout.flush()
     prepare_server_process(settings)
+    server = uvicorn.Server(http_config(station.app, settings, settings.host, settings.port))
     try:
-        uvicorn.Server(http_config(station.app, settings, settings.host, settings.port)).run()
+        server.run()
+    except KeyboardInterrupt:
+        pass  # uvicorn re-raises the Ctrl-C it shut down on (as uvicorn.run does)
     finally:
         station.viser_server.stop()
+    if not server.started:
+        return 1  # uvicorn logged why (a busy port)
     print(f"loop: {station.runtime.scheduling}; {station.runtime.period_stats()}")
     return 0
 
