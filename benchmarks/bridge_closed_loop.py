@@ -31,9 +31,9 @@ from app.bounce.bouncer import BounceParams, Bouncer, Lost
 from app.bridge.bench import _spawn
 from app.bridge.client import BridgePlant, BridgeStats
 from app.bridge.target import set_realtime
+from app.constants import G
 from app.station.loop import ControlLoop
 
-G = 9.81
 CONTACT_N = 1.0  # N: a contact in the sampled force (the bouncer's own threshold)
 CONTACT_S = 0.013  # s, a contact's length (3000 N/m, 3 Ns/m)
 

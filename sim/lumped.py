@@ -65,6 +65,7 @@ import numpy as np
 from numpy.typing import NDArray
 from pydantic import BaseModel, ConfigDict, Field, model_validator
 
+from app.constants import G
 from app.plant import (
     POSE_AXES,
     Fault,
@@ -77,7 +78,6 @@ from app.plant import (
 )
 from sim.drive import DriveState, suspension_lead
 
-G = 9.81
 """Gravity, m/s^2 (physics.md's notation; MuJoCo's default too)."""
 
 BoolArray = NDArray[np.bool_]

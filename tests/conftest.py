@@ -10,6 +10,7 @@ from typing import Any
 import numpy as np
 import pytest
 
+from app.constants import G
 from app.plant import Fault, PlantSpec, PlatformLimits, PlatformStates, SampleBatch, Truth
 
 with warnings.catch_warnings():
@@ -17,8 +18,6 @@ with warnings.catch_warnings():
     # dependency) works. Import it once here so the warning does not fail the suite.
     warnings.filterwarnings("ignore", message=".*httpx2.*")
     import starlette.testclient  # noqa: F401
-
-G = 9.81
 
 
 @dataclass(frozen=True)

@@ -29,10 +29,9 @@ from app.bounce.estimator import (
     ForwardInput,
 )
 from app.bounce.impacts import DetectorState, Impact, ImpactDetector
+from app.constants import G
 from app.plant import FloatArray, SetpointHorizon
 from tests.test_bounce_sim import BallPlant, Samples, free_parabola, true_contacts
-
-G = 9.81
 
 
 def _fly(z_o: float, v_o: float, z_n: float, v_t: float = math.inf) -> tuple[float, float, float]:

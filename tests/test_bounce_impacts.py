@@ -13,11 +13,11 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from app.bounce.impacts import DetectorState, Impact, ImpactDetector, ImpactStart
+from app.constants import G
 from app.plant import FloatArray, PlatformStates
 from tests.test_bounce_sim import BallPlant, free_parabola, true_contacts
 
 H = 1e-3
-G = 9.81
 
 
 def states_from_force(

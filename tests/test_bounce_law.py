@@ -12,9 +12,9 @@ from scipy.integrate import solve_ivp
 
 from app.bounce.law import Law1D, LawInput
 from app.bounce.reference import Reference, ReferenceInput
+from app.constants import G
 from app.plant import FloatArray
 
-G = 9.81
 M_B = 0.057
 
 

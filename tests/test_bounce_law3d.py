@@ -21,9 +21,9 @@ from app.bounce.law3d import (
     Reference3DInput,
     normal_of,
 )
+from app.constants import G
 from app.plant import FloatArray
 
-G = 9.81
 TILT = math.radians(11.5)
 K, D, M = 3000.0, 1.5, 0.057
 

@@ -31,9 +31,8 @@ import pytest
 from scipy.integrate import solve_ivp
 
 from app.bounce.bouncer import Bouncer, BouncerOutput
+from app.constants import G
 from app.plant import FloatArray, PlatformStates, SetpointHorizon
-
-G = 9.81
 
 
 @dataclass

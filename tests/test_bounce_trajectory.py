@@ -18,8 +18,8 @@ from app.bounce.trajectory import (
     WindowRequest,
     thesis_profile_feasibility,
 )
+from app.constants import G
 
-G = 9.81
 SIGMA = 0.0501  # thesis section 5.5, measured on the robot
 
 

@@ -13,9 +13,9 @@ from typing import Any
 import numpy as np
 import pytest
 
+from app.constants import G
 from app.headless.run import Record, match_impacts, score, spread, true_contacts
 
-G = 9.81
 H = 1e-3
 V0 = 0.3 * G  # elastic bounces of 0.6 s flights (2 v0 / g)
 FLIGHT = 600  # samples from a contact's last sample to the next contact's first

@@ -10,12 +10,12 @@ import pydantic
 import pytest
 
 from app.bounce.ballistics import fall
+from app.constants import G
 from app.plant import Plant, SampleBatch, SetpointHorizon
 from app.tflex.sensing import TFlexSensing
 from sim.hexapod import HexapodParams, HexapodPlant
 from sim.hexapod_model import AIR_DENSITY, BALL_MASS, BALL_RADIUS
 
-G = 9.81
 QUIET = {"torque_noise": 0.0, "torque_resolution": 0.0, "encoder_resolution": 0.0}
 
 

@@ -42,11 +42,10 @@ import numpy as np
 
 from app.bounce.bouncer import BounceEstimate
 from app.bounce.impacts import ImpactStart
+from app.constants import G
 from app.headless.scenarios import Scenario
 from app.plant import FloatArray, Plant, PlatformStates, SampleBatch
 from app.station.loop import build_loop
-
-G = 9.81
 
 
 @dataclass(frozen=True, slots=True)

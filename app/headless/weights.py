@@ -26,10 +26,9 @@ from typing import Any
 
 import numpy as np
 
+from app.constants import G
 from app.tflex.dynamics import impact_location
 from app.tflex.sensing import TFlexSensing
-
-G = 9.81
 
 CORNER = 0.07
 """m: the weights' corner positions, (+-CORNER, +-CORNER), inside the 0.13 m plate."""

@@ -9,9 +9,9 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
+from app.constants import G
 from app.plant import PlantSpec
 
-G = 9.81
 PIN_HOLES: tuple[float, ...] = (0.25, 0.5, 0.75, 1.0)
 """Drop heights of the tube's pin holes (m), design.md."""
 

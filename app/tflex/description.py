@@ -40,9 +40,8 @@ from functools import cached_property
 
 import numpy as np
 
+from app.constants import G
 from app.plant import FloatArray, PlatformLimits
-
-G = 9.81
 
 
 @dataclass(frozen=True)

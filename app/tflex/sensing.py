@@ -34,6 +34,7 @@ from typing import Any
 
 import numpy as np
 
+from app.constants import G
 from app.plant import FloatArray, PlatformStates, SampleBatch
 from app.tflex.description import TFLEX, TFlexDescription
 from app.tflex.dynamics import TFlexDynamics, wrench_estimate
@@ -172,8 +173,6 @@ class TFlexSensing:
         out[:, :3] += self.payload_mass * acc[:, :3]
         return out
 
-
-G = 9.81
 
 _LEG = ("theta", "R", "anchors", "arms", "tips", "rods")
 
