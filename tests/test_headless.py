@@ -319,7 +319,7 @@ def test_cli_run_writes_json_and_plot(tmp_path: Path) -> None:
 
 def test_a_reset_plant_runs_a_case_exactly_as_a_new_one() -> None:
     """Sweeps reuse one plant for the cases that share its parameters."""
-    from app.headless.plants import make_plant
+    from app.plants import make_plant
 
     a = load_scenario("thesis-1d", {"duration": 3.0, "reference_height": 0.5})
     b = load_scenario("thesis-1d", {"duration": 3.0, "drop_height": 0.5})

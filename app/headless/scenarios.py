@@ -31,7 +31,7 @@ from typing import Any, Literal
 
 from pydantic import BaseModel, ConfigDict, Field, ValidationError
 
-from app.headless import plants
+from app import plants
 
 
 class ScenarioError(ValueError):

@@ -34,7 +34,7 @@ def _run_group(
 ) -> list[tuple[dict[str, Any], dict[str, Any] | str]]:
     """Cases that share their plant parameters, on one plant (reset between cases:
     building the MuJoCo model costs more than a short case's own Python)."""
-    from app.headless.plants import make_plant
+    from app.plants import make_plant
 
     out: list[tuple[dict[str, Any], dict[str, Any] | str]] = []
     first = with_params(base, cases[0])
@@ -54,7 +54,7 @@ def _run_group(
 
 def group_by_plant(base: Scenario, cases: list[dict[str, Any]]) -> list[list[dict[str, Any]]]:
     """Cases grouped by the values of their plant parameters, in grid order."""
-    from app.headless.plants import params_model
+    from app.plants import params_model
 
     plant_fields = set(params_model(base.plant).model_fields)
     groups: dict[tuple[Any, ...], list[dict[str, Any]]] = {}

@@ -24,6 +24,7 @@ import numpy as np
 from app.bounce.bouncer import BounceParams, Bouncer
 from app.bounce.calibration import OnlineCalibration
 from app.plant import Fault, Plant, PlatformStates, SampleBatch, SetpointHorizon
+from app.plants import implied_by_mode, implied_controller, make_plant, plant_for_mode
 from app.sensing import SensingBlock, sensing_for
 from app.station.guard import GuardState, SetpointGuard, state_before
 
@@ -109,7 +110,7 @@ class ControlLoop:
         2D lumped model); on the robot the operator takes the tube off."""
         if mode == self.bouncer.params.mode:
             return
-        params = self.bouncer.params.model_copy(update=_mode_params(mode, self.plant.spec))
+        params = self.bouncer.params.model_copy(update=implied_by_mode(mode, self.plant.spec))
         if self._plant_for_mode is not None:
             plant = self._plant_for_mode(mode)
             if plant is not self.plant:
@@ -229,42 +230,6 @@ class ControlLoop:
             self.plant.command(window)
 
 
-V_TERMINAL_AIR = 22.0
-"""A tennis ball's terminal speed in free air, m/s (physics.md, C_d 0.55)."""
-
-
-def _mode_params(mode: str, spec: Any) -> dict[str, Any]:
-    """Controller settings a mode needs: sideways landings alternate (thesis eq. 4.19);
-    on the open plate of the robot or its simulator, the ball's free-air drag."""
-    out: dict[str, Any] = {"mode": mode}
-    if mode != "1d":
-        out["landing"] = "alternate" if mode == "2d" else "circle"
-        if spec.sensing == "joint":
-            out["v_terminal"] = V_TERMINAL_AIR
-    return out
-
-
-def _plant_controller_params(plant_name: str, spec: Any) -> dict[str, Any]:
-    """Controller settings the plant implies (explicit controller parameters override):
-    on the robot and its simulator the ball flies in air (a tennis ball's terminal speed,
-    physics.md; the tube's extra drag is the calibration's); the simulated T-Flex steps
-    MuJoCo once a tick, so a force sample is the force at its instant (a contact starts
-    within the tick before its first sample and ends within the tick after its last:
-    tests/test_bounce_impacts.py measures it against the simulator's true contacts)."""
-    out: dict[str, Any] = {}
-    if spec.sensing == "joint":
-        out["v_terminal"] = V_TERMINAL_AIR
-    if plant_name == "hexapod":
-        out["force_sample"] = "instant"
-    return out
-
-
-def _plant_name_for(plant_name: str, mode: str) -> str:
-    if plant_name in ("lumped", "lumped-1d", "lumped-2d"):
-        return "lumped-1d" if mode == "1d" else "lumped-2d"
-    return plant_name
-
-
 def build_loop(
     plant_name: str,
     plant_params: dict[str, Any] | None = None,
@@ -276,8 +241,6 @@ def build_loop(
     """A loop on a named simulator: ``lumped`` (the thesis's 1D plant) or ``hexapod``.
     ``plant``: reuse this one (reset first) instead of building it from the parameters.
     ``pace``: a live station stepping a lookahead simulator that many seconds a step."""
-    from app.headless.plants import make_plant
-
     lookahead = lookahead or pace is not None
     base = dict(plant_params or {})
     if plant is None:
@@ -285,21 +248,21 @@ def build_loop(
     else:
         plant.reset()
     spec = plant.spec
-    controller = {**_plant_controller_params(plant_name, spec), **(controller_params or {})}
+    controller = {**implied_controller(plant_name, spec), **(controller_params or {})}
     bouncer = Bouncer(BounceParams(**controller), spec.limits, spec.tick)
 
-    def plant_for_mode(mode: str) -> Plant:
+    def plant_of_mode(mode: str) -> Plant:
         if plant_name == "bridge":
             return loop.plant  # the robot: the operator takes the tube off
-        name = _plant_name_for(plant_name, mode)
+        name = plant_for_mode(plant_name, mode)
         params = (
-            dict(base) if name == _plant_name_for(plant_name, "1d") or name == plant_name else {}
+            dict(base) if name == plant_for_mode(plant_name, "1d") or name == plant_name else {}
         )
         if name == "hexapod":
             params["ball"] = "tube" if mode == "1d" else "plate"
         return make_plant(name, params, lookahead=lookahead)
 
     loop = ControlLoop(
-        plant, bouncer, calibration=OnlineCalibration(), pace=pace, plant_for_mode=plant_for_mode
+        plant, bouncer, calibration=OnlineCalibration(), pace=pace, plant_for_mode=plant_of_mode
     )
     return loop
