@@ -1,21 +1,26 @@
 """Speed figures of the simulated T-Flex (benchmark, not a test): CPU time of one process.
 
-``python -m app.tflex.bench [--seconds 20]`` prints
+``python -m benchmarks.hexapod [--seconds 20]`` prints
 - the plant alone (MuJoCo rollout, servo, sensors) against real time, ball bouncing on the
   still platform, read in lookahead batches of 0.5 s;
 - the sensing (FK, Jacobian, pinocchio inverse dynamics, wrench) per sample, on the same
   batches, and per sample when fed one sample at a time (the live 1 kHz path);
-- the closed loop ``hexapod-1d`` (plant, sensing, bouncer, guard), if the station loop is
-  importable, against real time.
+- the closed loop ``hexapod-1d`` (plant, sensing, bouncer, guard) against real time, and
+  its ratio to the bare plant's (the floor, measured in the same run).
 
-``python -m app.tflex.bench --bounce --seconds 60 [--set impulse_gain=0.69]`` runs the
+``--json FILE`` writes the figures as JSON too.
+
+``python -m benchmarks.hexapod --bounce --seconds 60 [--set impulse_gain=0.69]`` runs the
 closed loop with the online impulse-gain calibration applied and prints its figures.
 """
 
 from __future__ import annotations
 
 import argparse
+import json
 import time
+from collections.abc import Mapping
+from pathlib import Path
 
 from app.plant import SampleBatch
 from app.tflex.sensing import TFlexSensing
@@ -49,10 +54,8 @@ def bench(seconds: float = 20.0) -> dict[str, float]:
             sens(b.head(i + 1) if i == 0 else _row(b, i))
             k += 1
     out["sensing_us_per_sample_live"] = 1e6 * (time.process_time() - t0) / k
-    try:
-        from app.station.loop import build_loop
-    except ImportError:
-        return out
+    from app.station.loop import build_loop
+
     loop = build_loop("hexapod", {"ball": "tube"}, {}, lookahead=True)
     loop.set_reference(0.5)
     loop.arm(0.5)
@@ -61,6 +64,10 @@ def bench(seconds: float = 20.0) -> dict[str, float]:
     while loop.t < seconds:
         loop.step()
     out["closed_loop_realtime_factor"] = loop.t / (time.process_time() - t0)
+    # the figure beside its floor from the same run: the closed loop against the bare plant
+    out["closed_loop_over_plant"] = (
+        out["closed_loop_realtime_factor"] / out["plant_realtime_factor"]
+    )
     return out
 
 
@@ -121,6 +128,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--reference", type=float, default=0.5)
     ap.add_argument("--drop", type=float, default=0.5)
     ap.add_argument("--set", action="append", default=[], metavar="NAME=VALUE")
+    ap.add_argument("--json", metavar="FILE", help="write the figures as JSON")
     args = ap.parse_args(argv)
     if args.bounce:
         params = {}
@@ -129,12 +137,15 @@ def main(argv: list[str] | None = None) -> int:
             if not sep:
                 ap.error(f"--set {item!r}: expected NAME=VALUE")
             params[name] = parse_value(value)
-        res = bounce(args.seconds, params, args.drop, args.reference)
+        res: Mapping[str, object] = bounce(args.seconds, params, args.drop, args.reference)
         for key, v in res.items():
             print(f"{key:32s} {v}")
-        return 0
-    for key, value in bench(args.seconds).items():
-        print(f"{key:32s} {value:10.2f}")
+    else:
+        res = figures = bench(args.seconds)
+        for key, value in figures.items():
+            print(f"{key:32s} {value:10.2f}")
+    if args.json:
+        Path(args.json).write_text(json.dumps(res, indent=2) + "\n")
     return 0
 
 
