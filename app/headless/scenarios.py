@@ -156,22 +156,47 @@ def parse_value(text: str) -> Any:
         return text
 
 
-def _where(scenario: Scenario, name: str) -> str:
-    if name in RunSettings.model_fields:
-        return "run"
-    if name in plants.params_model(scenario.plant).model_fields:
-        return "plant"
-    if name in _bounce_params_fields():
-        return "controller"
+RUN_SETS_CONTROLLER = frozenset({"reference_height"})
+"""Run settings the run hands to the controller at its start: one parameter, the run's."""
+
+SECTIONS = ("run", "plant", "controller")
+
+
+def _fields(scenario: Scenario) -> dict[str, set[str]]:
+    return {
+        "run": set(RunSettings.model_fields),
+        "plant": set(plants.params_model(scenario.plant).model_fields),
+        "controller": set(_bounce_params_fields()) - RUN_SETS_CONTROLLER,
+    }
+
+
+def where(scenario: Scenario, name: str) -> tuple[str, str]:
+    """(section, field) of a parameter: ``plant.m_b`` names its section; a flat name
+    must be found in exactly one section (an error names every section that has it)."""
+    fields = _fields(scenario)
+    section, dot, field = name.partition(".")
+    if dot:
+        if section not in SECTIONS:
+            raise ScenarioError(
+                f"parameter {name!r}: {section!r} is not one of {', '.join(SECTIONS)}"
+            )
+        if field not in fields[section]:
+            raise ScenarioError(
+                f"unknown parameter {name!r} for scenario {scenario.name!r}; {section} has: "
+                + ", ".join(sorted(fields[section]))
+            )
+        return section, field
+    found = [sec for sec in SECTIONS if name in fields[sec]]
+    if len(found) == 1:
+        return found[0], name
+    if found:
+        raise ScenarioError(
+            f"parameter {name!r} exists in more than one place; say which: "
+            + " or ".join(f"{sec}.{name}" for sec in found)
+        )
     raise ScenarioError(
         f"unknown parameter {name!r} for scenario {scenario.name!r}; known: "
-        + ", ".join(
-            sorted(
-                set(RunSettings.model_fields)
-                | set(plants.params_model(scenario.plant).model_fields)
-                | set(_bounce_params_fields())
-            )
-        )
+        + ", ".join(sorted(set().union(*fields.values())))
     )
 
 
@@ -185,8 +210,8 @@ def with_params(scenario: Scenario, values: dict[str, Any]) -> Scenario:
         if key == "name":
             name = str(value)
             continue
-        where = _where(scenario, key)
-        {"run": run, "plant": plant, "controller": ctrl}[where][key] = value
+        section, field = where(scenario, key)
+        {"run": run, "plant": plant, "controller": ctrl}[section][field] = value
     try:
         out = Scenario(
             name=name,
@@ -228,6 +253,23 @@ def _read_toml(path: Path) -> dict[str, Any]:
         raise ScenarioError(f"{path}: malformed TOML: {exc}") from None
 
 
+def _flat(path: Path, data: dict[str, Any]) -> dict[str, Any]:
+    """A scenario file's parameters by name; a ``[plant]`` table (or ``plant.m_b = ...``)
+    addresses its section, as ``--set plant.m_b=...`` does."""
+    out: dict[str, Any] = {}
+    for key, value in data.items():
+        if isinstance(value, dict) and key in SECTIONS:
+            for sub, v in value.items():
+                if isinstance(v, dict | list):
+                    raise ScenarioError(f"{path}: parameter {key}.{sub} must be a single value")
+                out[f"{key}.{sub}"] = v
+        elif isinstance(value, dict | list):
+            raise ScenarioError(f"{path}: parameter {key!r} must be a single value")
+        else:
+            out[key] = value
+    return out
+
+
 def _builtin(name: str) -> Scenario:
     if name not in BUILTIN_SCENARIOS:
         raise ScenarioError(
@@ -244,9 +286,7 @@ def load_scenario(ref: str, overrides: dict[str, Any] | None = None) -> Scenario
         base = data.pop("scenario", "thesis-1d")
         if not isinstance(base, str):
             raise ScenarioError(f"{path}: 'scenario' must be a name, got {base!r}")
-        for key, value in data.items():
-            if isinstance(value, dict | list):
-                raise ScenarioError(f"{path}: parameter {key!r} must be a single value")
+        data = _flat(path, data)
         data.setdefault("name", path.stem)
         scenario = with_params(_builtin(base), data)
     else:

@@ -26,7 +26,7 @@ import numpy as np
 from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
 
 from app.headless.run import ERROR_KEYS, run_scenario, spread
-from app.headless.scenarios import Scenario, Sweep, with_params
+from app.headless.scenarios import Scenario, Sweep, where, with_params
 
 
 def _run_group(
@@ -54,12 +54,9 @@ def _run_group(
 
 def group_by_plant(base: Scenario, cases: list[dict[str, Any]]) -> list[list[dict[str, Any]]]:
     """Cases grouped by the values of their plant parameters, in grid order."""
-    from app.plants import params_model
-
-    plant_fields = set(params_model(base.plant).model_fields)
     groups: dict[tuple[Any, ...], list[dict[str, Any]]] = {}
     for case in cases:
-        key = tuple(sorted((k, v) for k, v in case.items() if k in plant_fields))
+        key = tuple(sorted((k, v) for k, v in case.items() if where(base, k)[0] == "plant"))
         groups.setdefault(key, []).append(case)
     return list(groups.values())
 
