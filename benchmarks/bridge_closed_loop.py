@@ -30,8 +30,8 @@ import numpy as np
 from app.bounce.bouncer import BounceParams, Bouncer, Lost
 from app.bridge.bench import _spawn
 from app.bridge.client import BridgePlant, BridgeStats
-from app.bridge.target import set_realtime
 from app.constants import G
+from app.realtime import request_fifo
 from app.station.loop import ControlLoop
 
 CONTACT_N = 1.0  # N: a contact in the sampled force (the bouncer's own threshold)
@@ -157,7 +157,7 @@ def _end(proc: subprocess.Popen[str]) -> None:
 def _realtime_station() -> Iterator[bool]:
     """This process's loop at SCHED_FIFO where permitted, as at the booth."""
     before = os.sched_getscheduler(0), os.sched_getparam(0)
-    rt = set_realtime(30)
+    rt, _ = request_fifo(30, reset_on_fork=True)
     try:
         yield rt
     finally:

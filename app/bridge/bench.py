@@ -21,8 +21,8 @@ import time
 import numpy as np
 
 from app.bridge.client import BridgePlant, BridgeStats
-from app.bridge.target import set_realtime
 from app.plant import SetpointHorizon
+from app.realtime import request_fifo
 
 
 def _spawn(code: str) -> tuple[subprocess.Popen[str], tuple[str, int]]:
@@ -167,7 +167,7 @@ def main(argv: list[str] | None = None) -> int:
                 f"realtime_priority={other})"
             )
             procs.append(bproc)
-        rt = set_realtime(prio)
+        rt, _ = request_fifo(prio, reset_on_fork=True)
         print(
             f"load average {os.getloadavg()[0]:.2f} on {os.cpu_count()} CPUs; SCHED_FIFO "
             f"{'on' if rt else 'off'} (station, target and relay processes); "

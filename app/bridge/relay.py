@@ -28,6 +28,7 @@ from dataclasses import dataclass
 
 from app.bridge.clock import REAL_CLOCK, Clock, Periodic
 from app.bridge.protocol import MAGIC, MAX_DATAGRAM, VERSION
+from app.realtime import request_fifo
 
 
 @dataclass(frozen=True, slots=True)
@@ -322,9 +323,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--realtime-priority", type=int, default=None, help="SCHED_FIFO priority")
     a = ap.parse_args(argv)
     if a.realtime_priority:
-        from app.bridge.target import set_realtime
-
-        set_realtime(a.realtime_priority)
+        request_fifo(a.realtime_priority, reset_on_fork=True)
     try:
         lf = LinkFaults(
             a.loss,

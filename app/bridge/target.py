@@ -50,9 +50,10 @@ from app.bridge.protocol import (
     Status,
 )
 from app.bridge.session import DROPS, Dropped, Peer, TargetSessions
-from app.bridge.target_config import _STATE_FIELDS, TargetConfig, TargetStats, set_realtime
+from app.bridge.target_config import _STATE_FIELDS, TargetConfig, TargetStats
 from app.bridge.track import SetpointTrack, neutral_ramp, window_rows
 from app.plant import Fault, FloatArray, Plant, PlantSpec, SetpointHorizon
+from app.realtime import request_fifo
 
 __all__ = [
     "DEFAULT_PORT",
@@ -60,7 +61,6 @@ __all__ = [
     "TargetStats",
     "VirtualTarget",
     "serve_target",
-    "set_realtime",
 ]
 
 DEFAULT_PORT = 47600
@@ -214,7 +214,7 @@ class VirtualTarget:
         is due at ``start + k * tick``; waiting is done in ``select`` on the socket so
         that datagrams are applied as they arrive."""
         tick = self.spec.tick
-        self.realtime = set_realtime(self.config.realtime_priority)
+        self.realtime, _ = request_fifo(self.config.realtime_priority, reset_on_fork=True)
         t0 = time.monotonic()
         k = 0
         end = math.inf if duration is None else t0 + duration

@@ -1,9 +1,7 @@
-"""The virtual target's configuration, its statistics, and real-time scheduling for the
-thread that serves it (app.bridge.target)."""
+"""The virtual target's configuration and its statistics (app.bridge.target)."""
 
 from __future__ import annotations
 
-import os
 from dataclasses import dataclass
 
 from app.bridge.protocol import MAX_SAMPLES
@@ -62,17 +60,3 @@ class TargetStats:
 
 
 _STATE_FIELDS = ("boot", "peer", "status")
-
-
-def set_realtime(priority: int | None) -> bool:
-    """Ask SCHED_FIFO at ``priority`` for the calling thread; False where not permitted
-    (not root, no CAP_SYS_NICE) or not asked. Threads it starts inherit it; processes it
-    starts do not (SCHED_RESET_ON_FORK)."""
-    if not priority:
-        return False
-    try:
-        policy = os.SCHED_FIFO | getattr(os, "SCHED_RESET_ON_FORK", 0)
-        os.sched_setscheduler(0, policy, os.sched_param(int(priority)))
-    except (AttributeError, OSError, ValueError):
-        return False
-    return True
