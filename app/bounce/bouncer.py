@@ -73,6 +73,7 @@ from app.bounce.trajectory import (
     TrajectoryResult,
     WindowRequest,
 )
+from app.geometry import axis_rotation
 from app.plant import FloatArray, PlatformLimits, PlatformStates, SetpointHorizon
 
 
@@ -441,13 +442,12 @@ def contact_point(
 
 
 def rotation_matrix(rv: FloatArray) -> FloatArray:
-    """Rotation matrix of a rotation vector (Rodrigues)."""
+    """Rotation matrix of one rotation vector (3,): Rodrigues about its axis,
+    :func:`app.geometry.axis_rotation` (the identity below 1e-15 rad)."""
     ang = float(np.linalg.norm(rv))
     if ang < 1e-15:
         return np.eye(3)
-    k = rv / ang
-    K = np.array([[0.0, -k[2], k[1]], [k[2], 0.0, -k[0]], [-k[1], k[0], 0.0]])
-    return np.eye(3) + math.sin(ang) * K + (1.0 - math.cos(ang)) * (K @ K)
+    return axis_rotation(rv / ang, ang)
 
 
 class Bouncer:

@@ -7,6 +7,9 @@ centre's velocity and the platform's angular velocity, both in world axes. The J
 on the platform (about the surface centre) is balanced by actuator torques with
 ``J^T tau + w = 0``.
 
+Rotations (rotation vector to matrix and back) are ``app.geometry``'s, shared with the
+controller; ``rotvec_to_matrix`` and ``matrix_to_rotvec`` are importable from here too.
+
 Inverse kinematics (closed form, derived): with ``w = P - b`` (anchor minus hinge), the rod
 closure ``|w - a (cos th e1 + sin th e2)|^2 = l^2`` is
 ``A cos th + B sin th = C``, ``A = 2a w.e1``, ``B = 2a w.e2``, ``C = |w|^2 + a^2 - l^2``,
@@ -23,6 +26,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from app.geometry import matrix_to_rotvec, rotvec_to_matrix
 from app.plant import FloatArray
 from app.tflex.description import TFLEX, TFlexDescription
 
@@ -38,68 +42,6 @@ def cross(a: FloatArray, b: FloatArray) -> FloatArray:
 def dot(a: FloatArray, b: FloatArray) -> FloatArray:
     """a . b over the last axis (broadcasting)."""
     return np.asarray((a * b).sum(-1))
-
-
-def skew(v: FloatArray) -> FloatArray:
-    """[v]x for v (..., 3)."""
-    out = np.zeros((*v.shape[:-1], 3, 3))
-    out[..., 0, 1] = -v[..., 2]
-    out[..., 0, 2] = v[..., 1]
-    out[..., 1, 0] = v[..., 2]
-    out[..., 1, 2] = -v[..., 0]
-    out[..., 2, 0] = -v[..., 1]
-    out[..., 2, 1] = v[..., 0]
-    return out
-
-
-def axis_rotation(axis: FloatArray, angle: FloatArray) -> FloatArray:
-    """Rotations by ``angle`` (...) about fixed unit axes (..., 3) -> (..., 3, 3)."""
-    K = skew(np.broadcast_to(axis, (*np.shape(angle), 3)))
-    s = np.sin(angle)[..., None, None]
-    c = (1.0 - np.cos(angle))[..., None, None]
-    return np.asarray(np.eye(3) + s * K + c * (K @ K))
-
-
-def rotvec_to_matrix(rv: FloatArray) -> FloatArray:
-    """Rodrigues: (..., 3) -> (..., 3, 3),
-    ``R = (1 - c th^2) I + s [v]x + c v v^T`` with ``s = sin th / th``,
-    ``c = (1 - cos th) / th^2`` (series below 1e-6 rad); written out per element."""
-    rv = np.asarray(rv, dtype=np.float64)
-    x, y, z = rv[..., 0], rv[..., 1], rv[..., 2]
-    xx, yy, zz = x * x, y * y, z * z
-    th2 = xx + yy + zz
-    th = np.sqrt(th2)
-    small = th < 1e-6
-    ths = np.where(small, 1.0, th)
-    s = np.where(small, 1.0 - th2 / 6.0, np.sin(ths) / ths)
-    c = np.where(small, 0.5 - th2 / 24.0, (1.0 - np.cos(ths)) / (ths * ths))
-    out = np.empty((*rv.shape[:-1], 3, 3))
-    cxy, cxz, cyz = c * x * y, c * x * z, c * y * z
-    sx, sy, sz = s * x, s * y, s * z
-    out[..., 0, 0] = 1.0 - c * (yy + zz)
-    out[..., 1, 1] = 1.0 - c * (xx + zz)
-    out[..., 2, 2] = 1.0 - c * (xx + yy)
-    out[..., 0, 1] = cxy - sz
-    out[..., 1, 0] = cxy + sz
-    out[..., 0, 2] = cxz + sy
-    out[..., 2, 0] = cxz - sy
-    out[..., 1, 2] = cyz - sx
-    out[..., 2, 1] = cyz + sx
-    return out
-
-
-def matrix_to_rotvec(R: FloatArray) -> FloatArray:
-    """Inverse of :func:`rotvec_to_matrix` for rotations below pi: (..., 3, 3) -> (..., 3)."""
-    cos = np.clip((np.trace(R, axis1=-2, axis2=-1) - 1.0) / 2.0, -1.0, 1.0)
-    th = np.arccos(cos)
-    v = np.stack(
-        [R[..., 2, 1] - R[..., 1, 2], R[..., 0, 2] - R[..., 2, 0], R[..., 1, 0] - R[..., 0, 1]],
-        -1,
-    )
-    s = np.sin(th)
-    small = th < 1e-6
-    f = np.where(small, 0.5 + th**2 / 12.0, th / (2.0 * np.where(small, 1.0, s)))
-    return np.asarray(v * f[..., None])
 
 
 @dataclass(frozen=True, slots=True)
