@@ -11,7 +11,7 @@ from hypothesis import assume, given, settings
 from hypothesis import strategies as st
 
 from app.bounce.trajectory import (
-    Kinematics,
+    AxisState,
     PlatformPlan,
     TrajectoryGenerator,
     TrajectoryLimits,
@@ -74,7 +74,7 @@ def test_thesis_feasibility_figures(
 LIM = TrajectoryLimits(-0.095, 0.095, 2.0, 20.0, 1000.0)
 
 
-def _check_limits(plan: PlatformPlan, lim: TrajectoryLimits, start: Kinematics) -> None:
+def _check_limits(plan: PlatformPlan, lim: TrajectoryLimits, start: AxisState) -> None:
     t = np.arange(plan.t0, plan.t_rest + 0.05, 1e-4)
     z, v, a = plan.sample(t)
     assert np.all(z >= lim.z_min - 1e-9) and np.all(z <= lim.z_max + 1e-9)
@@ -107,7 +107,7 @@ def test_plan_never_violates_limits(
     # a start it can stop from within the stroke (jerk-limited braking)
     brake = v * v / (2 * LIM.a_max) + abs(v) * (LIM.a_max + abs(a)) / LIM.j_max
     assume(abs(z) + brake + 0.01 < LIM.z_max)
-    s = Kinematics(z, v, a)
+    s = AxisState(z, v, a)
     gen = TrajectoryGenerator(LIM)
     res = gen.step(WindowRequest(1.0, s, 1.0 + lead, v_p, before, before + contact))
     plan = res.plan
@@ -130,7 +130,7 @@ def test_plan_never_violates_limits(
 
 def test_reachable_plan_is_not_saturated() -> None:
     gen = TrajectoryGenerator(LIM)
-    res = gen.step(WindowRequest(0.0, Kinematics(0.0, 0.0), 0.5, 0.6, 0.02, 0.035))
+    res = gen.step(WindowRequest(0.0, AxisState(0.0, 0.0), 0.5, 0.6, 0.02, 0.035))
     assert res.feasible and not res.saturated and res.v_p_commanded == 0.6
 
 
@@ -142,18 +142,18 @@ def test_saturation_returns_a_reachable_plan() -> None:
     v_want = (v_ref + 0.75 * v_i) / 1.75
     lim = TrajectoryLimits(-0.095, 0.095, 3.0, G, 1000.0)
     gen = TrajectoryGenerator(lim)
-    res = gen.step(WindowRequest(0.0, Kinematics(0.0, 0.0), 0.4, v_want, 0.02, 0.035))
+    res = gen.step(WindowRequest(0.0, AxisState(0.0, 0.0), 0.4, v_want, 0.02, 0.035))
     assert res.saturated and res.feasible
     assert 0.3 < res.v_p_commanded < v_want
     assert "stroke" in res.reason
-    _check_limits(res.plan, lim, Kinematics(0.0, 0.0))
+    _check_limits(res.plan, lim, AxisState(0.0, 0.0))
 
 
 def test_no_time_falls_back_to_rest() -> None:
     """The window would begin before the plan does: not even v_p = 0 fits. The plan goes
     to rest at neutral, reported infeasible."""
     gen = TrajectoryGenerator(LIM)
-    s = Kinematics(0.05, -0.5, 0.0)
+    s = AxisState(0.05, -0.5, 0.0)
     res = gen.step(WindowRequest(0.0, s, 0.01, 0.5, 0.02, 0.035))
     assert not res.feasible and res.saturated and res.v_p_commanded == 0.0
     _check_limits(res.plan, LIM, s)
@@ -171,7 +171,7 @@ def test_saturation_is_close_even_when_little_speed_is_reachable() -> None:
     velocity is still within 1 % of the largest feasible one (16 halvings of [0, v_p]
     alone left it 2.2 % short; now 0.1 %)."""
     gen = TrajectoryGenerator(LIM)
-    s = Kinematics(0.0, 0.0, 0.0)
+    s = AxisState(0.0, 0.0, 0.0)
     req = WindowRequest(1.0, s, 1.0 + 0.046875, 1.0, 0.0390625, 0.0390625)
     res = gen.step(req)
     assert res.saturated and res.feasible and 0.0 < res.v_p_commanded < 0.01
@@ -185,7 +185,7 @@ def test_one_instant_is_the_sampled_state() -> None:
     """``at`` (the commanded start state of the next plan) is ``sample`` at one instant,
     to the bit, before the plan, inside every phase and after the rest."""
     gen = TrajectoryGenerator(LIM)
-    plan = gen.build(WindowRequest(0.0, Kinematics(0.01, -0.3, 5.0), 0.5, 0.6, 0.02, 0.035))
+    plan = gen.build(WindowRequest(0.0, AxisState(0.01, -0.3, 5.0), 0.5, 0.6, 0.02, 0.035))
     times = np.linspace(plan.t0 - 0.01, plan.t_rest + 0.01, 301)
     times = np.concatenate([times, plan.motion.t])  # the phase boundaries themselves
     z, v, a = plan.sample(times)
@@ -197,7 +197,7 @@ def test_extrema_bound_the_sampled_positions() -> None:
     """The analytic extrema hold every sampled position and are reached (to the
     sampling's resolution)."""
     gen = TrajectoryGenerator(LIM)
-    plan = gen.build(WindowRequest(0.0, Kinematics(0.02, 0.4, -3.0), 0.45, 0.7, 0.02, 0.035))
+    plan = gen.build(WindowRequest(0.0, AxisState(0.02, 0.4, -3.0), 0.45, 0.7, 0.02, 0.035))
     z, _v, _a = plan.sample(np.linspace(plan.t0, plan.t_rest, 20001))
     assert plan.z_lo <= z.min() and z.max() <= plan.z_hi
     assert z.min() == pytest.approx(plan.z_lo, abs=1e-6)
@@ -208,7 +208,7 @@ def test_early_failure_still_builds_the_fallback() -> None:
     """A check that fails before any motion exists (here the velocity limit) gives the
     plan to rest at neutral, naming the check."""
     gen = TrajectoryGenerator(LIM)
-    s = Kinematics(0.01, 0.2, 0.0)
+    s = AxisState(0.01, 0.2, 0.0)
     plan = gen.build(WindowRequest(0.0, s, 0.5, 2.5, 0.02, 0.035))
     assert not plan.feasible and plan.reason == "velocity" and plan.v_p == 0.0
     assert plan.at(0.0) == pytest.approx((0.01, 0.2, 0.0))
@@ -219,7 +219,7 @@ def test_sampling_increasing_times_is_sampling() -> None:
     """``sample_increasing`` (the horizon's tick grid) is ``sample`` to the bit, before
     the plan, on the phase boundaries and after the rest."""
     gen = TrajectoryGenerator(LIM)
-    plan = gen.build(WindowRequest(0.0, Kinematics(0.01, -0.3, 5.0), 0.5, 0.6, 0.02, 0.035))
+    plan = gen.build(WindowRequest(0.0, AxisState(0.01, -0.3, 5.0), 0.5, 0.6, 0.02, 0.035))
     times = np.unique(
         np.concatenate([np.linspace(plan.t0 - 0.01, plan.t_rest + 0.01, 301), plan.motion.t])
     )

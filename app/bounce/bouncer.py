@@ -66,7 +66,7 @@ from app.bounce.law3d import (
 )
 from app.bounce.reference import Reference, ReferenceInput
 from app.bounce.trajectory import (
-    Kinematics,
+    AxisState,
     PlatformPlan,
     TrajectoryGenerator,
     TrajectoryLimits,
@@ -997,7 +997,7 @@ class Bouncer:
     def _plan(self) -> PlatformPlan | None:
         return self._plans.get(2)
 
-    def _commanded(self, states: PlatformStates, k: int, axis: int = 2) -> Kinematics:
+    def _commanded(self, states: PlatformStates, k: int, axis: int = 2) -> AxisState:
         """Where the current plan has the platform's ``axis`` (pose column) at sample
         ``k``: the new plan continues the setpoint stream in position, velocity and
         acceleration. Before any plan the station has commanded rest at neutral (the
@@ -1006,8 +1006,8 @@ class Bouncer:
         t0 = float(states.t[k])
         plan = self._plans.get(axis)
         if plan is not None:
-            return Kinematics(*plan.at(t0))
-        return Kinematics(0.0, 0.0, 0.0)
+            return AxisState(*plan.at(t0))
+        return AxisState(0.0, 0.0, 0.0)
 
     def _generator(self, axis: int) -> TrajectoryGenerator:
         if axis == 2:

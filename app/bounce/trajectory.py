@@ -48,7 +48,9 @@ from app.plant import FloatArray
 
 
 @dataclass(frozen=True, slots=True)
-class Kinematics:
+class AxisState:
+    """Position, velocity and acceleration of one platform axis (z, or a tilt angle)."""
+
     z: float
     v: float
     a: float = 0.0
@@ -66,7 +68,7 @@ class TrajectoryLimits:
 @dataclass(frozen=True, slots=True)
 class WindowRequest:
     t0: float  # plan start (the decision time)
-    start: Kinematics  # commanded state at t0
+    start: AxisState  # commanded state at t0
     t_hit: float  # predicted impact at neutral
     v_p: float  # wanted platform velocity at the impact
     before: float  # window before t_hit, s (k σ)
@@ -272,7 +274,7 @@ def _feasible(plan: PlatformPlan | str) -> TypeGuard[PlatformPlan]:
 
 
 _RUCKIG_OK = (Result.Working, Result.Finished)
-_REST = Kinematics(0.0, 0.0, 0.0)
+_REST = AxisState(0.0, 0.0, 0.0)
 
 SATURATION_REL = 0.005
 """How close (relative) a saturated platform velocity is to the largest reachable one."""
@@ -301,8 +303,8 @@ class TrajectoryGenerator:
 
     def _ruckig(
         self,
-        start: Kinematics,
-        target: Kinematics,
+        start: AxisState,
+        target: AxisState,
         min_duration: float | None,
         traj: Trajectory,
     ) -> Trajectory | None:
@@ -344,12 +346,12 @@ class TrajectoryGenerator:
         T = t3 - req.t0
         if T <= 0.0:
             return "time"
-        app = self._ruckig(req.start, Kinematics(z3, v_p, 0.0), T, self._approach)
+        app = self._ruckig(req.start, AxisState(z3, v_p, 0.0), T, self._approach)
         if app is None:
             return "approach"
         if app.duration > T + 1e-9:
             reasons.append("time")
-        ret = self._ruckig(Kinematics(z4, v_p, 0.0), _REST, None, self._return)
+        ret = self._ruckig(AxisState(z4, v_p, 0.0), _REST, None, self._return)
         if ret is None:
             return "return"
         t_rest = t4 + ret.duration
@@ -367,7 +369,7 @@ class TrajectoryGenerator:
             req.t0, t3, t4, t_rest, v_p, motion, z_lo, z_hi, not reasons, ",".join(reasons)
         )
 
-    def to_rest(self, t0: float, start: Kinematics, reason: str = "") -> PlatformPlan:
+    def to_rest(self, t0: float, start: AxisState, reason: str = "") -> PlatformPlan:
         """Time-optimal plan to rest at neutral (after a lost ball, or as the fallback)."""
         traj = self._ruckig(start, _REST, None, self._return)
         if traj is None:  # cannot happen within the limits; hold the start position
