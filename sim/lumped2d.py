@@ -19,10 +19,11 @@ Fz``. On the flat plate the impact location is ``x = My / -Fz``; tilted by ``th`
 ``My = f x'`` with ``x'`` the distance along the plate and ``-Fz = f cos th``.
 
 Sample convention (the wrench of a fine tick is the mean over its steps), contact
-substeps, setpoints, limits, lookahead and rewind: as :mod:`sim.lumped`; the fine-tick
-predicate takes the gap along the tilted plate's normal (:meth:`LumpedPlant2D._gap`). The
-prescribed axes are x, z (stroke +-``stroke``, ``limit.stroke``) and the tilt ``ry``
-(+-``tilt``, ``limit.tilt``).
+substeps, setpoints, limits, lookahead and rewind: as the 1D plant's (:mod:`sim.lumped`,
+from :mod:`sim.lumped_base` and :mod:`sim.rollout`); the fine-tick predicate takes the
+gap along the tilted plate's normal (:meth:`LumpedPlant2D._gap`). The prescribed axes
+are x, z (stroke +-``stroke``, ``limit.stroke``) and the tilt ``ry`` (+-``tilt``,
+``limit.tilt``).
 """
 
 from __future__ import annotations
@@ -36,11 +37,11 @@ import numpy as np
 from pydantic import Field
 
 from app.plant import FloatArray, PlantSpec, PlatformLimits
-from sim.lumped import (
+from sim.lumped_base import LumpedPlantBase
+from sim.lumped_model import (
     MAX_RATE_STEP,
     PARK_HEIGHT,
     LumpedParams,
-    LumpedPlantBase,
     common_template_values,
     xml_number,
 )
@@ -104,6 +105,7 @@ def model_xml_2d(p: Lumped2DParams) -> str:
 
 
 def build_model_2d(p: Lumped2DParams) -> mujoco.MjModel:
+    """The lumped 2D plant's MuJoCo model, compiled from :func:`model_xml_2d`."""
     return mujoco.MjModel.from_xml_string(model_xml_2d(p))
 
 
