@@ -29,7 +29,7 @@ import numpy as np
 
 from app.bounce.bouncer import BounceParams, Bouncer, Lost
 from app.bridge.bench import _spawn
-from app.bridge.client import BridgePlant, BridgeStats
+from app.bridge.client import BridgePlant, BridgeStats, connect
 from app.constants import G
 from app.realtime import request_fifo
 from app.station.loop import ControlLoop
@@ -124,7 +124,7 @@ def sustained(run: Run, seconds: float, height: float = 0.5, allow_lost: bool = 
 
 
 def _bounce(addr: tuple[str, int], seconds: float) -> Run:
-    bp = BridgePlant(addr)
+    bp = connect(addr)
     try:
         return bounce_on(_loop(bp), bp, seconds)
     finally:
@@ -202,7 +202,7 @@ def _faulty_link_and_restart(seconds: float) -> bool:
         if not 0.02 < run.stats.loss < 0.1:
             probs.append(f"loss {run.stats.loss * 100:.1f} % (2..10 %)")
         ok = _report(f"faulty link, {seconds:g} s", run, probs)
-        bp = BridgePlant(addr)  # a station running when the target restarts
+        bp = connect(addr)  # a station running when the target restarts
         try:
             loop = _loop(bp)
             seen: set[str] = set()

@@ -19,7 +19,7 @@ import time
 import numpy as np
 
 from app.bridge.bench import _spawn
-from app.bridge.client import BridgePlant
+from app.bridge.client import BridgePlant, connect
 from app.plant import Fault, SetpointHorizon
 
 
@@ -51,7 +51,7 @@ def main(argv: list[str] | None = None) -> int:
         "serve_target('kinematic', '127.0.0.1', 0, duration=300, realtime_priority=40)"
     )
     try:
-        bp = BridgePlant(addr)
+        bp = connect(addr)
         try:
             _run(bp, 0.5, 0.02)
             bp.clear_response_times()

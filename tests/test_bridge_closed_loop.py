@@ -16,7 +16,7 @@ import numpy as np
 import pytest
 
 from app.bounce.bouncer import BounceParams, Bouncer
-from app.bridge.client import BridgePlant
+from app.bridge.client import BridgePlant, connect
 from app.bridge.lockstep import Lockstep
 from app.bridge.protocol import Status
 from app.bridge.relay import FaultRelay, LinkFaults, RelayConfig
@@ -46,7 +46,7 @@ def _assert_sustained(run: Run, seconds: float, allow_lost: bool = False) -> Non
 def test_bouncing_1d_through_the_bridge_for_20_s() -> None:
     world = Lockstep()
     target = _target(world)
-    bp = BridgePlant(target.address, clock=world)
+    bp = connect(target.address, clock=world)
     try:
         run = bounce_on(_loop(bp), bp, 20.0)
     finally:
@@ -65,7 +65,7 @@ def test_the_lockstep_run_is_the_same_run_every_time() -> None:
     for _ in range(2):
         world = Lockstep()
         target = _target(world, boot=7)
-        bp = BridgePlant(target.address, clock=world)
+        bp = connect(target.address, clock=world)
         try:
             runs.append(bounce_on(_loop(bp), bp, 2.0))
         finally:
@@ -86,7 +86,7 @@ def test_bouncing_through_a_faulty_link_and_again_after_a_target_restart() -> No
     relay = FaultRelay(target.address, config=RelayConfig(faults, faults, seed=3), clock=world)
     relay.start()
     try:
-        bp = BridgePlant(relay.address, clock=world)
+        bp = connect(relay.address, clock=world)
         try:
             run = bounce_on(_loop(bp), bp, 10.0)
         finally:
@@ -95,7 +95,7 @@ def test_bouncing_through_a_faulty_link_and_again_after_a_target_restart() -> No
         assert run.stats.garbage > 0 and run.stats.duplicates > 0
         _assert_sustained(run, 10.0, allow_lost=True)
 
-        bp = BridgePlant(relay.address, clock=world)  # a station running when it restarts
+        bp = connect(relay.address, clock=world)  # a station running when it restarts
         try:
             loop = _loop(bp)
             seen: set[str] = set()
@@ -129,7 +129,7 @@ def test_a_target_that_stops_on_its_own_puts_the_bouncing_station_in_fault_at_on
 
     world = Lockstep()
     target = _target(world)
-    bp = BridgePlant(target.address, clock=world)
+    bp = connect(target.address, clock=world)
     try:
         rt = StationRuntime(_loop(bp), bp.spec, realtime=False)
         for action in (Action.ARM, Action.DROP):

@@ -13,6 +13,7 @@ with random and mutated datagrams: they never raise, and count each one they dro
 
 from __future__ import annotations
 
+import dataclasses
 import socket
 import struct
 import zlib
@@ -26,7 +27,7 @@ from hypothesis import strategies as st
 
 from app.bridge import protocol as pr
 from app.bridge.auth import DEVELOPMENT_KEY, BridgeKey, hello_keys, session_keys
-from app.bridge.client import BridgeConfig, BridgeError, BridgePlant
+from app.bridge.client import BridgeConfig, BridgeError, BridgePlant, connect
 from app.bridge.kinematic import KinematicPlant
 from app.bridge.lockstep import Lockstep
 from app.bridge.relay import FaultRelay
@@ -53,7 +54,7 @@ class Wire:
         return [d for direction, d in self.relay.captured if direction == to]
 
     def session(self) -> int:
-        keys = self.bp._session.keys  # the session id travels in clear in every header
+        keys = self.bp._link.session.keys  # the session id travels in clear in every header
         assert keys is not None
         return keys.session
 
@@ -151,7 +152,7 @@ def _run(attacks: tuple[tuple[float, Attack], ...], seconds: float = 1.5) -> Out
     world = Lockstep()
     target = VirtualTarget(KinematicPlant(), port=0, clock=world, boot=0x5EED).start()
     relay = FaultRelay(target.address, clock=world, record=True).start()
-    bp = BridgePlant(relay.address, clock=world)
+    bp = connect(relay.address, clock=world)
     wire = Wire(world, relay, bp, target)
     todo = list(attacks)
     ts, zs, faults = [], [], []
@@ -247,7 +248,7 @@ def test_no_takeover_while_the_station_is_there() -> None:
     world = Lockstep()
     target = VirtualTarget(KinematicPlant(), port=0, clock=world).start()
     relay = FaultRelay(target.address, clock=world, record=True).start()
-    bp = BridgePlant(relay.address, clock=world)
+    bp = connect(relay.address, clock=world)
     intruder = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
     intruder.bind(("127.0.0.1", 0))
     try:
@@ -263,13 +264,13 @@ def test_no_takeover_while_the_station_is_there() -> None:
             world.sent(target.address)
         # the station's own DISABLE, taken off the wire before it arrived and sent from
         # elsewhere first: its MAC checks out, its address does not
-        sealed = bp._session.seal(pr.Command(pr.MsgType.DISABLE, 998, 0.0))
+        sealed = bp._link.session.seal(pr.Command(pr.MsgType.DISABLE, 998, 0.0))
         assert sealed is not None
         for data in (sealed[1], *wire.recorded("t")[1:3]):  # and the confirmation, ENABLE
             intruder.sendto(data, target.address)
             world.sent(target.address)
         with pytest.raises(BridgeError, match="serves another station"):
-            BridgePlant(target.address, clock=world, config=BridgeConfig(hello_timeout=0.3))
+            connect(target.address, clock=world, config=BridgeConfig(hello_timeout=0.3))
         for _ in range(50):
             assert not bp.read().faults
         st = target.stats()
@@ -281,7 +282,7 @@ def test_no_takeover_while_the_station_is_there() -> None:
         assert len(got) == 1 and isinstance(got[0], pr.Busy)  # no SPEC, no sample
         bp.close()  # an authenticated DISABLE: now another station is served at once
         world.advance(0.0)  # (through the relay)
-        second = BridgePlant(target.address, clock=world)
+        second = connect(target.address, clock=world)
         try:
             world.advance(0.001)
             assert target.stats().peer == second.local_address
@@ -326,12 +327,18 @@ def _datagrams(draw: st.DrawFn, genuine: list[bytes]) -> bytes:
     return out if out not in genuine else out + b"\0"
 
 
+def _drops(bp: BridgePlant) -> dict[str, int]:
+    """The station's counts of dropped datagrams, by reason."""
+    c = dataclasses.asdict(bp._c)
+    return {k: c[k] for k in DROPS}
+
+
 def _station_state(bp: BridgePlant) -> tuple[object, ...]:
     w = bp._watch
     return (
-        bp._session.keys,
-        bp._session._rx.hi,
-        bp._session._rx.mask,
+        bp._link.session.keys,
+        bp._link.session._rx.hi,
+        bp._link.session._rx.mask,
         bp._boot,
         bp._target_time,
         bp._status,
@@ -374,7 +381,7 @@ def _recorded_link() -> tuple[Wire, list[bytes], list[bytes]]:
     world = Lockstep()
     target = VirtualTarget(KinematicPlant(), port=0, clock=world).start()
     relay = FaultRelay(target.address, clock=world, record=True).start()
-    bp = BridgePlant(relay.address, clock=world)
+    bp = connect(relay.address, clock=world)
     wire = Wire(world, relay, bp, target)
     for _ in range(30):
         b = bp.read()
@@ -398,9 +405,9 @@ def test_the_station_decoder_never_raises_and_counts_what_it_drops() -> None:
         @settings(max_examples=400, deadline=None, suppress_health_check=[HealthCheck.too_slow])
         @given(data=_datagrams(to_station))
         def feed(data: bytes) -> None:
-            counts = {k: bp._c[k] for k in DROPS}
+            counts = _drops(bp)
             bp._on_datagram(data, bp.target, 0)
-            grew = {k: bp._c[k] - n for k, n in counts.items() if bp._c[k] != n}
+            grew = {k: n - counts[k] for k, n in _drops(bp).items() if n != counts[k]}
             assert len(grew) == 1 and set(grew.values()) == {1}, grew
             assert _station_state(bp) == before
 
@@ -442,7 +449,7 @@ def test_a_run_of_forgeries_at_the_target_is_reported_to_its_station_as_a_warnin
     world = Lockstep()
     target = VirtualTarget(KinematicPlant(), port=0, clock=world).start()
     relay = FaultRelay(target.address, clock=world, record=True).start()
-    bp = BridgePlant(relay.address, clock=world)
+    bp = connect(relay.address, clock=world)
     wire = Wire(world, relay, bp, target)
     try:
         for _ in range(30):

@@ -21,7 +21,7 @@ import pytest
 
 from app.bridge import protocol as pr
 from app.bridge.auth import DEVELOPMENT_KEY, BridgeKey, hello_keys
-from app.bridge.client import BridgeConfig, BridgeError, BridgePlant
+from app.bridge.client import BridgeConfig, BridgeError, BridgePlant, connect
 from app.bridge.clock import Address
 from app.bridge.kinematic import KinematicPlant
 from app.bridge.lockstep import Lockstep
@@ -173,7 +173,7 @@ def test_spec_samples_and_setpoints_flow(real_target: VirtualTarget) -> None:
     """On the real clock: the target serving from its thread, the station's re-sender in
     a thread of its own."""
     target = real_target
-    bp = BridgePlant(target.address)
+    bp = connect(target.address)
     try:
         assert isinstance(bp, Plant)
         assert bp.spec.name == "bridge:kinematic"
@@ -196,7 +196,7 @@ def test_spec_samples_and_setpoints_flow(real_target: VirtualTarget) -> None:
 
 
 def test_watchdog_after_20_ms_without_samples(world: Lockstep, target: VirtualTarget) -> None:
-    bp = BridgePlant(target.address, clock=world)
+    bp = connect(target.address, clock=world)
     try:
         _until(bp, lambda bs: sum(len(b) for b in bs) > 20)
         target.stop()
@@ -222,7 +222,7 @@ def test_watchdog_after_20_ms_without_samples(world: Lockstep, target: VirtualTa
 def test_foreign_datagrams_are_ignored_and_counted(world: Lockstep, target: VirtualTarget) -> None:
     """Datagrams from another address are dropped before anything else, even one whose
     MAC checks out (someone with the key, or a recording, sent from elsewhere)."""
-    bp = BridgePlant(target.address, clock=world)
+    bp = connect(target.address, clock=world)
     intruder = Raw(world)
     try:
         _pump(bp, 0.05)
@@ -230,7 +230,7 @@ def test_foreign_datagrams_are_ignored_and_counted(world: Lockstep, target: Virt
         fake = pr.SampleBatchMsg(
             0, 0, target.boot, 0, 0, 0, np.array([1e6]), z + 9, z, z, np.zeros(1, np.uint32)
         )
-        keys = bp._session.keys
+        keys = bp._link.session.keys
         assert keys is not None
         forged = pr.encode(fake, 10**6, keys.to_station, keys.session)  # a key holder's
         hb = pr.encode(pr.Heartbeat(0.0), 1, hello_keys(DEVELOPMENT_KEY)[1])
@@ -260,7 +260,7 @@ def test_relay_faults_are_survived_counted_and_ignored(
     )
     cfg = RelayConfig(faults, faults, seed=7)
     with FaultRelay(target.address, config=cfg, clock=world) as relay:
-        bp = BridgePlant(relay.address, clock=world)
+        bp = connect(relay.address, clock=world)
         try:
             batches = _pump(bp, 1.0, z=0.02)
             t = _times(batches)
@@ -292,7 +292,7 @@ def test_wrong_protocol_version_is_a_warning_and_ignored(
     samples never get in, so the watchdog trips of itself), and a run of them is a
     warning."""
     with FaultRelay(target.address, clock=world) as relay:
-        bp = BridgePlant(relay.address, clock=world)
+        bp = connect(relay.address, clock=world)
         try:
             _until(bp, _at(0.01), z=0.01)
             relay.set_faults(to_station=LinkFaults(wrong_version=1.0))
@@ -331,7 +331,7 @@ def test_target_restart_is_detected_and_the_link_resumes(
     """A restarted target: a new boot id, or (a target that keeps its boot id) only its
     clock starting again, seen in the new session's SPEC."""
     host, port = target.address
-    bp = BridgePlant((host, port), clock=world)
+    bp = connect((host, port), clock=world)
     try:
         _until(bp, _at(0.01), z=0.01)
         _until(bp, lambda bs: sum(len(b) for b in bs) > 100)  # sequence well past 64
@@ -362,7 +362,7 @@ def test_target_restart_is_detected_and_the_link_resumes(
 def test_target_ramps_to_neutral_when_setpoints_stop(world: Lockstep) -> None:
     cfg = TargetConfig(ramp_min_time=0.2)
     with VirtualTarget(KinematicPlant(), port=0, config=cfg, clock=world) as target:
-        bp = BridgePlant(target.address, config=BridgeConfig(loop_stall=0.05), clock=world)
+        bp = connect(target.address, config=BridgeConfig(loop_stall=0.05), clock=world)
         try:
             _until(bp, _at(0.03), z=0.03)
             world.advance(0.2)  # the loop stalls: keepalive stops after 50 ms, then silence
@@ -385,7 +385,7 @@ def test_target_ramps_to_neutral_when_setpoints_stop(world: Lockstep) -> None:
 
 
 def test_estop_latches_until_reset(world: Lockstep, target: VirtualTarget) -> None:
-    bp = BridgePlant(target.address, clock=world)
+    bp = connect(target.address, clock=world)
     try:
         _until(bp, _at(0.01), z=0.01)
         bp.estop()
@@ -403,7 +403,7 @@ def test_estop_latches_until_reset(world: Lockstep, target: VirtualTarget) -> No
 def test_setpoints_outside_the_workspace_are_refused_by_the_target(
     world: Lockstep, target: VirtualTarget
 ) -> None:
-    bp = BridgePlant(target.address, clock=world)
+    bp = connect(target.address, clock=world)
     try:
         _until(bp, _at(0.01), z=0.01)
         # far beyond any stroke, as if the station's guard had failed
@@ -466,17 +466,15 @@ def test_bad_target_addresses_are_clear_errors(world: Lockstep) -> None:
     quiet.bind(("127.0.0.1", 0))
     try:
         with pytest.raises(BridgeError, match=r"no SPEC from the target .* within 0.2 s"):
-            BridgePlant(quiet.getsockname(), config=BridgeConfig(hello_timeout=0.2), clock=world)
+            connect(quiet.getsockname(), config=BridgeConfig(hello_timeout=0.2), clock=world)
         assert world.now() == pytest.approx(0.2)
     finally:
         quiet.close()
     with pytest.raises(BridgeError, match="port 0"):
-        BridgePlant(("127.0.0.1", 0))
+        connect(("127.0.0.1", 0))
     with pytest.raises(BridgeError, match="host"):
-        BridgePlant(("no-such-host.invalid", 4000))
-    bp = BridgePlant(
-        ("127.0.0.1", 9), spec=KinematicPlant().spec, config=BridgeConfig(enable=False)
-    )
+        connect(("no-such-host.invalid", 4000))
+    bp = connect(("127.0.0.1", 9), spec=KinematicPlant().spec, config=BridgeConfig(enable=False))
     try:
         with pytest.raises(ValueError, match="drop height"):
             bp.drop_ball(-1.0)
@@ -490,7 +488,7 @@ def test_a_loop_that_plans_for_100_ms_does_not_trip_the_target(
 ) -> None:
     """The re-sender keeps the target fed through a long loop iteration (up to
     ``loop_stall``, 0.15 s); a loop stalled for longer lets the target time out."""
-    bp = BridgePlant(target.address, clock=world)  # keepalive on, loop_stall 0.15 s
+    bp = connect(target.address, clock=world)  # keepalive on, loop_stall 0.15 s
     try:
         _until(bp, _at(0.02), z=0.02)
         sent = bp.stats().setpoint_datagrams
@@ -554,9 +552,9 @@ def test_the_link_key_comes_from_a_file_and_the_development_key_only_simulates(
         VirtualTarget(KinematicPlant(), port=0, simulated=False)  # the development key
     with VirtualTarget(KinematicPlant(), port=0, clock=world, key=key, simulated=False) as t:
         with pytest.raises(BridgeError, match="another key does not answer"):
-            BridgePlant(t.address, clock=world, config=BridgeConfig(hello_timeout=0.2))
+            connect(t.address, clock=world, config=BridgeConfig(hello_timeout=0.2))
         assert t.stats().unauthenticated >= 2 and t.stats().peer is None
-        bp = BridgePlant(t.address, clock=world, key=key)
+        bp = connect(t.address, clock=world, key=key)
         bp.close()
     with VirtualTarget(KinematicPlant(), port=0, key=key, simulated=False) as t:  # real clock
         host, port = t.address
@@ -569,7 +567,7 @@ def test_the_link_key_comes_from_a_file_and_the_development_key_only_simulates(
     try:
         target.simulated = False  # a real target someone gave the development key
         with pytest.raises(BridgeError, match="development key is for simulation"):
-            BridgePlant(target.address, clock=world)
+            connect(target.address, clock=world)
     finally:
         target.stop()
 
@@ -599,7 +597,7 @@ def test_drop_ball_over_the_protocol_on_a_simulation_target(world: Lockstep) -> 
     from sim.lumped import LumpedParams, LumpedPlant1D
 
     with VirtualTarget(LumpedPlant1D(LumpedParams()), port=0, clock=world) as target:
-        bp = BridgePlant(target.address, clock=world)
+        bp = connect(target.address, clock=world)
         try:
             assert bp.spec.can_drop_ball and bp.simulated
             _until(bp, lambda bs: sum(len(b) for b in bs) > 10)
@@ -623,7 +621,7 @@ def test_late_setpoints_are_applied_from_the_next_tick(
     # every datagram to the target 3 ms late: the horizon's first 3 ms are past on arrival
     late = RelayConfig(to_target=LinkFaults(delay=0.003))
     relay = FaultRelay(target.address, config=late, clock=world).start()
-    bp = BridgePlant(relay.address, clock=world)
+    bp = connect(relay.address, clock=world)
     try:
         batches = _until(bp, lambda bs: sum(len(b) for b in bs) > 10)
         t_now = _times(batches)[-1]
@@ -651,7 +649,7 @@ def test_a_target_that_stops_on_its_own_is_an_error_with_the_batch_that_shows_it
     every batch and reports ``bridge.disabled`` (an error: the station goes to fault) in
     the very read whose batch first shows the target disabled; never before it was
     enabled, nor after the station's own reset."""
-    bp = BridgePlant(target.address, clock=world)
+    bp = connect(target.address, clock=world)
     try:
         start = _until(bp, _at(0.01), z=0.01)  # enabled, tracking
         assert not {"bridge.disabled", "bridge.not_tracking"} & _codes(start)

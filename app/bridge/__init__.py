@@ -2,8 +2,12 @@
 2: every datagram authenticated).
 
 - ``app.bridge.client``: :class:`~app.bridge.client.BridgePlant` (the robot as a Plant
-  over UDP), ``BridgeParams`` / ``make_bridge`` (``tflex serve --plant bridge``),
-  ``BridgeStats`` (for /api/status).
+  over UDP) and ``connect`` (the link opened, the handshake, the plant),
+  ``BridgeParams`` / ``make_bridge`` (``tflex serve --plant bridge``), ``BridgeStats``
+  (for /api/status). Its parts: ``app.bridge.station_link`` (the station's socket and
+  session), ``app.bridge.link`` (link accounting: counters, round trips, loss and
+  reordering, jitter), ``app.bridge.commands`` (the command queue) and
+  ``app.bridge.handshake`` (HELLO until the SPEC).
 - ``app.bridge.target``: :class:`~app.bridge.target.VirtualTarget` (any paced Plant
   served over the protocol) and ``serve_target`` (``tflex target``).
 - ``app.bridge.relay``: a fault-injecting UDP relay for tests and benchmarks.

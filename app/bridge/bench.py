@@ -20,7 +20,7 @@ import time
 
 import numpy as np
 
-from app.bridge.client import BridgePlant, BridgeStats
+from app.bridge.client import BridgeStats, connect
 from app.plant import SetpointHorizon
 from app.realtime import request_fifo
 
@@ -42,7 +42,7 @@ def run_case(
 ) -> tuple[BridgeStats, np.ndarray, int]:
     """Drive the bridge for ``seconds``; returns its stats, the response times (s) and
     the number of loop iterations."""
-    bp = BridgePlant(target)
+    bp = connect(target)
     try:
         t_end = time.monotonic() + warmup + seconds
         t_measure = time.monotonic() + warmup
@@ -64,9 +64,7 @@ def run_case(
             pose[:, 2] = 0.01 * np.sin(w * ts)
             twist[:, 2] = 0.01 * w * np.cos(w * ts)
             bp.command(SetpointHorizon(ts, pose, twist))
-        with bp._lock:
-            resp = np.array(bp._responses)
-        return bp.stats(), resp, n
+        return bp.stats(), bp.response_times(), n
     finally:
         bp.close()
 
@@ -77,7 +75,7 @@ def run_bouncer(target: tuple[str, int], seconds: float) -> tuple[BridgeStats, n
     from app.bounce.bouncer import BounceParams, Bouncer
     from app.station.loop import ControlLoop
 
-    bp = BridgePlant(target)
+    bp = connect(target)
     try:
         loop = ControlLoop(bp, Bouncer(BounceParams(), bp.spec.limits, bp.spec.tick))
         loop.reset()
@@ -90,9 +88,7 @@ def run_bouncer(target: tuple[str, int], seconds: float) -> tuple[BridgeStats, n
         while time.monotonic() < end:
             loop.step()
             n += 1
-        with bp._lock:
-            resp = np.array(bp._responses)
-        return bp.stats(), resp, n
+        return bp.stats(), bp.response_times(), n
     finally:
         bp.close()
 

@@ -151,15 +151,13 @@ class BridgeParams(BaseModel):
 
     def plant(self) -> BridgePlant:
         from app.bridge.auth import load_key
-        from app.bridge.client import BridgePlant
+        from app.bridge.client import connect
 
         cfg = BridgeConfig(
             watchdog=self.watchdog, window=self.window, hello_timeout=self.hello_timeout
         )
         local = None if self.local is None else parse_hostport(self.local, "local")
-        return BridgePlant(
-            parse_hostport(self.target), local, config=cfg, key=load_key(self.key_file)
-        )
+        return connect(parse_hostport(self.target), local, config=cfg, key=load_key(self.key_file))
 
 
 def make_bridge(params: dict[str, Any]) -> BridgePlant:

@@ -47,14 +47,15 @@ class LinkFaults:
     foreign: float = 0.0
 
     def __post_init__(self) -> None:
+        values = dataclasses.asdict(self)
         for name in ("loss", "reorder", "duplicate", "garbage", "corrupt", "wrong_version"):
-            p = getattr(self, name)
+            p = values[name]
             if not 0.0 <= p <= 1.0:
                 raise ValueError(f"relay {name} = {p}: a probability in [0, 1]")
         if not 0.0 <= self.foreign <= 1.0:
             raise ValueError(f"relay foreign = {self.foreign}: a probability in [0, 1]")
         for name in ("delay", "jitter", "reorder_delay"):
-            v = getattr(self, name)
+            v = values[name]
             if not 0.0 <= v <= 1.0:
                 raise ValueError(f"relay {name} = {v} s: in [0, 1] s")
 

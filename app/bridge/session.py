@@ -26,6 +26,7 @@ import math
 import secrets
 from collections import OrderedDict, deque
 from dataclasses import dataclass, field
+from typing import Literal, get_args
 
 from app.bridge.auth import (
     NONCE_SIZE,
@@ -52,7 +53,10 @@ from app.bridge.protocol import (
 
 Address = tuple[str, int]
 
-DROPS = ("garbage", "wrong_version", "unauthenticated", "duplicates", "replayed", "foreign")
+DropReason = Literal[
+    "garbage", "wrong_version", "unauthenticated", "duplicates", "replayed", "foreign"
+]
+DROPS: tuple[DropReason, ...] = get_args(DropReason)
 """Why a datagram is dropped, one counter each:
 
 - ``garbage``: not a protocol-2 frame (length, magic), or authenticated but malformed;
@@ -81,7 +85,7 @@ class Opened:
 
 @dataclass(frozen=True, slots=True)
 class Dropped:
-    reason: str
+    reason: DropReason
     version: int = 0
 
 
