@@ -312,23 +312,20 @@ class TickEngine:
             return ends, tau_c, f_c, False, n + 1
         return ends, tau_c, f_c, True, j + L - 1  # a shortened stretch that met no near state
 
-    def _raw(
+    def _rollout(
         self,
         m: mujoco.MjModel,
         d: mujoco.MjData,
         s0: FloatArray,
         rows: FloatArray,
-        states: FloatArray,
-        sens: FloatArray | None = None,
-    ) -> None:
-        """One rollout in C from the state ``s0``, a step per control row, written in place:
-        ``states`` (one row per step, C-contiguous) the states after the steps, ``sens``
-        each step's sensors (those of the state it starts from; None: not recorded, as for
-        the flight model, which has none). Both are blocks of the callers' buffers, so
-        that the rows around them (the start state, a redone step) need no copies."""
+        sensors: bool = True,
+    ) -> tuple[FloatArray, FloatArray]:
+        """One rollout in C from the state ``s0``, a step per control row: the states after
+        the steps, and each step's sensors (those of the state it starts from; none, as
+        zero columns, without ``sensors``: the flight model has none)."""
         assert self.runner is not None
-        # (a block that is not C-contiguous would be copied by the binding, its rows lost)
-        assert states.flags.c_contiguous and (sens is None or sens.flags.c_contiguous)
+        states = np.empty((len(rows), self._nstate))
+        sens = np.empty((len(rows), m.nsensordata if sensors else 0))
         self.runner.rollout(
             [m],
             [d],
@@ -337,8 +334,9 @@ class TickEngine:
             nstep=len(rows),
             skip_checks=True,  # shapes are built here; saves ~50 us per read
             state=states[None, :, :],
-            sensordata=None if sens is None else sens[None, :, :],
+            sensordata=sens[None, :, :] if sensors else None,
         )
+        return states, sens
 
     def _roll_coarse(self, s0: FloatArray, ctrl: FloatArray) -> Rolled:
         """Integrate the ticks whose controls are the rows of ``ctrl`` from the state
@@ -351,19 +349,15 @@ class TickEngine:
             # the flight model: ticks clear of the plate, no contact force (module docstring)
             if n < 2:
                 return np.empty((0, self._nstate)), None, None
-            states = np.empty(((n - 1) * N, self._nstate))
             rows = ctrl[:-1] if N == 1 else ctrl[:-1].repeat(N, axis=0)
-            self._raw(self._mc, self._d, s0, rows, states)
+            states, _ = self._rollout(self._mc, self._d, s0, rows, sensors=False)
             return states[N - 1 :: N], None, None
         rows = ctrl if N == 1 else np.concatenate((ctrl[:-1].repeat(N, axis=0), ctrl[-1:]))
-        # row i: the state before step i (s0 first), so every tick's start state is a row
-        buf = np.empty((len(rows) + 1, self._nstate))
-        buf[0] = s0
-        sens = np.empty((len(rows), self._m.nsensordata))
-        self._raw(self._m, self._d, s0, rows, buf[1:], sens)
+        states, sens = self._rollout(self._m, self._d, s0, rows)
+        starts = np.concatenate((s0[None, :], states))  # row i: the state before step i
         last = (n - 1) * N  # the row of the last tick's start state
-        tau, f = self._wrench(buf[0 : last + 1 : N, self._qs], sens[::N])
-        return buf[N : last + 1 : N], tau, f
+        tau, f = self._wrench(starts[0 : last + 1 : N, self._qs], sens[::N])
+        return starts[N : last + 1 : N], tau, f
 
     def _roll_fine(
         self, s0: FloatArray, ctrl: FloatArray
@@ -380,20 +374,14 @@ class TickEngine:
         dependence on where the contact starts). Everything depends on the tick's start
         state only: any cut of the ticks into pieces gives the same result."""
         N = self._nf
-        nstep = len(ctrl) * N
-        # row i: the state before step i (s0 first, the end state last), and one spare row
-        # for the step a tick with a contact start has more; sensors: those of row i
-        buf = np.empty((nstep + 2, self._nstate))
-        buf[0] = s0
-        sens = np.empty((nstep + 1, self._mf.nsensordata))
-        rows = ctrl.repeat(N, axis=0)
-        self._raw(self._mf, self._df, s0, rows, buf[1 : nstep + 1], sens[:nstep])
-        p, tau1 = self._touch(buf[: nstep + 1])
+        states, sens = self._rollout(self._mf, self._df, s0, ctrl.repeat(N, axis=0))
+        starts = np.concatenate((s0[None, :], states))  # row i: the state before step i
+        p, tau1 = self._touch(starts)
         if not tau1 < self._dt_fine:  # no contact start, or one the full step just reaches
-            tau, f = self._wrench(buf[:nstep, self._qs], sens[:nstep])
+            tau, f = self._wrench(starts[:-1, self._qs], sens)
             m = tick_mean(np.concatenate((tau, f[:, None]), axis=1), N)  # one summation order
-            return buf[N : nstep + 1 : N], m[:, :6], m[:, 6]
-        return self._redo_touch_tick(ctrl, buf, sens, p, tau1)
+            return states[N - 1 :: N], m[:, :6], m[:, 6]
+        return self._redo_touch_tick(ctrl, starts, sens, p, tau1)
 
     def _touch(self, states: FloatArray) -> tuple[int, float]:
         """The first step (from row ``p`` of ``states``) that reaches the surface, and the
@@ -412,26 +400,27 @@ class TickEngine:
         return p, 2 * c / (-r + math.sqrt(r * r + 4 * G * c))
 
     def _redo_touch_tick(
-        self, ctrl: FloatArray, buf: FloatArray, sens: FloatArray, p: int, tau1: float
+        self, ctrl: FloatArray, starts: FloatArray, sens: FloatArray, p: int, tau1: float
     ) -> tuple[FloatArray, FloatArray, FloatArray]:
-        """:meth:`_roll_fine` up to the tick whose step from row ``p`` of ``buf`` reaches
-        the surface, that tick redone from row ``p`` in place: the shortened step
-        ``tau1`` to row p + 1, the rest of the tick in equal steps to rows p + 2 .. e. The
-        pieces end with that tick."""
+        """:meth:`_roll_fine` up to the tick whose step from ``starts[p]`` (the states
+        before the steps, and their sensors ``sens``) reaches the surface, that tick redone
+        from there: the shortened step ``tau1``, then the rest of the tick in equal
+        steps. The pieces end with that tick."""
         N, dt = self._nf, self._dt_fine
         T, a = divmod(p, N)  # in tick T, after a steps
         b = N - a
         rest = (b * dt - tau1) / b
-        e = p + b + 1  # the tick's N + 1 steps start at rows T N .. e - 1
         row = ctrl[T][None, :]
         short, df = self._short, self._df
-        self._raw(short.at(tau1), df, buf[p], row, buf[p + 1 : p + 2], sens[p : p + 1])
-        rows = row.repeat(b, axis=0)
-        self._raw(short.at(rest), df, buf[p + 1], rows, buf[p + 2 : e + 1], sens[p + 1 : e])
-        # the steps' lengths, as fractions of the tick
+        s1, sens1 = self._rollout(short.at(tau1), df, starts[p], row)
+        s2, sens2 = self._rollout(short.at(rest), df, s1[0], row.repeat(b, axis=0))
+        # every step's start state and sensors to the end of tick T, whose N + 1 steps are
+        # a as they were, the shortened one and b of the rest
+        step_starts = np.concatenate((starts[: p + 1], s1, s2[:-1]))
+        step_sens = np.concatenate((sens[:p], sens1, sens2))
         w = np.concatenate((np.full(a, dt), [tau1], np.full(b, rest))) / (N * dt)
-        tau, f = self._wrench(buf[:e, self._qs], sens[:e])
+        tau, f = self._wrench(step_starts[:, self._qs], step_sens)
         x = np.concatenate((tau, f[:, None]), axis=1)  # one summation order for both
         m = np.concatenate((tick_mean(x[: T * N], N), weighted_sum(x[T * N :], w)))
-        ends = np.concatenate((buf[N : T * N + 1 : N], buf[e : e + 1]))
+        ends = np.concatenate((starts[N : T * N + 1 : N], s2[-1:]))
         return ends, m[:, :6], m[:, 6]
