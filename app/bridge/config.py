@@ -21,8 +21,8 @@ class BridgeConfig:
     """No sample for this long: Fault ``bridge.watchdog`` (issue 6)."""
     read_timeout: float = 0.005
     """The longest a read blocks without samples (the loop stays responsive)."""
-    hello_timeout: float = 1.0
-    """How long the constructor waits for the target's SPEC."""
+    hello_timeout: float = 2.0
+    """How long ``connect`` waits for the target's SPEC."""
     hello_interval: float = 0.1
     heartbeat_interval: float = 0.1
     resend_interval: float = 0.01
@@ -46,6 +46,10 @@ class BridgeConfig:
     within ``loop_stall`` and samples arrive (no watchdog): a stalled or dead loop, or a
     robot the station cannot see, still trips the target's 50 ms and its ramp."""
     loop_stall: float = 0.15
+
+
+DEFAULTS = BridgeConfig()
+"""The one source of the bridge's defaults (:class:`BridgeParams` takes its own from it)."""
 
 
 @dataclass(frozen=True, slots=True)
@@ -127,11 +131,15 @@ class BridgeParams(BaseModel):
         description="the link's pre-shared key file (unset: TFLEX_BRIDGE_KEY's, else the "
         "development key, which only a simulation target takes)",
     )
-    watchdog: float = Field(default=0.02, gt=0.0, le=1.0, description="s without a sample: a fault")
-    window: float = Field(
-        default=0.06, gt=0.0, le=1.0, description="s of plan in each setpoint send"
+    watchdog: float = Field(
+        default=DEFAULTS.watchdog, gt=0.0, le=1.0, description="s without a sample: a fault"
     )
-    hello_timeout: float = Field(default=2.0, gt=0.0, le=60.0, description="s to wait for the SPEC")
+    window: float = Field(
+        default=DEFAULTS.window, gt=0.0, le=1.0, description="s of plan in each setpoint send"
+    )
+    hello_timeout: float = Field(
+        default=DEFAULTS.hello_timeout, gt=0.0, le=60.0, description="s to wait for the SPEC"
+    )
 
     @field_validator("target")
     @classmethod

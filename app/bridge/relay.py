@@ -318,24 +318,26 @@ def main(argv: list[str] | None = None) -> int:
     for name in ("loss", "delay", "jitter", "reorder", "duplicate", "garbage", "corrupt"):
         ap.add_argument(f"--{name}", type=float, default=0.0)
     ap.add_argument("--wrong-version", type=float, default=0.0)
-    ap.add_argument("--seed", type=int, default=0)
-    ap.add_argument("--lifetime", type=float, default=120.0, help="s before it stops")
-    ap.add_argument("--idle", type=float, default=10.0, help="s without traffic: it stops")
+    defaults = RelayConfig()
+    ap.add_argument("--seed", type=int, default=defaults.seed)
+    ap.add_argument("--lifetime", type=float, default=defaults.lifetime, help="s before it stops")
+    ap.add_argument(
+        "--idle", type=float, default=defaults.idle_timeout, help="s without traffic: it stops"
+    )
     ap.add_argument("--realtime-priority", type=int, default=None, help="SCHED_FIFO priority")
     a = ap.parse_args(argv)
     if a.realtime_priority:
         request_fifo(a.realtime_priority, reset_on_fork=True)
     try:
         lf = LinkFaults(
-            a.loss,
-            a.delay,
-            a.jitter,
-            a.reorder,
-            0.003,
-            a.duplicate,
-            a.garbage,
-            a.corrupt,
-            a.wrong_version,
+            loss=a.loss,
+            delay=a.delay,
+            jitter=a.jitter,
+            reorder=a.reorder,
+            duplicate=a.duplicate,
+            garbage=a.garbage,
+            corrupt=a.corrupt,
+            wrong_version=a.wrong_version,
         )
     except ValueError as e:
         ap.error(str(e))

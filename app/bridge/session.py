@@ -53,6 +53,10 @@ from app.bridge.protocol import (
 
 Address = tuple[str, int]
 
+PEER_SILENCE = 1.0
+"""s a station must be silent (the target's peer watchdog) before another may take the
+target over, unless it disabled the target first."""
+
 DropReason = Literal[
     "garbage", "wrong_version", "unauthenticated", "duplicates", "replayed", "foreign"
 ]
@@ -219,7 +223,11 @@ class TargetSessions:
     confirmed (a few, for a short while), and its rule for a second station."""
 
     def __init__(
-        self, key: BridgeKey, peer_silence: float = 1.0, pending: int = 4, pending_ttl: float = 2.0
+        self,
+        key: BridgeKey,
+        peer_silence: float = PEER_SILENCE,
+        pending: int = 4,
+        pending_ttl: float = 2.0,
     ) -> None:
         self.key = key
         self.peer_silence = peer_silence

@@ -5,6 +5,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 from app.bridge.protocol import MAX_SAMPLES
+from app.bridge.session import PEER_SILENCE
 
 
 @dataclass(frozen=True, slots=True)
@@ -18,7 +19,7 @@ class TargetConfig:
     controlled stop, gentle on the flexures (chosen; the thesis is silent)."""
     ramp_min_time: float = 0.3
     """s, the shortest ramp to neutral (chosen: visibly smooth at the booth)."""
-    peer_silence: float = 1.0
+    peer_silence: float = PEER_SILENCE
     """s a station must be silent (the target's peer watchdog) before another may take
     the target over, unless it disabled the target first."""
     error_interval: float = 0.1
