@@ -31,7 +31,6 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from functools import lru_cache
 
 import numpy as np
 
@@ -61,17 +60,6 @@ class DriveState:
         return float(self.w[-1] * math.exp(-(t - self.t[-1]) * k_s / d_s))
 
 
-@lru_cache(maxsize=16)
-def _powers(alpha: float, size: int) -> FloatArray:
-    """``alpha ** [0, 1, .., size - 1]``, read-only (a pure function, kept per argument pair:
-    a plant's suspension has one ``alpha``, and :func:`_first_order` asks for sizes rounded
-    up to a power of two). numpy's elementwise power gives each element the same bits in
-    any length of array, so a prefix is ``alpha ** np.arange(m)``."""
-    pw: FloatArray = alpha ** np.arange(size, dtype=np.float64)
-    pw.flags.writeable = False
-    return pw
-
-
 def _first_order(u: FloatArray, w0: float, alpha: float) -> FloatArray:
     """``w[k] = alpha w[k-1] + (1 - alpha) u[k-1]`` (``u[-1] := u[0]``, ``w[-1] = w0``):
     the exact step response of ``d_s w' + k_s w = k_s u`` for ``u`` held per tick.
@@ -79,26 +67,22 @@ def _first_order(u: FloatArray, w0: float, alpha: float) -> FloatArray:
     In closed form per block of ``L`` ticks from the value ``w_p`` before it (derived):
     ``w[j] = alpha^j (alpha w_p + sum_{i<=j} alpha^-i (1 - alpha) u[i-1])``, a cumulative
     sum; ``L`` keeps ``alpha^-L`` far from overflow (one block for a horizon at the
-    default suspension), and ``w[j]``'s rounding is that of the inputs up to ``j``. Each
-    block is transformed in place in one buffer."""
+    default suspension). ``w[j]``'s rounding is that of the inputs up to ``j``, as long as
+    numpy's power gives ``alpha^j`` the same bits in any length of array (tested)."""
     n = len(u)
-    w = np.empty(n)
-    w[0] = u[0] * (1.0 - alpha)
-    np.multiply(u[:-1], 1.0 - alpha, out=w[1:])
+    x = np.concatenate((u[:1], u[:-1])) * (1.0 - alpha)  # (1 - alpha) u[k-1]
     if alpha <= 0.0:
-        return w
+        return x
     L = n if alpha >= 1.0 else int(min(n, max(1, 250.0 / -math.log10(alpha))))
-    pw = _powers(alpha, min(L, 1 << (n - 1).bit_length()))  # at least min(L, n) long
+    pw = alpha ** np.arange(L, dtype=np.float64)
+    blocks = []
     w_prev = w0
     for a in range(0, n, L):
-        m = min(L, n - a)
-        block, p = w[a : a + m], pw[:m]
-        block /= p
-        np.add.accumulate(block, out=block)  # the cumulative sum
-        block += alpha * w_prev
-        block *= p
+        p = pw[: min(L, n - a)]
+        block = (np.cumsum(x[a : a + L] / p) + alpha * w_prev) * p
         w_prev = float(block[-1])
-    return w
+        blocks.append(block)
+    return np.concatenate(blocks)
 
 
 def suspension_lead(
@@ -121,8 +105,7 @@ def suspension_lead(
     ``omega_c > 0`` the plate's deviation from the path decays as in the module
     docstring. Returns the middle plate's position ``r + w`` and rate ``r' + w'`` and the
     drive state to continue from."""
-    n = len(t)
-    h = float(t[1] - t[0]) if n > 1 else 1e-3
+    h = float(t[1] - t[0]) if len(t) > 1 else 1e-3
     if plate is not None and middle is not None and omega_c > 0.0:
         # deviation at t0 - h, against the path extrapolated back one tick
         e0 = plate[0] - (r[0] - rd[0] * h)
@@ -130,31 +113,20 @@ def suspension_lead(
         s = t - (t[0] - h)
         decay = np.exp(s * -omega_c)
         c1 = ed0 + omega_c * e0
-        e = s  # e(s) / decay = e0 + c1 s, in the buffer of s
-        e *= c1
-        e += e0
-        r = e * decay + r
-        e *= -omega_c  # e'(s) / decay = c1 - omega_c (e0 + c1 s)
-        e += c1
-        e *= decay
-        rd = e + rd
+        lin = s * c1 + e0  # e(s) / decay = e0 + c1 s
+        r = lin * decay + r
+        rd = (lin * -omega_c + c1) * decay + rd  # e'(s) / decay = c1 - omega_c (e0 + c1 s)
         w_prev = middle - plate[0]  # the drive restarts from the actual lead at t0 - h
     else:
         w_prev = state.lead_at(float(t[0]) - h, k_s, d_s)
     # plate acceleration held over each tick: the slope of the rate to the next tick
-    rdd = np.empty(n)
-    rdd[-1] = 0.0
-    np.subtract(rd[1:], rd[:-1], out=rdd[:-1])
-    rdd[:-1] /= t[1:] - t[:-1]
+    rdd = np.concatenate((np.diff(rd) / np.diff(t), [0.0]))
     force = m_p * rdd  # the plate's inertia force m_p r''
     target = force / k_s
-    alpha = math.exp(-h * k_s / d_s) if d_s > 0.0 else 0.0
-    w = _first_order(target, w_prev, alpha) if d_s > 0.0 else target
-    if d_s > 0.0:  # w' from the ODE: (m_p r'' - k_s w) / d_s
-        wd = k_s * w
-        np.subtract(force, wd, out=wd)
-        wd /= d_s
+    if d_s > 0.0:
+        w = _first_order(target, w_prev, math.exp(-h * k_s / d_s))
+        wd = (force - k_s * w) / d_s  # w' from the ODE: (m_p r'' - k_s w) / d_s
     else:
+        w = target
         wd = np.gradient(w, h)
-    wd += rd
-    return r + w, wd, DriveState(t.copy(), w)
+    return r + w, wd + rd, DriveState(t.copy(), w)

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 import pytest
 from hypothesis import given, settings
@@ -113,3 +115,32 @@ def test_lead_filter_is_the_one_pole_recursion(alpha: float) -> None:
     src = np.concatenate(([u[0]], u[:-1]))
     ref, _ = lfilter([1 - alpha], [1, -alpha], src, zi=[alpha * w0])
     np.testing.assert_allclose(_first_order(u, w0, alpha), ref, rtol=0, atol=1e-14)
+
+
+def _bits(x: np.ndarray) -> np.ndarray:
+    return np.ascontiguousarray(x, dtype=np.float64).view(np.uint64)
+
+
+@pytest.mark.parametrize("alpha", [math.exp(-0.1), math.exp(-0.05), math.exp(-0.15), 0.37, 0.999])
+def test_numpys_power_gives_the_same_bits_at_every_length(alpha: float) -> None:
+    """_first_order raises alpha to 0 .. L - 1 for each horizon's own length; a sample
+    of the drive is then a function of the inputs before it only if numpy's power (its
+    SIMD loops and their tails) gives alpha ** j the same bits in every length of array.
+    The alphas: exp(-h k_s / d_s) of table 3.1's suspensions, and two others."""
+    full = alpha ** np.arange(5000, dtype=np.float64)
+    for n in [*range(1, 130), 255, 256, 257, 511, 944, 1000, 1023, 1024, 1025, 4097]:
+        part = alpha ** np.arange(n, dtype=np.float64)
+        np.testing.assert_array_equal(_bits(part), _bits(full[:n]), err_msg=f"length {n}")
+    # an array that starts off the SIMD alignment, as a view
+    np.testing.assert_array_equal(_bits(alpha ** np.arange(5000.0)[3:700]), _bits(full[3:700]))
+
+
+@pytest.mark.parametrize("alpha", [math.exp(-0.1), 0.37])
+def test_the_lead_filter_is_causal_to_the_bit(alpha: float) -> None:
+    """A prefix of the input gives the same bits as the prefix of the output (one block
+    at exp(-0.1); several of 578 ticks at 0.37), so a horizon cut short or extended
+    leaves the drive's earlier ticks as they were."""
+    u = np.random.default_rng(2).normal(size=1500)
+    w = _first_order(u, 0.3, alpha)
+    for m in (1, 2, 7, 100, 577, 578, 579, 999, 1156, 1157):
+        np.testing.assert_array_equal(_bits(_first_order(u[:m], 0.3, alpha)), _bits(w[:m]))
