@@ -6,6 +6,7 @@ from __future__ import annotations
 import contextlib
 import json
 import os
+import resource
 import secrets
 import signal
 import socket
@@ -53,6 +54,12 @@ class RunningStation:
                     return int(line.split()[1]) / 1024
         raise RuntimeError("no VmRSS")
 
+    def cpu_s(self) -> float:
+        """CPU seconds the server process has used (user and system)."""
+        with open(f"/proc/{self.pid}/stat") as f:
+            fields = f.read().rsplit(")", 1)[1].split()
+        return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
+
     def request(
         self, path: str, body: dict[str, Any] | None = None, token: str | None = None
     ) -> tuple[int, Any]:
@@ -75,9 +82,9 @@ class RunningStation:
 
 
 @contextlib.contextmanager
-def station(**env: str) -> Iterator[RunningStation]:
-    """``tflex serve --plant lumped`` with ``TFLEX_*`` overrides from ``env``; stopped
-    with SIGINT at the end."""
+def station(nofile: int | None = None, **env: str) -> Iterator[RunningStation]:
+    """``tflex serve --plant lumped`` with ``TFLEX_*`` overrides from ``env`` (and, with
+    ``nofile``, that file-descriptor limit, soft and hard); stopped with SIGINT."""
     port, vport = free_port(), free_port()
     pin = f"{secrets.randbelow(10**6):06d}"
     environ = dict(os.environ, TFLEX_OPERATOR_PIN=pin, TFLEX_REALTIME="false")
@@ -90,7 +97,15 @@ def station(**env: str) -> Iterator[RunningStation]:
     ]  # fmt: skip
     # the server's output to a file: a pipe nobody reads would fill and block the server
     with tempfile.TemporaryFile() as log:
-        proc = subprocess.Popen(cmd, env=environ, stdout=log, stderr=subprocess.STDOUT)
+
+        def limit() -> None:
+            if nofile is not None:  # at most this machine's hard limit
+                n = min(nofile, resource.getrlimit(resource.RLIMIT_NOFILE)[1])
+                resource.setrlimit(resource.RLIMIT_NOFILE, (n, n))
+
+        proc = subprocess.Popen(
+            cmd, env=environ, stdout=log, stderr=subprocess.STDOUT, preexec_fn=limit
+        )
         st = RunningStation(f"http://{HOST}:{port}", port, vport, proc.pid, pin, log)
         try:
             _wait_for(st, proc, log)

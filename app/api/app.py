@@ -81,5 +81,10 @@ def create_app(
         app.include_router(r.router)
     app.mount("/static", StaticFiles(directory=pages.STATIC), name="static")
     app.add_exception_handler(RequestValidationError, validation_error)  # type: ignore[arg-type]
-    app.add_middleware(StationGuard, max_body=settings.max_body_bytes, viser_port=viser_port)
+    app.add_middleware(
+        StationGuard,
+        max_body=settings.max_body_bytes,
+        viser_port=viser_port,
+        max_anonymous=settings.max_anonymous_requests,
+    )
     return app

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Annotated
+from typing import Annotated, Any
 
 from fastapi import Depends, Request
 
@@ -25,6 +25,9 @@ class Station:
     """New at every start: a page that sees it change knows the station restarted."""
     scene_input: Callable[[], dict[str, int]] | None = None
     """What the scene's guard dropped from its clients (malformed, refused)."""
+    telemetry_hub: Any = None
+    """The telemetry frames' builder (:class:`app.api.telemetry.TelemetryHub`), made by
+    the first telemetry client."""
 
 
 def get_station(request: Request) -> Station:

@@ -9,6 +9,11 @@
   closed with 1008). A state-changing request with neither that rides on the session
   cookie alone is refused too; scripts and tools (a bearer token, or no credentials)
   pass. This is on top of the cookie's ``SameSite=Strict``.
+- **A reserve for the operator:** at most ``max_anonymous`` requests at a time from
+  clients with no operator session (and not the kiosk's address) are served; beyond
+  that they get 503 at once. A request with a valid session is never limited, and its
+  connection is marked so that the connection limit (:mod:`app.api.connections`)
+  closes other idle connections before it.
 - **Security headers** on every answer: ``X-Content-Type-Options: nosniff``, framing
   by the station only (``frame-ancestors 'self'``, ``X-Frame-Options``), a
   Content-Security-Policy per page (the station's pages load nothing from elsewhere;
@@ -109,13 +114,37 @@ def same_origin(url: str, scheme: str, host: str) -> bool:
     return split_host(parts.netloc, parts.scheme) == split_host(host, scheme)
 
 
-class StationGuard:
-    """The middleware; ``max_body`` in bytes, ``viser_port`` the scene's websocket."""
+def session_token(scope: Scope) -> str | None:
+    """The bearer token, else the session cookie's value."""
+    auth = header(scope, b"authorization")
+    if auth is not None and auth[:7].lower() == b"bearer ":
+        return auth[7:].strip().decode("latin-1")
+    cookie = (header(scope, b"cookie") or b"").decode("latin-1")
+    for part in cookie.split(";"):
+        name, _, value = part.strip().partition("=")
+        if name == COOKIE:
+            return value
+    return None
 
-    def __init__(self, app: ASGIApp, *, max_body: int, viser_port: int | None = None) -> None:
+
+class StationGuard:
+    """The middleware; ``max_body`` in bytes, ``viser_port`` the scene's websocket,
+    ``max_anonymous`` the requests served at a time to clients without a session."""
+
+    def __init__(
+        self,
+        app: ASGIApp,
+        *,
+        max_body: int,
+        viser_port: int | None = None,
+        max_anonymous: int = 32,
+    ) -> None:
         self.app = app
         self.max_body = max_body
         self.viser_port = viser_port
+        self.max_anonymous = max_anonymous
+        self.anonymous = 0
+        self.refused_busy = 0
 
     async def __call__(self, scope: Scope, receive: Receive, send: Send) -> None:
         if scope["type"] not in ("http", "websocket"):
@@ -131,6 +160,34 @@ class StationGuard:
         if scope["type"] == "websocket":
             await self.app(scope, receive, send)
             return
+        if self._privileged(scope):
+            await self._serve(scope, receive, send)
+            return
+        if self.anonymous >= self.max_anonymous:
+            self.refused_busy += 1
+            await send_json(send, 503, "the station is busy; try again", [(b"retry-after", b"1")])
+            return
+        self.anonymous += 1
+        try:
+            await self._serve(scope, receive, send)
+        finally:
+            self.anonymous -= 1
+
+    def _privileged(self, scope: Scope) -> bool:
+        """An operator's request (its connection marked), or the kiosk's."""
+        state = getattr(scope.get("app"), "state", None)
+        station = getattr(state, "station", None)
+        if station is None:
+            return False
+        client: tuple[str, int] | None = scope.get("client")
+        if station.sessions.valid(session_token(scope)):
+            book = getattr(state, "connections", None)
+            if book is not None:
+                book.trust(client)
+            return True
+        return client is not None and client[0] in station.settings.priority_addresses()
+
+    async def _serve(self, scope: Scope, receive: Receive, send: Send) -> None:
         limited = await self._limit_body(scope, receive, send)
         if limited is None:
             return

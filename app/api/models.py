@@ -147,6 +147,11 @@ class InfoOut(BaseModel):
     boot_id: str
     telemetry_hz: float
     loop: LoopStatsOut
+    http: dict[str, int] = Field(
+        default_factory=dict,
+        description="HTTP connections: open, waiting for a request, the limit, closed to "
+        "make room (evicted), closed as too slow (timed_out)",
+    )
     scene_input: dict[str, int] = Field(
         default_factory=dict,
         description="messages the 3D scene's clients sent that were dropped: malformed, "

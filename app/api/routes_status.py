@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from fastapi import APIRouter
+from fastapi import APIRouter, Request
 
 from app.api.deps import StationDep
 from app.api.models import InfoOut, LoopStatsOut, StatusOut
@@ -17,7 +17,7 @@ def get_status(station: StationDep) -> StatusOut:
 
 
 @router.get("/info")
-def get_info(station: StationDep) -> InfoOut:
+def get_info(station: StationDep, request: Request) -> InfoOut:
     rt = station.runtime
     lim = rt.limits
     return InfoOut(
@@ -35,4 +35,5 @@ def get_info(station: StationDep) -> InfoOut:
         telemetry_hz=station.settings.telemetry_hz,
         loop=LoopStatsOut.of(rt.period_stats()),
         scene_input=station.scene_input() if station.scene_input else {},
+        http=book.counts() if (book := getattr(request.app.state, "connections", None)) else {},
     )

@@ -20,12 +20,15 @@ import viser
 from fastapi import FastAPI
 
 from app.api import create_app
+from app.api.connections import ConnectionBook, protocol_for, raise_fd_limit
 from app.plant import PlantSpec
 from app.scene import HexapodShape, PlateShape, StationScene
 from app.station.process import LoopProcess
 from app.station.runtime import AttractPlan, RuntimeView, StationLoop, StationRuntime
 from app.station.settings import PlantName, StationSettings
 
+WS_MAX_BYTES = 65536
+"""Largest WebSocket message a client may send (uvicorn's default is 16 MB)."""
 GIL_SWITCH_INTERVAL_S = 0.0005
 """Python hands the GIL over every 5 ms by default: a loop thread waiting for it would
 miss 1 ms deadlines. 0.5 ms bounds that wait (stack-notes: a 1 kHz loop beside FastAPI)."""
@@ -234,15 +237,24 @@ def serve(
 def http_config(app: FastAPI, settings: StationSettings, host: str, port: int) -> uvicorn.Config:
     """uvicorn's configuration for the station: proxy headers only from the proxies
     ``forwarded_allow_ips`` names (none by default: uvicorn would believe
-    ``X-Forwarded-For`` from 127.0.0.1 and let one client pose as many)."""
+    ``X-Forwarded-For`` from 127.0.0.1 and let one client pose as many); the station's
+    HTTP protocol with its read deadline and connection limit (its book on
+    ``app.state.connections``); small WebSocket messages (the pages send only
+    acknowledgements)."""
+    raise_fd_limit()
+    book = ConnectionBook(settings.max_connections, settings.request_timeout_s)
+    app.state.connections = book
     proxies = settings.forwarded_allow_ips.strip()
     return uvicorn.Config(
         app,
         host=host,
         port=port,
         log_level="warning",
+        http=protocol_for(book),
         proxy_headers=bool(proxies),
         forwarded_allow_ips=proxies,
+        timeout_keep_alive=settings.keepalive_timeout_s,
+        ws_max_size=WS_MAX_BYTES,
     )
 
 

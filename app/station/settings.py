@@ -49,6 +49,15 @@ class StationSettings(BaseSettings):
     new login is refused (429) for the rest of the minute."""
     max_body_bytes: int = Field(4096, ge=256, le=1_000_000)
     """Request bodies over this are refused (413) unread; the API's largest is ~100 B."""
+    max_connections: int = Field(4096, ge=16, le=1_000_000)
+    """Open HTTP connections; beyond, the oldest idle one (an operator's last) is closed
+    for a new one. Capped by the file descriptors the process may open."""
+    request_timeout_s: float = Field(10.0, gt=0, le=300)
+    """A request's headers and body must arrive within this (slow senders are closed)."""
+    keepalive_timeout_s: int = Field(5, ge=1, le=300)
+    max_anonymous_requests: int = Field(32, ge=1, le=10_000)
+    """Requests served at a time to clients with no operator session (beyond: 503);
+    the operator's and the kiosk's are never limited."""
 
     loop_process: bool = True
     """Run the control loop in a process of its own (no GIL shared with the server)."""
@@ -108,6 +117,16 @@ class StationSettings(BaseSettings):
     -5 the state waits up to 50 ms in the server at p99, at priority 10 about 11 ms.
     Applied only with ``realtime`` (same permission)."""
     telemetry_hz: float = Field(50.0, ge=20.0, le=100.0)  # 20 ms: half the latency budget
+    telemetry_max_clients: int = Field(64, ge=1, le=10_000)
+    """Telemetry clients at a time besides the kiosk and logged-in operators, who are
+    always served (and served first)."""
+    priority_clients: str = "127.0.0.1,::1"
+    """Client addresses served first and never refused, besides a logged-in operator:
+    the kiosk's browser on the booth PC (comma-separated)."""
+
+    def priority_addresses(self) -> frozenset[str]:
+        return frozenset(a.strip() for a in self.priority_clients.split(",") if a.strip())
+
     scene_hz: float = Field(30.0, ge=10.0, le=60.0)
 
     attract: bool = True
