@@ -1,7 +1,7 @@
-"""The bouncing controller: the blocks of ``app.bounce`` wired in one place (thesis
-figure 3.4).
+"""The bouncing controller: the blocks of ``app.bounce`` wired in one place, as in the
+thesis's block diagrams (figure 3.4 for 1D, figure 4.3 sideways).
 
-::
+1D (figure 3.4)::
 
                       Δt[i] (contact start)             Δp[i] (contact end, padded)
    F = -Fz ──> [ImpactDetector] ──┬──────────────┐   ┌───────────────────┐
@@ -17,6 +17,25 @@ figure 3.4).
                                                                      v
                                                            SetpointHorizon (z_p plan)
 
+Sideways (figure 4.3, modes ``2d`` and ``3d``): the same loop on vectors, each stage a
+method of :class:`~app.bounce.sideways.Sideways`, all run at the contact end::
+
+   Impact ──> [locate] ── x_b[i], n (moments, force-weighted tilt)
+                 │
+      v̂_i[i] ──> [BE backward] ── v_i[i] ──> [FE forward] ── v_o, x_o ──┬──> [COR along n] ── e ─┐
+        ^        (z: flight time; x, y: distance flown)                  │                        │
+        │                                    [learn compliance C] <──────┤                        │
+        │                                                                v                        │
+        └──────── v̂_i[i+1] ───────────────────────────── [aim] ── x̂_b[i+1], x_ref ──┐           │
+                                                                                     v           v
+                                                      z_ref, x_ref ──> [CRV] ── v_ref ──> [C law3d]
+                                                                                            │ n, v_p
+                                                                  [tilt θ* - C Ĥ] <─────────┘
+                                                                          │ θ
+                                 platform state ──> [GT: z through the window height, x, tilts]
+                                                                          v
+                                                            SetpointHorizon (z, x, rx, ry)
+
 Timing: the backward estimate runs on :class:`~app.bounce.impacts.ImpactStart`; the
 plan for the next bounce is decided on :class:`~app.bounce.impacts.Impact` (the end of
 the contact, after the padding), and starts one tick after that sample from the
@@ -29,19 +48,20 @@ emitted and the platform returns to rest at neutral; a ball that then lands afte
 Batch invariance: :meth:`Bouncer.step` consumes samples up to and including the one at
 which it decides a plan (``consumed``); batches of one sample and of thousands give the
 same events and plans.
+
+The parameters are :class:`~app.bounce.params.BounceParams`, the events those of
+``app.bounce.events``; both are importable from here too.
 """
 
 from __future__ import annotations
 
-import dataclasses
 import math
 from dataclasses import dataclass
 from typing import Literal
 
 import numpy as np
 
-from app.bounce.ballistics import horizontal_flight
-from app.bounce.compliance import ComplianceState, TiltCompliance, moment_impulse
+from app.bounce.compliance import ComplianceState, TiltCompliance
 from app.bounce.estimator import (
     BackwardEstimate,
     BackwardEstimator,
@@ -56,16 +76,10 @@ from app.bounce.estimator import (
 from app.bounce.events import Apex, BounceEstimate, BouncerEvent, Lost
 from app.bounce.impacts import DetectorState, Impact, ImpactDetector, ImpactStart
 from app.bounce.law import Law1D, LawInput
-from app.bounce.law3d import (
-    LandingReference,
-    LandingState,
-    Law3D,
-    Law3DInput,
-    Reference3D,
-    Reference3DInput,
-)
+from app.bounce.law3d import LandingState
 from app.bounce.params import BounceParams
 from app.bounce.reference import Reference, ReferenceInput
+from app.bounce.sideways import Flight3, Sideways
 from app.bounce.trajectory import (
     AxisState,
     PlatformPlan,
@@ -74,23 +88,27 @@ from app.bounce.trajectory import (
     TrajectoryResult,
     WindowRequest,
 )
-from app.geometry import axis_rotation
 from app.plant import FloatArray, PlatformLimits, PlatformStates, SetpointHorizon
 
-
-@dataclass(frozen=True, slots=True)
-class Flight3:
-    """A 2D/3D flight: launch time, ball-centre position and velocity, variances."""
-
-    t_o: float
-    pos: FloatArray  # (3,)
-    vel: FloatArray  # (3,)
-    var_z: float
-    var_h: float
+__all__ = [
+    "Apex",
+    "BounceEstimate",
+    "BounceParams",
+    "Bouncer",
+    "BouncerEvent",
+    "BouncerOutput",
+    "Impact",
+    "ImpactStart",
+    "Lost",
+]
 
 
 @dataclass(frozen=True, slots=True)
 class BouncerOutput:
+    """What one :meth:`Bouncer.step` gives: samples consumed, the new plan if one was
+    decided, the events in order, and the plant time by which the next decision is
+    expected (None: none is)."""
+
     consumed: int
     plan: SetpointHorizon | None
     events: tuple[BouncerEvent, ...]
@@ -100,48 +118,17 @@ class BouncerOutput:
 Phase = Literal["idle", "armed", "bouncing", "lost"]
 
 
-def _t3(v: FloatArray) -> tuple[float, float, float]:
-    return (float(v[0]), float(v[1]), float(v[2]))
-
-
-def contact_point(
-    pose: FloatArray,
-    force_sum: tuple[float, float, float],
-    moment_sum: tuple[float, float, float],
-    r_b: float,
-) -> tuple[FloatArray, FloatArray]:
-    """Ball-centre position (station frame) and platform normal at a contact, from the
-    moments (derived): the force on the platform is ``-f n`` at ``r = R (ξ, η, 0)``, so
-    ``R^T M = f (-η, ξ, 0)``; the ball centre is ``p + r + r_b (n - z)`` (its height is
-    zero when touching the neutral platform)."""
-    rot = rotation_matrix(np.asarray(pose[3:6], float))
-    f = float(np.linalg.norm(force_sum))
-    mp = rot.T @ np.asarray(moment_sum, float)
-    xi, eta = (mp[1] / f, -mp[0] / f) if f > 0 else (0.0, 0.0)
-    n = rot[:, 2]
-    centre = np.asarray(pose[:3], float) + rot @ np.array([xi, eta, 0.0]) + r_b * (n - [0, 0, 1])
-    return centre, n
-
-
-def rotation_matrix(rv: FloatArray) -> FloatArray:
-    """Rotation matrix of one rotation vector (3,): Rodrigues about its axis,
-    :func:`app.geometry.axis_rotation` (the identity below 1e-15 rad)."""
-    ang = float(np.linalg.norm(rv))
-    if ang < 1e-15:
-        return np.eye(3)
-    return axis_rotation(rv / ang, ang)
-
-
 class Bouncer:
     """The controller of thesis figure 3.4 (mode ``1d``) and figure 4.3 (``2d``: x, z
     and the tilt about y; ``3d``: x, y, z and both tilts), see the module docstring.
 
-    Sideways, the same blocks work on vectors: the impact location from the moments
-    (:func:`contact_point`), the horizontal velocity from the distance flown fused with
-    the prediction, the impulse in three axes, the COR along the platform normal, the
-    wanted outgoing velocity from the apex and the landing target (``law3d``), and the
-    impact law inverted for the platform normal and its speed along it; the tilt is held
-    over the window while z passes the height that puts the contact point at the
+    It owns every block and all of the controller's state; the blocks are pure. Sideways,
+    the stages on vectors are :class:`~app.bounce.sideways.Sideways`'s: the impact
+    location from the moments, the horizontal velocity from the distance flown fused
+    with the prediction, the impulse in three axes, the COR along the platform normal,
+    the wanted outgoing velocity from the apex and the landing target (``law3d``), and
+    the impact law inverted for the platform normal and its speed along it; the tilt is
+    held over the window while z passes the height that puts the contact point at the
     predicted landing at zero."""
 
     def __init__(self, params: BounceParams, limits: PlatformLimits, tick: float) -> None:
@@ -181,28 +168,11 @@ class Bouncer:
             p.j_max,
         )
         self.trajectory = TrajectoryGenerator(self.traj_limits)
-        self.sideways = p.mode != "1d"
-        if self.sideways:
-            if limits.tilt <= 0.0:
-                raise ValueError(f"mode {p.mode} needs a platform that tilts (tilt limit 0)")
-            xlim = limits.stroke[0] * p.stroke_margin
-            self.traj_x = TrajectoryGenerator(
-                TrajectoryLimits(
-                    -xlim, xlim, self.traj_limits.v_max, self.traj_limits.a_max, p.j_max
-                )
-            )
-            tlim = min(p.tilt_max, limits.tilt)
-            self.traj_tilt = TrajectoryGenerator(
-                TrajectoryLimits(-tlim, tlim, p.tilt_rate_max, p.tilt_acc_max, p.tilt_jerk_max)
-            )
-            self.law3 = Law3D(tlim * 0.999, p.law)
-            self.reference3 = Reference3D(p.g, v_t)
-            self.landing_ref = LandingReference(
-                p.landing,
-                p.x_amplitude,
-                (p.target_x, 0.0 if p.mode == "2d" else p.target_y),
-                p.circle_radius,
-                p.circle_points,
+        self.compliance = TiltCompliance(p.compliance_prior, p.compliance_q, p.compliance_noise)
+        self.sideways: Sideways | None = None
+        if p.mode != "1d":
+            self.sideways = Sideways(
+                p, limits, self.traj_limits, self.backward, self.forward, self.compliance, v_t
             )
         self._plans: dict[int, PlatformPlan] = {}
         self._det = DetectorState.initial()
@@ -211,7 +181,6 @@ class Bouncer:
         self._pending_gain: float | None = None
         self._cor_state: CORState = CORFilter.initial(p.e_init)
         # a property of the platform, not of the ball: kept from run to run
-        self.compliance = TiltCompliance(p.compliance_prior, p.compliance_q, p.compliance_noise)
         self._compliance: ComplianceState = self.compliance.initial()
         self._reset_run()
         self._phase: Phase = "idle"
@@ -270,11 +239,12 @@ class Bouncer:
             raise ValueError(f"landing amplitude {amplitude!r} m is outside (0, 0.2] m")
         a = float(amplitude)
         self.params = self.params.model_copy(update={"x_amplitude": a})
-        if not self.sideways:
+        if self.sideways is None:
             return
-        self.landing_ref.A = a
+        ref = self.sideways.landing
+        ref.A = a
         st = self._landing
-        if self.landing_ref.mode == "alternate" and st is not None:
+        if ref.mode == "alternate" and st is not None:
             side = 1.0 if float(st.target[0]) >= 0.0 else -1.0
             self._landing = LandingState(np.array([side * a, 0.0]), st.index)
 
@@ -286,6 +256,8 @@ class Bouncer:
 
     # ------------------------------------------------------------------ loop
     def step(self, states: PlatformStates) -> BouncerOutput:
+        """The detector over the batch (up to the window's deadline first, so a lost
+        ball is noticed on time), each event to its handler; returns at the first plan."""
         if self._pending_ref is not None:
             self._z_ref, self._pending_ref = self._pending_ref, None
         if self._pending_gain is not None:
@@ -334,6 +306,8 @@ class Bouncer:
 
     # ------------------------------------------------------------------ handlers
     def _on_start(self, ev: ImpactStart) -> list[BouncerEvent]:
+        """BE at the contact start: ``v_i`` from the flight time (or the drop height),
+        fused with the prediction; the flight's apex as an :class:`Apex`."""
         p = self.params
         z_i = float(ev.pose[2])
         out: list[BouncerEvent] = []
@@ -363,13 +337,14 @@ class Bouncer:
     def _on_impact(
         self, ev: Impact, states: PlatformStates, last: int
     ) -> tuple[SetpointHorizon | None, list[BouncerEvent]]:
-        p = self.params
+        """Figure 3.4 at the contact end: FE, COR, CRV, C and GT (sideways: figure 4.3,
+        :meth:`_on_impact_3d`)."""
         if self._bwd is None or self._phase not in ("armed", "bouncing"):
             return None, []
         bwd, _start = self._bwd
         self._bwd = None
-        if self.sideways:
-            return self._on_impact_3d(ev, states, last)
+        if self.sideways is not None:
+            return self._on_impact_3d(self.sideways, ev, states, last)
         fwd: ForwardEstimate = self.forward.step(
             ForwardInput(
                 bwd.v_i,
@@ -383,257 +358,141 @@ class Bouncer:
             )
         )
         self._flight = fwd.flight
-        if not ev.merged:
-            self._t_contact = ev.duration
+        self._contact_seen(ev)
         v_pc = float(ev.twist_start[2])
-        rel = p.impulse_rel_sigma * ev.impulse / (self.forward.gain * p.m_b)
-        e_meas, var_e = CORFilter.measure(bwd.v_i, bwd.var, fwd.flight.v_o, rel * rel, v_pc)
-        if not ev.merged:
-            self._cor_state, _ok = self.cor.update(self._cor_state, e_meas, var_e)
-        e = self._cor_state.e
+        e, e_meas = self._cor(ev, bwd.v_i, bwd.var, fwd.flight.v_o, v_pc)
         t0 = float(states.t[last])
         start = self._commanded(states, last)
-        index = self._index
-        self._index += 1
-        self._phase = "bouncing"
+        index = self._next_bounce()
         if not fwd.reaches:
-            self._deadline = None
-            self._phase = "lost"
-            est = self._estimate(index, bwd, ev, fwd, e, e_meas, math.nan, v_pc, math.nan, None)
-            return self._rest_plan(states, last), [est, Lost(t0, "the ball no longer rises")]
-        # launch height of the next flight: the platform moves on at v_p through the
-        # contact, and the ball leaves with the offset measured at this contact's end
-        offset = fwd.flight.z_o - float(ev.pose_end[2])
-        z_launch, v_ref, v_p = offset, 0.0, 0.0
-        for _ in range(3):  # fixed point: v_ref depends on z_launch weakly
-            v_ref = self.reference.step(ReferenceInput(self._z_ref, z_launch))
-            v_p = self.law.step(LawInput(v_ref, fwd.v_i_pred, e, p.mass_ratio))
-            z_launch = offset + v_p * self._t_contact
-        t_hit = fwd.flight.t_o + fwd.tau
-        before = p.k_sigma * p.sigma
-        after = p.k_sigma * p.sigma + self._t_contact
+            return self._no_rise(index, bwd, ev, fwd, e, e_meas, v_pc, states, last)
+        v_ref, v_p = self._law_1d(ev, fwd, e)
+        t_hit, before, after = self._window(fwd)
         res = self.trajectory.step(WindowRequest(t0, start, t_hit, v_p, before, after))
         self._plans = {2: res.plan}
-        self._t_hit = t_hit
-        self._deadline = t_hit + after + p.lost_margin
+        self._expect(t_hit, after)
         est = self._estimate(index, bwd, ev, fwd, e, e_meas, v_ref, v_pc, v_p, res)
         return self._horizon(t0), [est]
 
     def _on_impact_3d(
-        self, ev: Impact, states: PlatformStates, last: int
+        self, sw: Sideways, ev: Impact, states: PlatformStates, last: int
     ) -> tuple[SetpointHorizon | None, list[BouncerEvent]]:
-        """Sideways bouncing (thesis figure 4.3): the same blocks with vectors, the
-        impact law inverted for the platform normal (law3d), the tilt held over the
-        window, and the landing references."""
+        """Figure 4.3 at the contact end: the stages of :class:`Sideways` in order (the
+        backward estimate again, now at the ball-centre height on the tilted plate)."""
         p = self.params
-        m, g, gain = p.m_b, p.g, self.forward.gain
-        planar = p.mode == "2d"
-        centre, n_0 = contact_point(ev.pose_start, ev.force_sum, ev.moment_sum, p.r_b)
-        if planar:
-            centre[1] = 0.0
-        # the normal the impulse saw: the platform turns under an off-centre push
-        n_c = rotation_matrix(np.asarray(ev.tilt_mean, float))[:, 2]
-        fl3 = self._flight3
-        T = ev.duration
-        # backward: vertical from the flight time (at the ball-centre height on the tilted
-        # plate), horizontal from the distance flown, each fused with the prediction
-        if self._phase == "armed" or fl3 is None:
-            bz = self.backward.step(BackwardInput(ev.t_start, float(centre[2]), None, self._drop))
-            v_h, var_h = np.zeros(2), 1e-6  # dropped straight down
-        else:
-            dt = ev.t_start - fl3.t_o
-            fl_z = Flight(fl3.t_o, float(fl3.pos[2]), float(fl3.vel[2]), fl3.var_z)
-            if ev.merged or dt < p.min_flight:
-                v = float(fl3.vel[2]) - g * dt
-                bz = BackwardEstimate(v, fl3.var_z, v, fl3.var_z, v, fl3.var_z, dt, 0.0, False)
-                v_h, var_h = fl3.vel[:2].copy(), fl3.var_h
-            else:
-                bz = self.backward.step(BackwardInput(ev.t_start, float(centre[2]), fl_z))
-                # drag slows the horizontal motion along the path (ballistics): the
-                # distance flown gives the launch velocity, both arrive decayed
-                v_h0 = float(np.linalg.norm(fl3.vel[:2]))
-                hf = horizontal_flight(float(fl3.vel[2]), dt, g, self.v_t, v_h0)
-                meas = (centre[:2] - fl3.pos[:2]) / hf.time * hf.decay
-                var_m = 2.0 * (p.location_sigma * hf.decay / hf.time) ** 2
-                w = (1.0 / var_m) / (1.0 / var_m + 1.0 / fl3.var_h)
-                v_h = w * meas + (1.0 - w) * fl3.vel[:2] * hf.decay
-                var_h = 1.0 / (1.0 / var_m + 1.0 / fl3.var_h)
-        v_i = np.array([v_h[0], v_h[1], bz.v_i])
-        # forward: momentum change and where the ball leaves, in three axes
-        fz = self.forward.step(
-            ForwardInput(
-                bz.v_i,
-                bz.var,
-                ev.t_start,
-                ev.t_end,
-                float(centre[2]),
-                ev.impulse,
-                ev.impulse_moment,
-                0.0,
-            )
-        )
-        if p.sideways_impulse == "normal":
-            # frictionless: the impulse is along the platform normal, known from the
-            # encoders; its size from the large, well-measured vertical component
-            ratio = n_c[:2] / max(float(n_c[2]), 1e-6)
-            j_h = ratio * ev.impulse / gain
-            mom_h = ratio * ev.impulse_moment / gain
-        else:
-            j_h = np.array(ev.impulse_xy) / gain
-            mom_h = np.array(ev.impulse_moment_xy) / gain
-        v_oh = v_h + j_h / m
-        x_o = centre[:2] + v_h * T + mom_h / m
+        at = sw.locate(ev)
+        armed = self._phase == "armed" or self._flight3 is None
+        bwd = sw.backward(ev, at, None if armed else self._flight3, self._drop)  # BE
+        fwd = sw.forward(ev, at, bwd)  # FE
         if p.tilt_compliance == "learn" and not ev.merged:
-            r = centre - np.asarray(ev.pose_start[:3], float) - p.r_b * (n_0 - [0.0, 0.0, 1.0])
-            H = moment_impulse(r, np.array([j_h[0], j_h[1], ev.impulse / gain]))
-            seen = np.asarray(ev.tilt_mean[:2], float) - np.asarray(ev.pose_start[3:5], float)
-            self._compliance = self.compliance.update(self._compliance, H, seen)
-        if planar:
-            v_oh[1] = x_o[1] = 0.0
-        v_o = np.array([v_oh[0], v_oh[1], fz.flight.v_o])
-        # the horizontal impulse is the normal's tilt times the whole impulse: a normal
-        # known to normal_sigma makes each bounce's prediction that uncertain, so the
-        # distance flown keeps the horizontal velocity from drifting (a random walk)
-        j_n = ev.impulse / gain / max(float(n_c[2]), 1e-6)
-        var_oh = (
-            var_h
-            + (p.impulse_rel_sigma * float(np.linalg.norm(j_h)) / m) ** 2
-            + (p.normal_sigma * j_n / m) ** 2
-            + 1e-10
+            self._compliance = sw.learn(self._compliance, ev, at, fwd)
+        self._flight3, self._flight = fwd.flight, fwd.z.flight
+        self._contact_seen(ev)
+        v_in, v_on, v_pn = sw.normal_speeds(ev, at, bwd, fwd)
+        e, e_meas = self._cor(ev, v_in, bwd.z.var, v_on, v_pn)  # COR along the normal
+        v_pc = float(ev.twist_start[2])
+        t0 = float(states.t[last])
+        index = self._next_bounce()
+        if not fwd.z.reaches:
+            return self._no_rise(index, bwd.z, ev, fwd.z, e, e_meas, v_pc, states, last)
+        aim = sw.aim(fwd, self._landing)
+        aimed = aim.landing.copy() if self._aim is None else self._aim
+        self._landing, self._aim = aim.state, aim.target
+        cmd, v_ref = sw.command(fwd, at, aim, e, self._z_ref, self._t_contact)  # CRV, C
+        tilt = sw.tilt(self._compliance, cmd, aim, self._t_contact)
+        t_hit, before, after = self._window(fwd.z)  # GT: z, then the axes beside it
+        z_req = WindowRequest(
+            t0,
+            self._commanded(states, last, 2),
+            t_hit,
+            float(cmd.v_p[2]),
+            before,
+            after,
+            sw.window_height(aim, tilt),
         )
-        pos_o = np.array([x_o[0], x_o[1], fz.flight.z_o])
-        self._flight3 = Flight3(ev.t_end, pos_o, v_o, fz.flight.var_v_o, var_oh)
-        self._flight = fz.flight
+        res = self.trajectory.step(z_req)
+        starts = {a: self._commanded(states, last, a) for a in (0, *sw.tilt_axes)}
+        self._plans = {2: res.plan, **sw.plans(t0, starts, t_hit, (before, after), cmd, tilt)}
+        self._expect(t_hit, after)
+        v_r = float(v_ref[2])
+        est = self._estimate(index, bwd.z, ev, fwd.z, e, e_meas, v_r, v_pc, 0.0, res)
+        return self._horizon(t0), [sw.report(est, at, ev, bwd, fwd, aim, aimed, cmd, tilt)]
+
+    # ------------------------------------------------------------------ stages
+    def _contact_seen(self, ev: Impact) -> None:
+        """A contact of its own (not half of a merged pair) times the next contact."""
         if not ev.merged:
             self._t_contact = ev.duration
-        # COR along the normal, against the platform velocity at the contact start
-        v_pc = np.asarray(ev.twist_start[:3], float)
-        rel = p.impulse_rel_sigma * ev.impulse / (gain * m)
-        e_meas, var_e = CORFilter.measure(
-            float(v_i @ n_c), bz.var, float(v_o @ n_c), rel * rel, float(v_pc @ n_c)
-        )
+
+    def _cor(
+        self, ev: Impact, v_i: float, var_v_i: float, v_o: float, v_p: float
+    ) -> tuple[float, float]:
+        """COR: ``e = (v_o - v_p) / (v_p - v_i)`` of this bounce (its variance from the
+        impulse's and ``v_i``'s), filtered across bounces unless the contact merged:
+        (filtered e, this bounce's e)."""
+        p = self.params
+        rel = p.impulse_rel_sigma * ev.impulse / (self.forward.gain * p.m_b)
+        e_meas, var_e = CORFilter.measure(v_i, var_v_i, v_o, rel * rel, v_p)
         if not ev.merged:
             self._cor_state, _ok = self.cor.update(self._cor_state, e_meas, var_e)
-        e = self._cor_state.e
-        t0 = float(states.t[last])
+        return self._cor_state.e, e_meas
+
+    def _next_bounce(self) -> int:
+        """The index of the bounce being decided; the ball is bouncing from here on."""
         index = self._index
         self._index += 1
         self._phase = "bouncing"
-        landed = (float(centre[0]), float(centre[1]))
-        if not fz.reaches:
-            self._deadline = None
-            self._phase = "lost"
-            est = self._estimate(
-                index, bz, ev, fz, e, e_meas, math.nan, float(v_pc[2]), math.nan, None
-            )
-            return self._rest_plan(states, last), [est, Lost(t0, "the ball no longer rises")]
-        hf = horizontal_flight(fz.flight.v_o, fz.tau, g, self.v_t, float(np.linalg.norm(v_oh)))
-        landing = x_o + v_oh * hf.time
-        # the landing references look at the NEXT contact (thesis eq. 4.19 with the
-        # predicted impact location): the flight after it is the one being planned. With
-        # the contact just made instead, every target would be aimed at twice.
-        if self._landing is None:
-            self._landing = self.landing_ref.initial()
-        self._landing = self.landing_ref.step(self._landing, landing)
-        target = self._landing.target.copy()
-        aim = landing.copy() if self._aim is None else self._aim
-        self._aim = target
-        v_i_pred = np.array([v_oh[0] * hf.decay, v_oh[1] * hf.decay, fz.v_i_pred])
-        offset = fz.flight.z_o - float(centre[2])
-        z_launch = offset
-        cmd = None
-        v_ref = np.zeros(3)
-        for _ in range(3):  # the launch height depends on the platform speed weakly
-            launch = np.array([landing[0], landing[1], z_launch])
-            v_ref = self.reference3.step(Reference3DInput(self._z_ref, target, launch, 0.0))
-            if planar:
-                v_ref[1] = 0.0
-            cmd = self.law3.step(Law3DInput(v_ref, v_i_pred, e, g * self._t_contact))
-            z_launch = offset + float(cmd.v_p[2]) * self._t_contact
-        assert cmd is not None
-        tilt_cmd = np.asarray(cmd.tilt, float)
-        deflection = np.zeros(2)
-        clipped = cmd.clipped
-        if p.tilt_compliance == "learn":
-            # the push expected at the next contact: the impulse the law's command gives
-            # (plus gravity's over the contact) at the predicted landing point
-            n_w = cmd.normal
-            J = m * (cmd.v_o - v_i_pred) + np.array([0.0, 0.0, m * g * self._t_contact])
-            r_xy = landing - p.r_b * n_w[:2]
-            r = np.array([r_xy[0], r_xy[1], -float(r_xy @ n_w[:2]) / float(n_w[2])])
-            H = moment_impulse(r, J)
-            deflection = self.compliance.deflection(self._compliance, H)
-            if planar:
-                deflection[0] = 0.0
-            tilt_cmd, c2 = self.compliance.command(
-                self._compliance, tilt_cmd, H, self.law3.tilt_max
-            )
-            if planar:
-                tilt_cmd[0] = 0.0
-            clipped = clipped or c2
-        nrm = rotation_matrix(tilt_cmd)[:, 2]
-        # the plate at t_hit is placed so that the contact point under the predicted
-        # landing is at height 0, where the arrival was predicted
-        q_h = landing - p.r_b * nrm[:2]
-        z_hit = float(q_h @ nrm[:2]) / float(nrm[2]) - p.r_b * (float(nrm[2]) - 1.0)
-        t_hit = fz.flight.t_o + fz.tau
+        return index
+
+    def _no_rise(
+        self,
+        index: int,
+        bwd: BackwardEstimate,
+        ev: Impact,
+        fwd: ForwardEstimate,
+        e: float,
+        e_meas: float,
+        v_pc: float,
+        states: PlatformStates,
+        last: int,
+    ) -> tuple[SetpointHorizon, list[BouncerEvent]]:
+        """The ball leaves too slowly to reach neutral again: it is lost, the platform
+        goes to rest."""
+        self._deadline = None
+        self._phase = "lost"
+        est = self._estimate(index, bwd, ev, fwd, e, e_meas, math.nan, v_pc, math.nan, None)
+        t0 = float(states.t[last])
+        return self._rest_plan(states, last), [est, Lost(t0, "the ball no longer rises")]
+
+    def _law_1d(self, ev: Impact, fwd: ForwardEstimate, e: float) -> tuple[float, float]:
+        """CRV and C (thesis eqs. 3.13-3.15): ``v_ref = sqrt(2 g (z_ref - z_o))`` and
+        ``v_p = (v_ref + e v̂_i) / (1 + e)``. The launch height ``z_o``: the platform moves
+        on at ``v_p`` through the next contact, the ball leaves with the offset measured
+        at this contact's end; ``v_ref`` depends on it weakly (three fixed-point passes).
+        Returns ``(v_ref, v_p)``."""
+        p = self.params
+        offset = fwd.flight.z_o - float(ev.pose_end[2])
+        z_launch, v_ref, v_p = offset, 0.0, 0.0
+        for _ in range(3):
+            v_ref = self.reference.step(ReferenceInput(self._z_ref, z_launch))
+            v_p = self.law.step(LawInput(v_ref, fwd.v_i_pred, e, p.mass_ratio))
+            z_launch = offset + v_p * self._t_contact
+        return v_ref, v_p
+
+    def _window(self, fwd: ForwardEstimate) -> tuple[float, float, float]:
+        """The constant-velocity window of the next impact: ``t_hit = t_o + Δt̂``, from
+        ``k σ`` before it to ``k σ`` plus a contact after it."""
+        p = self.params
+        t_hit = fwd.flight.t_o + fwd.tau
         before = p.k_sigma * p.sigma
         after = p.k_sigma * p.sigma + self._t_contact
-        res = self.trajectory.step(
-            WindowRequest(
-                t0,
-                self._commanded(states, last, 2),
-                t_hit,
-                float(cmd.v_p[2]),
-                before,
-                after,
-                z_hit,
-            )
-        )
-        plans = {2: res.plan}
-        if abs(float(cmd.v_p[0])) > 0.0:  # the thesis's law moves the plate sideways
-            rx_res = self.traj_x.step(
-                WindowRequest(
-                    t0, self._commanded(states, last, 0), t_hit, float(cmd.v_p[0]), before, after
-                )
-            )
-            plans[0] = rx_res.plan
-        tilt_axes = (4,) if planar else (3, 4)
-        for axis in tilt_axes:
-            tr = self.traj_tilt.step(
-                WindowRequest(
-                    t0,
-                    self._commanded(states, last, axis),
-                    t_hit,
-                    0.0,
-                    before,
-                    after,
-                    float(tilt_cmd[axis - 3]),
-                )
-            )
-            plans[axis] = tr.plan
-        self._plans = plans
+        return t_hit, before, after
+
+    def _expect(self, t_hit: float, after: float) -> None:
+        """The next contact is due at ``t_hit``; none by the window's end plus
+        ``lost_margin``: the ball is lost."""
         self._t_hit = t_hit
-        self._deadline = t_hit + after + p.lost_margin
-        est = self._estimate(
-            index, bz, ev, fz, e, e_meas, float(v_ref[2]), float(v_pc[2]), 0.0, res
-        )
-        est = dataclasses.replace(
-            est,
-            v_p_wanted=float(cmd.v_p[2]),
-            v_i_vec=_t3(v_i),
-            v_o_vec=_t3(v_o),
-            v_i_pred_vec=_t3(v_i_pred),
-            landed=landed,
-            landing_pred=(float(landing[0]), float(landing[1])),
-            target=(float(aim[0]), float(aim[1])),
-            target_after=(float(target[0]), float(target[1])),
-            tilt=(float(tilt_cmd[0]), float(tilt_cmd[1])),
-            tilt_clipped=clipped,
-            tilt_seen=(float(ev.tilt_mean[0]), float(ev.tilt_mean[1])),
-            tilt_deflection=(float(deflection[0]), float(deflection[1])),
-        )
-        return self._horizon(t0), [est]
+        self._deadline = t_hit + after + self.params.lost_margin
 
     def _estimate(
         self,
@@ -675,10 +534,6 @@ class Bouncer:
         )
 
     # ------------------------------------------------------------------ plans
-    @property
-    def _plan(self) -> PlatformPlan | None:
-        return self._plans.get(2)
-
     def _commanded(self, states: PlatformStates, k: int, axis: int = 2) -> AxisState:
         """Where the current plan has the platform's ``axis`` (pose column) at sample
         ``k``: the new plan continues the setpoint stream in position, velocity and
@@ -692,9 +547,9 @@ class Bouncer:
         return AxisState(0.0, 0.0, 0.0)
 
     def _generator(self, axis: int) -> TrajectoryGenerator:
-        if axis == 2:
+        if axis == 2 or self.sideways is None:
             return self.trajectory
-        return self.traj_tilt if axis in (3, 4) else self.traj_x
+        return self.sideways.generator(axis)
 
     def _rest_plan(self, states: PlatformStates, k: int) -> SetpointHorizon:
         t0 = float(states.t[k])
