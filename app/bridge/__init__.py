@@ -1,6 +1,9 @@
 """The hardware bridge to the T-Flex's real-time target (protocol: PROTOCOL.md, version
 2: every datagram authenticated).
 
+- ``app.bridge.protocol``: the reference codec (header, layouts, encode, decode);
+  ``app.bridge.messages``: what the datagrams say (types, status bits, error codes,
+  one record a message), exported by ``app.bridge.protocol`` too.
 - ``app.bridge.client``: :class:`~app.bridge.client.BridgePlant` (the robot as a Plant
   over UDP) and ``connect`` (the link opened, the handshake, the plant),
   ``BridgeParams`` / ``make_bridge`` (``tflex serve --plant bridge``), ``BridgeStats``
