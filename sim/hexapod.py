@@ -21,38 +21,33 @@ depends only on setpoints used up to ``t_j``, so a lookahead run that rewinds to
 ``j`` and recomputes from there sees exactly what a paced run sees. Sensor noise is a hash of
 (seed, tick, axis), so recomputed ticks get the same noise.
 
-Sensors (thesis 5.1): encoders quantised at 13 nrad; torque quantised at 6 Nmm with
-18.5 Nmm RMS noise. Plant faults (settable per scenario, all off by default):
-``impulse_gain`` scales the contact's effect on the measured torques (0.69: the thesis's
-31 % low impulse), ``tube_mass`` an unmodelled swaying mass on the platform,
-``model_drift`` a slow drift of the apparent Fz/Mz (the thesis's Dahl-hysteresis offset),
-``latency`` delays every sensor.
+Sensors (thesis 5.1) and the plant faults that act on them (``impulse_gain``,
+``model_drift``, ``latency``): :mod:`sim.hexapod_sensors`; ``tube_mass``, an unmodelled
+swaying mass on the platform, is part of the model (:mod:`sim.hexapod_model`). The
+parameters: :mod:`sim.hexapod_params`.
 """
 
 from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import Any, Literal
 
 import mujoco
 import mujoco.rollout
 import numpy as np
-from pydantic import BaseModel, ConfigDict, Field
 
+from app.constants import G
 from app.plant import (
     Fault,
     FloatArray,
     PlantSpec,
     SampleBatch,
     SetpointHorizon,
-    Truth,
 )
 from app.tflex.description import TFLEX, TFlexDescription
 from app.tflex.dynamics import TFlexDynamics
 from app.tflex.kinematics import (
     LegState,
-    jacobian,
     jacobian_from_legs,
     legs,
     rotvec_to_matrix,
@@ -63,129 +58,8 @@ from sim.hexapod_model import (
     ModelOptions,
     build_mjcf,
 )
-
-
-class HexapodParams(BaseModel):
-    """Parameters of the simulated T-Flex (names settable as ``--set name=value``)."""
-
-    model_config = ConfigDict(frozen=True, extra="forbid")
-
-    ball: Literal["tube", "plate"] = Field(
-        default="tube",
-        description="tennis ball in the 1D tube (vertical guide) or on the open plate",
-    )
-    tick: float = Field(default=0.001, ge=0.0005, le=0.01, description="control/sample period, s")
-    timestep: float = Field(
-        default=0.001, ge=0.0001, le=0.01, description="physics step, s (a divisor of tick)"
-    )
-    contact_stiffness: float = Field(
-        default=5000.0,
-        gt=100,
-        le=1e6,
-        description="ball-plate contact stiffness, N/m: a ~10 ms contact (the thesis's "
-        "Simscape contacts 2000-5000 N/m; 18 ms measured on the robot); stiffer contacts "
-        "need a finer timestep (the contact's onset within a 1 ms step makes the COR "
-        "jitter: std 1.2 % here, 1.7 % at 10 kN/m)",
-    )
-    contact_damping: float = Field(
-        default=3.15, ge=0, le=100, description="ball-plate contact damping, Ns/m (COR 0.75)"
-    )
-    ball_cd: float = Field(
-        default=0.55, ge=0, le=5, description="ball drag coefficient in free air"
-    )
-    tube_drag_cd: float = Field(
-        default=0.0,
-        ge=0,
-        le=20,
-        description="extra effective drag coefficient of the ball in the tube (loose "
-        "piston; ~2.5 makes a 1 m apex ~10 % lower)",
-    )
-    tube_mass: float = Field(
-        default=0.0,
-        ge=0,
-        le=3,
-        description="fault: tube mass on the platform unknown to the model, kg",
-    )
-    tube_sway_hz: float = Field(
-        default=6.0, gt=0.5, le=100, description="tube's sway frequency, Hz"
-    )
-    impulse_gain: float = Field(
-        default=1.0,
-        gt=0,
-        le=2,
-        description="fault: scale of the contact's effect on measured torques",
-    )
-    model_drift: float = Field(
-        default=0.0, ge=-1, le=1, description="fault: drift of the sensed Fz (Mz 10 %), N/s"
-    )
-    latency: float = Field(
-        default=0.0, ge=0, le=0.05, description="fault: sensor latency, s (ticks)"
-    )
-    encoder_resolution: float = Field(default=13e-9, ge=0, le=1e-3, description="rad")
-    torque_resolution: float = Field(default=6e-3, ge=0, le=1, description="Nm")
-    torque_noise: float = Field(default=18.5e-3, ge=0, le=1, description="Nm RMS")
-    servo_bandwidth_hz: float = Field(default=60.0, gt=1, le=300, description="servo PD bandwidth")
-    seed: int = Field(default=0, ge=0, description="sensor-noise seed")
-    ff_every: int = Field(
-        default=20,
-        ge=1,
-        le=100,
-        description="servo feedforward: joint inertia and bias from the model every this "
-        "many ticks (the reference acceleration enters every tick)",
-    )
-    lookahead_max: float = Field(
-        default=0.5, gt=0, le=10, description="lookahead: most time computed per read, s"
-    )
-
-
-def _hash_normal(seed: int, tick: FloatArray, n_axes: int) -> FloatArray:
-    """Deterministic N(0, 1) per (seed, tick, axis): splitmix64 + Box-Muller."""
-    k: Any = np.asarray(tick, dtype=np.uint64)[:, None] * np.uint64(n_axes) + np.arange(
-        n_axes, dtype=np.uint64
-    )
-    salt = (seed * 0x9E3779B97F4A7C15 + 0x632BE59BD9B4E019) % (1 << 64)
-    base = np.full(k.shape, salt, dtype=np.uint64)
-
-    def mix(z: Any) -> Any:
-        z = z + np.uint64(0x9E3779B97F4A7C15)
-        z = (z ^ (z >> np.uint64(30))) * np.uint64(0xBF58476D1CE4E5B9)
-        z = (z ^ (z >> np.uint64(27))) * np.uint64(0x94D049BB133111EB)
-        return z ^ (z >> np.uint64(31))
-
-    with np.errstate(over="ignore"):
-        a = mix(base ^ (k * np.uint64(2)))
-        b = mix(base ^ (k * np.uint64(2) + np.uint64(1)))
-    u1 = ((a >> np.uint64(11)).astype(np.float64) + 0.5) / float(1 << 53)
-    u2 = ((b >> np.uint64(11)).astype(np.float64) + 0.5) / float(1 << 53)
-    return np.asarray(np.sqrt(-2.0 * np.log(u1)) * np.cos(2.0 * np.pi * u2))
-
-
-@dataclass
-class _Samples:
-    """Complete samples, one row each (true, noise-free signals)."""
-
-    j: np.ndarray  # tick index
-    state: FloatArray  # MuJoCo full physics state at t_j (the start of interval j)
-    q: FloatArray
-    qd: FloatArray
-    tau: FloatArray  # true actuator torque, mean over the tick from t_j
-    contact: FloatArray  # true normal force ball-plate, mean over the tick from t_j
-    ball_pos: FloatArray
-    ball_vel: FloatArray
-    pose: FloatArray
-
-    def __len__(self) -> int:
-        return int(self.j.shape[0])
-
-    def take(self, sel: slice | np.ndarray) -> _Samples:
-        return _Samples(*(getattr(self, f)[sel] for f in _FIELDS))
-
-    @staticmethod
-    def cat(a: _Samples, b: _Samples) -> _Samples:
-        return _Samples(*(np.concatenate([getattr(a, f), getattr(b, f)]) for f in _FIELDS))
-
-
-_FIELDS = ("j", "state", "q", "qd", "tau", "contact", "ball_pos", "ball_vel", "pose")
+from sim.hexapod_params import HexapodParams
+from sim.hexapod_sensors import HexapodSensors, TrueSamples
 
 
 @dataclass(frozen=True)
@@ -259,10 +133,7 @@ class HexapodPlant:
         self._hold_eq = int(m.equality("ball_hold").id)
         self._touch = int(m.sensor("contact").adr[0])
         self._z_contact = desc.neutral_height + BALL_RADIUS
-        self._latency_ticks = round(p.latency / p.tick)
-        J0 = jacobian(desc, np.zeros(6))
-        # torques that make the sensed wrench drift along (Fz, Mz) = (1, 0.1) per unit
-        self._drift_tau = -np.linalg.solve(J0.T, np.array([0, 0, 1.0, 0, 0, 0.1]))
+        self._sensors = HexapodSensors(p, desc)
         self._spec = PlantSpec(
             name=f"hexapod-{p.ball}",
             tick=p.tick,
@@ -296,7 +167,7 @@ class HexapodPlant:
         self._last_ref: tuple[FloatArray, FloatArray] | None = None
         self._pending = self._get_state()
         self._pj = 0
-        self._samples = _Samples(
+        self._samples = TrueSamples(
             np.zeros(0, dtype=np.int64),
             np.zeros((0, self._nstate)),
             *(np.zeros((0, 6)),) * 3,
@@ -398,7 +269,7 @@ class HexapodPlant:
             self._next_read = int(out.j[-1]) + 1
         self._trim()
         faults, self._faults = self._faults, ()
-        return self._measure(out, faults)
+        return self._sensors.measure(out, self._samples, faults)
 
     # ------------------------------------------------------------------ test fixtures
     def place_load(self, mass: float, x: float, y: float) -> int:
@@ -576,7 +447,7 @@ class HexapodPlant:
         qpos = S[:, 1 : 1 + m.nq]  # full physics state: time, qpos, qvel, act, ...
         qvel = S[:, 1 + m.nq : 1 + m.nq + m.nv]
         bp, bv, pose = self._ball_and_pose(qpos, qvel)
-        new = _Samples(
+        new = TrueSamples(
             js,
             S,
             qpos[:, self._act_q],
@@ -587,7 +458,7 @@ class HexapodPlant:
             bv,
             pose,
         )
-        self._samples = _Samples.cat(self._samples, new)
+        self._samples = TrueSamples.cat(self._samples, new)
         self._pending = st_after[-1].copy()
         self._pj = int(js[-1]) + 1
 
@@ -627,7 +498,7 @@ class HexapodPlant:
             w = np.clip((js - ld.j_on) * tick / LOAD_RAMP, 0.0, 1.0)
             if ld.j_off is not None:
                 w = w * (1.0 - np.clip((js - ld.j_off) * tick / LOAD_RAMP, 0.0, 1.0))
-            f = -ld.mass * 9.81 * w
+            f = -ld.mass * G * w
             arm = pos + R @ np.array([ld.x, ld.y, 0.0]) - com
             out[:, self._plat_body, 2] += f
             out[:, self._plat_body, 3] += arm[1] * f
@@ -637,53 +508,13 @@ class HexapodPlant:
     def _trim(self) -> None:
         """Keep what a rewind or the latency line can still need."""
         s = self._samples
-        need = self._latency_ticks + 2
+        need = self._sensors.latency_ticks + 2
         back = need
         if self._spec.lookahead:
             back += round(self.params.lookahead_max / self.params.tick)
         i0 = int(np.searchsorted(s.j, self._next_read - back))
         if i0 > 0:
             self._samples = s.take(slice(i0, None))
-
-    def _measure(self, s: _Samples, faults: tuple[Fault, ...]) -> SampleBatch:
-        """True samples -> what the robot's sensors give (faults, latency, noise)."""
-        p = self.params
-        if len(s) == 0:
-            return SampleBatch.empty(faults)
-        src = s
-        if self._latency_ticks > 0:
-            full = self._samples
-            idx = np.searchsorted(full.j, np.maximum(s.j - self._latency_ticks, full.j[0]))
-            src = full.take(idx)
-        tau = self._faulty_tau(src) + _hash_normal(p.seed, s.j, 6) * p.torque_noise
-        if p.torque_resolution > 0:
-            tau = np.round(tau / p.torque_resolution) * p.torque_resolution
-        q = src.q
-        if p.encoder_resolution > 0:
-            q = np.round(q / p.encoder_resolution) * p.encoder_resolution
-        t = (s.j * p.tick).astype(np.float64)
-        truth = Truth(s.ball_pos, s.ball_vel, s.contact, s.pose)
-        return SampleBatch(t, q, src.qd.copy(), tau, faults, truth)
-
-    def _faulty_tau(self, s: _Samples) -> FloatArray:
-        """The drives' torque with the plant faults: the contact's effect scaled by
-        ``impulse_gain`` (its quasi-static torque is ``tau_c = -J^-T w_c``, derived in
-        app.tflex.dynamics) and the model drift."""
-        p = self.params
-        tau = s.tau.copy()
-        if p.impulse_gain != 1.0:
-            n = len(s)
-            J = jacobian(self.desc, s.pose)
-            w = np.zeros((n, 6))
-            w[:, 2] = -s.contact
-            if p.ball == "plate":
-                w[:, 3] = -s.ball_pos[:, 1] * s.contact
-                w[:, 4] = s.ball_pos[:, 0] * s.contact
-            tau_c = -np.linalg.solve(np.swapaxes(J, 1, 2), w[..., None])[..., 0]
-            tau = tau + (p.impulse_gain - 1.0) * tau_c
-        if p.model_drift != 0.0:
-            tau = tau + (p.model_drift * s.j * p.tick)[:, None] * self._drift_tau
-        return tau
 
 
 _LEG_FIELDS = ("theta", "R", "anchors", "arms", "tips", "rods")

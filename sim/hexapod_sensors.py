@@ -1,0 +1,125 @@
+"""The simulated T-Flex's sensors and plant faults: true samples -> what the robot reports.
+
+Sensors (thesis 5.1): encoders quantised at 13 nrad; torque quantised at 6 Nmm with
+18.5 Nmm RMS noise, the noise a hash of (seed, tick, axis), so recomputed ticks get the
+same noise. Plant faults that act here (settable per scenario, all off by default):
+``impulse_gain`` scales the contact's effect on the measured torques (0.69: the thesis's
+31 % low impulse), ``model_drift`` a slow drift of the apparent Fz/Mz (the thesis's
+Dahl-hysteresis offset), ``latency`` delays every sensor. (``tube_mass``, an unmodelled
+swaying mass on the platform, is part of the MuJoCo model.)
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from app.plant import Fault, FloatArray, SampleBatch, Truth
+from app.tflex.description import TFlexDescription
+from app.tflex.kinematics import jacobian
+from sim.hexapod_params import HexapodParams
+
+
+def hash_normal(seed: int, tick: FloatArray, n_axes: int) -> FloatArray:
+    """Deterministic N(0, 1) per (seed, tick, axis): splitmix64 + Box-Muller."""
+    k: Any = np.asarray(tick, dtype=np.uint64)[:, None] * np.uint64(n_axes) + np.arange(
+        n_axes, dtype=np.uint64
+    )
+    salt = (seed * 0x9E3779B97F4A7C15 + 0x632BE59BD9B4E019) % (1 << 64)
+    base = np.full(k.shape, salt, dtype=np.uint64)
+
+    def mix(z: Any) -> Any:
+        z = z + np.uint64(0x9E3779B97F4A7C15)
+        z = (z ^ (z >> np.uint64(30))) * np.uint64(0xBF58476D1CE4E5B9)
+        z = (z ^ (z >> np.uint64(27))) * np.uint64(0x94D049BB133111EB)
+        return z ^ (z >> np.uint64(31))
+
+    with np.errstate(over="ignore"):
+        a = mix(base ^ (k * np.uint64(2)))
+        b = mix(base ^ (k * np.uint64(2) + np.uint64(1)))
+    u1 = ((a >> np.uint64(11)).astype(np.float64) + 0.5) / float(1 << 53)
+    u2 = ((b >> np.uint64(11)).astype(np.float64) + 0.5) / float(1 << 53)
+    return np.asarray(np.sqrt(-2.0 * np.log(u1)) * np.cos(2.0 * np.pi * u2))
+
+
+@dataclass
+class TrueSamples:
+    """Complete samples, one row each (true, noise-free signals)."""
+
+    j: np.ndarray  # tick index
+    state: FloatArray  # MuJoCo full physics state at t_j (the start of interval j)
+    q: FloatArray
+    qd: FloatArray
+    tau: FloatArray  # true actuator torque, mean over the tick from t_j
+    contact: FloatArray  # true normal force ball-plate, mean over the tick from t_j
+    ball_pos: FloatArray
+    ball_vel: FloatArray
+    pose: FloatArray
+
+    def __len__(self) -> int:
+        return int(self.j.shape[0])
+
+    def take(self, sel: slice | np.ndarray) -> TrueSamples:
+        return TrueSamples(*(getattr(self, f)[sel] for f in SAMPLE_FIELDS))
+
+    @staticmethod
+    def cat(a: TrueSamples, b: TrueSamples) -> TrueSamples:
+        return TrueSamples(*(np.concatenate([getattr(a, f), getattr(b, f)]) for f in SAMPLE_FIELDS))
+
+
+SAMPLE_FIELDS = ("j", "state", "q", "qd", "tau", "contact", "ball_pos", "ball_vel", "pose")
+"""The fields of :class:`TrueSamples`, in order."""
+
+
+class HexapodSensors:
+    """True samples -> what the T-Flex's sensors give (the module docstring)."""
+
+    def __init__(self, params: HexapodParams, desc: TFlexDescription) -> None:
+        self.params = params
+        self.desc = desc
+        self.latency_ticks = round(params.latency / params.tick)
+        J0 = jacobian(desc, np.zeros(6))
+        # torques that make the sensed wrench drift along (Fz, Mz) = (1, 0.1) per unit
+        self._drift_tau = -np.linalg.solve(J0.T, np.array([0, 0, 1.0, 0, 0, 0.1]))
+
+    def measure(self, s: TrueSamples, kept: TrueSamples, faults: tuple[Fault, ...]) -> SampleBatch:
+        """True samples ``s`` -> what the robot's sensors give (faults, latency, noise);
+        ``kept``: every true sample the plant still keeps, which the latency reads back in."""
+        p = self.params
+        if len(s) == 0:
+            return SampleBatch.empty(faults)
+        src = s
+        if self.latency_ticks > 0:
+            idx = np.searchsorted(kept.j, np.maximum(s.j - self.latency_ticks, kept.j[0]))
+            src = kept.take(idx)
+        tau = self.faulty_tau(src) + hash_normal(p.seed, s.j, 6) * p.torque_noise
+        if p.torque_resolution > 0:
+            tau = np.round(tau / p.torque_resolution) * p.torque_resolution
+        q = src.q
+        if p.encoder_resolution > 0:
+            q = np.round(q / p.encoder_resolution) * p.encoder_resolution
+        t = (s.j * p.tick).astype(np.float64)
+        truth = Truth(s.ball_pos, s.ball_vel, s.contact, s.pose)
+        return SampleBatch(t, q, src.qd.copy(), tau, faults, truth)
+
+    def faulty_tau(self, s: TrueSamples) -> FloatArray:
+        """The drives' torque with the plant faults: the contact's effect scaled by
+        ``impulse_gain`` (its quasi-static torque is ``tau_c = -J^-T w_c``, derived in
+        app.tflex.dynamics) and the model drift."""
+        p = self.params
+        tau = s.tau.copy()
+        if p.impulse_gain != 1.0:
+            n = len(s)
+            J = jacobian(self.desc, s.pose)
+            w = np.zeros((n, 6))
+            w[:, 2] = -s.contact
+            if p.ball == "plate":
+                w[:, 3] = -s.ball_pos[:, 1] * s.contact
+                w[:, 4] = s.ball_pos[:, 0] * s.contact
+            tau_c = -np.linalg.solve(np.swapaxes(J, 1, 2), w[..., None])[..., 0]
+            tau = tau + (p.impulse_gain - 1.0) * tau_c
+        if p.model_drift != 0.0:
+            tau = tau + (p.model_drift * s.j * p.tick)[:, None] * self._drift_tau
+        return tau
