@@ -28,6 +28,7 @@ from typing import Literal
 
 import numpy as np
 
+from app.constants import G
 from app.tflex.description import TFlexDescription
 
 BallMode = Literal["tube", "plate"]
@@ -73,21 +74,20 @@ def blunt_drag_coefficient(cd: float) -> float:
     return 0.5 * cd
 
 
-def build_mjcf(desc: TFlexDescription, opt: ModelOptions) -> str:
-    """The hexapod's MJCF, text."""
+NOFLUID = 'fluidshape="ellipsoid" fluidcoef="0 0 0 0 0"'
+"""No fluid force on a geom (the robot's bodies)."""
+VISUAL = 'contype="0" conaffinity="0" density="0"'
+"""A geom that only shows: no collision, no mass."""
+
+
+def _legs(desc: TFlexDescription) -> str:
+    """The six legs: crank ``crank{i}`` on its actuated hinge, rod ``rod{i}`` on the two
+    U-flexure hinges at the crank tip."""
     a1, a2 = desc.flex_axes
     L = desc.rod_length
     ci = desc.crank_inertia_world()
     ri = desc.rod_inertia_world()
-    pb = desc.platform_body
-    h = desc.anchor_depth
-    m_eff = BALL_MASS  # the platform is ~25x heavier: per-unit-mass solref (stack-notes)
-    solref_c = f"{-opt.contact_stiffness / m_eff:.9g} {-opt.contact_damping / m_eff:.9g}"
-    solimp_c = "0.0001 0.0001 0.001 0.5 2"
-    eq_solref = f"{2 * opt.timestep:.6g} 1"
-    eq_solimp = "0.9999 0.9999 0.001 0.5 2"
-    nofluid = 'fluidshape="ellipsoid" fluidcoef="0 0 0 0 0"'
-    vis = 'contype="0" conaffinity="0" density="0"'
+    vis, nofluid = VISUAL, NOFLUID
     legs = []
     for i in range(6):
         b = desc.base_points[i]
@@ -110,23 +110,34 @@ def build_mjcf(desc: TFlexDescription, opt: ModelOptions) -> str:
       </body>
     </body>"""
         )
-    tube = ""
-    if opt.tube_mass > 0:
-        # a 1 m tube (80 mm inner diameter) on a flange: a thin shell, COM at mid height
-        m, r, H = opt.tube_mass, 0.042, 1.0
-        ixx = m * (r**2 / 2 + H**2 / 12)
-        i_pivot = ixx + m * (H / 2) ** 2
-        w = 2 * np.pi * opt.tube_sway_hz
-        k = i_pivot * w**2
-        c = 2 * opt.tube_sway_damping * i_pivot * w
-        tube = f"""
+    return "".join(legs)
+
+
+def _tube(opt: ModelOptions) -> str:
+    """The tube on the platform (a plant fault), swaying on a stiff ball joint; empty
+    without ``tube_mass``."""
+    if opt.tube_mass <= 0:
+        return ""
+    # a 1 m tube (80 mm inner diameter) on a flange: a thin shell, COM at mid height
+    m, r, H = opt.tube_mass, 0.042, 1.0
+    ixx = m * (r**2 / 2 + H**2 / 12)
+    i_pivot = ixx + m * (H / 2) ** 2
+    w = 2 * np.pi * opt.tube_sway_hz
+    k = i_pivot * w**2
+    c = 2 * opt.tube_sway_damping * i_pivot * w
+    return f"""
       <body name="tube" pos="0 0 0">
         <joint name="tube_sway" type="ball" stiffness="{k:.9g}" damping="{c:.9g}"/>
         <inertial pos="0 0 {H / 2}" mass="{m:.9g}"
                   diaginertia="{ixx:.9g} {ixx:.9g} {m * r**2:.9g}"/>
         <geom type="cylinder" size="{r} {H / 2}" pos="0 0 {H / 2}" rgba="0.7 0.85 1 0.25"
-              {vis} {nofluid}/>
+              {VISUAL} {NOFLUID}/>
       </body>"""
+
+
+def _ball(desc: TFlexDescription, opt: ModelOptions) -> tuple[str, str]:
+    """The ball's body (on the tube's slide, or free on the plate) and the equality that
+    holds it parked while absent."""
     z_contact = desc.neutral_height + BALL_RADIUS
     cd_coef = blunt_drag_coefficient(opt.ball_cd)
     if opt.ball == "tube":
@@ -147,12 +158,24 @@ def build_mjcf(desc: TFlexDescription, opt: ModelOptions) -> str:
       <site name="ball_touch" type="sphere" size="{1.2 * BALL_RADIUS}"/>
     </body>"""
         hold = '<weld name="ball_hold" body1="ball"/>'
-    connects = "\n    ".join(
+    return ball_body, hold
+
+
+def _connects(desc: TFlexDescription, opt: ModelOptions) -> str:
+    """The six ``<connect>`` equalities that close the legs at the platform's anchors."""
+    eq_solref = f"{2 * opt.timestep:.6g} 1"
+    eq_solimp = "0.9999 0.9999 0.001 0.5 2"
+    L = desc.rod_length
+    return "\n    ".join(
         f'<connect body1="rod{i}" body2="platform" anchor="{_v(L * desc.rod_dirs0[i])}" '
         f'solref="{eq_solref}" solimp="{eq_solimp}"/>'
         for i in range(6)
     )
-    acts = (
+
+
+def _actuators(opt: ModelOptions) -> str:
+    """Per actuated hinge the servo's PD and its feedforward motor."""
+    return (
         "\n    ".join(
             f'<general name="servo{i}" joint="act{i}" gainprm="{opt.kp:.9g}" '
             f'biasprm="0 {-opt.kp:.9g} {-opt.kd:.9g}" biastype="affine"/>'
@@ -161,34 +184,44 @@ def build_mjcf(desc: TFlexDescription, opt: ModelOptions) -> str:
         + "\n    "
         + "\n    ".join(f'<motor name="ff{i}" joint="act{i}" gear="1"/>' for i in range(6))
     )
+
+
+def build_mjcf(desc: TFlexDescription, opt: ModelOptions) -> str:
+    """The hexapod's MJCF, text."""
+    pb = desc.platform_body
+    h = desc.anchor_depth
+    m_eff = BALL_MASS  # the platform is ~25x heavier: per-unit-mass solref (stack-notes)
+    solref_c = f"{-opt.contact_stiffness / m_eff:.9g} {-opt.contact_damping / m_eff:.9g}"
+    solimp_c = "0.0001 0.0001 0.001 0.5 2"
+    ball_body, hold = _ball(desc, opt)
     sensors = "\n    ".join(f'<jointactuatorfrc name="tau{i}" joint="act{i}"/>' for i in range(6))
     return f"""<mujoco model="tflex">
   <compiler angle="radian" autolimits="true"/>
-  <option timestep="{opt.timestep}" integrator="Euler" gravity="0 0 -9.81"
+  <option timestep="{opt.timestep}" integrator="Euler" gravity="0 0 -{G}"
           density="{AIR_DENSITY}" viscosity="0" cone="pyramidal">
     <flag warmstart="disable"/>
   </option>
   <size memory="4M"/>
   <worldbody>
     <light pos="0 0 3" dir="0 0 -1"/>
-    <geom name="floor" type="plane" size="1 1 0.1" rgba="0.9 0.9 0.9 1" {vis}/>{"".join(legs)}
+    <geom name="floor" type="plane" size="1 1 0.1" rgba="0.9 0.9 0.9 1" {VISUAL}/>{_legs(desc)}
     <body name="platform" pos="{_v(desc.neutral_position)}">
       <freejoint name="platform"/>
       <inertial pos="{_v(pb.com)}" mass="{pb.mass:.9g}" diaginertia="{_v(pb.inertia)}"/>
       <geom name="plate" type="cylinder" size="{desc.platform_disc_radius} {h / 2}"
             pos="0 0 {-h / 2}" rgba="0.2 0.4 0.8 1" contype="0" conaffinity="0" density="0"
-            {nofluid}/>{tube}
+            {NOFLUID}/>{_tube(opt)}
     </body>{ball_body}
   </worldbody>
   <contact>
     <pair geom1="ball" geom2="plate" condim="1" solref="{solref_c}" solimp="{solimp_c}"/>
   </contact>
   <equality>
-    {connects}
+    {_connects(desc, opt)}
     {hold}
   </equality>
   <actuator>
-    {acts}
+    {_actuators(opt)}
   </actuator>
   <sensor>
     {sensors}
