@@ -1,4 +1,4 @@
-"""The ``tflex`` command: ``serve | run | sweep | target``.
+"""The ``tflex`` command: ``serve | cert | run | sweep | target``.
 
 Bad input (unknown scenario, unknown or out-of-range parameter, malformed TOML, a busy
 port) ends with one line on stderr naming what is wrong and exit status 2, never a
@@ -161,7 +161,24 @@ def cmd_serve(args: argparse.Namespace) -> int:
         port=args.port,
         viser_port=args.viser_port,
         target=args.target,
+        tls_cert=args.tls_cert,
+        tls_key=args.tls_key,
     )
+
+
+def cmd_cert(args: argparse.Namespace) -> int:
+    from app.api.tls import CertError, make_booth_cert
+
+    try:
+        made = make_booth_cert(Path(args.dir), args.name or None)
+    except CertError as exc:
+        raise CliError(str(exc)) from None
+    ca = "new" if made.ca_made else "kept: devices that trust it need nothing new"
+    print(f"booth CA    {made.ca} ({ca}); the tablet and the kiosk browser trust it")
+    print(f"certificate {made.cert} for {', '.join(made.names)}")
+    print(f"key         {made.key}")
+    print(f"serve with  tflex serve --tls-cert {made.cert} --tls-key {made.key}")
+    return 0
 
 
 def cmd_target(args: argparse.Namespace) -> int:
@@ -187,7 +204,20 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--port", type=int, default=None, help="API and pages (TFLEX_PORT)")
     s.add_argument("--viser-port", type=int, default=None, help="3D scene (TFLEX_VISER_PORT)")
     s.add_argument("--target", default=None, help="HOST:PORT of the robot's target (bridge)")
+    s.add_argument("--tls-cert", default=None, help="HTTPS certificate, PEM (TFLEX_TLS_CERT)")
+    s.add_argument("--tls-key", default=None, help="its private key, PEM (TFLEX_TLS_KEY)")
     s.set_defaults(func=cmd_serve)
+
+    c = sub.add_parser("cert", help="the booth's HTTPS certificate (and its own CA)")
+    c.add_argument("--dir", default="tls", help="where to write them (default: ./tls)")
+    c.add_argument(
+        "--name",
+        action="append",
+        default=[],
+        metavar="HOST_OR_IP",
+        help="a name or address the tablet uses (repeat; default: this PC's)",
+    )
+    c.set_defaults(func=cmd_cert)
 
     r = sub.add_parser("run", help="one scenario headless: summary, JSON, plot")
     r.add_argument("scenario", help="built-in name (thesis-1d, hexapod-1d, weights) or a .toml")

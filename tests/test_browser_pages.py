@@ -5,6 +5,7 @@ operator page."""
 
 from __future__ import annotations
 
+import shutil
 import time
 from pathlib import Path
 
@@ -64,5 +65,38 @@ def test_pages_work_under_their_policies_and_cannot_be_framed_elsewhere() -> Non
             time.sleep(2.0)
             frame = other.frame_locator("#f")
             assert frame.locator("#login-form").count() == 0  # not rendered in the frame
+        finally:
+            browser.close()
+
+
+@pytest.mark.skipif(shutil.which("openssl") is None, reason="no openssl")
+def test_the_kiosk_over_https_still_draws_the_scene(tmp_path: Path) -> None:
+    """Served over TLS, the kiosk on the booth PC (loopback) still reaches viser's own
+    plain websocket on the other port: a loopback address is not mixed content."""
+    from playwright.sync_api import expect, sync_playwright
+
+    from app.api.tls import make_booth_cert
+
+    made = make_booth_cert(tmp_path, ["booth-pc"])
+    with (
+        served(tls_cert=str(made.cert), tls_key=str(made.key)) as st,
+        sync_playwright() as pw,
+    ):
+        browser = pw.chromium.launch(executable_path=CHROMIUM, args=CHROMIUM_ARGS)
+        try:  # the booth CA is not in this browser's store: its errors are ignored here
+            context = browser.new_context(
+                ignore_https_errors=True, viewport={"width": 640, "height": 360}
+            )
+            kiosk = context.new_page()
+            seen: list[str] = []
+            kiosk.on("console", lambda m: seen.append(m.text))
+            kiosk.goto(f"https://127.0.0.1:{st.port}/kiosk")
+            expect(kiosk.locator("#conn")).to_have_text("live", timeout=20_000)
+            kiosk.frame_locator("#scene").locator("canvas").first.wait_for(timeout=30_000)
+            deadline = time.monotonic() + 30
+            while not canvas_is_drawn(kiosk.screenshot()) and time.monotonic() < deadline:
+                time.sleep(0.5)
+            assert canvas_is_drawn(kiosk.screenshot())
+            assert violations(seen) == [], violations(seen)
         finally:
             browser.close()

@@ -196,10 +196,13 @@ def serve(
     port: int | None = None,
     viser_port: int | None = None,
     target: str | None = None,
+    tls_cert: str | None = None,
+    tls_key: str | None = None,
 ) -> int:
     """Run the station until interrupted; arguments given override the settings."""
     given = {"plant": plant, "host": host, "port": port, "viser_port": viser_port}
     given["target"] = target
+    given |= {"tls_cert": tls_cert, "tls_key": tls_key}
     overrides: dict[str, Any] = {k: v for k, v in given.items() if v is not None}
     settings = StationSettings(**overrides)
     nice = apply_process_nice(settings)
@@ -208,9 +211,10 @@ def serve(
     vport = station.viser_server.get_port()
     print("T-Flex bouncing demo station")
     print(f"  plant     {settings.plant} ({station.runtime.spec.name})")
-    print(f"  kiosk     http://{shown}:{settings.port}/kiosk")
-    print(f"  operator  http://{shown}:{settings.port}/operator")
-    print(f"  API docs  http://{shown}:{settings.port}/docs")
+    web = f"{'https' if settings.tls_cert else 'http'}://{shown}:{settings.port}"
+    print(f"  kiosk     {web}/kiosk")
+    print(f"  operator  {web}/operator")
+    print(f"  API docs  {web}/docs")
     print(f"  scene     http://{_shown_host(settings.scene_host)}:{vport}/")
     if station.pin_generated:
         print(f"  operator PIN (random, set TFLEX_OPERATOR_PIN to fix it): {station.pin}")
@@ -240,7 +244,7 @@ def http_config(app: FastAPI, settings: StationSettings, host: str, port: int) -
     ``X-Forwarded-For`` from 127.0.0.1 and let one client pose as many); the station's
     HTTP protocol with its read deadline and connection limit (its book on
     ``app.state.connections``); small WebSocket messages (the pages send only
-    acknowledgements)."""
+    acknowledgements); uvicorn's own TLS with ``tls_cert`` and ``tls_key``."""
     raise_fd_limit()
     book = ConnectionBook(settings.max_connections, settings.request_timeout_s)
     app.state.connections = book
@@ -255,6 +259,8 @@ def http_config(app: FastAPI, settings: StationSettings, host: str, port: int) -
         forwarded_allow_ips=proxies,
         timeout_keep_alive=settings.keepalive_timeout_s,
         ws_max_size=WS_MAX_BYTES,
+        ssl_certfile=settings.tls_cert,
+        ssl_keyfile=settings.tls_key,
     )
 
 

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import os
 import secrets
 from typing import Any, Literal
 
@@ -33,6 +34,10 @@ class StationSettings(BaseSettings):
     viser_port: int = Field(8080, ge=0, le=65535)
     viser_host: str | None = None
     """Where the 3D scene listens; unset, it follows ``host`` (and ``--host``)."""
+    tls_cert: str | None = None
+    """HTTPS: the station's certificate (PEM, e.g. from ``tflex cert``); with ``tls_key``.
+    Served over TLS, the session cookie is ``Secure``."""
+    tls_key: str | None = None
     forwarded_allow_ips: str = ""
     """Addresses of a reverse proxy in front of the station whose ``X-Forwarded-For``
     is believed (comma-separated). Empty: proxy headers are ignored, and a client's
@@ -91,6 +96,16 @@ class StationSettings(BaseSettings):
         if not MIN_PIN <= len(value) <= MAX_PIN:
             raise ValueError(f"must have {MIN_PIN} to {MAX_PIN} characters, not {len(value)}")
         return pin
+
+    @model_validator(mode="after")
+    def _tls_files(self) -> StationSettings:
+        if bool(self.tls_cert) != bool(self.tls_key):
+            raise ValueError("tls_cert and tls_key go together: give both or neither")
+        for name in ("tls_cert", "tls_key"):
+            path = getattr(self, name)
+            if path and not os.path.isfile(path):
+                raise ValueError(f"{name}: no such file: {path}")
+        return self
 
     @property
     def scene_host(self) -> str:
