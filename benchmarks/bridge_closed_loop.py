@@ -28,11 +28,11 @@ from dataclasses import dataclass
 import numpy as np
 
 from app.bounce.bouncer import BounceParams, Bouncer, Lost
-from app.bridge.bench import _spawn
 from app.bridge.client import BridgePlant, BridgeStats, connect
 from app.constants import G
 from app.realtime import request_fifo
 from app.station.loop import ControlLoop
+from benchmarks.bridge_response import spawn
 
 CONTACT_N = 1.0  # N: a contact in the sampled force (the bouncer's own threshold)
 CONTACT_S = 0.013  # s, a contact's length (3000 N/m, 3 Ns/m)
@@ -138,7 +138,7 @@ def _loop(bp: BridgePlant) -> ControlLoop:
 def _spawn_target(port: int = 0) -> tuple[subprocess.Popen[str], tuple[str, int]]:
     """The virtual target in a process of its own, SCHED_FIFO where permitted (a real
     target's servo task is real-time; it uses a fifth of a core)."""
-    return _spawn(
+    return spawn(
         "from app.bridge.target import serve_target; "
         f"serve_target('lumped', '127.0.0.1', {port}, duration=300, realtime_priority=40)"
     )
@@ -190,7 +190,7 @@ def _report(name: str, run: Run, problems: list[str], extra: str = "") -> bool:
 def _faulty_link_and_restart(seconds: float) -> bool:
     """The faulty link for ``seconds``, then a target restart under a running station."""
     target, (host, port) = _spawn_target()
-    relay, addr = _spawn(
+    relay, addr = spawn(
         "from app.bridge.relay import main; "
         f"main(['--target', '{host}:{port}', '--loss', '0.05', '--delay', '0.002', "
         "'--reorder', '0.01', '--duplicate', '0.01', '--garbage', '0.01', "

@@ -18,9 +18,9 @@ import time
 
 import numpy as np
 
-from app.bridge.bench import _spawn
 from app.bridge.client import BridgePlant, connect
 from app.plant import Fault, SetpointHorizon
+from benchmarks.bridge_response import spawn
 
 
 def _hold(bp: BridgePlant, z: float, t_last: float) -> None:
@@ -46,7 +46,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--stall", type=float, default=0.1)
     ap.add_argument("--repeats", type=int, default=20)
     a = ap.parse_args(argv)
-    proc, addr = _spawn(
+    proc, addr = spawn(
         "from app.bridge.target import serve_target; "
         "serve_target('kinematic', '127.0.0.1', 0, duration=300, realtime_priority=40)"
     )

@@ -14,8 +14,6 @@
 - ``app.bridge.target``: :class:`~app.bridge.target.VirtualTarget` (any paced Plant
   served over the protocol) and ``serve_target`` (``tflex target``).
 - ``app.bridge.relay``: a fault-injecting UDP relay for tests and benchmarks.
-- ``app.bridge.bench``: ``python -m app.bridge.bench``, sample arrival to setpoint
-  departure.
 - ``app.bridge.clock``: the time every end lives on (the real clock by default);
   ``app.bridge.lockstep``: simulated time for all ends in one thread, the target
   stepped with the station over real UDP (the tests).
