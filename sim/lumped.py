@@ -235,7 +235,7 @@ class LumpedPlant1D(LumpedPlantBase):
         return gap, qvel[:, self._vp] - qvel[:, self._vb]
 
     def _gap_at(self, s: FloatArray) -> tuple[float, float]:
-        # :meth:`_gap` of one full state, in floats
+        """:meth:`_gap` of one full state, in Python floats (the same operations)."""
         return s.item(self._sjb) - s.item(self._sjp), s.item(self._svp) - s.item(self._svb)
 
     def _park(self) -> None:
