@@ -73,8 +73,8 @@ from app.bounce.estimator import (
     ForwardEstimator,
     ForwardInput,
 )
-from app.bounce.events import Apex, BounceEstimate, BouncerEvent, Lost
-from app.bounce.impacts import DetectorState, Impact, ImpactDetector, ImpactStart
+from app.bounce.events import Apex, BounceEstimate, BouncerEvent, Impact, ImpactStart, Lost
+from app.bounce.impacts import DetectorState, ImpactDetector
 from app.bounce.law import Law1D, LawInput
 from app.bounce.law3d import LandingState
 from app.bounce.params import BounceParams

@@ -1,9 +1,9 @@
 """What the bouncer reports (:attr:`BouncerOutput.events <app.bounce.bouncer.BouncerOutput>`),
 in the order it happens at each contact:
 
-- :class:`~app.bounce.impacts.ImpactStart`, the detector's: a contact began;
+- :class:`ImpactStart`, the impact detector's (``app.bounce.impacts``): a contact began;
 - :class:`Apex`: the apex of the flight that just ended, from its flight time;
-- :class:`~app.bounce.impacts.Impact`, the detector's: the contact is over;
+- :class:`Impact`, the impact detector's: the contact is over, its measurements;
 - :class:`BounceEstimate`: this bounce's estimates and the plan decided for the next;
 - :class:`Lost`: no contact where one was expected, or the ball no longer rises.
 
@@ -14,7 +14,47 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-from app.bounce.impacts import Impact, ImpactStart
+from app.plant import FloatArray
+
+
+@dataclass(frozen=True, slots=True)
+class ImpactStart:
+    """The force crossed the threshold: a contact began at ``t_start``."""
+
+    t_start: float
+    pose: FloatArray  # (6,) platform pose at the contact start
+    twist: FloatArray  # (6,)
+    baseline: float  # force baseline subtracted, N
+    merged: bool  # the second half of a merged pair (no flight before it)
+
+
+@dataclass(frozen=True, slots=True)
+class Impact:
+    """A completed contact: the measurements of thesis section 3.4."""
+
+    t_start: float
+    t_end: float
+    impulse: float  # padded Σ (F - baseline) h, N s (measured, before any gain correction)
+    impulse_moment: float  # ∫ (t_end - t) (F - baseline) dt, N s²
+    peak: float  # N, baseline removed
+    location: tuple[float, float]  # (x, y) of the contact on the platform, m
+    pose_start: FloatArray
+    twist_start: FloatArray
+    pose_end: FloatArray
+    twist_end: FloatArray
+    merged: bool
+    baseline: float
+    impulse_xy: tuple[float, float] = (0.0, 0.0)  # padded Σ of the ball's Fx, Fy times h
+    impulse_moment_xy: tuple[float, float] = (0.0, 0.0)  # ∫ (t_end - t) F_x,y dt
+    force_sum: tuple[float, float, float] = (0.0, 0.0, 1.0)  # Σ ball force over threshold
+    moment_sum: tuple[float, float, float] = (0.0, 0.0, 0.0)  # Σ (Mx, My, Mz) over it
+    tilt_mean: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    """Force-weighted platform rotation vector over the contact (``app.bounce.impacts``)."""
+
+    @property
+    def duration(self) -> float:
+        """``T = t_end - t_start``, the time base of the gravity term."""
+        return self.t_end - self.t_start
 
 
 @dataclass(frozen=True, slots=True)

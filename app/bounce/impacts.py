@@ -4,16 +4,17 @@ Input: :class:`app.plant.PlatformStates` batches; the force on the ball is ``F =
 the wrench the ball exerts on the platform, the location follows from the moments about
 the surface centre (``Mx = y Fz``, ``My = -x Fz``, so ``x = My / F``, ``y = -Mx / F``).
 
-Output events:
+Output events (``app.bounce.events``, importable from here too):
 
 - :class:`ImpactStart` on the first sample whose baseline-corrected force exceeds the
   threshold (the backward estimate needs the contact start at once);
 - :class:`Impact` once the force has stayed below the threshold for ``pad`` samples.
 
-Parameters: ``threshold`` (N), ``onset`` (N), ``pad`` (samples added at both ends, thesis: 5),
-``baseline_samples`` (thesis: 40; the baseline is their mean, taken just before the
-padded start, and subtracted), ``split_ratio`` (double peak: see below), ``tick`` (s),
-``noise_factor`` (the onset level's floor in noise standard deviations, see below).
+Parameters: ``threshold`` (N), ``onset`` (N), ``pad`` (samples added at both ends,
+thesis: 5), ``baseline_samples`` (thesis: 40; the baseline is their mean, taken just
+before the padded start, and subtracted: ``app.bounce.baseline``), ``split_ratio`` (double
+peak: see below), ``tick`` (s), ``noise_factor`` (the onset level's floor in noise
+standard deviations, see below).
 
 Timing: the threshold detects; the extent comes from a lower ``onset`` level (default a
 fifth of the threshold): with ``sample_interval="instant"`` (a sampled force: the contact
@@ -50,9 +51,10 @@ Merged bounces (late, low bounces) are never summed silently:
   the first impact ends at the valley and the second starts right after it.
 
 Both halves of such a pair carry ``merged=True``. The block works across batch
-boundaries; batches of one sample and of thousands give identical events (the idle scan
-is vectorised, but each candidate is confirmed with an exactly rounded baseline sum, so
-the result does not depend on where a batch starts).
+boundaries; batches of one sample and of thousands give identical events (the idle scan,
+:class:`~app.bounce.baseline.BaselineScan`, is vectorised, but each candidate is confirmed
+with an exactly rounded baseline sum, so the result does not depend on where a batch
+starts).
 """
 
 from __future__ import annotations
@@ -64,26 +66,14 @@ from typing import Literal
 
 import numpy as np
 
+from app.bounce.baseline import BaselineScan, signal_rows
+from app.bounce.events import Impact, ImpactStart
 from app.plant import FloatArray, PlatformStates
 
 _IDLE, _CONTACT, _TAIL = 0, 1, 2
 _CHUNK = 32  # contact samples converted to floats at a time (a contact: ~20 plus the pad)
-_FEW = 8  # idle scan: candidates confirmed one by one before the means are formed
 
 _Rot = tuple[float, float, float]
-
-
-def _signal(states: PlatformStates, a: int, b: int) -> FloatArray:
-    """Rows ``a..b-1`` of the detector's signal: t, F, Mx, My, Fx, Fy, Mz (the ball's
-    force, the negated platform force; the moments as measured)."""
-    w = states.wrench[a:b]
-    out = np.empty((len(w), 7))
-    out[:, 0] = states.t[a:b]
-    np.negative(w[:, 2], out=out[:, 1])
-    out[:, 2:4] = w[:, 3:5]
-    np.negative(w[:, 0:2], out=out[:, 4:6])
-    out[:, 6] = w[:, 5]
-    return out
 
 
 @dataclass(frozen=True, slots=True)
@@ -93,7 +83,7 @@ class _Chunk:
     The arrays are private to the chunk and never written (the accumulator keeps rows of
     them)."""
 
-    sig: FloatArray  # (m, 7) signal rows: t, F, Mx, My, Fx, Fy, Mz (see _signal)
+    sig: FloatArray  # (m, 7) signal rows: t, F, Mx, My, Fx, Fy, Mz (see signal_rows)
     rows: list[list[float]]  # the same as floats
     i0: int  # batch index of rows[0]
     end_pose: FloatArray  # pose + twist * off1: the pose at a contact end
@@ -122,45 +112,6 @@ class _Chunk:
             twist=twist,
             rot=at_c[:, 3:6].tolist(),
         )
-
-
-@dataclass(frozen=True, slots=True)
-class ImpactStart:
-    """The force crossed the threshold: a contact began at ``t_start``."""
-
-    t_start: float
-    pose: FloatArray  # (6,) platform pose at the contact start
-    twist: FloatArray  # (6,)
-    baseline: float  # force baseline subtracted, N
-    merged: bool  # the second half of a merged pair (no flight before it)
-
-
-@dataclass(frozen=True, slots=True)
-class Impact:
-    """A completed contact: the measurements of thesis section 3.4."""
-
-    t_start: float
-    t_end: float
-    impulse: float  # padded Σ (F - baseline) h, N s (measured, before any gain correction)
-    impulse_moment: float  # ∫ (t_end - t) (F - baseline) dt, N s²
-    peak: float  # N, baseline removed
-    location: tuple[float, float]  # (x, y) of the contact on the platform, m
-    pose_start: FloatArray
-    twist_start: FloatArray
-    pose_end: FloatArray
-    twist_end: FloatArray
-    merged: bool
-    baseline: float
-    impulse_xy: tuple[float, float] = (0.0, 0.0)  # padded Σ of the ball's Fx, Fy times h
-    impulse_moment_xy: tuple[float, float] = (0.0, 0.0)  # ∫ (t_end - t) F_x,y dt
-    force_sum: tuple[float, float, float] = (0.0, 0.0, 1.0)  # Σ ball force over threshold
-    moment_sum: tuple[float, float, float] = (0.0, 0.0, 0.0)  # Σ (Mx, My, Mz) over it
-    tilt_mean: tuple[float, float, float] = (0.0, 0.0, 0.0)
-    """Force-weighted platform rotation vector over the contact (module docstring)."""
-
-    @property
-    def duration(self) -> float:
-        return self.t_end - self.t_start
 
 
 @dataclass(slots=True)
@@ -261,7 +212,6 @@ class ImpactDetector:
             raise ValueError(f"impact detector: split_ratio {split_ratio} not in (0, 1)")
         self.threshold = threshold
         self.pad = pad
-        self.B = baseline_samples
         self.h = tick
         self.split_ratio = split_ratio
         self.onset = threshold / 5.0 if onset is None else onset
@@ -272,7 +222,8 @@ class ImpactDetector:
         # 4 sigma: a Gaussian noise sample exceeds it with probability 3e-5, so the
         # padding of a hundred contacts stretches one by noise about once an hour
         self.noise_factor = noise_factor
-        self.H = baseline_samples + pad
+        self.base = BaselineScan(threshold, pad, baseline_samples)
+        self.H = self.base.H
         # what a force sample stands for: the force at its instant (a sampled signal, or
         # MuJoCo's single step: the force of the state at t_k, kicked in over the next
         # step), or the mean over the tick after (the simulators: t_k to t_k + h) or
@@ -291,50 +242,94 @@ class ImpactDetector:
     ) -> DetectorOutput:
         """Process samples ``start..stop-1`` of ``states``; stop early after an Impact.
 
-        Idle, the samples up to the first one over the threshold are scanned at once;
-        from there on each sample is handled as Python floats (:class:`_Chunk`), and the
-        contact's samples enter the history in one push when the step ends (they are not
-        clean, and nothing reads the history during a contact)."""
-        n_all = len(states)
-        stop = n_all if stop is None else min(stop, n_all)
+        Idle, the samples up to the first one over the threshold are scanned at once
+        (:class:`~app.bounce.baseline.BaselineScan`); from there on each sample is
+        handled as Python floats (:class:`_Chunk`), and the contact's samples enter the
+        history in one push when the step ends (they are not clean, and nothing reads the
+        history during a contact)."""
+        stop = len(states) if stop is None else min(stop, len(states))
         n = max(stop - start, 0)
         events: list[ImpactStart | Impact] = []
-        hist = state.hist
-        n_clean = state.n_clean
-        phase = state.phase
-        last_b = state.last_baseline
-        last_noise = state.last_noise
-        warm = state.warm
         chunk: _Chunk | None = None
         j = 0  # next row of ``chunk``
-        if phase == _IDLE:
-            cross = self._scan(hist, n_clean, states, start, start + n, last_b[0], warm)
+        if state.phase == _IDLE:
+            cross = self.base.scan(
+                state.hist,
+                state.n_clean,
+                states,
+                start,
+                start + n,
+                state.last_baseline[0],
+                state.warm,
+            )
             if cross is None:
-                rows = _signal(states, max(start, start + n - self.H), start + n)
-                hist, n_clean = self._push(hist, n_clean, rows, n, clean=True)
-                new = DetectorState(hist, n_clean, phase, last_b, None, warm, last_noise)
-                return DetectorOutput(new, (), n)
-            # the samples before the crossing are clean history (the last H of them kept),
-            # the first chunk of the contact begins at the crossing: one signal block
-            a0 = max(start, start + cross - self.H)
-            sig = _signal(states, a0, start + min(n, cross + _CHUNK))
-            hist, n_clean = self._push(hist, n_clean, sig[: start + cross - a0], cross, clean=True)
-            b = self._baseline(hist, n_clean, last_b)
-            last_noise = self._noise(hist, n_clean, b, last_noise)
-            last_b, warm = b, True
-            onset = min(self.threshold, max(self.onset, self.noise_factor * last_noise))
-            chunk = self._chunk(states, start + cross, start + n, sig[start + cross - a0 :])
-            acc = self._open(hist, n_clean, chunk, b, states, merged=False, onset=onset)
+                return DetectorOutput(self._idle(state, states, start, n), (), n)
+            state, chunk, acc = self._begin(state, states, start, n, cross)
             events.append(self._start_event(acc))
-            phase = _CONTACT
-            k_contact = cross  # first sample of the contact stretch (pushed at the end)
-            k = cross + 1
-            j = 1
+            phase, k_contact, k, j = _CONTACT, cross, cross + 1, 1
         else:
             assert state.acc is not None
             acc = dataclasses.replace(state.acc)
-            k_contact = k = 0
-        closed = False
+            phase, k_contact, k = state.phase, 0, 0
+        acc, phase, chunk, k = self._contact(acc, phase, chunk, j, states, start, k, n, events)
+        # the contact's samples (the last H of them; from the chunk when it holds them)
+        lo, hi = max(start + k_contact, start + k - self.H), start + k
+        if chunk is not None and chunk.i0 <= lo:
+            rows = chunk.sig[lo - chunk.i0 : hi - chunk.i0]
+        else:
+            rows = signal_rows(states, lo, hi)
+        hist, n_clean = self.base.push(state.hist, state.n_clean, rows, k - k_contact, False)
+        acc_out = None if phase == _IDLE else acc
+        new = dataclasses.replace(state, hist=hist, n_clean=n_clean, phase=phase, acc=acc_out)
+        return DetectorOutput(new, tuple(events), k)
+
+    def _idle(
+        self, state: DetectorState, states: PlatformStates, start: int, n: int
+    ) -> DetectorState:
+        """No crossing among the ``n`` samples from ``start``: all of them clean history."""
+        rows = signal_rows(states, max(start, start + n - self.H), start + n)
+        hist, n_clean = self.base.push(state.hist, state.n_clean, rows, n, clean=True)
+        return dataclasses.replace(state, hist=hist, n_clean=n_clean)
+
+    def _begin(
+        self, state: DetectorState, states: PlatformStates, start: int, n: int, cross: int
+    ) -> tuple[DetectorState, _Chunk, _Acc]:
+        """A contact crosses the threshold at sample ``cross`` (from ``start``): the
+        samples before it are clean history (the last H of them kept), its baseline and
+        noise are those of the window before it, its first chunk begins at the crossing
+        (one signal block for both)."""
+        a0 = max(start, start + cross - self.H)
+        sig = signal_rows(states, a0, start + min(n, cross + _CHUNK))
+        base = self.base
+        hist, n_clean = base.push(state.hist, state.n_clean, sig[: start + cross - a0], cross, True)
+        b = base.mean(hist, n_clean, state.last_baseline)
+        noise = base.noise(hist, n_clean, b, state.last_noise)
+        onset = min(self.threshold, max(self.onset, self.noise_factor * noise))
+        chunk = self._chunk(states, start + cross, start + n, sig[start + cross - a0 :])
+        acc = self._open(hist, n_clean, chunk, b, states, merged=False, onset=onset)
+        new = dataclasses.replace(
+            state, hist=hist, n_clean=n_clean, last_baseline=b, warm=True, last_noise=noise
+        )
+        return new, chunk, acc
+
+    def _contact(
+        self,
+        acc: _Acc,
+        phase: int,
+        chunk: _Chunk | None,
+        j: int,
+        states: PlatformStates,
+        start: int,
+        k: int,
+        n: int,
+        events: list[ImpactStart | Impact],
+    ) -> tuple[_Acc, int, _Chunk | None, int]:
+        """The contact state machine over samples ``k..n-1`` (from ``start``; ``j`` the
+        next row of ``chunk``): over the threshold (``_CONTACT``), then ``pad`` samples
+        below it (``_TAIL``) close the impact, a rise within them starts a merged second
+        one; a double peak splits it. Stops at the first event; returns the contact (a
+        new one after a split or a merge), the phase (``_IDLE``: closed), the chunk and
+        the samples consumed."""
         thr = self.threshold
         while k < n:
             if chunk is None or j == len(chunk.rows):
@@ -343,51 +338,30 @@ class ImpactDetector:
             f = row[1] - acc.baseline[0]
             k += 1
             j += 1
-            if phase == _CONTACT:
-                if f > thr:
-                    split = self._above(acc, row, f, chunk, j - 1)
-                    if split is not None:
-                        first, acc = split
-                        events.append(first)
-                        events.append(self._start_event(acc))
-                        break
-                else:
-                    self._add(acc, row, f, chunk, j - 1)
-                    acc.tail = 1
-                    phase = _TAIL
-                    if acc.tail >= self.pad:
-                        events.append(self._close(acc))
-                        closed = True
-                        break
-            else:  # tail
-                if f > thr:  # rose again within the padding: a second bounce
-                    acc.merged = True
-                    events.append(self._close(acc))
-                    i = start + k - 1
-                    acc = self._fresh(row, acc.baseline, states, i, merged=True, onset=acc.onset)
-                    self._above(acc, row, f, chunk, j - 1)
+            if phase == _CONTACT and f > thr:
+                split = self._above(acc, row, f, chunk, j - 1)
+                if split is not None:
+                    first, acc = split
+                    events.append(first)
                     events.append(self._start_event(acc))
-                    phase = _CONTACT
                     break
-                self._add(acc, row, f, chunk, j - 1)
-                acc.tail += 1
-                if acc.tail >= self.pad:
-                    events.append(self._close(acc))
-                    closed = True
-                    break
-        # the contact's samples (the last H of them; from the chunk when it holds them)
-        lo, hi = max(start + k_contact, start + k - self.H), start + k
-        if chunk is not None and chunk.i0 <= lo:
-            rows = chunk.sig[lo - chunk.i0 : hi - chunk.i0]
-        else:
-            rows = _signal(states, lo, hi)
-        hist, n_clean = self._push(hist, n_clean, rows, k - k_contact, clean=False)
-        if closed:
-            phase, acc_out = _IDLE, None
-        else:
-            acc_out = acc
-        new = DetectorState(hist, n_clean, phase, last_b, acc_out, warm, last_noise)
-        return DetectorOutput(new, tuple(events), k)
+                continue
+            if phase == _TAIL and f > thr:  # rose again within the padding: a second bounce
+                acc.merged = True
+                events.append(self._close(acc))
+                acc = self._fresh(row, acc.baseline, states, start + k - 1, True, onset=acc.onset)
+                self._above(acc, row, f, chunk, j - 1)
+                events.append(self._start_event(acc))
+                phase = _CONTACT
+                break
+            self._add(acc, row, f, chunk, j - 1)
+            acc.tail = 1 if phase == _CONTACT else acc.tail + 1
+            phase = _TAIL
+            if acc.tail >= self.pad:
+                events.append(self._close(acc))
+                phase = _IDLE
+                break
+        return acc, phase, chunk, k
 
     def _chunk(
         self, states: PlatformStates, a: int, stop: int, sig: FloatArray | None = None
@@ -395,143 +369,8 @@ class ImpactDetector:
         """The next contact samples from batch index ``a`` (at most ``_CHUNK``, before
         ``stop``); ``sig``: their signal rows when already built."""
         if sig is None:
-            sig = _signal(states, a, min(stop, a + _CHUNK))
+            sig = signal_rows(states, a, min(stop, a + _CHUNK))
         return _Chunk.of(states, sig, a, self._off0, self._off1, self._c)
-
-    # ------------------------------------------------------------------ idle scan
-    def _scan(
-        self,
-        hist: FloatArray,
-        n_clean: int,
-        states: PlatformStates,
-        start: int,
-        stop: int,
-        last_b: float,
-        warm: bool,
-    ) -> int | None:
-        """Index (from ``start``) of the first sample of ``states`` before ``stop`` over the
-        threshold, or None. Until the first full baseline window (``warm``) no contact is
-        detected: the force offset is unknown (a robot's model error can be several newtons).
-
-        Sample ``k``'s baseline window ends ``pad`` samples before it and holds
-        ``L_k = clip(n_clean + k - pad, 0, B)`` samples: none at first (the last baseline
-        stands in), then growing from the first clean sample on, full from ``k_full`` on.
-        Candidates first by a bound: every window is a mean of clean samples (or the last
-        baseline), none below the least of them ``lo``, so only a force over
-        ``lo + threshold`` can cross; a flat flight force leaves the contact's samples
-        alone. When more pass (a noisy or drifting force), the candidates are those over
-        each sample's own mean (:meth:`_over_means`). Each candidate is confirmed with an
-        exactly rounded sum."""
-        m = max(stop - start, 0)
-        if m == 0:
-            return None
-        H, pad, B = len(hist), self.pad, self.B
-        full = np.empty(H + m)  # the force: history, then the new samples
-        full[:H] = hist[:, 1]
-        force = full[H:]
-        np.negative(states.wrench[start:stop, 2], out=force)
-        k_pos = min(max(pad - n_clean + 1, 0), m)  # first sample with a window (L > 0)
-        k_full = min(max(B + pad - n_clean, k_pos), m)  # first sample with a full window
-        k0 = 0 if warm else k_full  # before warm: only samples with a full window
-        if k0 >= m:
-            return None
-        # the bound (NaN samples left out: no sample crosses over them), lowered by far
-        # more than the exact means' rounding (a few ulps)
-        lo = float(np.fmin.reduce(full[H - n_clean :]))
-        if k_pos > 0:
-            lo = min(lo, last_b)
-        lo -= 1e-9 * (1.0 + abs(lo))
-        cand = (k0 + (force[k0:] - lo > self.threshold).nonzero()[0]).tolist()
-        for jj in cand[:_FEW]:
-            if self._crosses(full, H, n_clean, jj, last_b):
-                return jj
-        if len(cand) <= _FEW:
-            return None
-        # many false candidates (a noisy or drifting force): those over their own means
-        k1 = cand[_FEW]
-        over = self._over_means(full, H, n_clean, m, k_pos, k_full, last_b)
-        for jj in (k1 + over[k1:].nonzero()[0]).tolist():
-            if self._crosses(full, H, n_clean, jj, last_b):
-                return jj
-        return None
-
-    def _crosses(self, full: FloatArray, H: int, n_clean: int, k: int, last_b: float) -> bool:
-        """Whether new sample ``k`` (``full[H + k]``) exceeds the exactly rounded mean of its
-        baseline window (:meth:`_scan`) by more than the threshold."""
-        L = min(max(n_clean + k - self.pad, 0), self.B)
-        if L > 0:
-            e = H + k - self.pad
-            b = math.fsum(full[e - L : e].tolist()) / L
-        else:
-            b = last_b
-        return float(full[H + k]) - b > self.threshold
-
-    def _over_means(
-        self,
-        full: FloatArray,
-        H: int,
-        n_clean: int,
-        m: int,
-        k_pos: int,
-        k_full: int,
-        last_b: float,
-    ) -> np.ndarray:
-        """Which of the ``m`` new samples (``full[H:]``, after ``H`` of history) exceed
-        their window's mean by the threshold, within a small tolerance for the rounding
-        of the means taken as differences of cumulative sums over plain slices (a superset
-        of the crossings, see :meth:`_scan`)."""
-        pad, B = self.pad, self.B
-        c = np.zeros(H + m + 1)
-        np.add.accumulate(full, out=c[1:])  # np.cumsum's own loop, without its wrapper
-        e0 = H - pad  # window end of sample 0 (exclusive, in ``full``)
-        base = np.empty(m)
-        base[:k_pos] = last_b  # no window: the last baseline
-        if k_pos < k_full:  # a growing window, from the first clean sample on
-            L = np.arange(n_clean - pad + k_pos, n_clean - pad + k_full)
-            base[k_pos:k_full] = (c[e0 + k_pos : e0 + k_full] - c[H - n_clean]) / L
-        if k_full < m:  # full windows: e - B >= n_clean + k - pad - B >= 0
-            base[k_full:] = (c[e0 + k_full : e0 + m] - c[e0 + k_full - B : e0 + m - B]) / B
-        tol = 1e-6 * (1.0 + np.abs(base))
-        over: np.ndarray = full[H:] - base > self.threshold - tol
-        return over
-
-    def _push(
-        self, hist: FloatArray, n_clean: int, rows: FloatArray, count: int, clean: bool
-    ) -> tuple[FloatArray, int]:
-        """Append ``count`` samples to the history, which keeps its last ``H`` rows;
-        ``rows``: their signal rows, at least the last ``min(count, H)``; ``clean``: they
-        belong to no contact."""
-        if count <= 0:
-            return hist, n_clean
-        hist = np.concatenate((hist, rows))[-self.H :]
-        n_clean = min(n_clean + count, self.H) if clean else 0
-        return hist, n_clean
-
-    def _window(self, hist: FloatArray, n_clean: int) -> FloatArray:
-        """The baseline window: the clean samples (up to ``baseline_samples``) just before
-        the padded start (possibly none)."""
-        L = max(min(n_clean - self.pad, self.B), 0)
-        e = len(hist) - self.pad
-        return hist[e - L : e]
-
-    def _baseline(
-        self, hist: FloatArray, n_clean: int, last_b: tuple[float, ...]
-    ) -> tuple[float, ...]:
-        """Exact mean of the baseline window, per signal column; ``last_b`` when it is empty."""
-        seg = self._window(hist, n_clean)
-        L = len(seg)
-        if L == 0:
-            return last_b
-        return tuple(math.fsum(col) / L for col in seg[:, 1:7].T.tolist())
-
-    def _noise(self, hist: FloatArray, n_clean: int, b: tuple[float, ...], last: float) -> float:
-        """Standard deviation of the force over the baseline window (about its mean
-        ``b[0]``); ``last`` with fewer than two samples in it."""
-        seg = self._window(hist, n_clean)
-        if len(seg) <= 1:
-            return last
-        d = seg[:, 1] - b[0]
-        return math.sqrt(math.fsum((d * d).tolist()) / len(seg))
 
     # ------------------------------------------------------------------ contact
     def _fresh(

@@ -39,8 +39,7 @@ from app.bounce.estimator import (
     ForwardEstimator,
     ForwardInput,
 )
-from app.bounce.events import BounceEstimate
-from app.bounce.impacts import Impact
+from app.bounce.events import BounceEstimate, Impact
 from app.bounce.law3d import (
     ImpactCommand,
     LandingReference,
