@@ -85,6 +85,51 @@ class StationScene:
         cam.up = (0.0, 0.0, 1.0)
         sc.set_up_direction("+z")
         sc.add_grid("/floor", width=2.0, height=2.0, cell_size=0.1, position=(0.0, 0.0, 0.0))
+        self._build_robot(desc)
+        h = self.neutral_height
+        self._ball = sc.add_icosphere(
+            "/ball", radius=BALL_RADIUS, color=(205, 230, 40), position=(0.0, 0.0, -1.0)
+        )
+        self._trail_node = sc.add_point_cloud(
+            "/trail",
+            np.zeros((TRAIL_POINTS, 3), dtype=np.float32) - np.array([0, 0, 10.0], np.float32),
+            (205, 230, 40),
+            point_size=0.012,
+            point_shape="circle",
+        )
+        self._tube = sc.add_cylinder(
+            "/tube",
+            radius=TUBE_RADIUS,
+            height=TUBE_HEIGHT,
+            color=(200, 220, 255),
+            opacity=0.15,
+            side="double",
+            position=(0.0, 0.0, h + TUBE_HEIGHT / 2),
+            cast_shadow=False,
+        )
+        self._ref = sc.add_cylinder(
+            "/reference",
+            radius=0.08,
+            height=0.003,
+            color=(255, 90, 60),
+            opacity=0.6,
+            position=(0.0, 0.0, h + 0.5),
+            cast_shadow=False,
+        )
+        self._ref_label = sc.add_label("/reference/label", "reference", position=(0.1, 0, 0))
+        self._target = sc.add_cylinder(
+            "/target",
+            radius=0.03,
+            height=0.002,
+            color=(255, 90, 60),
+            position=(0.0, 0.0, h + 0.002),
+            visible=False,
+            cast_shadow=False,
+        )
+
+    def _build_robot(self, desc: TFlexDescription) -> None:
+        """The hexapod (base, motors, cranks, rods, platform) or the lumped plant's plate."""
+        sc = self.server.scene
         h = self.neutral_height
         self._hex = isinstance(self.shape, HexapodShape)
         if isinstance(self.shape, HexapodShape):
@@ -129,45 +174,6 @@ class StationScene:
                 dimensions=(p.length, p.width, p.thickness),
                 position=(0.0, 0.0, -p.thickness / 2),
             )
-        self._ball = sc.add_icosphere(
-            "/ball", radius=BALL_RADIUS, color=(205, 230, 40), position=(0.0, 0.0, -1.0)
-        )
-        self._trail_node = sc.add_point_cloud(
-            "/trail",
-            np.zeros((TRAIL_POINTS, 3), dtype=np.float32) - np.array([0, 0, 10.0], np.float32),
-            (205, 230, 40),
-            point_size=0.012,
-            point_shape="circle",
-        )
-        self._tube = sc.add_cylinder(
-            "/tube",
-            radius=TUBE_RADIUS,
-            height=TUBE_HEIGHT,
-            color=(200, 220, 255),
-            opacity=0.15,
-            side="double",
-            position=(0.0, 0.0, h + TUBE_HEIGHT / 2),
-            cast_shadow=False,
-        )
-        self._ref = sc.add_cylinder(
-            "/reference",
-            radius=0.08,
-            height=0.003,
-            color=(255, 90, 60),
-            opacity=0.6,
-            position=(0.0, 0.0, h + 0.5),
-            cast_shadow=False,
-        )
-        self._ref_label = sc.add_label("/reference/label", "reference", position=(0.1, 0, 0))
-        self._target = sc.add_cylinder(
-            "/target",
-            radius=0.03,
-            height=0.002,
-            color=(255, 90, 60),
-            position=(0.0, 0.0, h + 0.002),
-            visible=False,
-            cast_shadow=False,
-        )
 
     # ---- per frame: only move nodes -----------------------------------------------
     def update(self, snap: Snapshot) -> None:
