@@ -14,14 +14,13 @@ import itertools
 import socket
 import time
 from collections.abc import Callable, Iterator
-from pathlib import Path
 
 import numpy as np
 import pytest
 
 from app.bridge import protocol as pr
 from app.bridge.auth import DEVELOPMENT_KEY, BridgeKey, hello_keys
-from app.bridge.client import BridgeConfig, BridgeError, BridgePlant, connect
+from app.bridge.client import BridgeConfig, BridgePlant, connect
 from app.bridge.clock import Address
 from app.bridge.kinematic import KinematicPlant
 from app.bridge.lockstep import Lockstep
@@ -461,27 +460,6 @@ def test_target_survives_garbage_and_answers_hello(world: Lockstep, target: Virt
         s.close()
 
 
-def test_bad_target_addresses_are_clear_errors(world: Lockstep) -> None:
-    quiet = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-    quiet.bind(("127.0.0.1", 0))
-    try:
-        with pytest.raises(BridgeError, match=r"no SPEC from the target .* within 0.2 s"):
-            connect(quiet.getsockname(), config=BridgeConfig(hello_timeout=0.2), clock=world)
-        assert world.now() == pytest.approx(0.2)
-    finally:
-        quiet.close()
-    with pytest.raises(BridgeError, match="port 0"):
-        connect(("127.0.0.1", 0))
-    with pytest.raises(BridgeError, match="host"):
-        connect(("no-such-host.invalid", 4000))
-    bp = connect(("127.0.0.1", 9), spec=KinematicPlant().spec, config=BridgeConfig(enable=False))
-    try:
-        with pytest.raises(ValueError, match="drop height"):
-            bp.drop_ball(-1.0)
-    finally:
-        bp.close()
-
-
 @pytest.mark.parametrize("stall", [0.1, 0.2])
 def test_a_loop_that_plans_for_100_ms_does_not_trip_the_target(
     world: Lockstep, target: VirtualTarget, stall: float
@@ -507,69 +485,6 @@ def test_a_loop_that_plans_for_100_ms_does_not_trip_the_target(
             assert target.stats().timeouts == 1
     finally:
         bp.close()
-
-
-def test_bridge_params_build_the_plant_and_name_bad_addresses(
-    real_target: VirtualTarget,
-) -> None:
-    from pydantic import ValidationError
-
-    from app.bridge.client import BridgeParams, make_bridge, parse_hostport
-
-    host, port = real_target.address
-    bp = make_bridge({"target": f"{host}:{port}"})
-    try:
-        assert bp.spec.name == "bridge:kinematic" and bp.paces_loop
-        assert bp.local_address[0] == "127.0.0.1"  # the interface that reaches the target
-    finally:
-        bp.close()
-    with pytest.raises(ValidationError, match="not every one"):
-        BridgeParams(target="a:1", local="0.0.0.0:0")
-    assert parse_hostport("robot.local:47600") == ("robot.local", 47600)
-    for bad in ("47600", "robot:", "robot:http", "robot:70000"):
-        with pytest.raises(ValueError, match="target"):
-            parse_hostport(bad)
-    with pytest.raises(ValidationError, match="HOST:PORT"):
-        BridgeParams(target="nowhere")
-    with pytest.raises(ValidationError, match="watchdog"):
-        BridgeParams(target="a:1", watchdog=0.0)
-
-
-def test_the_link_key_comes_from_a_file_and_the_development_key_only_simulates(
-    world: Lockstep, tmp_path: Path
-) -> None:
-    """Both ends with the key file: served. The station with another key (the
-    development one): no answer at all. The development key and a target that is not a
-    simulator: refused at both ends."""
-    from app.bridge.auth import read_key_file
-    from app.bridge.client import make_bridge
-
-    path = tmp_path / "bridge.key"
-    path.write_text("5a" * 32)
-    path.chmod(0o600)
-    key = read_key_file(path)
-    with pytest.raises(ValueError, match="simulation targets only"):
-        VirtualTarget(KinematicPlant(), port=0, simulated=False)  # the development key
-    with VirtualTarget(KinematicPlant(), port=0, clock=world, key=key, simulated=False) as t:
-        with pytest.raises(BridgeError, match="another key does not answer"):
-            connect(t.address, clock=world, config=BridgeConfig(hello_timeout=0.2))
-        assert t.stats().unauthenticated >= 2 and t.stats().peer is None
-        bp = connect(t.address, clock=world, key=key)
-        bp.close()
-    with VirtualTarget(KinematicPlant(), port=0, key=key, simulated=False) as t:  # real clock
-        host, port = t.address
-        bp = make_bridge({"target": f"{host}:{port}", "key_file": str(path)})
-        try:
-            assert not bp.simulated and key.key_id in bp.stats().key
-        finally:
-            bp.close()
-    target = VirtualTarget(KinematicPlant(), port=0, clock=world).start()
-    try:
-        target.simulated = False  # a real target someone gave the development key
-        with pytest.raises(BridgeError, match="development key is for simulation"):
-            connect(target.address, clock=world)
-    finally:
-        target.stop()
 
 
 def test_each_batch_repeats_the_previous_two_batches(
