@@ -182,7 +182,7 @@ def cmd_cert(args: argparse.Namespace) -> int:
 
 
 def cmd_target(args: argparse.Namespace) -> int:
-    from app.bridge.target import serve_target
+    from app.target import serve_target
 
     kwargs: dict[str, Any] = {"port": args.port} if args.port is not None else {}
     if args.realtime_priority is not None:

@@ -139,7 +139,7 @@ def _spawn_target(port: int = 0) -> tuple[subprocess.Popen[str], tuple[str, int]
     """The virtual target in a process of its own, SCHED_FIFO where permitted (a real
     target's servo task is real-time; it uses a fifth of a core)."""
     return spawn(
-        "from app.bridge.target import serve_target; "
+        "from app.target import serve_target; "
         f"serve_target('lumped', '127.0.0.1', {port}, duration=300, realtime_priority=40)"
     )
 

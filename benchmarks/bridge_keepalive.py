@@ -47,7 +47,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--repeats", type=int, default=20)
     a = ap.parse_args(argv)
     proc, addr = spawn(
-        "from app.bridge.target import serve_target; "
+        "from app.target import serve_target; "
         "serve_target('kinematic', '127.0.0.1', 0, duration=300, realtime_priority=40)"
     )
     try:

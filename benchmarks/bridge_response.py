@@ -194,7 +194,7 @@ def _children(a: argparse.Namespace, other: int | None) -> dict[str, Any]:
     procs: list[subprocess.Popen[str]] = []
     out: dict[str, Any] = {"procs": procs}
     tproc, out["target"] = spawn(
-        "from app.bridge.target import serve_target; "
+        "from app.target import serve_target; "
         f"serve_target({a.plant!r}, '127.0.0.1', 0, duration={life}, "
         f"realtime_priority={other})"
     )
@@ -210,7 +210,7 @@ def _children(a: argparse.Namespace, other: int | None) -> dict[str, Any]:
         procs.append(rproc)
     if a.bouncer:
         bproc, out["bouncer"] = spawn(
-            "from app.bridge.target import serve_target; "
+            "from app.target import serve_target; "
             f"serve_target('lumped', '127.0.0.1', 0, duration={life}, "
             f"realtime_priority={other})"
         )

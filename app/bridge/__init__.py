@@ -12,7 +12,7 @@
   reordering, jitter), ``app.bridge.commands`` (the command queue) and
   ``app.bridge.handshake`` (HELLO until the SPEC).
 - ``app.bridge.target``: :class:`~app.bridge.target.VirtualTarget` (any paced Plant
-  served over the protocol) and ``serve_target`` (``tflex target``).
+  served over the protocol; ``tflex target`` is app.target, above the plant registry).
 - ``app.bridge.relay``: a fault-injecting UDP relay for tests and benchmarks.
 - ``app.bridge.clock``: the time every end lives on (the real clock by default);
   ``app.bridge.lockstep``: simulated time for all ends in one thread, the target
@@ -20,8 +20,7 @@
 - ``app.bridge.auth``: the link's key (``TFLEX_BRIDGE_KEY``), session keys, MAC,
   replay window; ``app.bridge.session``: the handshake and what each end accepts.
 - ``app.bridge.config``: the bridge plant's timing, statistics and parameters;
-  ``app.bridge.target_config``: the virtual target's; ``app.bridge.serve_target``:
-  ``tflex target``.
+  ``app.bridge.target_config``: the virtual target's.
 - ``app.bridge.status``: the target's status bits as faults; ``app.bridge.udp``: the
   station's socket; ``app.bridge.track``: setpoint bookkeeping of both ends.
 """

@@ -12,7 +12,7 @@ Every datagram is authenticated (app.bridge.session): the target needs the link'
 serves one station at a time, and takes another only once the first has disabled it
 with an authenticated DISABLE or been silent for ``peer_silence``. What fails
 authentication changes nothing; it is counted, and a run of it reported to the station
-as a warning. ``serve_target`` (app.bridge.serve_target) is ``tflex target``.
+as a warning. ``tflex target`` (app.target) serves a simulator with it.
 """
 
 from __future__ import annotations
@@ -25,7 +25,7 @@ import socket
 import threading
 import time
 from collections import deque
-from typing import Any, TypeVar
+from typing import TypeVar
 
 import numpy as np
 from numpy.typing import NDArray
@@ -60,7 +60,6 @@ __all__ = [
     "TargetConfig",
     "TargetStats",
     "VirtualTarget",
-    "serve_target",
 ]
 
 DEFAULT_PORT = 47600
@@ -573,13 +572,3 @@ class VirtualTarget:
             self._plant_error = False
             self._last_err.clear()
             self._recent.clear()  # a simulator's clock may restart
-
-
-# ------------------------------------------------------------------------ entry point
-
-
-def serve_target(*args: Any, **kwargs: Any) -> int:
-    """``tflex target`` (app.bridge.serve_target.serve_target)."""
-    from app.bridge.serve_target import serve_target as serve
-
-    return serve(*args, **kwargs)

@@ -1,4 +1,5 @@
-"""``tflex target``: a simulator served over the bridge protocol (app.bridge.target).
+"""``tflex target``: a simulator served over the bridge protocol (app.bridge.target), the
+plant built by the registry (app.plants): a composition root above both.
 
 The link's key comes from the file ``TFLEX_BRIDGE_KEY`` names, as at the station; with
 none set, the development key (public, simulation targets only: every simulator here
@@ -16,25 +17,7 @@ from typing import Any
 
 from app.bridge.auth import BridgeKeyError, load_key
 from app.bridge.target import DEFAULT_PORT, TargetConfig, VirtualTarget
-from app.plant import Plant
-
-PLANTS: tuple[str, ...] = ("hexapod", "lumped-1d", "lumped-2d", "kinematic")
-
-
-def make_plant(name: str, params: dict[str, Any] | None = None) -> Plant:
-    """A paced simulator by name: those of app.headless.plants (``hexapod``,
-    ``lumped-1d`` alias ``lumped``, ``lumped-2d``; ``params`` validated by the plant's
-    parameter model) or ``kinematic`` (an ideal platform without a ball)."""
-    if name == "kinematic":
-        from app.bridge.kinematic import KinematicPlant
-
-        return KinematicPlant(**(params or {}))
-    from app.headless import plants
-
-    try:
-        return plants.make_plant(name, params or {}, lookahead=False)
-    except ImportError as e:
-        raise ValueError(f"plant {name!r} is not available: {e}") from e
+from app.plants import SIMULATORS, canonical, make_plant
 
 
 def serve_target(
@@ -56,7 +39,11 @@ def serve_target(
     except BridgeKeyError as e:
         say(f"tflex target: {e}")
         return 1
-    plant = make_plant(plant_name, plant_params)
+    try:
+        plant = make_plant(canonical(plant_name, SIMULATORS), plant_params, lookahead=False)
+    except ValueError as e:
+        say(f"tflex target: {e}")
+        return 2
     try:
         cfg = config or TargetConfig()
         if realtime_priority is not None:
