@@ -194,3 +194,21 @@ def test_a_configured_proxy_is_believed() -> None:
         codes = [_login(server.url, "000000", "198.51.100.1") for _ in range(6)]
         other = _login(server.url, "000000", "198.51.100.2")
     assert codes == [401] * 5 + [429] and other == 401
+
+
+def test_host_binds_the_scene_too() -> None:
+    """With the station on 127.0.0.1 and no TFLEX_VISER_HOST, the scene's port is not
+    reachable on the machine's other address."""
+    import socket
+
+    from app.api.tls import default_names
+
+    outward = [n for n in default_names() if n.count(".") == 3 and not n.startswith("127.")]
+    if not outward:
+        pytest.skip("this machine has no address besides loopback")
+    with served(host="127.0.0.1", viser_host=None) as st:
+        vport = st.station.viser_server.get_port()
+        with socket.create_connection(("127.0.0.1", vport), timeout=5):
+            pass  # the kiosk's way in
+        with pytest.raises(OSError), socket.create_connection((outward[0], vport), timeout=5):
+            pass
