@@ -24,17 +24,16 @@ from app.plant import FloatArray, PlatformStates
 _FEW = 8  # idle scan: candidates confirmed one by one before the means are formed
 
 
+def _least(a: FloatArray) -> float:
+    """The least value of ``a``, NaNs left out (``np.nanmin`` without its all-NaN warning)."""
+    return float(np.fmin.reduce(a))
+
+
 def signal_rows(states: PlatformStates, a: int, b: int) -> FloatArray:
     """Rows ``a..b-1`` of the detector's signal: t, F, Mx, My, Fx, Fy, Mz (the ball's
     force, the negated platform force; the moments as measured)."""
     w = states.wrench[a:b]
-    out = np.empty((len(w), 7))
-    out[:, 0] = states.t[a:b]
-    np.negative(w[:, 2], out=out[:, 1])
-    out[:, 2:4] = w[:, 3:5]
-    np.negative(w[:, 0:2], out=out[:, 4:6])
-    out[:, 6] = w[:, 5]
-    return out
+    return np.column_stack((states.t[a:b], -w[:, 2], w[:, 3:5], -w[:, 0:2], w[:, 5]))
 
 
 class BaselineScan:
@@ -113,10 +112,8 @@ class BaselineScan:
         if m == 0:
             return None
         H, pad, B = len(hist), self.pad, self.B
-        full = np.empty(H + m)  # the force: history, then the new samples
-        full[:H] = hist[:, 1]
-        force = full[H:]
-        np.negative(states.wrench[start:stop, 2], out=force)
+        force = -states.wrench[start:stop, 2]
+        full = np.concatenate((hist[:, 1], force))  # the force: history, then the new samples
         k_pos = min(max(pad - n_clean + 1, 0), m)  # first sample with a window (L > 0)
         k_full = min(max(B + pad - n_clean, k_pos), m)  # first sample with a full window
         k0 = 0 if warm else k_full  # before warm: only samples with a full window
@@ -124,7 +121,7 @@ class BaselineScan:
             return None
         # the bound (NaN samples left out: no sample crosses over them), lowered by far
         # more than the exact means' rounding (a few ulps)
-        lo = float(np.fmin.reduce(full[H - n_clean :]))
+        lo = _least(full[H - n_clean :])
         if k_pos > 0:
             lo = min(lo, last_b)
         lo -= 1e-9 * (1.0 + abs(lo))
@@ -168,8 +165,7 @@ class BaselineScan:
         of the means taken as differences of cumulative sums over plain slices (a superset
         of the crossings, see :meth:`scan`)."""
         pad, B = self.pad, self.B
-        c = np.zeros(H + m + 1)
-        np.add.accumulate(full, out=c[1:])  # np.cumsum's own loop, without its wrapper
+        c = np.concatenate(([0.0], np.cumsum(full)))  # c[i]: the sum of full[:i]
         e0 = H - pad  # window end of sample 0 (exclusive, in ``full``)
         base = np.empty(m)
         base[:k_pos] = last_b  # no window: the last baseline

@@ -243,11 +243,10 @@ class ImpulseGainCalibrator:
             X = np.array(prior)[:, None]
         else:
             X = np.array([grid_row(q.flights, grid, p.m_b, p.g) for q in pairs])
-        # column sums by the ufunc's reduce itself (what np.sum calls, without its wrapper)
         col = y[:, None]
-        sxx = np.add.reduce(X * X, axis=0)
-        k = np.add.reduce(X * col, axis=0) / sxx
-        res = np.add.reduce((col - X * k) ** 2, axis=0)
+        sxx = (X * X).sum(axis=0)
+        k = (X * col).sum(axis=0) / sxx
+        res = ((col - X * k) ** 2).sum(axis=0)
         i_prior = grid.index(p.v_terminal_prior)
         i = i_prior
         identified = False

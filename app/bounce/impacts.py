@@ -99,18 +99,14 @@ class _Chunk:
         b = a + len(sig)
         pose = states.pose[a:b]
         twist = states.twist[a:b].copy()
-        # pose + twist * offset, once per distinct offset (with "next" all three are equal)
-        end_pose = pose + twist * off1
-        next_pose = end_pose if off0 == off1 else pose + twist * off0
-        at_c = end_pose if c == off1 else next_pose if c == off0 else pose + twist * c
         return _Chunk(
             sig=sig,
             rows=sig.tolist(),
             i0=a,
-            end_pose=end_pose,
-            next_pose=next_pose,
+            end_pose=pose + twist * off1,
+            next_pose=pose + twist * off0,
             twist=twist,
-            rot=at_c[:, 3:6].tolist(),
+            rot=(pose[:, 3:6] + twist[:, 3:6] * c).tolist(),
         )
 
 

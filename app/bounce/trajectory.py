@@ -38,7 +38,7 @@ from __future__ import annotations
 import math
 from bisect import bisect_right
 from dataclasses import dataclass
-from itertools import chain, pairwise
+from itertools import pairwise
 from typing import TypeGuard
 
 import numpy as np
@@ -90,10 +90,8 @@ class PiecewiseJerk:
 
     @staticmethod
     def of(segments: list[Segment]) -> PiecewiseJerk:
-        """The motion of ``(t, p, v, a, j)`` segments in time order (read as one stream
-        of floats: faster than from the tuples)."""
-        flat = np.fromiter(chain.from_iterable(segments), float, 5 * len(segments))
-        return PiecewiseJerk(flat.reshape(-1, 5).T)
+        """The motion of ``(t, p, v, a, j)`` segments in time order."""
+        return PiecewiseJerk(np.array(segments, dtype=float).T)
 
     @property
     def t(self) -> FloatArray:
@@ -135,8 +133,7 @@ class PiecewiseJerk:
         """Position, velocity and acceleration at ``times`` (before ``t[0]``: the first
         segment's polynomial)."""
         t, p, v, a, j = self.rows
-        k = np.searchsorted(t, times, side="right") - 1
-        np.maximum(k, 0, out=k)
+        k = np.maximum(np.searchsorted(t, times, side="right") - 1, 0)
         return _polynomials(times - t[k], p[k], v[k], a[k], j[k])
 
     def sample_increasing(self, times: FloatArray) -> tuple[FloatArray, FloatArray, FloatArray]:
