@@ -1,5 +1,5 @@
 """Impact detector: timing and impulse against the numpy plant, baseline removal, merged
-bounces, location from the moments, batch-size invariance."""
+bounces, location from the moments, batch-size invariance; the baseline scan alone."""
 
 from __future__ import annotations
 
@@ -12,6 +12,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
+from app.bounce.baseline import BaselineScan, signal_rows
 from app.bounce.impacts import DetectorState, Impact, ImpactDetector, ImpactStart
 from app.constants import G
 from app.plant import FloatArray, PlatformStates
@@ -295,3 +296,32 @@ def test_idle_scan_past_a_lost_force_sample() -> None:
     ref = [key(e) for e in run(det, s, list(range(1, n)))]
     assert len([k for k in ref if k[0] == "Impact"]) == 1
     assert [key(e) for e in run(det, s, [])] == ref
+
+
+# ------------------------------------------------------------------ baseline scan
+def test_baseline_scan_on_fixed_inputs() -> None:
+    """The baseline scan alone: no crossing before a full window has been seen (the offset
+    is unknown), then the first sample over its window's mean by the threshold; the
+    window ends ``pad`` samples before it, and its mean and noise are exact."""
+    scan = BaselineScan(threshold=1.0, pad=5, baseline_samples=40)
+    f = np.full(120, 3.0)
+    f[::2] += 0.25  # 3.25, 3.0, ...: mean 3.125, std 0.125 over any even window
+    f[30] = 4.2  # over the last baseline (zero), before a full window: not a contact
+    f[80:] = 4.2  # 4.2 - 3.125 > 1 from sample 80 on
+    f[[70, 78]] = 4.1  # 4.1 - 3.15 < 1 (70's window holds sample 30): no contact either
+    s = states_from_force(f)
+    hist, n_clean = np.zeros((0, 7)), 0
+    assert scan.scan(hist, n_clean, s, 0, 40, 0.0, warm=False) is None
+    assert scan.scan(hist, n_clean, s, 0, 120, 0.0, warm=False) == 80
+    # the clean history up to sample 76: its window is samples 31..70 (pad 5 before 76)
+    hist, n_clean = scan.push(hist, n_clean, signal_rows(s, 0, 76), 76, clean=True)
+    assert hist.shape == (45, 7) and n_clean == 45
+    window = scan.window(hist, n_clean)
+    assert window[0, 0] == s.t[31] and window[-1, 0] == s.t[70]
+    b = scan.mean(hist, n_clean, (0.0,) * 6)
+    assert b[0] == math.fsum(f[31:71].tolist()) / 40
+    assert scan.noise(hist, n_clean, b, 0.0) == pytest.approx(np.std(f[31:71]), rel=1e-12)
+    assert scan.scan(hist, n_clean, s, 76, 120, b[0], warm=True) == 4  # sample 80
+    # a contact's samples are not clean: no window until pad + 1 clean samples follow
+    hist, n_clean = scan.push(hist, n_clean, signal_rows(s, 76, 80), 4, clean=False)
+    assert n_clean == 0 and len(scan.window(hist, n_clean)) == 0

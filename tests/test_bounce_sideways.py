@@ -1,6 +1,7 @@
 """Sideways bouncing (modes 2d and 3d) in closed loop with the ideal-COR 3D ball plant of
 ``test_bounce_sim``: landings on target, apex on reference, the tilt within its limit; the
-thesis's 2D law on the same case for comparison."""
+thesis's 2D law on the same case for comparison. The sideways stages' geometry with fixed
+inputs: the rotation of a rotation vector, the contact point from the moments."""
 
 from __future__ import annotations
 
@@ -12,6 +13,8 @@ import numpy as np
 import pytest
 
 from app.bounce.bouncer import BounceEstimate, BounceParams, Bouncer, Lost
+from app.bounce.sideways import contact_point, rotation_matrix
+from app.geometry import rotvec_to_matrix
 from app.plant import PlatformLimits
 from tests.test_bounce_sim import IdealCorPlant3D, Loop, true_contacts
 
@@ -128,3 +131,44 @@ def test_2d_batch_size_changes_nothing() -> None:
         runs.append(sig(loop))
     (e1, p1), (e2, p2) = runs
     assert len(e1) >= 3 and e2[: len(e1)] == e1 and p2[: len(p1)] == p1
+
+
+# ------------------------------------------------------------------ stages, fixed inputs
+ROTATIONS = [
+    np.zeros(3),
+    np.array([1e-16, 0.0, 0.0]),
+    np.array([3e-7, -2e-7, 0.0]),
+    np.array([0.0, TILT, 0.0]),
+    np.array([-0.12, 0.08, 0.0]),
+    np.array([0.3, -0.2, 0.5]),
+]
+
+
+@pytest.mark.parametrize("rv", ROTATIONS)
+def test_rotation_is_the_robots(rv: np.ndarray) -> None:
+    """The controller's rotation of one rotation vector (axis and angle) is the robot
+    kinematics' (per element, a series near zero) up to rounding, and a rotation."""
+    R = rotation_matrix(rv)
+    assert np.allclose(R, rotvec_to_matrix(rv), rtol=0.0, atol=4e-16)
+    assert np.allclose(R.T @ R, np.eye(3), rtol=0.0, atol=4e-16)
+    assert np.linalg.det(R) == pytest.approx(1.0, abs=1e-15)
+
+
+@pytest.mark.parametrize("rv", ROTATIONS[2:])
+@pytest.mark.parametrize("spot", [(0.05, -0.03), (-0.08, 0.0), (0.0, 0.0)])
+def test_contact_point_from_the_moments(rv: np.ndarray, spot: tuple[float, float]) -> None:
+    """A push ``-f n`` on the plate at ``(ξ, η)`` in its own frame, its moment about the
+    surface centre as measured: the ball centre and the normal come back."""
+    xi, eta = spot
+    f, r_b = 12.0, 0.0335
+    R = rotvec_to_matrix(rv)
+    n = R[:, 2]
+    p = np.array([0.01, -0.02, 0.03])
+    pose = np.concatenate([p, rv])
+    r = R @ np.array([xi, eta, 0.0])
+    moment = np.cross(r, -f * n)
+    ball_force = f * n
+    centre, normal = contact_point(pose, tuple(ball_force), tuple(moment), r_b)
+    want = p + r + r_b * (n - np.array([0.0, 0.0, 1.0]))
+    assert np.allclose(centre, want, rtol=0.0, atol=1e-15)
+    assert np.allclose(normal, n, rtol=0.0, atol=1e-15)

@@ -187,6 +187,7 @@ class Bouncer:
 
     # ------------------------------------------------------------------ operator
     def _reset_run(self) -> None:
+        """Forget the ball (a new drop, or none): the COR and the compliance stay."""
         self._drop: float | None = None
         self._flight: Flight | None = None
         self._bwd: tuple[BackwardEstimate, ImpactStart] | None = None
@@ -202,10 +203,12 @@ class Bouncer:
 
     @property
     def phase(self) -> Phase:
+        """idle (not controlling), armed (a drop is coming), bouncing, or lost."""
         return self._phase
 
     @property
     def reference_height(self) -> float:
+        """The apex reference in force from the next step on, m."""
         return self._z_ref if self._pending_ref is None else self._pending_ref
 
     def arm(self, drop_height: float) -> None:
@@ -507,6 +510,7 @@ class Bouncer:
         v_p: float,
         r: TrajectoryResult | None,
     ) -> BounceEstimate:
+        """The record of one bounce (``r`` None: no plan, the ball is at rest)."""
         return BounceEstimate(
             index=index,
             t_i=ev.t_start,
@@ -547,11 +551,13 @@ class Bouncer:
         return AxisState(0.0, 0.0, 0.0)
 
     def _generator(self, axis: int) -> TrajectoryGenerator:
+        """The plan generator of a pose column."""
         if axis == 2 or self.sideways is None:
             return self.trajectory
         return self.sideways.generator(axis)
 
     def _rest_plan(self, states: PlatformStates, k: int) -> SetpointHorizon:
+        """Every planned axis from its commanded state at sample ``k`` to rest at neutral."""
         t0 = float(states.t[k])
         axes = set(self._plans) | {2}
         self._plans = {

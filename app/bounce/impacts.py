@@ -379,6 +379,8 @@ class ImpactDetector:
         t_on0: float | None = None,
         onset: float | None = None,
     ) -> _Acc:
+        """A contact whose first sample over the threshold is ``row`` (batch index ``i``),
+        begun at ``t_on0`` (default: that sample); its start pose moved there."""
         t_i = row[0]
         t0 = t_i if t_on0 is None else t_on0
         pose = states.pose[i] + states.twist[i] * (t0 + self._off0 - t_i)
@@ -498,6 +500,8 @@ class ImpactDetector:
         return None
 
     def _split(self, acc: _Acc) -> tuple[Impact, _Acc]:
+        """A confirmed double peak: the first impact ends at the valley (its sums as they
+        were there), the second contact starts right after it with the rest."""
         s_f, s_ft, a_f, a_mx, a_my, t_v, s_fx, s_fy, s_fxt, s_fyt, a_fx, a_fy, a_mz = (
             acc.valley_snap
         )
@@ -557,6 +561,9 @@ class ImpactDetector:
         return self._close(first), second
 
     def _close(self, acc: _Acc) -> Impact:
+        """The impact of a finished contact: ``J = h Σ f``, its first moment
+        ``h ((t_end - t_first - c) Σ f - Σ f (t - t_first))``, the location
+        ``(My, -Mx) / F`` and the force-weighted tilt (module docstring)."""
         h = self.h
         t_start = acc.t_on0 + self._off0
         t_end = acc.t_on1 + self._off1
@@ -593,6 +600,7 @@ class ImpactDetector:
         )
 
     def _start_event(self, acc: _Acc) -> ImpactStart:
+        """The start of the contact ``acc``."""
         return ImpactStart(
             t_start=acc.t_on0 + self._off0,
             pose=acc.pose_start,

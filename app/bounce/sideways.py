@@ -92,10 +92,12 @@ def contact_point(
 
 
 def _t3(v: FloatArray) -> tuple[float, float, float]:
+    """A 3-vector as floats (the records' form)."""
     return (float(v[0]), float(v[1]), float(v[2]))
 
 
 def _t2(v: FloatArray) -> tuple[float, float]:
+    """The first two components as floats (x, y; rx, ry)."""
     return (float(v[0]), float(v[1]))
 
 
