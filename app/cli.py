@@ -153,7 +153,7 @@ def cmd_sweep(args: argparse.Namespace) -> int:
 
 
 def cmd_serve(args: argparse.Namespace) -> int:
-    from app.station.serve import serve
+    from app.serve import serve
 
     return serve(
         plant=args.plant,

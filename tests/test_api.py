@@ -189,7 +189,7 @@ def test_websocket_streams_state_force_and_events(client: TestClient) -> None:
     assert max(forces) > 1.0  # the impact shows in the force trace
     assert msg["ball"] is not None and len(msg["platform_pose"]) == 6
     # states in order, and no event sent twice (the rate, >= 20 Hz, is measured by
-    # python -m app.station.bench, not asserted here)
+    # python -m benchmarks.station_loop, not asserted here)
     assert all(b >= a for a, b in itertools.pairwise(seqs)) and seqs[-1] > seqs[0]
     assert len(event_ids) == len(set(event_ids))
 

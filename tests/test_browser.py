@@ -17,8 +17,8 @@ from typing import Any
 
 import pytest
 
-from app.station.bench import CHROMIUM as CHROMIUM_PATH
-from app.station.bench import CHROMIUM_ARGS  # one launch setup for the test and the benchmark
+from benchmarks.station_loop import CHROMIUM as CHROMIUM_PATH
+from benchmarks.station_loop import CHROMIUM_ARGS  # one launch setup for the test and the benchmark
 
 CHROMIUM = Path(CHROMIUM_PATH)
 PIN = "640218"
@@ -46,7 +46,7 @@ def _station_settings() -> Any:
 
 @pytest.fixture(scope="module")
 def station_url() -> Iterator[str]:
-    from app.station.serve import BackgroundServer, build_station
+    from app.serve import BackgroundServer, build_station
 
     server = BackgroundServer(build_station(_station_settings())).start()
     try:
@@ -147,7 +147,7 @@ def test_kiosk_comes_back_by_itself_after_a_station_restart() -> None:
     in the background: the kiosk reloads the scene for the new station by itself."""
     from playwright.sync_api import expect, sync_playwright
 
-    from app.station.serve import BackgroundServer, build_station, free_port
+    from app.serve import BackgroundServer, build_station, free_port
 
     port = free_port()
 

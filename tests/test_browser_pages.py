@@ -11,7 +11,7 @@ from pathlib import Path
 
 import pytest
 
-from app.station.bench import CHROMIUM, CHROMIUM_ARGS
+from benchmarks.station_loop import CHROMIUM, CHROMIUM_ARGS
 from tests.support.served import PIN, served
 from tests.test_browser import canvas_is_drawn
 

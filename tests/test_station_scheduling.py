@@ -14,7 +14,7 @@ from app.station.settings import StationSettings
 
 _CHILD = """
 import json, os, sys
-from app.station.serve import apply_process_nice
+from app.serve import apply_process_nice
 from app.station.settings import StationSettings
 s = StationSettings.without_env_file(**json.loads(sys.argv[1]))
 said = apply_process_nice(s)

@@ -3,7 +3,7 @@
 Why: in one Python process the loop thread shares the GIL with uvicorn, the telemetry
 WebSocket and viser. On a loaded 2-core machine a thread holding the GIL is descheduled
 by other processes, and the SCHED_FIFO loop thread waits for it (priority inversion):
-loop period p99 2.8-3.5 ms, max 10-100 ms measured with ``python -m app.station.bench``.
+loop period p99 2.8-3.5 ms, max 10-100 ms measured with ``python -m benchmarks.station_loop``.
 In its own process the loop is the only Python thread there; it talks to the server
 process over a socket pair, never blocking on it.
 

@@ -128,7 +128,7 @@ class StationSettings(BaseSettings):
     server_priority: int = Field(10, ge=0, le=98)
     """SCHED_FIFO priority of the server process's threads (API, telemetry, scene), below
     the loop's ``realtime_priority``; 0: normal scheduling at ``process_nice``. Measured
-    with ``python -m app.station.bench`` beside the software-rendered kiosk: at niceness
+    with ``python -m benchmarks.station_loop`` beside the software-rendered kiosk: at niceness
     -5 the state waits up to 50 ms in the server at p99, at priority 10 about 11 ms.
     Applied only with ``realtime`` (same permission)."""
     telemetry_hz: float = Field(50.0, ge=20.0, le=100.0)  # 20 ms: half the latency budget

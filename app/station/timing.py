@@ -18,7 +18,7 @@ def hold_cpu_wake_latency(us: int, device: str = CPU_LATENCY_DEVICE) -> tuple[in
 
     Why: with the booth's browser running, a loop whose CPU had halted woke late (the
     periods over 1.2 ms were 1.4 % of them) and ran its ticks 2x slower; with the CPUs
-    polling, 0.2 % (``python -m app.station.bench``). Costs power while idle."""
+    polling, 0.2 % (``python -m benchmarks.station_loop``). Costs power while idle."""
     try:
         fd = os.open(device, os.O_WRONLY)
     except OSError as exc:

@@ -6,7 +6,7 @@ from collections.abc import Iterator
 from contextlib import contextmanager
 from typing import Any
 
-from app.station.serve import BackgroundServer, assemble_station
+from app.serve import BackgroundServer, assemble_station
 from app.station.settings import StationSettings
 from tests.conftest import ScriptedLoop, lumped_like_spec
 

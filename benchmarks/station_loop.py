@@ -1,6 +1,6 @@
 """Benchmark of the live station under booth load.
 
-``python -m app.station.bench [--minutes 5] [--plant lumped] [--rate 20] [--floor]``
+``python -m benchmarks.station_loop [--minutes 5] [--plant lumped] [--rate 20] [--floor]``
 
 This process runs the station as ``tflex serve`` does (loop process with SCHED_FIFO when
 permitted and the CPUs held out of deep idle states, the server process's threads at
@@ -278,7 +278,7 @@ def _steal_ms() -> dict[str, float]:
 
 
 def main(argv: list[str] | None = None) -> int:
-    ap = argparse.ArgumentParser(prog="python -m app.station.bench", description=__doc__)
+    ap = argparse.ArgumentParser(prog="python -m benchmarks.station_loop", description=__doc__)
     ap.add_argument("--minutes", type=float, default=5.0)
     ap.add_argument("--plant", default="lumped", choices=["lumped", "hexapod"])
     ap.add_argument("--rate", type=float, default=20.0, help="API requests per second")
@@ -319,7 +319,7 @@ def main(argv: list[str] | None = None) -> int:
         booth_client(args.client, args.pin, seconds, args.rate, args.role)
         return 0
 
-    from app.station.serve import (
+    from app.serve import (
         BackgroundServer,
         apply_process_nice,
         build_station,
@@ -345,7 +345,7 @@ def main(argv: list[str] | None = None) -> int:
     server = BackgroundServer(station).start()
     rt = station.runtime
     print(f"station {server.url} ({args.plant}, {nice}); booth load for {args.minutes} min")
-    base = [sys.executable, "-m", "app.station.bench", "--client", server.url, "--pin", pin]
+    base = [sys.executable, "-m", "benchmarks.station_loop", "--client", server.url, "--pin", pin]
     base += ["--minutes", str(args.minutes), "--rate", str(args.rate)]
     roles = ["ws", "http" if args.no_browser else "pages"]  # pages: browser + API load
     if args.floor:
