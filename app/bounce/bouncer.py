@@ -36,8 +36,8 @@ method of :class:`~app.bounce.sideways.Sideways`, all run at the contact end::
                                                                           v
                                                             SetpointHorizon (z, x, rx, ry)
 
-Timing: the backward estimate runs on :class:`~app.bounce.impacts.ImpactStart`; the
-plan for the next bounce is decided on :class:`~app.bounce.impacts.Impact` (the end of
+Timing: the backward estimate runs on :class:`~app.bounce.events.ImpactStart`; the
+plan for the next bounce is decided on :class:`~app.bounce.events.Impact` (the end of
 the contact, after the padding), and starts one tick after that sample from the
 commanded platform state (position, velocity, acceleration of the plan being executed),
 so the setpoint stream stays continuous while the platform is still decelerating. If no
