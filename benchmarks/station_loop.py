@@ -27,6 +27,7 @@ from __future__ import annotations
 
 import argparse
 import contextlib
+import dataclasses
 import functools
 import json
 import os
@@ -277,7 +278,11 @@ def _steal_ms() -> dict[str, float]:
     return out
 
 
-def main(argv: list[str] | None = None) -> int:
+_Measured = tuple[Any, dict[str, Any], dict[str, float]]
+"""Loop statistics, the booth clients' results, the host's steal time per CPU."""
+
+
+def _parser() -> argparse.ArgumentParser:
     ap = argparse.ArgumentParser(prog="python -m benchmarks.station_loop", description=__doc__)
     ap.add_argument("--minutes", type=float, default=5.0)
     ap.add_argument("--plant", default="lumped", choices=["lumped", "hexapod"])
@@ -310,15 +315,15 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--client", help=argparse.SUPPRESS)  # URL: run the booth side
     ap.add_argument("--pin", help=argparse.SUPPRESS)
     ap.add_argument("--role", default="pages", help=argparse.SUPPRESS)
-    args = ap.parse_args(argv)
-    seconds = args.minutes * 60.0
-    if args.role == "floor":
-        floor_loop(seconds)
-        return 0
-    if args.client:
-        booth_client(args.client, args.pin, seconds, args.rate, args.role)
-        return 0
+    ap.add_argument("--json", metavar="FILE", help="write the figures as JSON")
+    return ap
 
+
+def _measure(
+    args: argparse.Namespace, seconds: float
+) -> tuple[Any, dict[str, Any], dict[str, float]]:
+    """The station with the booth load for ``seconds``: its loop statistics, the booth
+    clients' results and the host's steal time per CPU."""
     from app.serve import (
         BackgroundServer,
         apply_process_nice,
@@ -402,6 +407,10 @@ def main(argv: list[str] | None = None) -> int:
             if ch.poll() is None:
                 ch.kill()
         server.stop()
+    return stats, result, steal
+
+
+def _report(stats: Any, result: dict[str, Any], steal: dict[str, float]) -> None:
     print(f"loop scheduling: {stats.scheduling}")
     print(
         f"loop period over {stats.count} ticks: mean {stats.mean_ms:.4f} ms, "
@@ -449,6 +458,22 @@ def main(argv: list[str] | None = None) -> int:
         "targets (p99 <= 1.2 ms, max <= 5 ms, telemetry p99 <= 50 ms): "
         + ("met" if ok else "NOT met")
     )
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = _parser().parse_args(argv)
+    seconds = args.minutes * 60.0
+    if args.role == "floor":
+        floor_loop(seconds)
+        return 0
+    if args.client:
+        booth_client(args.client, args.pin, seconds, args.rate, args.role)
+        return 0
+    stats, result, steal = _measure(args, seconds)
+    _report(stats, result, steal)
+    if args.json:
+        figures = {"loop": dataclasses.asdict(stats), "booth": result, "steal_ms": steal}
+        Path(args.json).write_text(json.dumps(figures, indent=2, default=str) + "\n")
     return 0
 
 
