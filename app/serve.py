@@ -8,7 +8,6 @@ use it); :func:`serve` builds, prints the addresses, the PIN and the settings, a
 from __future__ import annotations
 
 import gc
-import os
 import socket
 import sys
 from collections.abc import Callable
@@ -22,6 +21,7 @@ from fastapi import FastAPI
 from app.api import create_app
 from app.api.connections import ConnectionBook, protocol_for, raise_fd_limit
 from app.plant import PlantSpec
+from app.realtime import process_scheduling
 from app.scene import HexapodShape, PlateShape, StationScene
 from app.station.process import LoopProcess
 from app.station.runtime import AttractPlan, RuntimeView, StationLoop, StationRuntime
@@ -174,20 +174,10 @@ def apply_process_nice(settings: StationSettings) -> str:
     SCHED_FIFO at ``server_priority`` with ``realtime`` (below the loop, ahead of the kiosk
     browser and everything else on the booth PC), else the niceness ``process_nice``. The
     loop process (started later, inheriting it) raises itself to the loop's priority."""
-    if settings.realtime and settings.server_priority > 0:
-        try:
-            os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(settings.server_priority))
-            return f"SCHED_FIFO priority {settings.server_priority}"
-        except (PermissionError, OSError, AttributeError):
-            pass  # not permitted: niceness, as without realtime
-    if settings.process_nice == 0:
-        return "niceness 0"
-    try:
-        now = os.nice(0)
-        os.nice(settings.process_nice - now)
-        return f"niceness {os.nice(0)}"
-    except PermissionError:
-        return f"niceness {os.nice(0)} (lowering to {settings.process_nice} not permitted)"
+    return process_scheduling(
+        settings.server_priority if settings.realtime and settings.server_priority > 0 else None,
+        settings.process_nice,
+    )
 
 
 def serve(

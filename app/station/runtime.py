@@ -36,11 +36,12 @@ from typing import Any, Literal, Protocol
 import numpy as np
 
 from app.plant import Fault, PlantSpec
+from app.realtime import hold_cpu_wake_latency as hold_cpu_wake_latency
+from app.realtime import request_fifo
 from app.station.limits import OperatorLimits
 from app.station.startup import LATE_PERIODS, StartUp, behind_ns
 from app.station.timing import SLOW_TICK_NS, LatencyHistogram, SlowTick
 from app.station.timing import PeriodStats as PeriodStats
-from app.station.timing import hold_cpu_wake_latency as hold_cpu_wake_latency
 
 Mode = Literal["1d", "2d"]
 
@@ -450,11 +451,7 @@ class StationRuntime:
         if not self._realtime:
             self.scheduling = "normal (realtime disabled in settings)"
             return
-        try:
-            os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(self._priority))
-            self.scheduling = f"SCHED_FIFO priority {self._priority}"
-        except (PermissionError, OSError, AttributeError) as exc:
-            self.scheduling = f"normal (SCHED_FIFO not permitted: {exc})"
+        _, self.scheduling = request_fifo(self._priority)
         if self._cpu_idle_poll and self._cpu_latency_fd is None:
             self._cpu_latency_fd, how = hold_cpu_wake_latency(0)
             self.scheduling += f"; {how}"

@@ -1,34 +1,11 @@
-"""The loop's timing: period and compute-time statistics, slow ticks, and the CPUs' idle
-states held shallow while the loop runs."""
+"""The loop's timing: period and compute-time statistics and slow ticks (the CPUs' idle
+states are held shallow by :func:`app.realtime.hold_cpu_wake_latency`)."""
 
 from __future__ import annotations
 
-import os
 from dataclasses import dataclass
 
 import numpy as np
-
-CPU_LATENCY_DEVICE = "/dev/cpu_dma_latency"
-
-
-def hold_cpu_wake_latency(us: int, device: str = CPU_LATENCY_DEVICE) -> tuple[int | None, str]:
-    """Ask the kernel (PM QoS, ``device``) to keep every CPU in idle states that wake
-    within ``us`` microseconds, for as long as the returned descriptor stays open; 0
-    means the polling idle state. Returns (descriptor or None, what was done).
-
-    Why: with the booth's browser running, a loop whose CPU had halted woke late (the
-    periods over 1.2 ms were 1.4 % of them) and ran its ticks 2x slower; with the CPUs
-    polling, 0.2 % (``python -m benchmarks.station_loop``). Costs power while idle."""
-    try:
-        fd = os.open(device, os.O_WRONLY)
-    except OSError as exc:
-        return None, f"CPU idle states as the OS sets them ({device}: {exc.strerror})"
-    try:
-        os.write(fd, us.to_bytes(4, "little", signed=True))
-    except OSError as exc:
-        os.close(fd)
-        return None, f"CPU idle states as the OS sets them ({device}: {exc.strerror})"
-    return fd, f"CPUs held in idle states waking within {us} us"
 
 
 class LatencyHistogram:
