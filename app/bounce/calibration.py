@@ -39,7 +39,8 @@ from typing import Any
 import numpy as np
 
 from app.bounce.ballistics import fall, launch_from_flight_time
-from app.bounce.impacts import Impact
+from app.bounce.events import Impact
+from app.constants import G
 from app.plant import FloatArray
 
 V_T_GRID: tuple[float, ...] = (
@@ -171,7 +172,7 @@ class CalibrationEstimate:
 @dataclass(frozen=True, slots=True)
 class CalibrationParams:
     m_b: float = 0.057
-    g: float = 9.81
+    g: float = G
     window: int = 20
     """bounces in the least-squares window (older ones are forgotten)"""
     min_bounces: int = 3

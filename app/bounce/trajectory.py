@@ -44,6 +44,7 @@ from typing import TypeGuard
 import numpy as np
 from ruckig import InputParameter, Result, Ruckig, Trajectory
 
+from app.constants import G
 from app.plant import FloatArray
 
 
@@ -463,7 +464,7 @@ def thesis_profile_feasibility(
     a_max: float,
     sigma: float,
     k_sigma: float = 1.0,
-    g: float = 9.81,
+    g: float = G,
     stroke: float = 0.1,
 ) -> ThesisProfile:
     """Appendix B's profile with its sign slip fixed, for a bounce from apex ``z_prev``
