@@ -139,24 +139,7 @@ def chain_state(
     v, w = xi[:, None, :3], xi[:, None, 3:]
     va = v + cross(w, st.arms)
     qd = np.einsum("nlij,nlj->nli", rows, va)
-    # velocity-product acceleration of the rod tip (q_dd = 0), derived in the docstring:
-    # w1 x (w1 x cb) = -th_dot^2 cb (u is a unit vector normal to the crank), and the
-    # cross products of the turned frame vectors follow from those of the fixed ones:
-    # u x (Rc v) = Rc (u x v) = cos K v + sin K^2 v, a1 x a2 = n0, a1 x n0 = -a2
-    td, ad, bd = qd[..., 0:1], qd[..., 1:2], qd[..., 2:3]
-    UW = c * KV + s * KKV  # u x (a1w, a2c, n0w)
-    ca, sa = np.cos(alpha)[..., None], np.sin(alpha)[..., None]
-    u_a2w = ca * UW[..., 1, :] + sa * UW[..., 2, :]
-    a1w_a2w = ca * n0w - sa * a2c
-    wdot3 = ad * td * UW[..., 0, :] + bd * (td * u_a2w + ad * a1w_a2w)
-    w3 = td * u + ad * a1w + bd * a2w
-    cb = st.tips - desc.base_points
-    bias = (
-        -(td * td) * cb
-        + cross(wdot3, ln)
-        + w3 * dot(w3, ln)[..., None]
-        - ln * dot(w3, w3)[..., None]
-    )
+    bias = _tip_bias(desc, st, qd, (c, s), alpha, (a1w, a2c, n0w, a2w), ln)
     centripetal = w * dot(w, st.arms)[..., None] - st.arms * dot(w, w)[..., None]
     if twist_rate is None:
         if theta_dd is None:
@@ -175,6 +158,41 @@ def chain_state(
     qdd = np.einsum("nlij,nlj->nli", rows, acc)
     q = np.stack([st.theta, alpha, beta], -1)
     return ChainState(st, J, q, qd, qdd, rows, xid, Jinv)
+
+
+def _tip_bias(
+    desc: TFlexDescription,
+    st: LegState,
+    qd: FloatArray,
+    cos_sin: tuple[FloatArray, FloatArray],
+    alpha: FloatArray,
+    frame: tuple[FloatArray, FloatArray, FloatArray, FloatArray],
+    ln: FloatArray,
+) -> FloatArray:
+    """Velocity-product acceleration of the rod tip (q_dd = 0), derived in
+    :func:`chain_state`'s docstring: ``w1 x (w1 x cb) = -th_dot^2 cb`` (u is a unit vector
+    normal to the crank), and the cross products of the turned frame vectors follow from
+    those of the fixed ones: ``u x (Rc v) = Rc (u x v) = cos K v + sin K^2 v``,
+    ``a1 x a2 = n0``, ``a1 x n0 = -a2``."""
+    c, s = cos_sin
+    a1w, a2c, n0w, a2w = frame
+    _V, KV, KKV = desc.crank_frames
+    u = desc.hinge_axes
+    td, ad, bd = qd[..., 0:1], qd[..., 1:2], qd[..., 2:3]
+    UW = c * KV + s * KKV  # u x (a1w, a2c, n0w)
+    ca, sa = np.cos(alpha)[..., None], np.sin(alpha)[..., None]
+    u_a2w = ca * UW[..., 1, :] + sa * UW[..., 2, :]
+    a1w_a2w = ca * n0w - sa * a2c
+    wdot3 = ad * td * UW[..., 0, :] + bd * (td * u_a2w + ad * a1w_a2w)
+    w3 = td * u + ad * a1w + bd * a2w
+    cb = st.tips - desc.base_points
+    bias: FloatArray = (
+        -(td * td) * cb
+        + cross(wdot3, ln)
+        + w3 * dot(w3, ln)[..., None]
+        - ln * dot(w3, w3)[..., None]
+    )
+    return bias
 
 
 class TFlexDynamics:
