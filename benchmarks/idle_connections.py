@@ -18,6 +18,7 @@ from __future__ import annotations
 import argparse
 import contextlib
 import http.client
+import resource
 import socket
 import threading
 import time
@@ -130,15 +131,19 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--nofile", type=int, default=65536)
     ap.add_argument("--slow", type=int, default=20, help="slow-header connections")
     args = ap.parse_args(argv)
-    with station(nofile=args.nofile) as st:
+    nofile = min(args.nofile, resource.getrlimit(resource.RLIMIT_NOFILE)[1])
+    with station(nofile=nofile) as st:
         token = st.login()
         floor, floor_failed = operator(st, token, args.requests)
         print(f"floor: no idle connections: {summary(floor)}, {floor_failed} failed")
         with Idlers(st.port, args.idle) as idlers:
             times, failed = operator(st, token, args.requests)
-            _, info = st.request("/api/info")
+            try:
+                _, info = st.request("/api/info")
+            except OSError as exc:  # a station out of descriptors answers nobody
+                info = {"http": f"GET /api/info failed: {exc}"}
         print(
-            f"{args.idle} idle connections (server fd limit {args.nofile}): operator "
+            f"{args.idle} idle connections (server fd limit {nofile}): operator "
             f"Arm/Stop/Reset {summary(times)}, {failed} of {len(times)} failed; "
             f"idle ones closed by the server and reopened: {idlers.reopened}; "
             f"server's connections then: {info.get('http')}"
