@@ -1,4 +1,4 @@
-"""The bouncer in closed loop with the numpy plants of ``test_bounce_sim``: the apex
+"""The bouncer in closed loop with the numpy plants of ``tests.support.bounce_sim``: the apex
 converges to the reference, a saturated start climbs, batch size changes nothing, a lost
 ball returns the platform to neutral, bad input changes nothing."""
 
@@ -13,7 +13,7 @@ from pydantic import ValidationError
 from app.bounce.bouncer import Apex, BounceEstimate, BounceParams, Bouncer, Lost
 from app.bounce.impacts import Impact, ImpactStart
 from app.plant import PlatformLimits, PlatformStates
-from tests.test_bounce_sim import BallPlant, IdealCorPlant, Loop, true_apexes
+from tests.support.bounce_sim import BallPlant, IdealCorPlant, Loop, true_apexes
 
 LIMITS = PlatformLimits(stroke=(0.1, 0.1, 0.1), tilt=0.2, velocity=2.0, acceleration=39.0)
 TICK = 1e-3

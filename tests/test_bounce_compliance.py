@@ -21,8 +21,8 @@ from app.bounce.compliance import TiltCompliance, moment_impulse
 from app.bounce.impacts import DetectorState, Impact, ImpactDetector
 from app.bounce.law3d import Law3D, Law3DInput, impact_outgoing
 from app.plant import FloatArray, PlatformStates
+from tests.support.bounce_sim import IdealCorPlant3D, Loop, _rot
 from tests.test_bounce_sideways import LIMITS, TILT, landing_errors, landings
-from tests.test_bounce_sim import IdealCorPlant3D, Loop, _rot
 
 H = 1e-3
 

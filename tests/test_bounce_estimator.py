@@ -1,7 +1,7 @@
 """Estimation blocks against simulated ground truth (physics.md, "Estimation").
 
 Ground truth comes from numerical integration (scipy's solve_ivp, and the numpy ball plant
-of ``test_bounce_sim``), never from the formulas under test.
+of ``tests.support.bounce_sim``), never from the formulas under test.
 """
 
 from __future__ import annotations
@@ -31,7 +31,7 @@ from app.bounce.estimator import (
 from app.bounce.impacts import DetectorState, Impact, ImpactDetector
 from app.constants import G
 from app.plant import FloatArray, SetpointHorizon
-from tests.test_bounce_sim import BallPlant, Samples, free_parabola, true_contacts
+from tests.support.bounce_sim import BallPlant, Samples, free_parabola, true_contacts
 
 
 def _fly(z_o: float, v_o: float, z_n: float, v_t: float = math.inf) -> tuple[float, float, float]:

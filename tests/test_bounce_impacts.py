@@ -16,7 +16,7 @@ from app.bounce.baseline import BaselineScan, signal_rows
 from app.bounce.impacts import DetectorState, Impact, ImpactDetector, ImpactStart
 from app.constants import G
 from app.plant import FloatArray, PlatformStates
-from tests.test_bounce_sim import BallPlant, free_parabola, true_contacts
+from tests.support.bounce_sim import BallPlant, free_parabola, true_contacts
 
 H = 1e-3
 

@@ -1,5 +1,5 @@
 """Sideways bouncing (modes 2d and 3d) in closed loop with the ideal-COR 3D ball plant of
-``test_bounce_sim``: landings on target, apex on reference, the tilt within its limit; the
+``tests.support.bounce_sim``: landings on target, apex on reference, the tilt within its limit; the
 thesis's 2D law on the same case for comparison. The sideways stages' geometry with fixed
 inputs: the rotation of a rotation vector, the contact point from the moments."""
 
@@ -16,7 +16,7 @@ from app.bounce.bouncer import BounceEstimate, BounceParams, Bouncer, Lost
 from app.bounce.sideways import contact_point, rotation_matrix
 from app.geometry import rotvec_to_matrix
 from app.plant import PlatformLimits
-from tests.test_bounce_sim import IdealCorPlant3D, Loop, true_contacts
+from tests.support.bounce_sim import IdealCorPlant3D, Loop, true_contacts
 
 TILT = math.radians(11.5)
 LIMITS = PlatformLimits(stroke=(0.1, 0.1, 0.1), tilt=TILT, velocity=2.0, acceleration=39.0)
