@@ -232,3 +232,19 @@ class Plant(Protocol):
         ...
 
     def close(self) -> None: ...
+
+
+@runtime_checkable
+class PacedPlant(Protocol):
+    """A plant whose :meth:`Plant.read` waits for its samples (the robot's, over the
+    bridge): they are the loop's clock, so a loop on it does not sleep between ticks."""
+
+    paces_loop: bool
+
+
+@runtime_checkable
+class LinkStats(Protocol):
+    """A plant behind a link (the bridge) that counts its traffic: :meth:`stats` returns a
+    dataclass of numbers (loss, latency, jitter, garbage and foreign datagrams...)."""
+
+    def stats(self) -> object: ...

@@ -5,11 +5,11 @@ from __future__ import annotations
 import math
 import warnings
 from dataclasses import dataclass
-from typing import Any
 
 import numpy as np
 import pytest
 
+from app.bounce.events import Apex, BounceEstimate, BouncerEvent, Impact, Lost
 from app.constants import G
 from app.plant import Fault, PlantSpec, PlatformLimits, PlatformStates, SampleBatch, Truth
 
@@ -24,35 +24,24 @@ with warnings.catch_warnings():
 class ScriptTick:
     batch: SampleBatch
     states: PlatformStates
-    events: tuple[Any, ...]
+    events: tuple[BouncerEvent, ...]
     faults: tuple[Fault, ...]
 
 
-@dataclass(frozen=True)
-class ImpactEvent:
-    t_start: float
-    t_end: float
-    impulse: float
-    peak: float
+def impact_event(t_start: float, t_end: float, impulse: float, peak: float) -> Impact:
+    """A completed contact at the platform's neutral pose, centred, with no sideways force."""
+    still = np.zeros(6)
+    return Impact(
+        t_start, t_end, impulse, 0.0, peak, (0.0, 0.0), still, still, still, still, False, 0.0
+    )
 
 
-@dataclass(frozen=True)
-class ApexEvent:
-    t: float
-    apex: float
-
-
-@dataclass(frozen=True)
-class BounceEstimate:
-    t_o: float
-    z_o: float
-    v_o: float
-
-
-@dataclass(frozen=True)
-class LostEvent:
-    t: float
-    reason: str
+def estimate_event(t_o: float, z_o: float, v_o: float) -> BounceEstimate:
+    """A bounce's estimate that leaves at ``t_o`` from ``z_o`` at ``v_o`` (the rest zeros)."""
+    return BounceEstimate(
+        0, t_o, t_o, -v_o, -v_o, v_o, -v_o, 0.0, 0.0, 0.0, 1.0, 1.0, v_o, 0.0, 0.0, 0.0,
+        False, True, "", 0.0, 0.0, z_o, False,
+    )  # fmt: skip
 
 
 class ScriptedLoop:
@@ -101,24 +90,24 @@ class ScriptedLoop:
     def step(self) -> ScriptTick:
         h = self.spec.tick
         self.t += h
-        events: list[Any] = []
+        events: list[BouncerEvent] = []
         force = 0.0
         if self.z is not None:
             v_old = self.v
             self.v -= G * h
             self.z += self.v * h
             if v_old > 0 >= self.v:
-                events.append(ApexEvent(self.t, self.z))
+                events.append(Apex(self.t, self.z, self.ref))
             if self.z <= 0:
                 self.bounces += 1
                 v_o = math.sqrt(2 * G * self.ref)
                 impulse = 0.057 * (v_o - self.v)
                 force = impulse / 0.015
-                events.append(ImpactEvent(self.t - 0.015, self.t, impulse, force))
-                events.append(BounceEstimate(self.t, 0.0, v_o))
+                events.append(impact_event(self.t - 0.015, self.t, impulse, force))
+                events.append(estimate_event(self.t, 0.0, v_o))
                 self.z, self.v = 0.0, v_o
                 if self.lose_after is not None and self.bounces >= self.lose_after:
-                    events.append(LostEvent(self.t, "scripted"))
+                    events.append(Lost(self.t, "scripted"))
                     self.z = None
         t = np.array([self.t])
         q = np.zeros((1, 6))

@@ -23,6 +23,7 @@ import numpy as np
 
 from app.bounce.bouncer import BounceParams, Bouncer
 from app.bounce.calibration import OnlineCalibration
+from app.bounce.events import BouncerEvent
 from app.plant import Fault, Plant, PlatformStates, SampleBatch, SetpointHorizon
 from app.plants import implied_by_mode, implied_controller, make_plant, plant_for_mode
 from app.sensing import SensingBlock, sensing_for
@@ -35,7 +36,7 @@ class LoopTick:
 
     batch: SampleBatch
     states: PlatformStates
-    events: tuple[Any, ...]
+    events: tuple[BouncerEvent, ...]
     faults: tuple[Fault, ...]
     plan: SetpointHorizon | None = None
     """The guarded plan issued in this iteration, if any."""

@@ -22,8 +22,10 @@ period statistics, submit) that the API and the scene use. Its reader thread pol
 ring every ``POLL_S`` and takes the socket's messages as they come; the frames in the
 ring are taken before an answer, so a caller sees the effect of its request.
 
-A frame is a tuple of plain values (the snapshot through :func:`snapshot_to_wire`):
-pickling the dataclasses themselves cost 20 us a frame here, the tuple 5 us.
+A frame is a tuple of plain values (the snapshot through :func:`snapshot_to_wire`, one
+value a field of :class:`~app.station.telemetry.Snapshot`): pickling the dataclasses
+themselves cost 20 us a frame here, the tuple 5 us. Both sides keep the buffers in a
+:class:`~app.station.telemetry.Telemetry`.
 """
 
 from __future__ import annotations
@@ -46,19 +48,15 @@ from typing import Any
 import numpy as np
 
 from app.plant import Fault, PlantSpec
+from app.station.attract import AttractPlan
 from app.station.limits import OperatorLimits
 from app.station.ring import FrameRing
-from app.station.runtime import (
-    AttractPlan,
-    ForceTrace,
-    OperatorSettings,
-    Outcome,
-    PeriodStats,
-    Request,
-    Snapshot,
-    StationRuntime,
-    StationState,
-)
+from app.station.runtime import StationRuntime
+from app.station.state import OperatorSettings, Outcome, Request, StationState
+from app.station.telemetry import Snapshot, Telemetry
+from app.station.telemetry import snapshot_from_wire as snapshot_from_wire
+from app.station.telemetry import snapshot_to_wire as snapshot_to_wire
+from app.station.timing import PeriodStats
 
 _HEADER = struct.Struct("!I")
 PUBLISH_S = 0.01
@@ -82,54 +80,6 @@ POLL_S = 0.004
 the telemetry latency (budget 50 ms), 250 wake-ups a second of the server process."""
 RING_BYTES = 1 << 22
 """4 MiB: a minute of frames (about 600 bytes at 100 Hz) if the server stops reading."""
-
-
-def snapshot_to_wire(s: Snapshot) -> tuple[Any, ...]:
-    """The snapshot as a tuple of plain values, in field order (state as its name,
-    settings and faults as tuples)."""
-    st = s.settings
-    return (
-        s.seq,
-        s.wall_time,
-        s.plant_time,
-        str(s.state),
-        (st.mode, st.drop_height, st.reference_height, st.x_target),
-        s.bounces,
-        s.last_apexes,
-        s.platform_pose,
-        s.ball_position,
-        s.joints,
-        s.ball_flight,
-        s.contact_force,
-        tuple((f.code, f.message, f.severity) for f in s.faults),
-        s.attract,
-        s.allowed,
-        s.awaiting_pin,
-        s.link,
-    )
-
-
-def snapshot_from_wire(v: tuple[Any, ...]) -> Snapshot:
-    """The inverse of :func:`snapshot_to_wire`."""
-    return Snapshot(
-        seq=v[0],
-        wall_time=v[1],
-        plant_time=v[2],
-        state=StationState(v[3]),
-        settings=OperatorSettings(*v[4]),
-        bounces=v[5],
-        last_apexes=v[6],
-        platform_pose=v[7],
-        ball_position=v[8],
-        joints=v[9],
-        ball_flight=v[10],
-        contact_force=v[11],
-        faults=tuple(Fault(*f) for f in v[12]),
-        attract=v[13],
-        allowed=v[14],
-        awaiting_pin=v[15],
-        link=v[16],
-    )
 
 
 def _frame(obj: object) -> bytes:
@@ -266,8 +216,7 @@ class _Publisher:
         """The frame since the last one, pickled: (snapshot wire tuple, events, force
         times, forces, apexes, period statistics or None)."""
         t, f, self.force_cursor = rt.force_trace.since(self.force_cursor)
-        with rt._events_lock:
-            events = [(s, rec) for s, rec in rt._events if s > self.event_seq]
+        events = rt.telemetry.numbered_since(self.event_seq)
         if events:
             self.event_seq = events[-1][0]
         apexes = [a for a in rt.apex_history() if a[0] > self.apex_t]
@@ -394,13 +343,10 @@ class LoopProcess:
         self.spec: PlantSpec = spec
         self.limits = OperatorLimits.from_spec(spec)
         self.period_s = period_s
-        self.force_trace = ForceTrace(max(16, int(4.0 / period_s)))
+        self.telemetry = Telemetry(max(16, int(4.0 / period_s)))
+        self.force_trace = self.telemetry.force_trace
         self._snapshot: Snapshot = snap
-        self._events: deque[tuple[int, dict[str, Any]]] = deque(maxlen=512)
-        self._event_seq = 0
-        self._apexes: deque[tuple[float, float, float]] = deque(maxlen=50)
         self._stats = PeriodStats(0, 0.0, 0.0, 0.0, 0.0, 0, 0.0, "not started")
-        self._lock = threading.Lock()
         self._send_lock = threading.Lock()
         self._futures: dict[int, Future[Outcome]] = {}
         self._next_id = 0
@@ -422,14 +368,13 @@ class LoopProcess:
 
     @property
     def event_seq(self) -> int:
-        return self._event_seq
+        return self.telemetry.event_seq
 
     def events_since(self, seq: int) -> tuple[list[dict[str, Any]], int]:
-        with self._lock:
-            return [rec for s, rec in self._events if s > seq], self._event_seq
+        return self.telemetry.events_since(seq)
 
     def apex_history(self) -> list[tuple[float, float, float]]:
-        return list(self._apexes)
+        return self.telemetry.apex_history()
 
     def period_stats(self) -> PeriodStats:
         return self._stats
@@ -529,11 +474,8 @@ class LoopProcess:
         snap, events, force_t, force_f, apexes, stats = frame
         if force_t:
             self.force_trace.extend(np.asarray(force_t), np.asarray(force_f))
-        if events:
-            with self._lock:
-                self._events.extend(events)
-                self._event_seq = events[-1][0]
-        self._apexes.extend(apexes)
+        self.telemetry.add_events(events)
+        self.telemetry.add_apexes(apexes)
         if stats is not None:
             self._stats = stats
         self._snapshot = snapshot_from_wire(snap)

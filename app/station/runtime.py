@@ -1,26 +1,18 @@
-"""The live station: the control loop in its own thread at 1 kHz, the operator state
-machine, and the telemetry that the API, the WebSocket and the scene read.
+"""The live station: the control loop in its own thread at 1 kHz and the operator state
+machine around it (:mod:`app.station.state`), publishing the telemetry
+(:mod:`app.station.telemetry`) that the API, the WebSocket and the scene read; attract mode
+decides in :mod:`app.station.attract`, the real-time OS calls are :mod:`app.realtime`'s.
 
 Threads (design.md "Blocks, contracts, threads"): the loop thread owns the control loop
 and every piece of controller state. Everything else only *asks*: :meth:`StationRuntime.submit`
 puts a request on a queue, the loop applies it at the next tick boundary and resolves
 the returned future with an :class:`Outcome`. Readers take the latest
 :class:`Snapshot` (one attribute read) and copy ring buffers under a short lock.
-
-States::
-
-    idle --arm--> armed --drop--> bouncing --lost--> lost  --reset--> idle
-                    |  (robot: first impact)   \\--stop--> stopped --reset--> idle
-                    \\--stop--> stopped
-    any --fault(error)--> fault --reset--> idle   (while starting: shown only, see startup)
-    any --estop (operator or fault severity "estop")--> estop --reset--> idle
 """
 
 from __future__ import annotations
 
 import contextlib
-import dataclasses
-import enum
 import math
 import os
 import queue
@@ -30,20 +22,31 @@ import traceback
 from collections import deque
 from collections.abc import Callable, Sequence
 from concurrent.futures import Future
-from dataclasses import dataclass, field
-from typing import Any, Literal, Protocol
+from typing import Any, Protocol, runtime_checkable
 
-import numpy as np
-
-from app.plant import Fault, PlantSpec
+from app.bounce.events import Apex, BounceEstimate, BouncerEvent, Impact, Lost
+from app.plant import Fault, LinkStats, PacedPlant, Plant, PlantSpec
 from app.realtime import hold_cpu_wake_latency as hold_cpu_wake_latency
 from app.realtime import request_fifo
+from app.station.attract import AttractMode
+from app.station.attract import AttractPlan as AttractPlan
 from app.station.limits import OperatorLimits
 from app.station.startup import LATE_PERIODS, StartUp, behind_ns
-from app.station.timing import SLOW_TICK_NS, LatencyHistogram, SlowTick
+from app.station.state import ALLOWED as ALLOWED
+from app.station.state import Action as Action
+from app.station.state import Mode as Mode
+from app.station.state import OperatorSettings as OperatorSettings
+from app.station.state import Outcome as Outcome
+from app.station.state import Request as Request
+from app.station.state import StationState as StationState
+from app.station.state import allowed_actions as allowed_actions
+from app.station.telemetry import ForceTrace as ForceTrace
+from app.station.telemetry import Snapshot as Snapshot
+from app.station.telemetry import Telemetry, jsonable, numbers
+from app.station.telemetry import event_record as event_record
+from app.station.timing import SLOW_TICK_NS, SlowTick
+from app.station.timing import LatencyHistogram as LatencyHistogram
 from app.station.timing import PeriodStats as PeriodStats
-
-Mode = Literal["1d", "2d"]
 
 BACKLOG_READS = 16
 BACKLOG_SAMPLES = 8
@@ -59,38 +62,6 @@ NOTE_HOLD_S = 5.0
 after it last occurred: long enough to read, short enough not to look permanent."""
 
 
-class StationState(enum.StrEnum):
-    IDLE = "idle"
-    ARMED = "armed"
-    BOUNCING = "bouncing"
-    LOST = "lost"
-    STOPPED = "stopped"
-    FAULT = "fault"
-    ESTOP = "estop"
-
-
-class Action(enum.StrEnum):
-    ARM = "arm"
-    DROP = "drop"
-    STOP = "stop"
-    ESTOP = "estop"
-    RESET = "reset"
-    SETTINGS = "settings"
-
-
-ALLOWED: dict[StationState, frozenset[Action]] = {
-    StationState.IDLE: frozenset({Action.ARM, Action.ESTOP, Action.SETTINGS}),
-    StationState.ARMED: frozenset({Action.DROP, Action.STOP, Action.ESTOP, Action.SETTINGS}),
-    StationState.BOUNCING: frozenset({Action.STOP, Action.ESTOP, Action.SETTINGS}),
-    StationState.LOST: frozenset({Action.RESET, Action.ESTOP, Action.SETTINGS}),
-    StationState.STOPPED: frozenset({Action.RESET, Action.ESTOP, Action.SETTINGS}),
-    StationState.FAULT: frozenset({Action.RESET, Action.ESTOP, Action.SETTINGS}),
-    StationState.ESTOP: frozenset({Action.RESET, Action.ESTOP, Action.SETTINGS}),
-}
-"""Which operator action each state accepts. ``settings`` is further restricted:
-mode and drop height change only in ``idle`` (the reference height at any time)."""
-
-
 class StationLoop(Protocol):
     """What the runtime needs of :class:`app.station.loop.ControlLoop`."""
 
@@ -99,6 +70,37 @@ class StationLoop(Protocol):
     def drop(self) -> bool: ...
     def set_reference(self, h: float) -> None: ...
     def stop(self) -> None: ...
+
+
+@runtime_checkable
+class PlantLoop(Protocol):
+    """A loop around a plant (:class:`~app.station.loop.ControlLoop`): the runtime asks the
+    plant whether it paces the loop and counts a link's traffic."""
+
+    plant: Plant
+
+
+@runtime_checkable
+class ResettableLoop(Protocol):
+    """A loop that resets plant and controller (else a reset only stops it)."""
+
+    def reset(self) -> None: ...
+
+
+@runtime_checkable
+class SidewaysLoop(Protocol):
+    """A loop that takes the operator's mode and sideways target."""
+
+    def set_mode(self, mode: str) -> None: ...
+    def set_target(self, x: float) -> None: ...
+
+
+@runtime_checkable
+class PhaseReportingLoop(Protocol):
+    """A loop whose controller reports its own phase (``idle``, ``armed``, ...)."""
+
+    @property
+    def controller_phase(self) -> str: ...
 
 
 class RuntimeView(Protocol):
@@ -123,151 +125,6 @@ class RuntimeView(Protocol):
     def reset_stats(self) -> None: ...
     def start(self) -> None: ...
     def close(self) -> None: ...
-
-
-@dataclass(frozen=True, slots=True)
-class OperatorSettings:
-    mode: Mode = "1d"
-    drop_height: float = 0.5
-    reference_height: float = 0.5
-    x_target: float = 0.0
-
-
-@dataclass(frozen=True, slots=True)
-class Request:
-    action: Action
-    settings: OperatorSettings | None = None
-    operator: bool = True
-    """False for the station's own attract mode."""
-
-
-@dataclass(frozen=True, slots=True)
-class Outcome:
-    accepted: bool
-    state: StationState
-    reason: str = ""
-    unavailable: bool = False
-    """Refused by the plant or the robot (a reset that did not take), not by the state
-    machine: the API answers 503 instead of 409."""
-
-
-@dataclass(frozen=True, slots=True)
-class Snapshot:
-    """The latest state, published by the loop once a tick."""
-
-    seq: int
-    wall_time: float  # time.time() when published (latency measurement)
-    plant_time: float
-    state: StationState
-    settings: OperatorSettings
-    bounces: int
-    last_apexes: tuple[float, ...]
-    platform_pose: tuple[float, ...]
-    ball_position: tuple[float, float, float] | None
-    """Simulators: the true ball centre relative to its contact point at neutral."""
-    joints: tuple[float, ...] | None
-    """Joint-sensing plants: the six actuator angles (rad) of the latest sample."""
-    ball_flight: tuple[float, float, float] | None
-    """The controller's estimate of the current flight, (t_o, z_o, v_o) of the last
-    bounce (ball centre as in ``ball_position``): what the scene shows where no
-    simulator truth exists (the real robot)."""
-    contact_force: float
-    """Normal contact force, N, positive while the ball presses on the platform."""
-    faults: tuple[Fault, ...]
-    attract: bool
-    allowed: tuple[str, ...]
-    awaiting_pin: bool
-    link: tuple[tuple[str, float], ...] = ()
-    """The bridge to the robot: loss, latency, jitter, garbage and foreign datagrams...
-    (``BridgePlant.stats()``), refreshed a few times a second; empty on a simulator."""
-
-
-class ForceTrace:
-    """Ring buffer of (plant time, normal contact force) samples, one row a sample."""
-
-    def __init__(self, capacity: int) -> None:
-        self._t = np.zeros(capacity)
-        self._f = np.zeros(capacity)
-        self._n = 0  # total written
-        self._cap = capacity
-        self._lock = threading.Lock()
-
-    def extend(self, t: np.ndarray, f: np.ndarray) -> None:
-        k = int(t.shape[0])
-        if k == 0:
-            return
-        with self._lock:
-            idx = (self._n + np.arange(k)) % self._cap
-            self._t[idx] = t
-            self._f[idx] = f
-            self._n += k
-
-    @property
-    def cursor(self) -> int:
-        return self._n
-
-    def since(self, cursor: int) -> tuple[np.ndarray, np.ndarray, int]:
-        """Samples written after ``cursor`` (at most the capacity), and the new cursor."""
-        with self._lock:
-            n = self._n
-            start = max(cursor, n - self._cap, 0)
-            idx = np.arange(start, n) % self._cap
-            return self._t[idx].copy(), self._f[idx].copy(), n
-
-
-def event_record(ev: object) -> dict[str, Any]:
-    """A loop event as a JSON-ready dict with a ``kind`` (``impact``, ``apex``, ``lost``,
-    ...): the event's ``kind`` attribute, else its class name without ``Event``."""
-    kind = getattr(ev, "kind", None)
-    if not isinstance(kind, str):
-        kind = type(ev).__name__.removesuffix("Event").lower()
-    out: dict[str, Any] = {"kind": kind}
-    if dataclasses.is_dataclass(ev) and not isinstance(ev, type):
-        for f in dataclasses.fields(ev):
-            if f.name != "kind":
-                out[f.name] = _jsonable(getattr(ev, f.name))
-    return out
-
-
-def _jsonable(v: object) -> Any:
-    if isinstance(v, bool | int | str) or v is None:
-        return v
-    if isinstance(v, float | np.floating):
-        x = float(v)
-        return x if math.isfinite(x) else None
-    if isinstance(v, np.integer):
-        return int(v)
-    if isinstance(v, np.ndarray):
-        return [_jsonable(x) for x in v.tolist()]
-    if isinstance(v, list | tuple):
-        return [_jsonable(x) for x in v]
-    if isinstance(v, enum.Enum):
-        return _jsonable(v.value)
-    if dataclasses.is_dataclass(v) and not isinstance(v, type):
-        return {f.name: _jsonable(getattr(v, f.name)) for f in dataclasses.fields(v)}
-    return str(v)
-
-
-def _apex_of(rec: dict[str, Any]) -> float | None:
-    for key in ("apex", "height", "z_apex", "h"):
-        v = rec.get(key)
-        if isinstance(v, float | int):
-            return float(v)
-    return None
-
-
-@dataclass
-class AttractPlan:
-    """The kiosk's attract mode on a simulator: after ``idle_ticks`` idle, drop and bounce
-    for ``run_ticks``, cycling the reference through ``references``."""
-
-    idle_ticks: int
-    run_ticks: int
-    references: tuple[float, ...] = (0.5, 0.75, 0.35, 1.0)
-    drop_height: float = 0.75
-    quiet_ticks: int = 0
-    """Ticks after an operator request during which attract mode stays off."""
-    index: int = field(default=0)
 
 
 class StationRuntime:
@@ -298,10 +155,11 @@ class StationRuntime:
         self.loop = loop
         self._startup = startup if startup is not None else StartUp()
         """Until the plant's samples flow, its errors are shown, not latched."""
-        plant = getattr(loop, "plant", None)
-        self._plant_paces = bool(getattr(plant, "paces_loop", False))
+        self._plant = loop.plant if isinstance(loop, PlantLoop) else None
+        self._plant_paces = isinstance(self._plant, PacedPlant) and bool(self._plant.paces_loop)
         """The bridge: ``read`` waits for the target's samples, which are the clock."""
-        self._link_stats = getattr(plant, "stats", None)
+        self._link_stats = self._plant if isinstance(self._plant, LinkStats) else None
+        self._phase = loop if isinstance(loop, PhaseReportingLoop) else None
         self._link: tuple[tuple[str, float], ...] = ()
         self.spec = spec
         self.limits = OperatorLimits.from_spec(spec)
@@ -310,7 +168,7 @@ class StationRuntime:
         self._priority = realtime_priority
         self._cpu_idle_poll = cpu_idle_poll
         self._cpu_latency_fd: int | None = None
-        self._attract_plan = attract if spec.can_drop_ball else None
+        self._attract_mode = AttractMode(attract if spec.can_drop_ball else None)
         self._on_close = on_close
         self._on_tick = on_tick
         self._snapshot_every = max(1, snapshot_every)
@@ -323,26 +181,20 @@ class StationRuntime:
         self._state = StationState.IDLE
         self._settings = initial or OperatorSettings()
         self._bounces = 0
-        self._apexes: deque[tuple[float, float, float]] = deque(maxlen=50)  # t, apex, ref
         self._latched: dict[str, Fault] = {}
         self._notes: dict[str, tuple[Fault, int]] = {}  # code -> (fault, tick last seen)
         self._note_ticks = max(1, round(NOTE_HOLD_S / period_s))
         self._awaiting_pin = False
-        self._attract_active = False
         self._ticks = 0
         self._idle_since = 0
-        self._run_since = 0
-        self._quiet_until = 0
         self._plant_time = 0.0
         self._pose: tuple[float, ...] = (0.0,) * 6
         self._ball: tuple[float, float, float] | None = None
         self._joints: tuple[float, ...] | None = None
         self._flight: tuple[float, float, float] | None = None
         self._force = 0.0
-        self._events: deque[tuple[int, dict[str, Any]]] = deque(maxlen=512)
-        self._event_seq = 0
-        self._events_lock = threading.Lock()
-        self.force_trace = ForceTrace(max(16, int(force_trace_s / period_s)))
+        self.telemetry = Telemetry(max(16, int(force_trace_s / period_s)))
+        self.force_trace = self.telemetry.force_trace
 
         self._periods = LatencyHistogram()
         self._compute = LatencyHistogram()
@@ -371,17 +223,15 @@ class StationRuntime:
 
     def events_since(self, seq: int) -> tuple[list[dict[str, Any]], int]:
         """Events with a sequence number above ``seq`` (oldest first), and the newest."""
-        with self._events_lock:
-            out = [rec for s, rec in self._events if s > seq]
-            return out, self._event_seq
+        return self.telemetry.events_since(seq)
 
     @property
     def event_seq(self) -> int:
-        return self._event_seq
+        return self.telemetry.event_seq
 
     def apex_history(self) -> list[tuple[float, float, float]]:
         """(plant time, apex, reference) of the recent bounces."""
-        return list(self._apexes)
+        return self.telemetry.apex_history()
 
     def period_stats(self) -> PeriodStats:
         p, c = self._periods, self._compute
@@ -516,7 +366,7 @@ class StationRuntime:
         """A plant that paces the loop (the robot) sends from the moment it is built: what
         queued before the loop starts is old. Read it away (its faults are taken, under
         the start's rules) until a read brings no more than a few ticks' samples."""
-        plant = getattr(self.loop, "plant", None)
+        plant = self._plant
         if not self._plant_paces or plant is None:
             return
         for _ in range(BACKLOG_READS):
@@ -570,10 +420,8 @@ class StationRuntime:
         if req.operator and req.action is not Action.SETTINGS:
             # The operator takes over: attract mode ends and stays off for a while. A
             # settings change alone (e.g. the reference) applies to the running demo.
-            self._quiet_until = self._ticks + (
-                self._attract_plan.quiet_ticks if self._attract_plan else 0
-            )
-            if self._attract_active:
+            self._attract_mode.operator_acted(self._ticks)
+            if self._attract_mode.active:
                 self._end_attract()
             self._startup.end()  # from the operator's first action, errors latch
         a = req.action
@@ -586,7 +434,7 @@ class StationRuntime:
             self.loop.set_reference(self._settings.reference_height)
             self.loop.arm(self._settings.drop_height)
             self._bounces = 0
-            self._apexes.clear()
+            self.telemetry.clear_apexes()
             self._set_state(StationState.ARMED)
         elif a is Action.DROP:
             released = self.loop.drop()
@@ -645,7 +493,7 @@ class StationRuntime:
         idle under it (it plans no more bounces) is a fault, never a silent state."""
         if self._state not in (StationState.ARMED, StationState.BOUNCING):
             return
-        if getattr(self.loop, "controller_phase", None) == "idle":
+        if self._phase is not None and self._phase.controller_phase == "idle":
             msg = f"the controller went idle while the station was {self._state}"
             self._fault(Fault("controller.idle", msg))
 
@@ -661,16 +509,12 @@ class StationRuntime:
             )
         if s.reference_height != old.reference_height:
             self.loop.set_reference(s.reference_height)
-        if s.x_target != old.x_target:
-            set_target = getattr(self.loop, "set_target", None)
-            if callable(set_target):
-                set_target(s.x_target)
-        if s.mode != old.mode:
-            set_mode = getattr(self.loop, "set_mode", None)
-            if callable(set_mode):
-                set_mode(s.mode)
+        if s.x_target != old.x_target and isinstance(self.loop, SidewaysLoop):
+            self.loop.set_target(s.x_target)
+        if s.mode != old.mode and isinstance(self.loop, SidewaysLoop):
+            self.loop.set_mode(s.mode)
         self._settings = s
-        self._event("settings", {"settings": _jsonable(s)})
+        self._event("settings", {"settings": jsonable(s)})
         return Outcome(True, self._state)
 
     def _set_state(self, new: StationState) -> None:
@@ -716,9 +560,7 @@ class StationRuntime:
 
     def _push(self, rec: dict[str, Any]) -> None:
         rec["wall_time"] = time.time()  # loop-to-client latency of events (benchmark)
-        with self._events_lock:
-            self._event_seq += 1
-            self._events.append((self._event_seq, rec))
+        self.telemetry.push_event(rec)
 
     def _take_tick(self, tick: Any) -> None:
         states = tick.states
@@ -732,7 +574,7 @@ class StationRuntime:
             self.force_trace.extend(states.t, fn)
         if self.spec.sensing == "joint" and len(tick.batch):
             self._joints = tuple(float(x) for x in tick.batch.q[-1])
-        truth = getattr(tick.batch, "truth", None)
+        truth = tick.batch.truth
         if truth is not None and len(truth.ball_pos):
             b = truth.ball_pos[-1]
             self._ball = (float(b[0]), float(b[1]), float(b[2]))
@@ -740,31 +582,35 @@ class StationRuntime:
             rec = event_record(ev)
             rec.setdefault("plant_time", self._plant_time)
             self._push(rec)
-            kind = rec["kind"]
-            if kind == "impact":
-                if self._state is StationState.ARMED and self._awaiting_pin:
-                    self._awaiting_pin = False
-                    self._set_state(StationState.BOUNCING)
-            elif kind == "apex" and self._state is StationState.BOUNCING:
-                apex = _apex_of(rec)
-                if apex is not None:
-                    self._apexes.append((self._plant_time, apex, self._settings.reference_height))
-            elif kind == "bounceestimate":
-                if self._state is StationState.BOUNCING:
-                    self._bounces += 1  # a bounce the controller itself estimated
-                t_o, z_o, v_o = rec.get("t_o"), rec.get("z_o"), rec.get("v_o")
-                num = float | int
-                if isinstance(t_o, num) and isinstance(z_o, num) and isinstance(v_o, num):
-                    self._flight = (float(t_o), float(z_o), float(v_o))
-                else:  # NaN (not finite) arrives as None: no estimate to show
-                    self._flight = None
-            elif kind == "lost" and self._state is StationState.BOUNCING:
-                self.loop.stop()
-                self._set_state(StationState.LOST)
+            self._take_event(ev)
         if self._startup.active:
             error = any(f.severity in ("error", "estop") for f in tick.faults)
             self._startup.observe(self._plant_time if len(states) else None, error)
         self._plant_faults(tick.faults)
+
+    def _take_event(self, ev: BouncerEvent) -> None:
+        """What the controller's events change: the first impact after a drop by hand
+        (the robot's pin) starts the bouncing; apexes, bounces and the flight are counted
+        and shown while bouncing; a lost ball ends it."""
+        bouncing = self._state is StationState.BOUNCING
+        match ev:
+            case Impact():
+                if self._state is StationState.ARMED and self._awaiting_pin:
+                    self._awaiting_pin = False
+                    self._set_state(StationState.BOUNCING)
+            case Apex() if bouncing and math.isfinite(ev.apex):
+                self.telemetry.add_apex(
+                    self._plant_time, float(ev.apex), self._settings.reference_height
+                )
+            case BounceEstimate():
+                if bouncing:
+                    self._bounces += 1  # a bounce the controller itself estimated
+                flight = (float(ev.t_o), float(ev.z_o), float(ev.v_o))
+                # no estimate to show where one is not finite (NaN)
+                self._flight = flight if all(math.isfinite(x) for x in flight) else None
+            case Lost() if bouncing:
+                self.loop.stop()
+                self._set_state(StationState.LOST)
 
     def _plant_faults(self, faults: Sequence[Fault]) -> None:
         """Errors and e-stops change the state; while the station starts, an error is
@@ -784,42 +630,28 @@ class StationRuntime:
 
     # ---- attract mode ------------------------------------------------------------
     def _attract(self) -> None:
-        plan = self._attract_plan
-        if plan is None:
+        mode = self._attract_mode
+        if mode.plan is None:
             return
-        st = self._state
-        if self._attract_active:
-            over = self._ticks - self._run_since >= plan.run_ticks
-            if st in (StationState.LOST, StationState.STOPPED) or (
-                st is StationState.BOUNCING and over
-            ):
+        if mode.active:
+            verdict = mode.verdict(self._state, self._ticks)
+            if verdict == "end":
                 self._end_attract()
-            elif st in (StationState.FAULT, StationState.ESTOP):
-                self._attract_active = False
+            elif verdict == "abandon":
+                mode.active = False
             return
-        if (
-            st is StationState.IDLE
-            and self._ticks - self._idle_since >= plan.idle_ticks
-            and self._ticks >= self._quiet_until
-        ):
-            ref = plan.references[plan.index % len(plan.references)]
-            plan.index += 1
-            s = dataclasses.replace(
-                self._settings, reference_height=ref, drop_height=plan.drop_height
-            )
-            if self.limits.check_reference(ref) is not None:
-                s = dataclasses.replace(s, reference_height=self.limits.reference_max)
-            self._attract_active = True
-            self._run_since = self._ticks
-            self._event("attract", {"active": True, "reference_height": s.reference_height})
-            for a in (Action.SETTINGS, Action.ARM, Action.DROP):
-                out = self._apply(Request(a, s if a is Action.SETTINGS else None, False))
-                if not out.accepted:
-                    self._end_attract()
-                    return
+        s = mode.next_run(self._state, self._ticks, self._idle_since, self._settings, self.limits)
+        if s is None:
+            return
+        self._event("attract", {"active": True, "reference_height": s.reference_height})
+        for a in (Action.SETTINGS, Action.ARM, Action.DROP):
+            out = self._apply(Request(a, s if a is Action.SETTINGS else None, False))
+            if not out.accepted:
+                self._end_attract()
+                return
 
     def _end_attract(self) -> None:
-        self._attract_active = False
+        self._attract_mode.active = False
         if self._state in (StationState.ARMED, StationState.BOUNCING):
             self.loop.stop()
             self._set_state(StationState.STOPPED)
@@ -833,9 +665,8 @@ class StationRuntime:
     def _to_idle(self) -> None:
         """Plant and controller back to the start (the loop's ``reset`` when it has one:
         platform at neutral, no ball), then idle."""
-        reset = getattr(self.loop, "reset", None)
-        if callable(reset):
-            reset()
+        if isinstance(self.loop, ResettableLoop):
+            self.loop.reset()
         else:
             self.loop.stop()
         self._set_state(StationState.IDLE)
@@ -850,7 +681,7 @@ class StationRuntime:
             f for c, (f, _) in self._notes.items() if c not in self._latched
         )
         if self._link_stats is not None and self._ticks % 200 == 0:
-            self._link = _numbers(self._link_stats())
+            self._link = numbers(self._link_stats.stats())
         return Snapshot(
             seq=self._ticks,
             wall_time=time.time(),
@@ -858,30 +689,15 @@ class StationRuntime:
             state=self._state,
             settings=self._settings,
             bounces=self._bounces,
-            last_apexes=tuple(a for _, a, _ in list(self._apexes)[-10:]),
+            last_apexes=self.telemetry.last_apexes(10),
             platform_pose=self._pose,
             ball_position=self._ball,
             joints=self._joints,
             ball_flight=self._flight,
             contact_force=self._force,
             faults=faults,
-            attract=self._attract_active,
+            attract=self._attract_mode.active,
             allowed=tuple(sorted(str(a) for a in ALLOWED[self._state])),
             awaiting_pin=self._awaiting_pin,
             link=self._link,
         )
-
-
-def _numbers(stats: Any) -> tuple[tuple[str, float], ...]:
-    """The numeric fields of a statistics dataclass, as (name, value) pairs."""
-    if not dataclasses.is_dataclass(stats) or isinstance(stats, type):
-        return ()
-    out = []
-    for k, v in dataclasses.asdict(stats).items():
-        if isinstance(v, bool | int | float):
-            out.append((k, float(v)))
-    return tuple(out)
-
-
-def allowed_actions(state: StationState) -> Sequence[str]:
-    return sorted(str(a) for a in ALLOWED[state])

@@ -1,0 +1,83 @@
+"""The kiosk's attract mode on a simulator: while nobody operates the station, it drops
+the ball and bounces it for a while, then waits, cycling the reference height.
+
+:class:`AttractMode` decides when a demo run starts and ends; the runtime
+(:class:`app.station.runtime.StationRuntime`) applies it through its state machine, as it
+would the operator's requests.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass, field
+from typing import Literal
+
+from app.station.limits import OperatorLimits
+from app.station.state import OperatorSettings, StationState
+
+
+@dataclass
+class AttractPlan:
+    """The kiosk's attract mode on a simulator: after ``idle_ticks`` idle, drop and bounce
+    for ``run_ticks``, cycling the reference through ``references``."""
+
+    idle_ticks: int
+    run_ticks: int
+    references: tuple[float, ...] = (0.5, 0.75, 0.35, 1.0)
+    drop_height: float = 0.75
+    quiet_ticks: int = 0
+    """Ticks after an operator request during which attract mode stays off."""
+    index: int = field(default=0)
+
+
+class AttractMode:
+    """Whether a demo run is on, since when, and until when the operator keeps it off."""
+
+    def __init__(self, plan: AttractPlan | None) -> None:
+        self.plan = plan
+        self.active = False
+        self.run_since = 0
+        self.quiet_until = 0
+
+    def operator_acted(self, ticks: int) -> None:
+        """The operator took over at tick ``ticks``: no demo run for the plan's quiet ticks."""
+        self.quiet_until = ticks + (self.plan.quiet_ticks if self.plan else 0)
+
+    def verdict(self, state: StationState, ticks: int) -> Literal["end", "abandon", "go on"]:
+        """During a run: ``end`` it (the ball is lost, stopped, or it bounced long enough),
+        ``abandon`` it (a fault or an e-stop: the state stays as it is), or ``go on``."""
+        assert self.plan is not None
+        over = ticks - self.run_since >= self.plan.run_ticks
+        if state in (StationState.LOST, StationState.STOPPED) or (
+            state is StationState.BOUNCING and over
+        ):
+            return "end"
+        if state in (StationState.FAULT, StationState.ESTOP):
+            return "abandon"
+        return "go on"
+
+    def next_run(
+        self,
+        state: StationState,
+        ticks: int,
+        idle_since: int,
+        settings: OperatorSettings,
+        limits: OperatorLimits,
+    ) -> OperatorSettings | None:
+        """The settings of a run that starts now (idle long enough, no operator lately),
+        with the plan's next reference (the highest allowed where it is not), else None."""
+        plan = self.plan
+        if plan is None or not (
+            state is StationState.IDLE
+            and ticks - idle_since >= plan.idle_ticks
+            and ticks >= self.quiet_until
+        ):
+            return None
+        ref = plan.references[plan.index % len(plan.references)]
+        plan.index += 1
+        s = dataclasses.replace(settings, reference_height=ref, drop_height=plan.drop_height)
+        if limits.check_reference(ref) is not None:
+            s = dataclasses.replace(s, reference_height=limits.reference_max)
+        self.active = True
+        self.run_since = ticks
+        return s
