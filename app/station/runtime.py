@@ -19,17 +19,24 @@ import queue
 import threading
 import time
 import traceback
-from collections import deque
 from collections.abc import Callable, Sequence
 from concurrent.futures import Future
-from typing import Any, Protocol, runtime_checkable
+from typing import Any
 
 from app.bounce.events import Apex, BounceEstimate, BouncerEvent, Impact, Lost
-from app.plant import Fault, LinkStats, PacedPlant, Plant, PlantSpec
+from app.plant import Fault, LinkStats, PacedPlant, PlantSpec
 from app.realtime import hold_cpu_wake_latency as hold_cpu_wake_latency
 from app.realtime import request_fifo
 from app.station.attract import AttractMode
 from app.station.attract import AttractPlan as AttractPlan
+from app.station.contracts import (
+    PhaseReportingLoop,
+    PlantLoop,
+    ResettableLoop,
+    SidewaysLoop,
+)
+from app.station.contracts import RuntimeView as RuntimeView
+from app.station.contracts import StationLoop as StationLoop
 from app.station.limits import OperatorLimits
 from app.station.startup import LATE_PERIODS, StartUp, behind_ns
 from app.station.state import ALLOWED as ALLOWED
@@ -44,7 +51,7 @@ from app.station.telemetry import ForceTrace as ForceTrace
 from app.station.telemetry import Snapshot as Snapshot
 from app.station.telemetry import Telemetry, jsonable, numbers
 from app.station.telemetry import event_record as event_record
-from app.station.timing import SLOW_TICK_NS, SlowTick
+from app.station.timing import SLOW_TICK_NS, SlowTick, TickRecord
 from app.station.timing import LatencyHistogram as LatencyHistogram
 from app.station.timing import PeriodStats as PeriodStats
 
@@ -60,71 +67,6 @@ it, and the reset did not take (a robot that does not answer)."""
 NOTE_HOLD_S = 5.0
 """A warning (e.g. a setpoint limited by the guard) stays on the operator's list this long
 after it last occurred: long enough to read, short enough not to look permanent."""
-
-
-class StationLoop(Protocol):
-    """What the runtime needs of :class:`app.station.loop.ControlLoop`."""
-
-    def step(self) -> Any: ...
-    def arm(self, drop_height: float) -> None: ...
-    def drop(self) -> bool: ...
-    def set_reference(self, h: float) -> None: ...
-    def stop(self) -> None: ...
-
-
-@runtime_checkable
-class PlantLoop(Protocol):
-    """A loop around a plant (:class:`~app.station.loop.ControlLoop`): the runtime asks the
-    plant whether it paces the loop and counts a link's traffic."""
-
-    plant: Plant
-
-
-@runtime_checkable
-class ResettableLoop(Protocol):
-    """A loop that resets plant and controller (else a reset only stops it)."""
-
-    def reset(self) -> None: ...
-
-
-@runtime_checkable
-class SidewaysLoop(Protocol):
-    """A loop that takes the operator's mode and sideways target."""
-
-    def set_mode(self, mode: str) -> None: ...
-    def set_target(self, x: float) -> None: ...
-
-
-@runtime_checkable
-class PhaseReportingLoop(Protocol):
-    """A loop whose controller reports its own phase (``idle``, ``armed``, ...)."""
-
-    @property
-    def controller_phase(self) -> str: ...
-
-
-class RuntimeView(Protocol):
-    """What the API and the scene use of a runtime: :class:`StationRuntime` in this
-    process, or :class:`app.station.process.LoopProcess` for a loop in its own process."""
-
-    spec: PlantSpec
-    limits: OperatorLimits
-    force_trace: ForceTrace
-
-    @property
-    def running(self) -> bool: ...
-    @property
-    def scheduling(self) -> str: ...
-    @property
-    def event_seq(self) -> int: ...
-    def snapshot(self) -> Snapshot: ...
-    def submit(self, request: Request) -> Future[Outcome]: ...
-    def events_since(self, seq: int) -> tuple[list[dict[str, Any]], int]: ...
-    def apex_history(self) -> list[tuple[float, float, float]]: ...
-    def period_stats(self) -> PeriodStats: ...
-    def reset_stats(self) -> None: ...
-    def start(self) -> None: ...
-    def close(self) -> None: ...
 
 
 class StationRuntime:
@@ -196,11 +138,8 @@ class StationRuntime:
         self.telemetry = Telemetry(max(16, int(force_trace_s / period_s)))
         self.force_trace = self.telemetry.force_trace
 
-        self._periods = LatencyHistogram()
-        self._compute = LatencyHistogram()
-        self._overruns = 0
+        self._times = TickRecord()
         self.scheduling = "not started"
-        self.slow_ticks: deque[SlowTick] = deque(maxlen=20)
 
         self._thread: threading.Thread | None = None
         self._running = threading.Event()
@@ -234,25 +173,11 @@ class StationRuntime:
         return self.telemetry.apex_history()
 
     def period_stats(self) -> PeriodStats:
-        p, c = self._periods, self._compute
-        return PeriodStats(
-            p.count,
-            p.mean_ms(),
-            p.percentile_ms(50),
-            p.percentile_ms(99),
-            p.max_ns / 1e6,
-            self._overruns,
-            c.percentile_ms(99),
-            self.scheduling,
-            tuple(self.slow_ticks),
-        )
+        return self._times.stats(self.scheduling)
 
     def reset_stats(self) -> None:
         """Forget the recorded periods (a benchmark starts its window here)."""
-        self._periods = LatencyHistogram()
-        self._compute = LatencyHistogram()
-        self._overruns = 0
-        self.slow_ticks.clear()
+        self._times.reset()
 
     def run_here(self) -> None:
         """Run the paced loop in the calling thread until :meth:`request_stop` (the loop
@@ -320,9 +245,9 @@ class StationRuntime:
         while self._running.is_set():
             start = time.perf_counter_ns()
             if last_start:
-                self._periods.add(start - last_start)
+                self._times.periods.add(start - last_start)
                 if start - deadline > period:
-                    self._overruns += 1
+                    self._times.overruns += 1
             last_start = start
             self.tick_once()
             mid = time.perf_counter_ns()
@@ -330,7 +255,7 @@ class StationRuntime:
                 self._on_tick(self)
             end = time.perf_counter_ns()
             if end - start > SLOW_TICK_NS or start - last_end > SLOW_TICK_NS + period:
-                self.slow_ticks.append(
+                self._times.slow.append(
                     SlowTick(
                         self._plant_time,
                         (end - start) / 1e6,
@@ -341,7 +266,7 @@ class StationRuntime:
                 )
             behind = behind_ns(self._plant_paces, end, last_end, deadline + period)
             last_end = end
-            self._compute.add(end - start)
+            self._times.compute.add(end - start)
             deadline += period
             if self._startup.active:
                 deadline = max(deadline, end)  # paced as ever, but no lateness kept

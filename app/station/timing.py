@@ -1,8 +1,10 @@
-"""The loop's timing: period and compute-time statistics and slow ticks (the CPUs' idle
-states are held shallow by :func:`app.realtime.hold_cpu_wake_latency`)."""
+"""The loop's timing: period and compute-time statistics and slow ticks, recorded in a
+:class:`TickRecord` (the CPUs' idle states are held shallow by
+:func:`app.realtime.hold_cpu_wake_latency`)."""
 
 from __future__ import annotations
 
+from collections import deque
 from dataclasses import dataclass
 
 import numpy as np
@@ -69,3 +71,34 @@ class PeriodStats:
     scheduling: str
     slow: tuple[SlowTick, ...] = ()
     """The most recent slow ticks (diagnosis)."""
+
+
+class TickRecord:
+    """The paced loop's timing since the window started: the periods (start to start),
+    the compute times, the overruns (ticks that started more than a period late) and
+    the most recent slow ticks."""
+
+    def __init__(self) -> None:
+        self.slow: deque[SlowTick] = deque(maxlen=20)
+        self.reset()
+
+    def reset(self) -> None:
+        """Start a new window."""
+        self.periods = LatencyHistogram()
+        self.compute = LatencyHistogram()
+        self.overruns = 0
+        self.slow.clear()
+
+    def stats(self, scheduling: str) -> PeriodStats:
+        p, c = self.periods, self.compute
+        return PeriodStats(
+            p.count,
+            p.mean_ms(),
+            p.percentile_ms(50),
+            p.percentile_ms(99),
+            p.max_ns / 1e6,
+            self.overruns,
+            c.percentile_ms(99),
+            scheduling,
+            tuple(self.slow),
+        )
