@@ -41,6 +41,7 @@ from app.station.limits import OperatorLimits
 from app.station.startup import LATE_PERIODS, StartUp, behind_ns
 from app.station.state import ALLOWED as ALLOWED
 from app.station.state import Action as Action
+from app.station.state import FaultBook
 from app.station.state import Mode as Mode
 from app.station.state import OperatorSettings as OperatorSettings
 from app.station.state import Outcome as Outcome
@@ -123,9 +124,7 @@ class StationRuntime:
         self._state = StationState.IDLE
         self._settings = initial or OperatorSettings()
         self._bounces = 0
-        self._latched: dict[str, Fault] = {}
-        self._notes: dict[str, tuple[Fault, int]] = {}  # code -> (fault, tick last seen)
-        self._note_ticks = max(1, round(NOTE_HOLD_S / period_s))
+        self._faults = FaultBook(max(1, round(NOTE_HOLD_S / period_s)))
         self._awaiting_pin = False
         self._ticks = 0
         self._idle_since = 0
@@ -311,7 +310,7 @@ class StationRuntime:
             tick = self.loop.step()
         except Exception as exc:  # a bug below the loop: a fault, and the loop goes on
             tick = None
-            if "loop.exception" not in self._latched:
+            if "loop.exception" not in self._faults.latched:
                 traceback.print_exc()
             self._fault(Fault("loop.exception", f"control loop: {type(exc).__name__}: {exc}"))
         self._ticks += 1
@@ -379,7 +378,7 @@ class StationRuntime:
     def _reset(self) -> Outcome:
         """Plant and controller back to the start; the answer waits for the plant's next
         samples (:meth:`_answer_resets`). A plant that fails to reset is a fault."""
-        self._latched.clear()
+        self._faults.latched.clear()
         self._awaiting_pin = False
         try:
             self._to_idle()
@@ -396,16 +395,16 @@ class StationRuntime:
         without one; no sample by ``RESET_ANSWER_S`` after the reset is a fault."""
         if not self._resets:
             return
-        if not self._latched and tick is not None and len(tick.batch):
+        if not self._faults.latched and tick is not None and len(tick.batch):
             out = Outcome(True, self._state)
-        elif not self._latched and self._ticks < self._reset_until:
+        elif not self._faults.latched and self._ticks < self._reset_until:
             return
         else:
-            if not self._latched:
+            if not self._faults.latched:
                 self._fault(
                     Fault("station.reset", f"no sample from the plant within {RESET_ANSWER_S:g} s")
                 )
-            why = "; ".join(f"{f.code}: {f.message}" for f in self._latched.values())
+            why = "; ".join(f"{f.code}: {f.message}" for f in self._faults.latched.values())
             out = Outcome(False, self._state, f"the reset did not take: {why}", unavailable=True)
         for fut in self._resets:
             if not fut.done():
@@ -455,8 +454,8 @@ class StationRuntime:
         self._event("state", {"from": str(old), "to": str(new)})
 
     def _fault(self, f: Fault) -> None:
-        first = f.code not in self._latched
-        self._latched[f.code] = f
+        first = f.code not in self._faults.latched
+        self._faults.latched[f.code] = f
         if first:
             self._event("fault", {"code": f.code, "message": f.message, "severity": f.severity})
         if f.severity == "estop" and self._state is not StationState.ESTOP:
@@ -475,8 +474,10 @@ class StationRuntime:
             self.loop.stop()
         except Exception as exc:
             code = "loop.stop"
-            if code not in self._latched:
-                self._latched[code] = Fault(code, f"stop failed: {type(exc).__name__}: {exc}")
+            if code not in self._faults.latched:
+                self._faults.latched[code] = Fault(
+                    code, f"stop failed: {type(exc).__name__}: {exc}"
+                )
                 self._event("fault", {"code": code, "message": str(exc), "severity": "error"})
 
     def _event(self, kind: str, data: dict[str, Any]) -> None:
@@ -549,9 +550,8 @@ class StationRuntime:
     def _note(self, f: Fault) -> None:
         """Info and warning faults change no state; they are shown while they recur and
         for ``NOTE_HOLD_S`` after (an event each time one appears anew)."""
-        if f.code not in self._notes:
+        if self._faults.note(f, self._ticks):
             self._event("fault", {"code": f.code, "message": f.message, "severity": f.severity})
-        self._notes[f.code] = (f, self._ticks)
 
     # ---- attract mode ------------------------------------------------------------
     def _attract(self) -> None:
@@ -598,13 +598,6 @@ class StationRuntime:
 
     # ---- snapshot ----------------------------------------------------------------
     def _make_snapshot(self) -> Snapshot:
-        if self._notes:
-            old = [c for c, (_, k) in self._notes.items() if self._ticks - k > self._note_ticks]
-            for c in old:
-                del self._notes[c]
-        faults = tuple(self._latched.values()) + tuple(
-            f for c, (f, _) in self._notes.items() if c not in self._latched
-        )
         if self._link_stats is not None and self._ticks % 200 == 0:
             self._link = numbers(self._link_stats.stats())
         return Snapshot(
@@ -620,7 +613,7 @@ class StationRuntime:
             joints=self._joints,
             ball_flight=self._flight,
             contact_force=self._force,
-            faults=faults,
+            faults=self._faults.shown(self._ticks),
             attract=self._attract_mode.active,
             allowed=tuple(sorted(str(a) for a in ALLOWED[self._state])),
             awaiting_pin=self._awaiting_pin,

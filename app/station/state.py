@@ -19,6 +19,8 @@ from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Literal
 
+from app.plant import Fault
+
 Mode = Literal["1d", "2d"]
 
 
@@ -82,3 +84,30 @@ class Outcome:
 
 def allowed_actions(state: StationState) -> Sequence[str]:
     return sorted(str(a) for a in ALLOWED[state])
+
+
+class FaultBook:
+    """The faults the operator sees: errors and e-stops latched (``latched``, by code)
+    until a reset; info and warnings (notes) shown while they recur and for
+    ``hold_ticks`` after they last did."""
+
+    def __init__(self, hold_ticks: int) -> None:
+        self.latched: dict[str, Fault] = {}
+        self._notes: dict[str, tuple[Fault, int]] = {}  # code -> (fault, tick last seen)
+        self._hold = hold_ticks
+
+    def note(self, f: Fault, tick: int) -> bool:
+        """Note ``f`` as seen at ``tick``; True if it was not shown before."""
+        new = f.code not in self._notes
+        self._notes[f.code] = (f, tick)
+        return new
+
+    def shown(self, tick: int) -> tuple[Fault, ...]:
+        """What to show at ``tick``: the latched faults, then the notes still held."""
+        if self._notes:
+            old = [c for c, (_, k) in self._notes.items() if tick - k > self._hold]
+            for c in old:
+                del self._notes[c]
+        return tuple(self.latched.values()) + tuple(
+            f for c, (f, _) in self._notes.items() if c not in self.latched
+        )
