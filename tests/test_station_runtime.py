@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import time
+from typing import Any
 
 import pytest
 
@@ -301,3 +302,41 @@ def test_an_exception_in_the_control_loop_is_a_fault_not_a_dead_thread(
     assert ask(rt, Action.RESET).state is S.IDLE
     run(rt, 3)
     assert rt.snapshot().state is S.IDLE and rt.snapshot().faults == ()
+
+
+def test_a_plant_behind_a_link_shows_its_counters_and_only_a_paced_one_skips_its_backlog(
+    scripted_loop: ScriptedLoop,
+) -> None:
+    from dataclasses import dataclass
+
+    from app.plant import LinkStats, PacedPlant
+
+    @dataclass(frozen=True)
+    class Counters:
+        lost: int
+        latency_ms: float
+        state: str  # not a number: not shown
+
+    class LinkedPlant:
+        def __init__(self, paces: bool) -> None:
+            self.paces_loop = paces
+            self.reads = 0
+
+        def stats(self) -> Counters:
+            return Counters(3, 0.25, "up")
+
+        def read(self) -> Any:
+            self.reads += 1
+            return scripted_loop.step().batch  # one sample a read: no backlog
+
+    for paces, reads in ((True, 1), (False, 0)):
+        plant = LinkedPlant(paces)
+        assert isinstance(plant, PacedPlant) and isinstance(plant, LinkStats)
+        scripted_loop.plant = plant  # type: ignore[attr-defined]
+        rt = StationRuntime(scripted_loop, scripted_loop.spec)
+        assert rt.snapshot().link == (("lost", 3.0), ("latency_ms", 0.25))
+        rt._skip_backlog()
+        assert plant.reads == reads
+    del scripted_loop.plant  # type: ignore[attr-defined]
+    rt = StationRuntime(scripted_loop, scripted_loop.spec)  # a loop without a plant
+    assert rt.snapshot().link == ()
