@@ -10,6 +10,7 @@ from __future__ import annotations
 import dataclasses
 import enum
 import math
+import operator
 import threading
 from collections import deque
 from collections.abc import Callable
@@ -57,52 +58,61 @@ class Snapshot:
     (``BridgePlant.stats()``), refreshed a few times a second; empty on a simulator."""
 
 
-Codec = tuple[Callable[[Any], Any], Callable[[Any], Any]] | None
-"""How one field crosses to the server process: (to plain values, back), None as it is."""
+Codec = tuple[Callable[[Any], Any], Callable[[Any], Any]]
+"""How one field crosses to the server process: (to plain values, back)."""
 
 
-def _values(obj: Any) -> tuple[Any, ...]:
-    return tuple(getattr(obj, f.name) for f in dataclasses.fields(obj))
+def _fields_of(cls: Any) -> Callable[[Any], tuple[Any, ...]]:
+    """A function giving the values of a dataclass's fields as a tuple, in field order."""
+    names = [f.name for f in dataclasses.fields(cls)]
+    get = operator.attrgetter(*names)
+    return get if len(names) > 1 else (lambda v: (get(v),))
 
 
-def _codec(hint: Any) -> Codec:
+def _codec(hint: Any) -> Codec | None:
     """Enums as their value, dataclasses as the tuple of their fields, tuples of
-    dataclasses as tuples of those; everything else is plain already."""
+    dataclasses as tuples of those; None for a field that is plain already."""
     if isinstance(hint, type) and issubclass(hint, enum.Enum):
-        return (lambda v: v.value), hint
+        return operator.attrgetter("value"), hint
     if isinstance(hint, type) and dataclasses.is_dataclass(hint):
         cls: Any = hint
-        return _values, (lambda v: cls(*v))
+        return _fields_of(cls), (lambda v: cls(*v))
     args = get_args(hint)
     if get_origin(hint) is tuple and len(args) == 2 and args[1] is Ellipsis:
         inner = _codec(args[0])
         if inner is not None:
             enc, dec = inner
-            return (lambda v: tuple(enc(x) for x in v)), (lambda v: tuple(dec(x) for x in v))
+            return (lambda v: tuple(map(enc, v))), (lambda v: tuple(map(dec, v)))
     return None
 
 
 _HINTS = get_type_hints(Snapshot)
-_WIRE: tuple[tuple[str, Codec], ...] = tuple(
-    (f.name, _codec(_HINTS[f.name])) for f in dataclasses.fields(Snapshot)
+_NAMES = tuple(f.name for f in dataclasses.fields(Snapshot))
+_SNAPSHOT_FIELDS = _fields_of(Snapshot)
+_CODED = tuple(
+    (i, codec) for i, name in enumerate(_NAMES) if (codec := _codec(_HINTS[name])) is not None
 )
-"""The snapshot's fields in order, each with its codec."""
+"""The snapshot's fields that are not plain values: (index, codec)."""
 
 
 def snapshot_to_wire(s: Snapshot) -> tuple[Any, ...]:
     """The snapshot as a tuple of plain values, one a field in field order (state as its
-    name, settings and faults as tuples of their fields): pickling the dataclasses
-    themselves costs four times as long."""
-    return tuple(
-        getattr(s, name) if codec is None else codec[0](getattr(s, name)) for name, codec in _WIRE
-    )
+    value, settings and faults as tuples of their fields): it pickles in a fifth of the
+    time the dataclasses take."""
+    v = list(_SNAPSHOT_FIELDS(s))
+    for i, (enc, _) in _CODED:
+        v[i] = enc(v[i])
+    return tuple(v)
 
 
-def snapshot_from_wire(v: tuple[Any, ...]) -> Snapshot:
+def snapshot_from_wire(w: tuple[Any, ...]) -> Snapshot:
     """The inverse of :func:`snapshot_to_wire`."""
-    return Snapshot(
-        *(x if codec is None else codec[1](x) for (_, codec), x in zip(_WIRE, v, strict=True))
-    )
+    if len(w) != len(_NAMES):
+        raise ValueError(f"a snapshot has {len(_NAMES)} fields, the wire form {len(w)}")
+    v = list(w)
+    for i, (_, dec) in _CODED:
+        v[i] = dec(v[i])
+    return Snapshot(*v)
 
 
 class ForceTrace:
