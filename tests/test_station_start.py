@@ -9,7 +9,7 @@ import pytest
 
 from app.plant import Fault
 from app.station.runtime import BACKLOG_SAMPLES, Action, Request, StationRuntime, StationState
-from app.station.startup import STARTUP_SETTLE_S, StartUp, behind_ns
+from app.station.startup import STARTUP_SETTLE_S, StartUp, behind_ns, late_fault
 from tests.conftest import ScriptedLoop, lumped_like_spec
 
 S = StationState
@@ -124,3 +124,16 @@ def test_a_bridge_station_started_after_its_plant_comes_up_idle_from_fresh_sampl
         # the samples queued before the start were dropped: the loop began with fresh ones
         # (without, its first reads bring 256 samples each, seconds old)
         assert sum(1 for n in sizes[:3] if n > 4 * BACKLOG_SAMPLES) == 0, sizes[:10]
+
+
+def test_a_late_loop_is_a_warning_that_says_by_how_much() -> None:
+    robot = late_fault(120_000_000, True, 0.001)
+    schedule = late_fault(75_400_000, False, 0.001)
+    assert (robot.code, robot.severity) == (schedule.code, schedule.severity)
+    assert (robot.code, robot.severity) == ("loop.late", "warning")
+    assert robot.message == (
+        "the control loop took 120 ms from one read of the robot's samples to the next"
+    )
+    assert schedule.message == (
+        "the control loop fell 75 ms behind its 1000 Hz schedule and skipped ahead"
+    )

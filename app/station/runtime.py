@@ -38,7 +38,7 @@ from app.station.contracts import (
 from app.station.contracts import RuntimeView as RuntimeView
 from app.station.contracts import StationLoop as StationLoop
 from app.station.limits import OperatorLimits
-from app.station.startup import LATE_PERIODS, StartUp, behind_ns
+from app.station.startup import LATE_PERIODS, StartUp, behind_ns, late_fault
 from app.station.state import ALLOWED as ALLOWED
 from app.station.state import Action as Action
 from app.station.state import FaultBook
@@ -271,20 +271,10 @@ class StationRuntime:
                 deadline = max(deadline, end)  # paced as ever, but no lateness kept
             elif behind > LATE_PERIODS * period:
                 deadline = end
-                self._note(self._late(behind))
+                self._note(late_fault(behind, self._plant_paces, self.period_s))
             delay = deadline - time.perf_counter_ns()
             if delay > 0 and not self._plant_paces:
                 time.sleep(delay / 1e9)
-
-    def _late(self, behind: int) -> Fault:
-        if self._plant_paces:
-            why = f"took {behind / 1e6:.0f} ms from one read of the robot's samples to the next"
-        else:
-            why = (
-                f"fell {behind / 1e6:.0f} ms behind its {1 / self.period_s:.0f} Hz "
-                "schedule and skipped ahead"
-            )
-        return Fault("loop.late", f"the control loop {why}", "warning")
 
     def _skip_backlog(self) -> None:
         """A plant that paces the loop (the robot) sends from the moment it is built: what

@@ -14,6 +14,8 @@ from __future__ import annotations
 import time
 from collections.abc import Callable
 
+from app.plant import Fault
+
 STARTUP_SETTLE_S = 0.2
 """Plant time of samples without an error that ends the start."""
 STARTUP_TIMEOUT_S = 3.0
@@ -68,3 +70,14 @@ def behind_ns(paced_by_plant: bool, end: int, previous_end: int, deadline: int) 
     schedule itself: a read that brings several samples is not late; the loop is behind
     by the time since the previous tick ended, for which the robot's samples waited."""
     return end - previous_end if paced_by_plant else end - deadline
+
+
+def late_fault(behind: int, paced: bool, period_s: float) -> Fault:
+    """The warning for a loop ``behind`` ns late: on a plant that paces the loop, the
+    time between two of its reads; else how far behind its schedule it fell."""
+    if paced:
+        why = f"took {behind / 1e6:.0f} ms from one read of the robot's samples to the next"
+    else:
+        hz = 1 / period_s
+        why = f"fell {behind / 1e6:.0f} ms behind its {hz:.0f} Hz schedule and skipped ahead"
+    return Fault("loop.late", f"the control loop {why}", "warning")
