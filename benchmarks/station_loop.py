@@ -319,6 +319,22 @@ def _parser() -> argparse.ArgumentParser:
     return ap
 
 
+def _role_setup(role: str, args: argparse.Namespace, settings: Any, policy: int) -> Any:
+    """How a booth client's process is scheduled. ws stands for a client on another
+    machine, so it is scheduled as the server is (with --ws-normal: normally, at the
+    server's niceness), not among the booth's browser load; the floor loop just below
+    the station's loop, as it is scheduled."""
+    if role == "floor":
+        prio = settings.realtime_priority - 1
+        return functools.partial(_other_machine, policy, prio, settings.process_nice)
+    if role != "ws":
+        return functools.partial(_booth_side, args.booth_nice)
+    if args.ws_normal:
+        return functools.partial(_booth_side, settings.process_nice)
+    prio = settings.server_priority
+    return functools.partial(_other_machine, policy, prio, settings.process_nice)
+
+
 def _measure(
     args: argparse.Namespace, seconds: float
 ) -> tuple[Any, dict[str, Any], dict[str, float]]:
@@ -360,19 +376,7 @@ def _measure(
     try:
         policy = os.sched_getscheduler(0)
         for role in roles:
-            # ws: stands for a client on another machine, so it is scheduled as the
-            # server is (with --ws-normal: normally, at the server's niceness), not among
-            # the booth's browser load
-            if role == "floor":  # just below the loop, as it is scheduled
-                prio = settings.realtime_priority - 1
-                setup = functools.partial(_other_machine, policy, prio, settings.process_nice)
-            elif role != "ws":
-                setup = functools.partial(_booth_side, args.booth_nice)
-            elif args.ws_normal:
-                setup = functools.partial(_booth_side, settings.process_nice)
-            else:
-                prio = settings.server_priority
-                setup = functools.partial(_other_machine, policy, prio, settings.process_nice)
+            setup = _role_setup(role, args, settings, policy)
             children.append(
                 subprocess.Popen(
                     [*base, "--role", role],

@@ -35,6 +35,7 @@ ramp to neutral and reported as an ``error``.
 
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass
 
@@ -89,6 +90,11 @@ class _Axes:
     single-axis set per axis (where the robot has ``stroke_single``)."""
     tilt: float
 
+    def bounds(self, axes: tuple[int, ...]) -> FloatArray:
+        """The stroke sets' bounds of some translational axes, with the slack, shaped
+        (sets, axes, 1) for comparing with rows of samples."""
+        return _bounds(self.boxes, axes)
+
     @staticmethod
     def of(lim: PlatformLimits) -> _Axes:
         box = tuple(float(s) for s in lim.stroke)
@@ -108,6 +114,13 @@ class _Axes:
             tuple(boxes),
             float(lim.tilt),
         )
+
+
+@functools.lru_cache(maxsize=64)
+def _bounds(boxes: tuple[tuple[float, float, float], ...], axes: tuple[int, ...]) -> FloatArray:
+    b = np.asarray(boxes)[:, list(axes)][:, :, None] + _TOL
+    b.setflags(write=False)
+    return b
 
 
 class SetpointGuard:
@@ -159,9 +172,16 @@ class SetpointGuard:
         offending sample on; and the kinds of limit it broke."""
         ax = self._axes
         t, pose = horizon.t, horizon.pose
-        h = np.diff(t, prepend=state.t)
-        rates = _rates(pose, state.pose, h)
-        bad, kinds = _offending(pose, rates, state.velocity, h, ax, self.tick)
+        h = differences(t, state.t)
+        # only the axes that move are differenced (x and y of 1D bouncing stay at zero)
+        cols = np.ascontiguousarray(pose.T)
+        axes = _moving_axes(cols, state)
+        rows = cols[axes]
+        v_rows = differences(rows, state.pose[axes])
+        v_rows /= h
+        bad, kinds = _offending(rows, v_rows, axes, state.velocity, h, ax, self.tick)
+        rates = np.zeros((len(t), 6))
+        rates[:, axes] = v_rows.T
         twist = horizon.twist.copy() if len(horizon.twist) else np.zeros((len(t), 6))
         twist[:, :3] = rates[:, :3]  # translational rates of what leaves
         if bad < 0:
@@ -240,54 +260,89 @@ def _rates(pose: FloatArray, p0: FloatArray, h: FloatArray) -> FloatArray:
     return v
 
 
-def _stop_extent(p: FloatArray, v: FloatArray, a: FloatArray) -> FloatArray:
-    """Where each axis stops braking at ``a`` from ``p`` at ``v``: ``p + v|v| / (2a)``."""
-    with np.errstate(invalid="ignore"):
-        return p + v * np.abs(v) * (0.5 / a)
+def differences(x: FloatArray, before: FloatArray | float) -> FloatArray:
+    """``x[..., k] - x[..., k-1]`` along the last axis, ``x[..., -1] = before`` (as
+    ``np.diff(x, prepend=before)``, the same bits, without the joined copy)."""
+    out = np.empty_like(x)
+    np.subtract(
+        x[..., :1], np.asarray(before)[..., None] if np.ndim(before) else before, out=out[..., :1]
+    )
+    np.subtract(x[..., 1:], x[..., :-1], out=out[..., 1:])
+    return out
+
+
+def _moving_axes(cols: FloatArray, state: GuardState) -> list[int]:
+    """The axes a horizon (axis by axis, (6, n)) moves, or that move at its start; the
+    others stay at rest at zero and break no limit."""
+    asked: list[bool] = np.asarray(cols.any(axis=1)).tolist()
+    p0, v0 = state.pose.tolist(), state.velocity.tolist()
+    return [i for i in range(6) if asked[i] or p0[i] != 0.0 or v0[i] != 0.0]
 
 
 def _offending(
-    pose: FloatArray, v: FloatArray, v0: FloatArray, h: FloatArray, ax: _Axes, tick: float
+    rows: FloatArray,
+    v: FloatArray,
+    axes: list[int],
+    v0: FloatArray,
+    h: FloatArray,
+    ax: _Axes,
+    tick: float,
 ) -> tuple[int, set[str]]:
     """The first sample that breaks a limit or leaves the invariant (or -1), and the
-    kinds of limit the request breaks (stroke, tilt, velocity, acceleration, ...)."""
-    dv = np.abs(np.diff(v, axis=0, prepend=v0[None, :]))
-    over_v = np.abs(v) > ax.v_max + _TOL
-    over_a = dv > ax.a_max * h[:, None] + _TOL
-    p, r = pose[:, :3], pose[:, 3:]
-    stop = _stop_extent(pose, v, ax.a_max)
-    reach = np.maximum(np.abs(p), np.abs(stop[:, :3]))
-    in_set = np.zeros(len(pose), dtype=bool)
-    safe = np.zeros(len(pose), dtype=bool)
-    for b in ax.boxes:
-        bound = np.asarray(b) + _TOL
-        in_set |= (np.abs(p) <= bound).all(axis=1)
-        safe |= (reach <= bound).all(axis=1)
-    tilt2 = (ax.tilt + _TOL) ** 2
-    over_tilt = np.einsum("ij,ij->i", r, r) > tilt2
-    rot_reach = np.maximum(r * r, stop[:, 3:] ** 2).sum(axis=1)
-    safe &= rot_reach <= tilt2
-    moving_at_end = bool((np.abs(v[-1]) > ax.a_max * tick + _TOL).any())
-    bad = over_v.any(axis=1) | over_a.any(axis=1) | ~safe
+    kinds of limit the request breaks (stroke, tilt, velocity, acceleration, ...).
+    ``rows``, ``v``: the moving ``axes``' poses and rates, axis by axis (m, n)."""
+    n = rows.shape[1]
+    if not axes:
+        return -1, set()
+    v_max, a_max = ax.v_max[axes][:, None], ax.a_max[axes][:, None]
+    speed = np.abs(v)
+    over_v = speed > v_max + _TOL
+    dv = np.abs(differences(v, v0[axes]))
+    over_a = dv > a_max * h + _TOL
+    stop = rows + v * speed * (0.5 / a_max)  # where each axis stops braking at a_max
+    # (finite: a non-finite request never gets here; a_max = inf stops at once)
+    lin = [i for i, a in enumerate(axes) if a < 3]
+    rot = [i for i, a in enumerate(axes) if a >= 3]
+    in_set = np.ones(n, dtype=bool)
+    safe = np.ones(n, dtype=bool)
+    if lin:
+        p = np.abs(rows[lin])
+        reach = np.maximum(p, np.abs(stop[lin]))
+        bounds = ax.bounds(tuple(axes[i] for i in lin))
+        safe = np.asarray((reach[None] <= bounds).all(axis=1).any(axis=0))
+    over_tilt = np.zeros(n, dtype=bool)
+    if rot:
+        tilt2 = (ax.tilt + _TOL) ** 2
+        r2 = rows[rot] ** 2
+        over_tilt = r2.sum(axis=0) > tilt2
+        safe &= np.maximum(r2, stop[rot] ** 2).sum(axis=0) <= tilt2
+    moving_at_end = bool((speed[:, -1] > a_max[:, 0] * tick + _TOL).any())
+    bad = over_v.any(axis=0) | over_a.any(axis=0) | ~safe
+    if not moving_at_end and not bad.any():
+        return -1, set()  # the common case: within every limit
+    if lin:
+        in_set = np.asarray((p[None] <= bounds).all(axis=1).any(axis=0))
     kinds = {
         name
         for name, hit in (
             ("stroke", not in_set.all()),
             ("tilt", bool(over_tilt.any())),
-            ("velocity", bool(over_v[:, :3].any())),
-            ("acceleration", bool(over_a[:, :3].any())),
-            ("angular_velocity", bool(over_v[:, 3:].any())),
-            ("angular_acceleration", bool(over_a[:, 3:].any())),
+            ("velocity", bool(over_v[lin].any())),
+            ("acceleration", bool(over_a[lin].any())),
+            ("angular_velocity", bool(over_v[rot].any())),
+            ("angular_acceleration", bool(over_a[rot].any())),
             ("braking", moving_at_end or bool((in_set & ~over_tilt & ~safe).any())),
         )
         if hit
     }
-    first = int(np.argmax(bad)) if bad.any() else (len(pose) - 1 if moving_at_end else -1)
+    first = int(np.argmax(bad)) if bad.any() else (n - 1 if moving_at_end else -1)
     return first, kinds
 
 
 def _describe(kinds: set[str], horizon: SetpointHorizon, lim: PlatformLimits) -> list[Fault]:
     """One warning per kind of limit the request broke."""
+    if not kinds:
+        return []
     worst_mm = float(np.max(np.abs(horizon.pose[:, :3]))) * 1e3
     worst_deg = math.degrees(float(np.max(np.linalg.norm(horizon.pose[:, 3:], axis=1))))
     stroke = ", ".join(f"{s * 1e3:.0f}" for s in lim.stroke)
