@@ -7,17 +7,32 @@ from __future__ import annotations
 from concurrent.futures import Future
 from typing import Any, Protocol, runtime_checkable
 
-from app.plant import Plant, PlantSpec
+from app.plant import Fault, Plant, PlantSpec, PlatformStates, SampleBatch
 from app.station.limits import OperatorLimits
 from app.station.state import Outcome, Request
 from app.station.telemetry import ForceTrace, Snapshot
 from app.station.timing import PeriodStats
 
 
+class Tick(Protocol):
+    """What the runtime reads of one loop iteration (:class:`app.station.loop.LoopTick`):
+    the samples, the platform's states sensed from them, the controller's events and the
+    faults."""
+
+    @property
+    def batch(self) -> SampleBatch: ...
+    @property
+    def states(self) -> PlatformStates: ...
+    @property
+    def events(self) -> tuple[Any, ...]: ...
+    @property
+    def faults(self) -> tuple[Fault, ...]: ...
+
+
 class StationLoop(Protocol):
     """What the runtime needs of :class:`app.station.loop.ControlLoop`."""
 
-    def step(self) -> Any: ...
+    def step(self) -> Tick: ...
     def arm(self, drop_height: float) -> None: ...
     def drop(self) -> bool: ...
     def set_reference(self, h: float) -> None: ...

@@ -34,6 +34,7 @@ from app.station.contracts import (
     PlantLoop,
     ResettableLoop,
     SidewaysLoop,
+    Tick,
 )
 from app.station.contracts import RuntimeView as RuntimeView
 from app.station.contracts import StationLoop as StationLoop
@@ -379,7 +380,7 @@ class StationRuntime:
         self._reset_until = self._ticks + max(1, round(RESET_ANSWER_S / self.period_s))
         return Outcome(True, self._state)
 
-    def _answer_resets(self, tick: Any) -> None:
+    def _answer_resets(self, tick: Tick | None) -> None:
         """Answer the resets applied: refused with the reason when an error came back
         since (the plant still reports it), accepted once the plant delivered samples
         without one; no sample by ``RESET_ANSWER_S`` after the reset is a fault."""
@@ -478,7 +479,7 @@ class StationRuntime:
         rec["wall_time"] = time.time()  # loop-to-client latency of events (benchmark)
         self.telemetry.push_event(rec)
 
-    def _take_tick(self, tick: Any) -> None:
+    def _take_tick(self, tick: Tick) -> None:
         states = tick.states
         if len(states):
             self._plant_time = float(states.t[-1])
