@@ -1,12 +1,13 @@
 """A 20 MB request body against the station: refused with 413, and what it costs the
 server's memory.
 
-    python -m benchmarks.body_limit [--mb 20]
+    python -m benchmarks.body_limit [--mb 20] [--json FILE]
 
 Sends a login body of ``--mb`` MB twice over raw loopback sockets: once with its
 Content-Length (refused from the headers), once chunked without one (refused once the
 bytes read pass the limit). Prints the status and the server's RSS growth for each,
 beside the floor: the RSS growth over 500 bare ``GET /api/status`` requests.
+``--json FILE`` writes the figures as JSON too.
 """
 
 from __future__ import annotations
@@ -14,6 +15,7 @@ from __future__ import annotations
 import argparse
 import socket
 
+from benchmarks._common import write_json
 from benchmarks._station import HOST, RunningStation, station
 
 HEAD = b"POST /api/login HTTP/1.1\r\nhost: station\r\ncontent-type: application/json\r\n"
@@ -50,7 +52,9 @@ def send_body(st: RunningStation, mb: int, chunked: bool) -> tuple[str, int]:
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--mb", type=int, default=20)
+    ap.add_argument("--json", metavar="FILE", help="write the figures as JSON")
     args = ap.parse_args(argv)
+    figures: dict[str, object] = {"mb": args.mb}
     with station() as st:
         for _ in range(50):  # warm up: the first requests allocate caches
             st.request("/api/status")
@@ -58,16 +62,21 @@ def main(argv: list[str] | None = None) -> int:
         for _ in range(500):
             st.request("/api/status")
         floor = st.rss_mb() - r0
+        figures |= {"floor_rss_mb": r0, "floor_rss_growth_mb": floor}
         print(f"floor: 500 GET /api/status: RSS {r0:.1f} MB, growth {floor:+.2f} MB")
         for chunked in (False, True):
             before = st.rss_mb()
             status, sent = send_body(st, args.mb, chunked)
             grown = st.rss_mb() - before
             how = "chunked, no length" if chunked else "with Content-Length"
+            key = "chunked" if chunked else "content_length"
+            figures[key] = {"status": status, "sent_mb": sent / 2**20, "rss_growth_mb": grown}
             print(
                 f"{args.mb} MB body {how}: {status!r} after {sent / 2**20:.1f} MB sent; "
                 f"RSS growth {grown:+.2f} MB (target < 10 MB; floor {floor:+.2f} MB)"
             )
+    if args.json:
+        write_json(args.json, figures)
     return 0
 
 

@@ -11,7 +11,7 @@ whether the machine kept real time (a virtual target that falls behind its 1 kHz
 real-time target, and a lost ball then says nothing about the bridge).
 
 ``--seconds`` sets the first case's length (30 s); ``--no-relay`` skips the second.
-Exit status 1 when a floor is not met.
+Exit status 1 when a floor is not met. ``--json FILE`` writes the figures as JSON too.
 """
 
 from __future__ import annotations
@@ -32,6 +32,7 @@ from app.bridge.client import BridgePlant, BridgeStats, connect
 from app.constants import G
 from app.realtime import request_fifo
 from app.station.loop import ControlLoop
+from benchmarks._common import write_json
 from benchmarks.bridge_response import spawn
 
 CONTACT_N = 1.0  # N: a contact in the sampled force (the bouncer's own threshold)
@@ -165,7 +166,10 @@ def _realtime_station() -> Iterator[bool]:
             os.sched_setscheduler(0, before[0], before[1])
 
 
-def _report(name: str, run: Run, problems: list[str], extra: str = "") -> bool:
+def _report(
+    name: str, run: Run, problems: list[str], out: dict[str, object], extra: str = ""
+) -> bool:
+    """Print ``run``'s figures beside its floors, and put them in ``out[name]``."""
     s = run.stats
     apex = run.apexes()[-10:]
     print(f"\n{name}")
@@ -179,6 +183,21 @@ def _report(name: str, run: Run, problems: list[str], extra: str = "") -> bool:
         f"{s.samples_missing}, garbage {s.garbage}, duplicates {s.duplicates}{extra}"
     )
     why = run.real_time_problem()
+    out[name] = {
+        "impacts": len(run.impacts()),
+        "late_apex_median_m": float(np.median(apex)) if len(apex) else None,
+        "reference_m": 0.5,
+        "lost": len(run.lost),
+        "faults": sorted(run.fault_codes),
+        "samples": s.samples_in,
+        "loss": s.loss,
+        "samples_missing": s.samples_missing,
+        "garbage": s.garbage,
+        "duplicates": s.duplicates,
+        "real_time_problem": why,
+        "not_met": problems,
+        "floors_met": not problems,
+    }
     print(f"  real time: {why or 'kept'}")
     for p in problems:
         print(f"  NOT met: {p}")
@@ -187,7 +206,7 @@ def _report(name: str, run: Run, problems: list[str], extra: str = "") -> bool:
     return not problems
 
 
-def _faulty_link_and_restart(seconds: float) -> bool:
+def _faulty_link_and_restart(seconds: float, out: dict[str, object]) -> bool:
     """The faulty link for ``seconds``, then a target restart under a running station."""
     target, (host, port) = _spawn_target()
     relay, addr = spawn(
@@ -201,7 +220,7 @@ def _faulty_link_and_restart(seconds: float) -> bool:
         probs = sustained(run, seconds, allow_lost=True)
         if not 0.02 < run.stats.loss < 0.1:
             probs.append(f"loss {run.stats.loss * 100:.1f} % (2..10 %)")
-        ok = _report(f"faulty link, {seconds:g} s", run, probs)
+        ok = _report(f"faulty link, {seconds:g} s", run, probs, out)
         bp = connect(addr)  # a station running when the target restarts
         try:
             loop = _loop(bp)
@@ -222,7 +241,7 @@ def _faulty_link_and_restart(seconds: float) -> bool:
         finally:
             bp.close()
         probs += sustained(again, 6.0, allow_lost=True)
-        return _report("after the target's restart, 6 s", again, probs) and ok
+        return _report("after the target's restart, 6 s", again, probs, out) and ok
     finally:
         _end(relay)
         _end(target)
@@ -234,8 +253,11 @@ def main(argv: list[str] | None = None) -> int:
     )
     ap.add_argument("--seconds", type=float, default=30.0)
     ap.add_argument("--no-relay", action="store_true")
+    ap.add_argument("--json", metavar="FILE", help="write the figures as JSON")
     a = ap.parse_args(argv)
+    figures: dict[str, object] = {"load_average": os.getloadavg()[0], "cpus": os.cpu_count()}
     with _realtime_station() as rt:
+        figures["station_fifo"] = rt
         print(
             f"load average {os.getloadavg()[0]:.2f} on {os.cpu_count()} CPUs; "
             f"station SCHED_FIFO {'on' if rt else 'off'}"
@@ -248,9 +270,12 @@ def main(argv: list[str] | None = None) -> int:
         probs = sustained(run, a.seconds)
         if run.stats.samples_in < 0.9 * a.seconds / 0.001:
             probs.append(f"{run.stats.samples_in} samples (floor {0.9 * a.seconds / 0.001:.0f})")
-        ok = _report(f"direct (loopback UDP), {a.seconds:g} s", run, probs)
+        figures["direct_samples_floor"] = 0.9 * a.seconds / 0.001
+        ok = _report(f"direct (loopback UDP), {a.seconds:g} s", run, probs, figures)
         if not a.no_relay:
-            ok = _faulty_link_and_restart(10.0) and ok
+            ok = _faulty_link_and_restart(10.0, figures) and ok
+    if a.json:
+        write_json(a.json, figures)
     return 0 if ok else 1
 
 

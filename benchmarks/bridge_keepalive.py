@@ -7,7 +7,7 @@ serves from a process of its own; the station holds a height, sleeps ``--stall``
 its loop, ``--repeats`` times. Figures: the target's timeouts (floor 0) beside the
 longest the station process went unscheduled (its re-sender's late wake-ups: above
 40 ms the machine, not the bridge, starves the target). The test of the same case on
-the simulated clock: tests/test_bridge_link.py.
+the simulated clock: tests/test_bridge_link.py. ``--json FILE`` writes the figures as JSON too.
 """
 
 from __future__ import annotations
@@ -20,6 +20,7 @@ import numpy as np
 
 from app.bridge.client import BridgePlant, connect
 from app.plant import Fault, SetpointHorizon
+from benchmarks._common import write_json
 from benchmarks.bridge_response import spawn
 
 
@@ -45,6 +46,7 @@ def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(prog="python -m benchmarks.bridge_keepalive", description=__doc__)
     ap.add_argument("--stall", type=float, default=0.1)
     ap.add_argument("--repeats", type=int, default=20)
+    ap.add_argument("--json", metavar="FILE", help="write the figures as JSON")
     a = ap.parse_args(argv)
     proc, addr = spawn(
         "from app.target import serve_target; "
@@ -75,6 +77,11 @@ def main(argv: list[str] | None = None) -> int:
         f"(floor 0); station unscheduled for up to {stall * 1e3:.1f} ms "
         f"({'the machine kept up' if stall <= 0.04 else 'the machine did not keep up'})"
     )
+    if a.json:
+        figures = {"load_average": os.getloadavg()[0], "cpus": os.cpu_count()}
+        figures |= {"stall_s": a.stall, "repeats": a.repeats, "timeouts": timeouts}
+        figures |= {"timeouts_floor": 0, "unscheduled_max_ms": stall * 1e3}
+        write_json(a.json, figures)
     return 0 if timeouts == 0 else 1
 
 

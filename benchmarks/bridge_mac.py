@@ -12,7 +12,8 @@ setpoint horizon of 13 points with twist, 1416 B), in microseconds per datagram:
   received (half an echo's round trip between two sockets in this process), the least
   the link costs per datagram whatever it carries.
 
-Each figure is the median of ``--repeats`` timings of ``--number`` calls.
+Each figure is the median of ``--repeats`` timings of ``--number`` calls. ``--json FILE``
+writes the figures as JSON too.
 """
 
 from __future__ import annotations
@@ -32,6 +33,7 @@ from app.bridge import protocol as pr
 from app.bridge.auth import DEVELOPMENT_KEY
 from app.bridge.kinematic import KinematicPlant
 from app.bridge.session import Opened, StationSession, TargetSessions
+from benchmarks._common import write_json
 
 
 def _us(fn: Callable[[], object], number: int, repeats: int) -> float:
@@ -141,9 +143,11 @@ def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(prog="python -m benchmarks.bridge_mac", description=__doc__)
     ap.add_argument("--number", type=int, default=2000)
     ap.add_argument("--repeats", type=int, default=15)
+    ap.add_argument("--json", metavar="FILE", help="write the figures as JSON")
     a = ap.parse_args(argv)
     n, r = a.number, a.repeats
     key = hashlib.sha256(b"a session key").digest()
+    figures: dict[str, object] = {"load_average": os.getloadavg()[0], "cpus": os.cpu_count()}
     print(f"load average {os.getloadavg()[0]:.2f} on {os.cpu_count()} CPUs; µs per datagram")
     print(
         f"{'':18s} {'size':>6s} {'HMAC':>6s} {'check':>6s} {'BLAKE2b':>8s} "
@@ -154,10 +158,14 @@ def main(argv: list[str] | None = None) -> int:
         mac, check, blake = _macs(data, key, n, r)
         seal, open_ = _ends(msg, n, r)
         floor = _echo_us(len(data), n, r)
+        us = {"hmac": mac, "check": check, "blake2b": blake, "seal": seal, "open": open_}
+        figures[name] = {"size_b": len(data), "us": us, "udp_floor_us": floor}
         print(
             f"{name:18s} {len(data):5d}B {mac:6.2f} {check:6.2f} {blake:8.2f} "
             f"{seal:6.2f} {open_:6.2f} {floor:10.2f}"
         )
+    if a.json:
+        write_json(a.json, figures)
     return 0
 
 

@@ -1,12 +1,12 @@
 """The issue's hostile bodies, fast, against a running station: answers and log cost.
 
-    python -m benchmarks.hostile_bodies [--requests 2000]
+    python -m benchmarks.hostile_bodies [--requests 2000] [--json FILE]
 
 Sends ``--requests`` requests cycling through bodies JSON cannot echo (NaN, Infinity,
 1e999, lone surrogates in values and keys) to ``POST /api/login`` and, logged in, to
 ``PUT /api/settings``, over one keep-alive connection. Prints the answers by status, the
 requests a second and the bytes the server wrote to its log, beside the floor: as many
-bare ``GET /api/status`` requests.
+bare ``GET /api/status`` requests. ``--json FILE`` writes the figures as JSON too.
 """
 
 from __future__ import annotations
@@ -15,6 +15,7 @@ import argparse
 import http.client
 import time
 
+from benchmarks._common import write_json
 from benchmarks._station import HOST, station
 
 LOGIN = [
@@ -60,22 +61,28 @@ def run(port: int, n: int, token: str | None) -> tuple[dict[int, int], float]:
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--requests", type=int, default=2000)
+    ap.add_argument("--json", metavar="FILE", help="write the figures as JSON")
     args = ap.parse_args(argv)
     with station() as st:
         token = st.login()
         log0 = len(st.log_text())
         codes, rate = run(st.port, args.requests, None)
         log1 = len(st.log_text())
+        floor = {"answers": codes, "per_s": rate, "log_bytes": log1 - log0}
         print(
             f"floor: {args.requests} GET /api/status: {codes}, {rate:.0f}/s, log +{log1 - log0} B"
         )
         codes, rate = run(st.port, args.requests, token)
         log2 = len(st.log_text())
         fives = sum(v for k, v in codes.items() if k >= 500)
+        hostile = {"answers": dict(sorted(codes.items())), "per_s": rate, "5xx": fives}
+        hostile["log_bytes"] = log2 - log1
         print(
             f"{args.requests} hostile bodies: {dict(sorted(codes.items()))}, {rate:.0f}/s, "
             f"5xx: {fives} (target 0), log +{log2 - log1} B"
         )
+    if args.json:
+        write_json(args.json, {"requests": args.requests, "floor": floor, "hostile": hostile})
     return 0
 
 

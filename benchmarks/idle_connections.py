@@ -10,7 +10,8 @@ failures beside the floor (the same requests with no idle connection), the conne
 the server closed, and its open connections; then how long ``--slow`` connections that
 send their header a byte a second stay open. ``--nofile`` runs the server with that
 file-descriptor limit, as a service unit without ``LimitNOFILE`` would (1024); the
-default is the unit's 65536 (or this machine's hard limit, if lower).
+default is the unit's 65536 (or this machine's hard limit, if lower). ``--json FILE``
+writes the figures as JSON too.
 """
 
 from __future__ import annotations
@@ -23,6 +24,7 @@ import socket
 import threading
 import time
 
+from benchmarks._common import latency, write_json
 from benchmarks._station import HOST, RunningStation, station, summary
 
 ACTIONS = ("arm", "stop", "reset")
@@ -130,12 +132,15 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--requests", type=int, default=60)
     ap.add_argument("--nofile", type=int, default=65536)
     ap.add_argument("--slow", type=int, default=20, help="slow-header connections")
+    ap.add_argument("--json", metavar="FILE", help="write the figures as JSON")
     args = ap.parse_args(argv)
     nofile = min(args.nofile, resource.getrlimit(resource.RLIMIT_NOFILE)[1])
+    figures: dict[str, object] = {"idle": args.idle, "server_fd_limit": nofile}
     with station(nofile=nofile) as st:
         token = st.login()
         floor, floor_failed = operator(st, token, args.requests)
         print(f"floor: no idle connections: {summary(floor)}, {floor_failed} failed")
+        figures["floor"] = latency(floor) | {"failed": floor_failed}
         with Idlers(st.port, args.idle) as idlers:
             times, failed = operator(st, token, args.requests)
             try:
@@ -148,12 +153,17 @@ def main(argv: list[str] | None = None) -> int:
             f"idle ones closed by the server and reopened: {idlers.reopened}; "
             f"server's connections then: {info.get('http')}"
         )
+        figures["operator"] = latency(times) | {"failed": failed, "of": len(times)}
+        figures |= {"idle_reopened": idlers.reopened, "server_connections": info.get("http")}
         if args.slow:
             ages = sorted(slow_headers(st.port, args.slow))
             print(
                 f"{args.slow} connections sending a header a byte a second: closed after "
                 f"{ages[0]:.0f} to {ages[-1]:.0f} s (request timeout 10 s; 30 s: still open)"
             )
+            figures["slow_headers_closed_s"] = {"n": args.slow, "min": ages[0], "max": ages[-1]}
+    if args.json:
+        write_json(args.json, figures)
     return 0
 
 

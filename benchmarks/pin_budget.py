@@ -1,13 +1,13 @@
 """Guessing the operator PIN from many addresses: how many wrong PINs the station takes.
 
-    python -m benchmarks.pin_budget [--seconds 65] [--addresses 39] [--threads 8]
+    python -m benchmarks.pin_budget [--seconds 65] [--addresses 39] [--threads 8] [--json FILE]
 
 Guesses as fast as the station answers, each from one of ``--addresses`` loopback source
 addresses (127.0.0.2 ...) with a new ``X-Forwarded-For`` every request, for
 ``--seconds``. Prints the wrong PINs the station took (401) in the worst sliding minute
 (target <= 10) and the refusals (429), beside the floor: how many bare
 ``GET /api/status`` requests it answers in the same time, i.e. how many guesses it
-could have taken.
+could have taken. ``--json FILE`` writes the figures as JSON too.
 """
 
 from __future__ import annotations
@@ -17,6 +17,7 @@ import http.client
 import threading
 import time
 
+from benchmarks._common import write_json
 from benchmarks._station import HOST, station
 
 
@@ -58,6 +59,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--seconds", type=float, default=65.0)
     ap.add_argument("--addresses", type=int, default=39)
     ap.add_argument("--threads", type=int, default=8)
+    ap.add_argument("--json", metavar="FILE", help="write the figures as JSON")
     args = ap.parse_args(argv)
     with station() as st:
         token = st.login()  # the operator, logged in before the guessing starts
@@ -102,10 +104,20 @@ def main(argv: list[str] | None = None) -> int:
             f"{shortest_span(wrong, 11):.2f} s (target: >= 60 s, i.e. <= 10 a minute; "
             f"client clock, each answer within {slowest[0] * 1e3:.0f} ms of the server's)"
         )
-        code, report = st.request("/api/session", token=token)
-        print(f"the operator's session during the lock: {code}, report {report}")
+        session, report = st.request("/api/session", token=token)
+        print(f"the operator's session during the lock: {session}, report {report}")
         code, _ = st.request("/api/login", {"pin": st.pin})
         print(f"a new login with the right PIN right after: {code}")
+    if args.json:
+        figures: dict[str, object] = {
+            "floor_status_per_s": floor,
+            "floor_guesses_per_min": floor * 60,
+        }
+        figures |= {"addresses": args.addresses, "seconds": args.seconds, "attempts": total}
+        figures |= {"answers": dict(sorted(codes.items())), "wrong_pins": len(wrong)}
+        figures |= {"span_of_11_wrong_s": shortest_span(wrong, 11)}
+        figures |= {"slowest_answer_ms": slowest[0] * 1e3, "session_during_lock": session}
+        write_json(args.json, figures | {"session_report": report, "login_after": code})
     return 0
 
 

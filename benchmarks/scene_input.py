@@ -1,13 +1,13 @@
 """Hostile messages on the 3D scene's websocket: what they cost the station's log, and
 whether any opens a share tunnel.
 
-    python -m benchmarks.scene_input [--clients 3] [--messages 318]
+    python -m benchmarks.scene_input [--clients 3] [--messages 318] [--json FILE]
 
 Each of ``--clients`` connections sends ``--messages`` malformed messages (not
 msgpack, unknown types, fields of the wrong kind) and one ``ShareUrlRequest``. Prints
 the server's log lines and tracebacks they caused and the station's counts
 (``/api/info``), beside the floor: the log lines of the same connections sending
-nothing but well-formed camera updates.
+nothing but well-formed camera updates. ``--json FILE`` writes the figures as JSON too.
 """
 
 from __future__ import annotations
@@ -19,6 +19,7 @@ import msgspec
 import viser
 from websockets.sync.client import connect
 
+from benchmarks._common import write_json
 from benchmarks._station import HOST, RunningStation, station
 
 enc = msgspec.msgpack.encode
@@ -60,6 +61,7 @@ def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--clients", type=int, default=3)
     ap.add_argument("--messages", type=int, default=318)
+    ap.add_argument("--json", metavar="FILE", help="write the figures as JSON")
     args = ap.parse_args(argv)
     with station() as st:
         start = len(st.log_text().splitlines())
@@ -81,6 +83,10 @@ def main(argv: list[str] | None = None) -> int:
         )
         for line in lines[:4]:
             print(f"  log: {line[:160]}")
+    if args.json:
+        figures = {"clients": args.clients, "messages": args.messages, "floor_log_lines": floor}
+        figures |= {"log_lines": len(lines), "tracebacks": tracebacks, "share_lines": share}
+        write_json(args.json, figures | {"station_counts": info["scene_input"]})
     return 0
 
 

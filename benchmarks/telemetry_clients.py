@@ -12,7 +12,7 @@ each message once it has read it, as the station's pages do (``--no-ack``: none 
 A message's latency is its arrival time minus the loop's publish time of the state it
 carries (``wall_time``). Prints p50 / p99 / max for the kiosk, the other prompt clients
 and the slow ones (the age of what they read), and the server's CPU, beside the floor:
-the kiosk alone, measured in the same run.
+the kiosk alone, measured in the same run. ``--json FILE`` writes the figures as JSON too.
 """
 
 from __future__ import annotations
@@ -26,6 +26,7 @@ import socket
 import time
 from typing import Any
 
+from benchmarks._common import latency, write_json
 from benchmarks._station import HOST, station, summary
 
 SLOW_READ_S = 0.5
@@ -127,6 +128,7 @@ def main(argv: list[str] | None = None) -> int:
         default=19,
         help="niceness of the other clients' processes (they stand for other machines)",
     )
+    ap.add_argument("--json", metavar="FILE", help="write the figures as JSON")
     args = ap.parse_args(argv)
     ack = not args.no_ack
     with station(attract="true", attract_idle_s="0.5") as st:
@@ -153,6 +155,16 @@ def main(argv: list[str] | None = None) -> int:
         print(f"  {args.slow} slow readers, age of what they read: {summary(res['slow'])}")
         every = res["kiosk"] + res["prompt"]
         print(f"  all prompt clients (target p99 <= 100 ms): {summary(every)}")
+    if args.json:
+        cpu = {
+            "floor": 100 * (cpu1 - cpu0) / args.seconds,
+            "run": 100 * (cpu2 - cpu1) / args.seconds,
+        }
+        figures: dict[str, object] = {"clients": args.clients, "slow": args.slow, "ack": ack}
+        figures |= {"server_cpu_percent": cpu, "floor_kiosk": latency(floor["kiosk"])}
+        figures["floor_kiosk_in_server"] = latency(floor["server"])
+        figures |= {key: latency(res[key]) for key in ("kiosk", "server", "prompt", "slow")}
+        write_json(args.json, figures | {"all_prompt": latency(every)})
     return 0
 
 
