@@ -7,6 +7,7 @@ const FORCE_WINDOW_S = 3.0;
 const force = { t: [], f: [] };
 let apexes = []; // [t, apex, reference]
 let reference = null;
+let apexAxis = null; // the plant's highest reference height (GET /api/info), m
 let sceneBoot = null; // the station start the scene frame was loaded for
 
 // viser's own panel and notifications are hidden: the kiosk shows the scene only.
@@ -26,6 +27,7 @@ async function loadScene() {
   try {
     const info = await (await fetch("/api/info", { cache: "no-store" })).json();
     sceneBoot = info.boot_id;
+    apexAxis = info.reference_max;
     const host = location.hostname;
     const params = new URLSearchParams({ websocket: `ws://${host}:${info.viser_port}` });
     const flags = "&hideViserLogo&darkMode";
@@ -100,7 +102,8 @@ function drawForce() {
 
 function drawApex() {
   const [g, w, h] = sizeCanvas(document.getElementById("apex-plot"));
-  const yMax = Math.max(1.2, ...apexes.map((a) => a[1] * 1.1));
+  // The axis spans the plant's reference range (GET /api/info) and every apex shown.
+  const yMax = Math.max(apexAxis ?? reference ?? 1, ...apexes.map((a) => a[1] * 1.1));
   axes(g, w, h, yMax, 1);
   const n = 20, step = (w - 46) / (n - 1);
   const shown = apexes.slice(-n);

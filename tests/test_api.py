@@ -2,9 +2,11 @@
 
 from __future__ import annotations
 
+import dataclasses
 import itertools
 import time
 from collections.abc import Iterator
+from typing import Any
 
 import pytest
 from fastapi.testclient import TestClient
@@ -219,3 +221,39 @@ def test_no_default_pin_exists() -> None:
     )
     with pytest.raises(ValueError, match="PIN"):
         create_app(s, StationRuntime(ScriptedLoop(lumped_like_spec()), lumped_like_spec()), pin="")
+
+
+def test_accepted_ranges_and_info_come_from_the_one_table(loop: ScriptedLoop) -> None:
+    """The API's accepted ranges and GET /api/info read the runtime's OperatorLimits: a
+    narrower table narrows both, with no bound restated elsewhere."""
+    from app.station.limits import OperatorLimits
+
+    narrow = dataclasses.replace(
+        OperatorLimits.from_spec(loop.spec),
+        drop_heights=(0.5, 0.75),
+        drop_min=0.5,
+        drop_max=0.75,
+        reference_min=0.3,
+        reference_max=0.9,
+    )
+    with make_client(loop) as client:
+        client.app.state.station.runtime.limits = narrow  # type: ignore[attr-defined]
+        info = client.get("/api/info").json()
+        table = {
+            k: list(v) if isinstance(v, tuple) else v for k, v in dataclasses.asdict(narrow).items()
+        }
+        assert {k: info[k] for k in table} == table
+        h = auth(client)
+
+        def put(body: dict[str, object]) -> Any:
+            return client.put("/api/settings", headers=h, json=body)
+
+        assert put({"reference_height": info["reference_max"]}).status_code == 200
+        assert put({"drop_height": info["drop_max"]}).status_code == 200
+        r = put({"reference_height": 1.0})  # inside the plant's own range, outside the table
+        assert r.status_code == 422
+        assert r.json()["detail"][0]["msg"].endswith("allowed range [0.3, 0.9] m")
+        r = put({"drop_height": 0.25})
+        assert r.status_code == 422 and "[0.5, 0.75]" in r.json()["detail"][0]["msg"]
+        r = put({"mode": "2d"})
+        assert r.status_code == 422 and "allowed: 1d" in r.json()["detail"][0]["msg"]

@@ -2,11 +2,12 @@
 
 from __future__ import annotations
 
-from typing import Annotated, Literal
+from typing import Annotated
 
 from pydantic import AfterValidator, BaseModel, ConfigDict, Field
 
 from app.station.runtime import PeriodStats, Snapshot
+from app.station.state import Mode
 
 
 def _encodable(text: str) -> str:
@@ -39,18 +40,19 @@ class PinReportOut(BaseModel):
 
 
 class SettingsIn(BaseModel):
-    """Operator settings; a field left out keeps its value. Ranges depend on the plant
-    (GET /api/info): a value outside them is 422 naming the allowed range."""
+    """Operator settings; a field left out keeps its value. Ranges depend on the plant and
+    come from one table, :class:`~app.station.limits.OperatorLimits` (GET /api/info shows
+    it): no bound is restated here; a value outside them is 422 naming the allowed range."""
 
     model_config = ConfigDict(extra="forbid", allow_inf_nan=False)
-    mode: Literal["1d", "2d"] | None = None
+    mode: Mode | None = None
     drop_height: float | None = Field(None, description="m above the neutral platform")
     reference_height: float | None = Field(None, description="wanted apex, m")
     x_target: float | None = Field(None, description="2D landing target, m")
 
 
 class SettingsOut(BaseModel):
-    mode: Literal["1d", "2d"]
+    mode: Mode
     drop_height: float
     reference_height: float
     x_target: float
@@ -132,7 +134,9 @@ class StatusOut(BaseModel):
 
 
 class InfoOut(BaseModel):
-    """What the pages need to know about the station and its plant."""
+    """What the pages need to know about the station and its plant. ``modes`` to
+    ``x_target_max`` are the plant's :class:`~app.station.limits.OperatorLimits`, field
+    for field: the pages take the operator's ranges from here."""
 
     plant: str
     can_drop_ball: bool

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import dataclasses
+
 from fastapi import APIRouter, Request
 
 from app.api.deps import StationDep
@@ -19,17 +21,10 @@ def get_status(station: StationDep) -> StatusOut:
 @router.get("/info")
 def get_info(station: StationDep, request: Request) -> InfoOut:
     rt = station.runtime
-    lim = rt.limits
     return InfoOut(
         plant=rt.spec.name,
         can_drop_ball=rt.spec.can_drop_ball,
-        modes=list(lim.modes),
-        drop_heights=list(lim.drop_heights),
-        drop_min=lim.drop_min,
-        drop_max=lim.drop_max,
-        reference_min=lim.reference_min,
-        reference_max=lim.reference_max,
-        x_target_max=lim.x_target_max,
+        **dataclasses.asdict(rt.limits),  # the one table of the operator's ranges
         viser_port=station.viser_port,
         boot_id=station.boot_id,
         telemetry_hz=station.settings.telemetry_hz,

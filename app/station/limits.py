@@ -1,16 +1,23 @@
-"""What the operator may ask of a plant: drop height, reference height, landing target.
+"""What the operator may ask of a plant: drop height, reference height, landing target, mode.
 
-Derived from the plant's :class:`~app.plant.PlantSpec`, so a plant with other limits gets
-other ranges; the API checks every operator setting against these (422 naming the range).
+The one table of the operator's ranges. Derived from the plant's
+:class:`~app.plant.PlantSpec`, so a plant with other limits gets other ranges; the API
+checks every operator setting against these (422 naming the range) and GET /api/info
+hands the same values to the pages, which take their ranges from there.
 """
 
 from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import get_args
 
 from app.constants import G
 from app.plant import PlantSpec
+from app.station.state import Mode
+
+MODES: tuple[Mode, ...] = get_args(Mode)
+"""Every mode of the station; a plant without both tilts offers only the first, 1D."""
 
 PIN_HOLES: tuple[float, ...] = (0.25, 0.5, 0.75, 1.0)
 """Drop heights of the tube's pin holes (m), design.md."""
@@ -26,6 +33,9 @@ Where the thesis is silent: chosen from the largest drop height (1.0 m) plus a m
 APEX_MIN = 0.15
 """Below ~0.15 m successive contacts come < 0.35 s apart and the platform trajectory
 (dip, accelerate, window, return: physics.md, 0.33 s for 0.2 m) no longer fits."""
+
+PLATE_HALF_WIDTH = 0.1
+"""The plate's usable half width (m): the landing target stays inside it."""
 
 
 @dataclass(frozen=True, slots=True)
@@ -44,7 +54,7 @@ class OperatorLimits:
     reference_min: float
     reference_max: float
     x_target_max: float
-    modes: tuple[str, ...]
+    modes: tuple[Mode, ...]
 
     @staticmethod
     def from_spec(spec: PlantSpec) -> OperatorLimits:
@@ -56,8 +66,8 @@ class OperatorLimits:
         tilts = "rx" in spec.dofs and "ry" in spec.dofs
         # Landing target: inside the stroke in x and reachable by the tilt limit at the
         # smallest apex (Δx = 4 Δz / tan γ, physics.md "Control (2D)"), chosen as the
-        # smaller of the x stroke and 0.1 m (the plate's usable half width).
-        x_max = min(spec.limits.stroke[0], 0.1) if tilts else 0.0
+        # smaller of the x stroke and the plate's usable half width.
+        x_max = min(spec.limits.stroke[0], PLATE_HALF_WIDTH) if tilts else 0.0
         return OperatorLimits(
             drop_heights=PIN_HOLES,
             drop_min=min(PIN_HOLES),
@@ -65,7 +75,7 @@ class OperatorLimits:
             reference_min=APEX_MIN,
             reference_max=max(APEX_MIN, ref_max),
             x_target_max=x_max,
-            modes=("1d", "2d") if tilts else ("1d",),
+            modes=MODES if tilts else MODES[:1],
         )
 
     def check_drop(self, h: float, can_drop_ball: bool) -> str | None:
