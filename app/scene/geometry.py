@@ -7,6 +7,7 @@ import math
 
 import numpy as np
 
+from app.constants import G
 from app.plant import FloatArray
 from app.tflex.description import TFlexDescription
 from app.tflex.kinematics import rotvec_to_matrix
@@ -36,9 +37,6 @@ def ball_world(ball: FloatArray, neutral_height: float) -> FloatArray:
     """World ball centre: ``ball`` is relative to the centre's position when the ball
     touches the neutral platform, which is ``r_b`` above the top surface."""
     return np.array([ball[0], ball[1], neutral_height + BALL_RADIUS + ball[2]])
-
-
-G = 9.81
 
 
 def flight_position(flight: tuple[float, float, float], t: float) -> FloatArray:

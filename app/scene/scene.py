@@ -25,10 +25,11 @@ from app.scene.geometry import (
     rotvec_to_wxyz,
 )
 from app.scene.guard import guard_scene
+from app.station.limits import TUBE_APEX_MAX
 from app.station.runtime import RuntimeView, Snapshot
 from app.tflex.description import TFLEX, TFlexDescription
 
-TUBE_HEIGHT = 1.2  # m, the 1D tube above the platform (app/station/limits.py TUBE_APEX_MAX)
+TUBE_HEIGHT = TUBE_APEX_MAX  # m, the 1D tube above the platform (the operator table's)
 TUBE_RADIUS = 0.04  # 80 mm tube (physics.md "Air resistance")
 TRAIL_POINTS = 45  # 1.5 s of trail at 30 Hz
 
