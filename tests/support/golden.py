@@ -10,6 +10,13 @@ commit, which then says which figures changed and why.
 
     python -m tests.support.golden --write     # after a deliberate change of behaviour
     python -m tests.support.golden --check     # the same comparison as the test
+
+Bit for bit holds on one BLAS kernel: OpenBLAS picks its matrix kernels by the CPU (an
+AVX-512 Intel machine and an AMD one differ in the last bits of a matmul, and a bouncing
+ball amplifies that over a run). The figures are therefore computed with
+``OPENBLAS_CORETYPE=Haswell`` (AVX2 and FMA, which every x86-64 CI machine has) and one BLAS
+thread, set before numpy loads: ``main`` re-runs itself in a fresh interpreter when they are
+not set, and the test runs it that way.
 """
 
 from __future__ import annotations
@@ -17,6 +24,7 @@ from __future__ import annotations
 import argparse
 import json
 import math
+import os
 import sys
 from pathlib import Path
 from typing import Any
@@ -25,6 +33,9 @@ from app.headless.run import run_scenario
 from app.headless.scenarios import Sweep, load_scenario, load_sweep
 from app.headless.sweep import _run_group, group_by_plant, run_sweep
 from app.headless.weights import run_weights
+
+PINNED_BLAS = {"OPENBLAS_CORETYPE": "Haswell", "OPENBLAS_NUM_THREADS": "1"}
+"""The BLAS kernel and thread count the golden figures are computed with."""
 
 GOLDEN = Path(__file__).resolve().parents[1] / "golden" / "figures.json"
 
@@ -130,6 +141,11 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--write", action="store_true", help="rewrite the golden file")
     ap.add_argument("--check", action="store_true", help="compare with the golden file")
     args = ap.parse_args(argv)
+    if any(os.environ.get(k) != v for k, v in PINNED_BLAS.items()):
+        # numpy may already have loaded OpenBLAS: start again with the pinned kernel
+        args_now = sys.argv[1:] if argv is None else argv
+        cmd = [sys.executable, "-m", "tests.support.golden", *args_now]
+        os.execve(sys.executable, cmd, {**os.environ, **PINNED_BLAS})
     now = figures(progress=True)
     if args.write:
         GOLDEN.parent.mkdir(parents=True, exist_ok=True)
