@@ -22,6 +22,12 @@ from benchmarks.station_loop import CHROMIUM_ARGS  # one launch setup for the te
 
 CHROMIUM = Path(CHROMIUM_PATH)
 PIN = "640218"
+
+# Waits, not timings: each ends as soon as the page gets there. They are generous because a
+# loaded 2-core CI machine software-renders the WebGL scene beside the simulated station.
+STEP_MS = 20_000  # an operator action reaching the page
+LIVE_MS = 60_000  # the telemetry connecting, the scene frame reloading
+SCENE_MS = 120_000  # viser's client loading and drawing its first frame
 SHOTS = Path(os.environ.get("TFLEX_SCREENSHOT_DIR", Path(__file__).parents[1] / "out/browser"))
 
 pytestmark = [
@@ -85,7 +91,7 @@ def test_operator_drops_and_kiosk_counts_bounces(station_url: str) -> None:
             op.fill("#pin", PIN)
             op.click("#login-button")
             expect(op.locator("#controls")).to_be_visible()
-            expect(op.locator("#state")).to_have_text("idle", timeout=10_000)
+            expect(op.locator("#state")).to_have_text("idle", timeout=STEP_MS)
 
             # touch targets of at least 44 px
             for sel in ("#arm", "#drop", "#stop", "#reset", "#estop", "[data-drop]"):
@@ -94,30 +100,30 @@ def test_operator_drops_and_kiosk_counts_bounces(station_url: str) -> None:
 
             # heights: drop 0.5 m (a pin hole), reference 0.6 m
             op.click("[data-drop='0.5']")
-            expect(op.locator("[data-drop='0.5']")).to_have_class("selected", timeout=5000)
+            expect(op.locator("[data-drop='0.5']")).to_have_class("selected", timeout=STEP_MS)
             op.locator("#ref").fill("0.6")
-            expect(op.locator("#ref-now")).to_have_text("0.60", timeout=5000)
+            expect(op.locator("#ref-now")).to_have_text("0.60", timeout=STEP_MS)
             assert op.locator("#drop").is_disabled()  # not armed yet
 
             op.click("#arm")
-            expect(op.locator("#state")).to_have_text("armed", timeout=5000)
+            expect(op.locator("#state")).to_have_text("armed", timeout=STEP_MS)
             assert op.locator("#arm").is_disabled()
             op.click("#drop")
-            expect(op.locator("#state")).to_have_text("bouncing", timeout=5000)
+            expect(op.locator("#state")).to_have_text("bouncing", timeout=STEP_MS)
 
             # the kiosk: a drawn scene, and a bounce count that grows
             frame = kiosk.frame_locator("#scene")
             canvas = frame.locator("canvas").first
-            canvas.wait_for(timeout=30_000)
-            deadline = time.monotonic() + 30
+            canvas.wait_for(timeout=SCENE_MS)
+            deadline = time.monotonic() + SCENE_MS / 1000
             while not canvas_is_drawn(kiosk.screenshot()) and time.monotonic() < deadline:
                 time.sleep(0.5)
             assert canvas_is_drawn(canvas.screenshot())
 
             bounces = kiosk.locator("#bounces")
-            expect(bounces).not_to_have_text("0", timeout=15_000)
+            expect(bounces).not_to_have_text("0", timeout=LIVE_MS)
             first = int(bounces.inner_text())
-            deadline = time.monotonic() + 20
+            deadline = time.monotonic() + SCENE_MS / 1000
             while int(bounces.inner_text()) <= first and time.monotonic() < deadline:
                 time.sleep(0.2)
             assert int(bounces.inner_text()) > first >= 1
@@ -135,9 +141,9 @@ def test_operator_drops_and_kiosk_counts_bounces(station_url: str) -> None:
             # end the run: stop while bouncing, or reset once the controller lost the ball
             if op.locator("#stop").is_enabled():
                 op.click("#stop")
-                expect(op.locator("#state")).to_have_text("stopped", timeout=5000)
+                expect(op.locator("#state")).to_have_text("stopped", timeout=STEP_MS)
             op.click("#reset")
-            expect(op.locator("#state")).to_have_text("idle", timeout=5000)
+            expect(op.locator("#state")).to_have_text("idle", timeout=STEP_MS)
         finally:
             browser.close()
 
@@ -160,20 +166,22 @@ def test_kiosk_comes_back_by_itself_after_a_station_restart() -> None:
         try:
             kiosk = browser.new_page(viewport={"width": 640, "height": 360})  # fast to render
             kiosk.goto(f"{server.url}/kiosk")
-            expect(kiosk.locator("#conn")).to_have_text("live", timeout=20_000)
+            expect(kiosk.locator("#conn")).to_have_text("live", timeout=LIVE_MS)
             first_src = kiosk.eval_on_selector("#scene", "e => e.src")
             other = browser.new_page()
             other.goto("about:blank")
             other.bring_to_front()  # the kiosk window loses focus
 
             server.stop()
-            expect(kiosk.locator("#conn")).to_have_text("reconnecting…", timeout=15_000)
+            expect(kiosk.locator("#conn")).to_have_text("reconnecting…", timeout=LIVE_MS)
             server = start()
-            expect(kiosk.locator("#conn")).to_have_text("live", timeout=30_000)
-            kiosk.wait_for_function(f"document.getElementById('scene').src !== {first_src!r}")
-            kiosk.frame_locator("#scene").locator("canvas").first.wait_for(timeout=30_000)
+            expect(kiosk.locator("#conn")).to_have_text("live", timeout=LIVE_MS)
+            kiosk.wait_for_function(
+                f"document.getElementById('scene').src !== {first_src!r}", timeout=LIVE_MS
+            )
+            kiosk.frame_locator("#scene").locator("canvas").first.wait_for(timeout=SCENE_MS)
             kiosk.bring_to_front()  # only to take the picture
-            deadline = time.monotonic() + 30
+            deadline = time.monotonic() + SCENE_MS / 1000
             while not canvas_is_drawn(kiosk.screenshot()) and time.monotonic() < deadline:
                 time.sleep(0.5)
             assert canvas_is_drawn(kiosk.screenshot())

@@ -13,7 +13,7 @@ import pytest
 
 from benchmarks.station_loop import CHROMIUM, CHROMIUM_ARGS
 from tests.support.served import PIN, served
-from tests.test_browser import canvas_is_drawn
+from tests.test_browser import LIVE_MS, SCENE_MS, STEP_MS, canvas_is_drawn
 
 pytestmark = [
     pytest.mark.browser,
@@ -35,12 +35,12 @@ def test_pages_work_under_their_policies_and_cannot_be_framed_elsewhere() -> Non
             seen: list[str] = []
             kiosk.on("console", lambda m: seen.append(m.text))
             kiosk.goto(f"{st.url}/kiosk")
-            kiosk.frame_locator("#scene").locator("canvas").first.wait_for(timeout=30_000)
-            deadline = time.monotonic() + 30
+            kiosk.frame_locator("#scene").locator("canvas").first.wait_for(timeout=SCENE_MS)
+            deadline = time.monotonic() + SCENE_MS / 1000
             while not canvas_is_drawn(kiosk.screenshot()) and time.monotonic() < deadline:
                 time.sleep(0.5)
             assert canvas_is_drawn(kiosk.screenshot())
-            expect(kiosk.locator("#conn")).to_have_text("live", timeout=10_000)
+            expect(kiosk.locator("#conn")).to_have_text("live", timeout=STEP_MS)
             kiosk.close()
 
             op = browser.new_page(viewport={"width": 768, "height": 1024})
@@ -55,7 +55,7 @@ def test_pages_work_under_their_policies_and_cannot_be_framed_elsewhere() -> Non
             expect(op.locator("#controls")).to_be_visible()
             expect(op.locator("#pin-warning")).to_have_text("2 wrong PINs in the last hour")
             op.click("#arm")  # the page's own requests pass the cross-site check
-            expect(op.locator("#state")).to_have_text("armed", timeout=5000)
+            expect(op.locator("#state")).to_have_text("armed", timeout=STEP_MS)
             assert violations(seen) == [], violations(seen)
 
             other = browser.new_page()
@@ -91,9 +91,9 @@ def test_the_kiosk_over_https_still_draws_the_scene(tmp_path: Path) -> None:
             seen: list[str] = []
             kiosk.on("console", lambda m: seen.append(m.text))
             kiosk.goto(f"https://127.0.0.1:{st.port}/kiosk")
-            expect(kiosk.locator("#conn")).to_have_text("live", timeout=20_000)
-            kiosk.frame_locator("#scene").locator("canvas").first.wait_for(timeout=30_000)
-            deadline = time.monotonic() + 30
+            expect(kiosk.locator("#conn")).to_have_text("live", timeout=LIVE_MS)
+            kiosk.frame_locator("#scene").locator("canvas").first.wait_for(timeout=SCENE_MS)
+            deadline = time.monotonic() + SCENE_MS / 1000
             while not canvas_is_drawn(kiosk.screenshot()) and time.monotonic() < deadline:
                 time.sleep(0.5)
             assert canvas_is_drawn(kiosk.screenshot())
