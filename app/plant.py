@@ -44,7 +44,8 @@ POSE_AXES: tuple[str, ...] = ("x", "y", "z", "rx", "ry", "rz")
 WRENCH_AXES: tuple[str, ...] = ("Fx", "Fy", "Fz", "Mx", "My", "Mz")
 
 Severity = Literal["info", "warning", "error", "estop"]
-Sensing = Literal["wrench", "joint"]
+SensorKind = Literal["wrench", "joint"]
+"""What a plant's samples measure (``PlantSpec.sensing``, module docstring)."""
 
 
 @dataclass(frozen=True, slots=True)
@@ -86,7 +87,7 @@ class PlantSpec:
 
     name: str
     tick: float
-    sensing: Sensing
+    sensing: SensorKind
     limits: PlatformLimits
     dofs: tuple[str, ...] = POSE_AXES
     can_drop_ball: bool = False

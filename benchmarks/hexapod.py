@@ -23,7 +23,7 @@ from collections.abc import Mapping
 from pathlib import Path
 
 from app.plant import SampleBatch
-from app.tflex.sensing import TFlexSensing
+from app.tflex.wrench import ActuatorWrenchSensing
 
 
 def bench(seconds: float = 20.0) -> dict[str, float]:
@@ -41,7 +41,7 @@ def bench(seconds: float = 20.0) -> dict[str, float]:
     cpu = time.process_time() - t0
     n = sum(len(b) for b in batches)
     out["plant_realtime_factor"] = n * plant.spec.tick / cpu
-    sens = TFlexSensing(plant.desc)
+    sens = ActuatorWrenchSensing(plant.desc)
     t0 = time.process_time()
     for b in batches:
         sens(b)

@@ -232,13 +232,13 @@ def test_contact_end_is_not_stretched_by_the_robot_s_force_noise() -> None:
     late); with the onset raised to 4 noise deviations each contact spans exactly the
     samples the simulator's contact force covers. The ball is dropped on the still
     platform and every detected contact is compared with the true one."""
-    from app.tflex.sensing import TFlexSensing
+    from app.tflex.wrench import ActuatorWrenchSensing
     from sim.hexapod import HexapodParams, HexapodPlant
 
     plant = HexapodPlant(HexapodParams(), lookahead=True)
     plant.drop_ball(0.3)
     batch = _batch_until(plant, 1.6)
-    states = TFlexSensing(plant.desc)(batch)
+    states = ActuatorWrenchSensing(plant.desc)(batch)
     assert batch.truth is not None
     force = batch.truth.contact_force
     true = true_contacts(force)

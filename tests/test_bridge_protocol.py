@@ -90,7 +90,7 @@ def _specs() -> st.SearchStrategy[pr.Spec]:
         ),
         st.text(st.characters(codec="utf-8", exclude_characters="\0"), max_size=8),
         st.floats(1e-5, 1.0),
-        st.sampled_from(pr.SENSINGS),
+        st.sampled_from(pr.SENSOR_KINDS),
         st.sampled_from([("z",), ("x", "y", "z"), ("x", "y", "z", "rx", "ry", "rz")]),
         st.booleans(),
         st.tuples(pos, pos, pos, pos, pos, pos, rot, rot),

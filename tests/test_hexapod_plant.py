@@ -12,7 +12,7 @@ import pytest
 from app.bounce.ballistics import fall
 from app.constants import G
 from app.plant import Plant, SampleBatch, SetpointHorizon
-from app.tflex.sensing import TFlexSensing
+from app.tflex.wrench import ActuatorWrenchSensing
 from sim.hexapod import HexapodParams, HexapodPlant
 from sim.hexapod_model import AIR_DENSITY, BALL_MASS, BALL_RADIUS
 
@@ -43,7 +43,7 @@ def run(
 
 def wrench(r: dict[str, np.ndarray]) -> np.ndarray:
     b = SampleBatch(r["t"], r["q"], r["qd"], r["tau"])
-    return TFlexSensing()(b).wrench
+    return ActuatorWrenchSensing()(b).wrench
 
 
 def contacts(F: np.ndarray) -> list[tuple[int, int]]:
@@ -79,7 +79,7 @@ def test_model_matches_the_plant_at_rest() -> None:
 
 def test_known_static_load_recovered_from_the_torques() -> None:
     plant = HexapodPlant(HexapodParams(**QUIET), lookahead=True)
-    sens = TFlexSensing()
+    sens = ActuatorWrenchSensing()
     s0 = sens(plant.read(until=0.199))
     w0 = s0.wrench[s0.t > 0.1].mean(0)
     plant.place_load(0.2, 0.05, -0.03)
@@ -195,10 +195,10 @@ def test_fault_model_drift_moves_the_sensed_force_slowly(nominal: dict[str, np.n
 def test_fault_tube_mass_is_an_unmodelled_load_the_tare_absorbs() -> None:
     r, _ = run({**QUIET, "tube_mass": 0.3}, T=0.8)
     b = SampleBatch(r["t"], r["q"], r["qd"], r["tau"])
-    raw = TFlexSensing(tare=0.0)(b).wrench[r["t"] > 0.5]
+    raw = ActuatorWrenchSensing(tare=0.0)(b).wrench[r["t"] > 0.5]
     assert -raw[:, 2].mean() / G == pytest.approx(0.3, rel=0.02)  # the model does not know it
     assert np.abs(r["platform_pose"][r["t"] > 0.5, :3]).max() < 3e-5  # servo still holds
-    sens = TFlexSensing()
+    sens = ActuatorWrenchSensing()
     w = sens(b).wrench[r["t"] > 0.5]
     assert sens.payload_mass == pytest.approx(0.3, rel=0.02)
     assert np.abs(w[:, 2].mean()) < 0.01
@@ -216,8 +216,8 @@ def test_tare_removes_the_mounted_mass_under_acceleration() -> None:
     r = cat(bs)
     b = SampleBatch(r["t"], r["q"], r["qd"], r["tau"])
     late = r["t"] > 0.4
-    raw = TFlexSensing(tare=0.0)(b).wrench[late, 2]
-    tared = TFlexSensing()(b).wrench[late, 2]
+    raw = ActuatorWrenchSensing(tare=0.0)(b).wrench[late, 2]
+    tared = ActuatorWrenchSensing()(b).wrench[late, 2]
     assert np.ptp(raw) > 3.0
     assert np.abs(tared).max() < 0.3 * np.abs(raw - raw.mean()).max()
 
@@ -259,7 +259,7 @@ def test_open_plate_impact_location_from_the_moments() -> None:
     from app.tflex.dynamics import impact_location
 
     plant = HexapodPlant(HexapodParams(ball="plate", torque_noise=0.0), lookahead=True)
-    sens = TFlexSensing()
+    sens = ActuatorWrenchSensing()
     sens(plant.read(until=0.1))
     plant.drop_ball(0.4, x=0.04, y=-0.03)
     b = plant.read(until=0.6)
@@ -306,8 +306,8 @@ def test_sensing_follows_a_rewind_and_a_reset_like_one_fresh_stream() -> None:
     plant = HexapodPlant(HexapodParams(seed=5), lookahead=True)
     plant.drop_ball(0.3)
     a = plant.read(until=0.4)
-    ref = TFlexSensing()(a)
-    sens = TFlexSensing()
+    ref = ActuatorWrenchSensing()(a)
+    sens = ActuatorWrenchSensing()
     sens(a)  # everything once, then again from t = 0.25 (a rewind's overlap)
     k = int(np.searchsorted(a.t, 0.25))
     again = sens(SampleBatch(a.t[k:], a.q[k:], a.qd[k:], a.tau[k:]))
@@ -315,7 +315,7 @@ def test_sensing_follows_a_rewind_and_a_reset_like_one_fresh_stream() -> None:
     assert np.allclose(again.pose, ref.pose[k:], atol=1e-12)
     plant.reset()
     b = plant.read(until=0.2)
-    assert np.allclose(sens(b).wrench, TFlexSensing()(b).wrench, atol=1e-9)
+    assert np.allclose(sens(b).wrench, ActuatorWrenchSensing()(b).wrench, atol=1e-9)
 
 
 def test_sensing_one_sample_at_a_time_equals_batches() -> None:
@@ -323,8 +323,8 @@ def test_sensing_one_sample_at_a_time_equals_batches() -> None:
     plant = HexapodPlant(HexapodParams(), lookahead=True)
     plant.drop_ball(0.3)
     b = plant.read(until=0.45)
-    ref = TFlexSensing()(b)
-    sens = TFlexSensing()
+    ref = ActuatorWrenchSensing()(b)
+    sens = ActuatorWrenchSensing()
     rows = [
         sens(SampleBatch(b.t[i : i + 1], b.q[i : i + 1], b.qd[i : i + 1], b.tau[i : i + 1]))
         for i in range(len(b))

@@ -12,7 +12,7 @@ LAYERS: list[tuple[str, ...]] = [
     ("app.bounce",),
     ("app.tflex",),
     ("sim", "app.bridge"),
-    ("app.plants", "app.sensing"),
+    ("app.plants", "app.estimation", "app.recording"),
     ("app.station",),
     ("app.api", "app.scene"),
     ("app.serve", "app.target"),

@@ -12,7 +12,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from app.bridge.auth import NONCE_SIZE
-from app.plant import FloatArray, PlantSpec, Sensing
+from app.plant import FloatArray, PlantSpec, SensorKind
 
 VERSION = 2
 
@@ -76,7 +76,7 @@ ERROR_FAULT_CODES: dict[ErrorCode, str] = {
 }
 
 SEVERITIES: tuple[str, ...] = ("info", "warning", "error", "estop")
-SENSINGS: tuple[Sensing, ...] = ("wrench", "joint")
+SENSOR_KINDS: tuple[SensorKind, ...] = ("wrench", "joint")
 
 
 # ---------------------------------------------------------------------------- errors

@@ -30,7 +30,7 @@ from app.bridge.auth import MAC_SIZE, NONCE_SIZE, mac, verify
 from app.bridge.messages import (
     COMMAND_KINDS,
     ERROR_FAULT_CODES,
-    SENSINGS,
+    SENSOR_KINDS,
     SEVERITIES,
     VERSION,
     BadLengthError,
@@ -80,7 +80,7 @@ __all__ = [
     "POINT_DTYPE",
     "POINT_TWIST_DTYPE",
     "SAMPLE_DTYPE",
-    "SENSINGS",
+    "SENSOR_KINDS",
     "SETPOINT_S",
     "SEVERITIES",
     "SPEC_S",
@@ -327,7 +327,7 @@ def _encode_spec(msg: Spec) -> tuple[MsgType, bytes]:
     p = SPEC_S.pack(
         _fixed_str(s.name, NAME_LEN),
         s.tick,
-        SENSINGS.index(s.sensing),
+        SENSOR_KINDS.index(s.sensing),
         _dof_mask(s.dofs),
         flags,
         0,
@@ -515,7 +515,7 @@ def _decode_spec(kind: MsgType, p: bytes) -> Spec:
     _finite(kind, tick, sx, sy, sz, tilt, vel, acc, tt)
     if not (ang_vel > 0 and ang_acc > 0):  # (inf: no such limit; NaN fails)
         raise BadPayloadError("SPEC: rotation limits must be positive (inf: none)")
-    if sensing >= len(SENSINGS):
+    if sensing >= len(SENSOR_KINDS):
         raise BadPayloadError(f"SPEC: unknown sensing {sensing}")
     if not 0 < dmask < 64:
         raise BadPayloadError(f"SPEC: dof mask {dmask:#x}")
@@ -524,7 +524,7 @@ def _decode_spec(kind: MsgType, p: bytes) -> Spec:
     spec = PlantSpec(
         name=_read_str(name, "SPEC name"),
         tick=tick,
-        sensing=SENSINGS[sensing],
+        sensing=SENSOR_KINDS[sensing],
         limits=PlatformLimits((sx, sy, sz), tilt, vel, acc, _none_nan(single), ang_vel, ang_acc),
         dofs=_mask_dofs(dmask),
         can_drop_ball=bool(flags & _SPEC_DROP),

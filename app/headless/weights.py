@@ -1,6 +1,6 @@
 """The ``weights`` scenario (thesis section 5.2): standard weights of 100 g and 200 g
 placed on and removed from the simulated T-Flex, held at neutral, measured only through
-the encoders and the torque feedback (``TFlexSensing``).
+the encoders and the torque feedback (``ActuatorWrenchSensing``).
 
 Sequence per location (thesis: "first in two of the corners, then the middle and finally
 the last corner"; here the four corners and the centre): the 200 g weight is placed, after
@@ -28,7 +28,7 @@ import numpy as np
 
 from app.constants import G
 from app.tflex.dynamics import impact_location
-from app.tflex.sensing import TFlexSensing
+from app.tflex.wrench import ActuatorWrenchSensing
 
 CORNER = 0.07
 """m: the weights' corner positions, (+-CORNER, +-CORNER), inside the 0.13 m plate."""
@@ -96,7 +96,7 @@ def run_weights(params: dict[str, Any] | None = None) -> dict[str, Any]:
 
     p = HexapodParams(**(params or {}))
     plant = HexapodPlant(p, lookahead=True)
-    sensing = TFlexSensing(plant.desc)
+    sensing = ActuatorWrenchSensing(plant.desc)
     steps = schedule()
     t_end = steps[-1].t + HOLD
     handles: dict[tuple[float, float, float], int] = {}

@@ -2,7 +2,7 @@
 
 ::
 
-    plant.read() ──> SampleBatch ──> sensing ──> PlatformStates ──> bouncer.step()
+    plant.read() ──> SampleBatch ──> estimator ─> PlatformStates ──> bouncer.step()
          ^                                                               │
          │                        plan (SetpointHorizon) <───────────────┘
          └── plant.command() <── guard (stroke, tilt, velocity, acceleration)
@@ -24,9 +24,9 @@ import numpy as np
 from app.bounce.bouncer import BounceParams, Bouncer
 from app.bounce.calibration import OnlineCalibration
 from app.bounce.events import BouncerEvent
+from app.estimation import PlatformEstimator, estimator_for
 from app.plant import Fault, Plant, PlatformStates, SampleBatch, SetpointHorizon
 from app.plants import implied_by_mode, implied_controller, make_plant, plant_for_mode
-from app.sensing import SensingBlock, sensing_for
 from app.station.guard import GuardState, SetpointGuard, state_before
 
 
@@ -43,13 +43,13 @@ class LoopTick:
 
 
 class ControlLoop:
-    """Wires plant, sensing, bouncer and guard; owns all controller state."""
+    """Wires plant, estimator, bouncer and guard; owns all controller state."""
 
     def __init__(
         self,
         plant: Plant,
         bouncer: Bouncer,
-        sensing: SensingBlock | None = None,
+        estimator: PlatformEstimator | None = None,
         guard: SetpointGuard | None = None,
         calibration: OnlineCalibration | None = None,
         pace: float | None = None,
@@ -66,7 +66,7 @@ class ControlLoop:
         self._plant_for_mode = plant_for_mode
         self.plant = plant
         self.bouncer = bouncer
-        self.sensing = sensing if sensing is not None else sensing_for(spec)
+        self.estimator = estimator if estimator is not None else estimator_for(spec)
         self.guard = guard if guard is not None else SetpointGuard(spec.limits, spec.tick)
         self.calibration = calibration
         """Online impulse-gain calibration from the flight times (thesis 5.5's 31 % low
@@ -117,7 +117,7 @@ class ControlLoop:
             if plant is not self.plant:
                 self.plant.close()
                 self.plant = plant
-                self.sensing = sensing_for(plant.spec)
+                self.estimator = estimator_for(plant.spec)
                 self.guard = SetpointGuard(plant.spec.limits, plant.spec.tick)
         spec = self.plant.spec
         ref = self.bouncer.reference_height
@@ -176,7 +176,7 @@ class ControlLoop:
         if len(batch) == 0:
             empty = PlatformStates(batch.t, batch.q, batch.qd, batch.tau)
             return LoopTick(batch, empty, (), batch.faults)
-        states = self.sensing(batch)
+        states = self.estimator(batch)
         out = self.bouncer.step(states)
         if self.calibration is not None and out.events:
             self.calibration.observe(out.events, self.bouncer)

@@ -1,5 +1,6 @@
-"""Sensing on the T-Flex: encoder angles and actuator torques -> platform pose, twist and
-the contact wrench, through the robot's kinematics and its nominal dynamics model.
+"""The contact wrench from the T-Flex's actuators: encoder angles and actuator torques ->
+platform pose, twist and the contact wrench, through the robot's kinematics and its
+nominal dynamics model.
 
 Per sample k (vectorised over a batch):
 - pose: FK (Newton on the closed-form IK), warm-started from the previous pose by the
@@ -47,7 +48,7 @@ from app.tflex.kinematics import (
 )
 
 
-class TFlexSensing:
+class ActuatorWrenchSensing:
     """``SampleBatch -> PlatformStates`` for a plant with ``sensing == "joint"``."""
 
     def __init__(
@@ -177,9 +178,9 @@ class TFlexSensing:
 _LEG = ("theta", "R", "anchors", "arms", "tips", "rods")
 
 
-def sense(batch: SampleBatch, desc: TFlexDescription = TFLEX) -> PlatformStates:
-    """One-off sensing of a batch (a fresh block: no history)."""
-    return TFlexSensing(desc)(batch)
+def estimate_batch(batch: SampleBatch, desc: TFlexDescription = TFLEX) -> PlatformStates:
+    """One-off estimate of a batch (a fresh block: no history)."""
+    return ActuatorWrenchSensing(desc)(batch)
 
 
-__all__ = ["FloatArray", "TFlexSensing", "sense"]
+__all__ = ["ActuatorWrenchSensing", "FloatArray", "estimate_batch"]
