@@ -78,6 +78,22 @@ def _print_run(summary: dict[str, Any]) -> None:
     Console(stderr=False).print(table)
 
 
+def _recorder(path: str | None, scenario: str) -> Any:
+    """A recorder writing ``path`` (an MCAP file), or None; a folder that is missing fails
+    here, before the run."""
+    if path is None:
+        return None
+    from app.recording.recorder import Recorder
+
+    folder = Path(path).resolve().parent
+    if not folder.is_dir():
+        raise CliError(f"--record {path}: the folder {folder.name!r} does not exist")
+    try:
+        return Recorder(path, metadata={"scenario": scenario})
+    except OSError as exc:
+        raise CliError(f"cannot write {path}: {exc.strerror}") from None
+
+
 def cmd_run(args: argparse.Namespace) -> int:
     from rich.progress import Progress
 
@@ -94,9 +110,20 @@ def cmd_run(args: argparse.Namespace) -> int:
     from app.headless.report import plot_run
     from app.headless.run import run_scenario
 
+    recorder = _recorder(args.record, scenario.name)
     with Progress(transient=True) as bar:
         task = bar.add_task(f"run {scenario.name}", total=scenario.run.duration)
-        result = run_scenario(scenario, lambda t, _d: bar.update(task, completed=min(t, _d)))
+        try:
+            result = run_scenario(
+                scenario,
+                lambda t, _d: bar.update(task, completed=min(t, _d)),
+                on_tick=None if recorder is None else recorder.tick,
+            )
+        finally:
+            if recorder is not None:
+                recorder.close()
+    if recorder is not None:
+        print(f"recording: {args.record} ({recorder.messages} messages)")
     _print_run(result.summary)
     _write_json(args.json, result.summary)
     if args.plot:
@@ -224,6 +251,11 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("--json", metavar="FILE")
     r.add_argument("--plot", metavar="FILE.png")
     r.add_argument("--set", action="append", default=[], metavar="NAME=VALUE")
+    r.add_argument(
+        "--record",
+        metavar="FILE.mcap",
+        help="record the run (samples, sensed states, setpoints, events, truth) as MCAP",
+    )
     r.set_defaults(func=cmd_run)
 
     w = sub.add_parser("sweep", help="a grid of scenarios on all cores")

@@ -34,7 +34,7 @@ import itertools
 import math
 import time
 from bisect import bisect_left
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -45,7 +45,7 @@ from app.bounce.impacts import ImpactStart
 from app.constants import G
 from app.headless.scenarios import Scenario
 from app.plant import FloatArray, Plant, PlatformStates, SampleBatch
-from app.station.loop import build_loop
+from app.station.loop import LoopTick, build_loop
 
 
 @dataclass(frozen=True, slots=True)
@@ -366,13 +366,19 @@ def _joined(parts: dict[str, list[FloatArray]], t_end: float) -> dict[str, Float
     return cat
 
 
-def run_scenario(scenario: Scenario, progress: Any = None, plant: Plant | None = None) -> RunResult:
+def run_scenario(
+    scenario: Scenario,
+    progress: Any = None,
+    plant: Plant | None = None,
+    on_tick: Callable[[LoopTick], None] | None = None,
+) -> RunResult:
     """Run one bouncing scenario headless (lookahead plant) and score it.
 
     ``progress``: optional callable ``progress(sim_time, duration)``. ``plant``: a
     lookahead plant built from the same plant parameters, reused (it is reset first and
     left open for the caller); a sweep's cases that differ only in the run and controller
-    parameters share one.
+    parameters share one. ``on_tick``: called with every loop tick that brought samples
+    (a recorder's :meth:`~app.recording.recorder.Recorder.tick`).
     """
     if scenario.kind == "weights":
         raise ValueError("the weights scenario is run by run_weights, not run_scenario")
@@ -401,6 +407,8 @@ def run_scenario(scenario: Scenario, progress: Any = None, plant: Plant | None =
                 raise RuntimeError(f"plant {scenario.plant} returned no samples")
             continue
         _append(parts, tick.batch, tick.states)
+        if on_tick is not None:
+            on_tick(tick)
         for ev in tick.events:
             if isinstance(ev, BounceEstimate):
                 estimates.append(ev)
