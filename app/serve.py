@@ -23,8 +23,10 @@ from app.api.connections import ConnectionBook, protocol_for, raise_fd_limit
 from app.plant import PlantSpec
 from app.realtime import process_scheduling
 from app.scene import HexapodShape, PlateShape, StationScene
+from app.station.attract import AttractPlan
+from app.station.contracts import RuntimeView, StationLoop
 from app.station.process import LoopProcess
-from app.station.runtime import AttractPlan, RuntimeView, StationLoop, StationRuntime
+from app.station.runtime import StationRuntime
 from app.station.settings import PlantName, StationSettings
 
 WS_MAX_BYTES = 65536

@@ -125,7 +125,8 @@ def test_a_target_that_stops_on_its_own_puts_the_bouncing_station_in_fault_at_on
     """Issue 13: the station runtime on the bridge, bouncing; the target disables itself
     (its own stop). The tick that reads the first batch showing it is the tick the
     station leaves ``bouncing`` for ``fault``, and no bounce is counted after it."""
-    from app.station.runtime import Action, Request, StationRuntime, StationState
+    from app.station.runtime import StationRuntime
+    from app.station.state import Action, Request, StationState
 
     world = Lockstep()
     target = _target(world)

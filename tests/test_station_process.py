@@ -7,7 +7,7 @@ import time
 import pytest
 
 from app.station.process import LoopProcess, wait_for_state
-from app.station.runtime import Action, OperatorSettings, Request, StationState
+from app.station.state import Action, OperatorSettings, Request, StationState
 
 
 def test_loop_process_arms_drops_bounces_and_closes() -> None:

@@ -8,15 +8,9 @@ from typing import Any
 import pytest
 
 from app.plant import Fault
-from app.station.runtime import (
-    NOTE_HOLD_S,
-    Action,
-    AttractPlan,
-    OperatorSettings,
-    Request,
-    StationRuntime,
-    StationState,
-)
+from app.station.attract import AttractPlan
+from app.station.runtime import NOTE_HOLD_S, StationRuntime
+from app.station.state import Action, OperatorSettings, Request, StationState
 from tests.conftest import ScriptedLoop, lumped_like_spec
 
 S = StationState
@@ -250,7 +244,7 @@ def test_force_trace_returns_only_new_samples(scripted_loop: ScriptedLoop) -> No
 def test_latency_histogram_percentiles_match_numpy_within_a_bin() -> None:
     import numpy as np
 
-    from app.station.runtime import LatencyHistogram
+    from app.station.timing import LatencyHistogram
 
     rng = np.random.default_rng(3)
     ns = (rng.gamma(20.0, 50_000.0, size=20_000)).astype(np.int64)  # ~1 ms periods

@@ -23,15 +23,9 @@ from fastapi.testclient import TestClient
 from app.api import create_app
 from app.plant import Fault, PlatformStates, SampleBatch
 from app.station.loop import ControlLoop, build_loop
-from app.station.runtime import (
-    RESET_ANSWER_S,
-    Action,
-    Outcome,
-    Request,
-    StationRuntime,
-    StationState,
-)
+from app.station.runtime import RESET_ANSWER_S, StationRuntime
 from app.station.settings import StationSettings
+from app.station.state import Action, Outcome, Request, StationState
 from tests.conftest import ScriptedLoop, ScriptTick, lumped_like_spec
 
 PIN = "318274"

@@ -20,7 +20,7 @@ from app.api.auth import Sessions
 from app.api.deps import Station
 from app.api.errors import validation_error
 from app.api.middleware import StationGuard
-from app.station.runtime import RuntimeView
+from app.station.contracts import RuntimeView
 from app.station.settings import StationSettings
 
 

@@ -9,7 +9,7 @@ from typing import Annotated, Any
 from fastapi import Depends, Request
 
 from app.api.auth import Sessions
-from app.station.runtime import RuntimeView
+from app.station.contracts import RuntimeView
 from app.station.settings import StationSettings
 
 

@@ -6,8 +6,9 @@ from typing import Annotated
 
 from pydantic import AfterValidator, BaseModel, ConfigDict, Field
 
-from app.station.runtime import PeriodStats, Snapshot
 from app.station.state import Mode
+from app.station.telemetry import Snapshot
+from app.station.timing import PeriodStats
 
 
 def _encodable(text: str) -> str:

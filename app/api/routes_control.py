@@ -19,7 +19,7 @@ from fastapi import APIRouter, HTTPException, status
 from app.api.deps import Station, StationDep
 from app.api.models import ActionOut, SettingsIn, SettingsOut
 from app.api.routes_auth import Operator
-from app.station.runtime import Action, Outcome, Request
+from app.station.state import Action, Outcome, Request
 
 router = APIRouter(prefix="/api", tags=["control"])
 

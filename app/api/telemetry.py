@@ -37,7 +37,7 @@ from fastapi import APIRouter, WebSocket, WebSocketDisconnect
 
 from app.api.auth import COOKIE
 from app.api.deps import Station
-from app.station.runtime import RuntimeView
+from app.station.contracts import RuntimeView
 
 router = APIRouter(prefix="/api", tags=["telemetry"])
 

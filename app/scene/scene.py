@@ -25,8 +25,9 @@ from app.scene.geometry import (
     rotvec_to_wxyz,
 )
 from app.scene.guard import guard_scene
+from app.station.contracts import RuntimeView
 from app.station.limits import TUBE_APEX_MAX
-from app.station.runtime import RuntimeView, Snapshot
+from app.station.telemetry import Snapshot
 from app.tflex.description import TFLEX, TFlexDescription
 
 TUBE_HEIGHT = TUBE_APEX_MAX  # m, the 1D tube above the platform (the operator table's)

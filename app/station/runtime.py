@@ -25,37 +25,29 @@ from typing import Any
 
 from app.bounce.events import Apex, BounceEstimate, BouncerEvent, Impact, Lost
 from app.plant import Fault, LinkStats, PacedPlant, PlantSpec
-from app.realtime import hold_cpu_wake_latency as hold_cpu_wake_latency
-from app.realtime import request_fifo
-from app.station.attract import AttractMode
-from app.station.attract import AttractPlan as AttractPlan
+from app.realtime import hold_cpu_wake_latency, request_fifo
+from app.station.attract import AttractMode, AttractPlan
 from app.station.contracts import (
     PhaseReportingLoop,
     PlantLoop,
     ResettableLoop,
     SidewaysLoop,
+    StationLoop,
     Tick,
 )
-from app.station.contracts import RuntimeView as RuntimeView
-from app.station.contracts import StationLoop as StationLoop
 from app.station.limits import OperatorLimits
 from app.station.startup import LATE_PERIODS, StartUp, behind_ns, late_fault
-from app.station.state import ALLOWED as ALLOWED
-from app.station.state import Action as Action
-from app.station.state import FaultBook
-from app.station.state import Mode as Mode
-from app.station.state import OperatorSettings as OperatorSettings
-from app.station.state import Outcome as Outcome
-from app.station.state import Request as Request
-from app.station.state import StationState as StationState
-from app.station.state import allowed_actions as allowed_actions
-from app.station.telemetry import ForceTrace as ForceTrace
-from app.station.telemetry import Snapshot as Snapshot
-from app.station.telemetry import Telemetry, jsonable, numbers
-from app.station.telemetry import event_record as event_record
-from app.station.timing import SLOW_TICK_NS, SlowTick, TickRecord
-from app.station.timing import LatencyHistogram as LatencyHistogram
-from app.station.timing import PeriodStats as PeriodStats
+from app.station.state import (
+    ALLOWED,
+    Action,
+    FaultBook,
+    OperatorSettings,
+    Outcome,
+    Request,
+    StationState,
+)
+from app.station.telemetry import Snapshot, Telemetry, event_record, jsonable, numbers
+from app.station.timing import SLOW_TICK_NS, PeriodStats, SlowTick, TickRecord
 
 BACKLOG_READS = 16
 BACKLOG_SAMPLES = 8
