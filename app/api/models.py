@@ -101,6 +101,9 @@ class StatusOut(BaseModel):
     faults: list[FaultOut]
     allowed: list[str] = Field(description="the actions the current state accepts")
     attract: bool
+    next_demo_s: float | None = Field(
+        None, description="s until attract mode's next demo run if nobody acts (null: none)"
+    )
     awaiting_pin: bool = Field(description="robot: armed, waiting for the first impact")
     plant_time: float
     seq: int
@@ -127,6 +130,7 @@ class StatusOut(BaseModel):
             ],
             allowed=list(snap.allowed),
             attract=snap.attract,
+            next_demo_s=snap.next_demo_s,
             awaiting_pin=snap.awaiting_pin,
             plant_time=snap.plant_time,
             seq=snap.seq,

@@ -5,7 +5,8 @@ Message (JSON): ``{"type": "telemetry", "n" (frame number), "boot_id" (new at ev
 station start), "seq", "wall_time" (loop publish time, s since the epoch), "sent_time"
 (when the frame was built), "plant_time", "state", "mode", "drop_height",
 "reference_height", "x_target", "bounces", "last_apexes", "allowed", "attract",
-"awaiting_pin", "faults", "platform_pose", "ball", "contact_force",
+"next_demo_s" (attract mode's next run, s; null if none is coming), "awaiting_pin",
+"faults", "platform_pose", "ball", "contact_force",
 "force": {"t": [...], "f": [...]}, "apexes": [[t, apex, reference], ...],
 "events": [{"kind": ...}, ...]}``. The first message also carries recent history.
 
@@ -87,6 +88,7 @@ def _state(rt: RuntimeView, boot_id: str, n: int) -> dict[str, Any]:
         "last_apexes": list(snap.last_apexes),
         "allowed": list(snap.allowed),
         "attract": snap.attract,
+        "next_demo_s": snap.next_demo_s,
         "awaiting_pin": snap.awaiting_pin,
         "faults": [
             {"code": x.code, "message": x.message, "severity": x.severity} for x in snap.faults

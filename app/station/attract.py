@@ -1,6 +1,13 @@
 """The kiosk's attract mode on a simulator: while nobody operates the station, it drops
 the ball and bounces it for a while, then waits, cycling the reference height.
 
+Rules (issue "the booth experience"): a demo run starts only after the station has been
+idle ``idle_ticks`` and no operator request (an action or a settings change) came in the
+last ``quiet_ticks``; every operator request restarts that wait. A run uses its own
+reference and drop height; when it ends (by itself, or because the operator acted) the
+operator's settings are back, and an operator's settings change made during the run
+applies to the operator's settings (:meth:`AttractMode.handover`).
+
 :class:`AttractMode` decides when a demo run starts and ends; the runtime
 (:class:`app.station.runtime.StationRuntime`) applies it through its state machine, as it
 would the operator's requests.
@@ -38,10 +45,39 @@ class AttractMode:
         self.active = False
         self.run_since = 0
         self.quiet_until = 0
+        self.saved: OperatorSettings | None = None
+        """The operator's settings while a demo run uses its own."""
 
     def operator_acted(self, ticks: int) -> None:
-        """The operator took over at tick ``ticks``: no demo run for the plan's quiet ticks."""
+        """An operator request (any action or settings change) at tick ``ticks``: no demo
+        run for the plan's quiet ticks from now."""
         self.quiet_until = ticks + (self.plan.quiet_ticks if self.plan else 0)
+
+    def restore(self) -> OperatorSettings | None:
+        """The run is over: the operator's settings saved at its start (None if none)."""
+        self.active = False
+        saved, self.saved = self.saved, None
+        return saved
+
+    @staticmethod
+    def handover(
+        demo: OperatorSettings, asked: OperatorSettings, operator: OperatorSettings
+    ) -> OperatorSettings:
+        """An operator's settings change made during a demo run: ``asked`` was built on the
+        demo's settings, so the fields it changes from ``demo`` go onto ``operator``'s."""
+        changed = {
+            f.name: getattr(asked, f.name)
+            for f in dataclasses.fields(asked)
+            if getattr(asked, f.name) != getattr(demo, f.name)
+        }
+        return dataclasses.replace(operator, **changed)
+
+    def starts_in(self, state: StationState, ticks: int, idle_since: int) -> int | None:
+        """Ticks until the next demo run starts if nobody acts (None: none is coming)."""
+        plan = self.plan
+        if plan is None or self.active or state is not StationState.IDLE:
+            return None
+        return max(0, idle_since + plan.idle_ticks - ticks, self.quiet_until - ticks)
 
     def verdict(self, state: StationState, ticks: int) -> Literal["end", "abandon", "go on"]:
         """During a run: ``end`` it (the ball is lost, stopped, or it bounced long enough),
@@ -80,4 +116,5 @@ class AttractMode:
             s = dataclasses.replace(s, reference_height=limits.reference_max)
         self.active = True
         self.run_since = ticks
+        self.saved = settings
         return s

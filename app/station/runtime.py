@@ -161,7 +161,7 @@ class StationRuntime:
         return self.telemetry.event_seq
 
     def apex_history(self) -> list[tuple[float, float, float]]:
-        """(plant time, apex, reference) of the recent bounces."""
+        """(station time, apex, reference) of the recent bounces."""
         return self.telemetry.apex_history()
 
     def period_stats(self) -> PeriodStats:
@@ -324,13 +324,20 @@ class StationRuntime:
                 fut.set_result(out)
 
     def _apply(self, req: Request) -> Outcome:
-        if req.operator and req.action is not Action.SETTINGS:
-            # The operator takes over: attract mode ends and stays off for a while. A
-            # settings change alone (e.g. the reference) applies to the running demo.
+        if req.operator:
+            # The operator takes over (any action or settings change): a demo run ends,
+            # the operator's settings are back, and attract mode waits again.
             self._attract_mode.operator_acted(self._ticks)
+            if req.action is not Action.SETTINGS:
+                self._startup.end()  # from the operator's first action, errors latch
             if self._attract_mode.active:
+                demo = self._settings
                 self._end_attract()
-            self._startup.end()  # from the operator's first action, errors latch
+                if req.action is Action.STOP:
+                    return Outcome(True, self._state)  # stopping the demo is the handover
+                if req.settings is not None:
+                    s = AttractMode.handover(demo, req.settings, self._settings)
+                    req = Request(req.action, s, req.operator)
         a = req.action
         if a not in ALLOWED[self._state]:
             return Outcome(False, self._state, f"{a} is not allowed in state {self._state}")
@@ -508,8 +515,10 @@ class StationRuntime:
                     self._awaiting_pin = False
                     self._set_state(StationState.BOUNCING)
             case Apex() if bouncing and math.isfinite(ev.apex):
+                # stamped with the station's time (ticks since it started), which a
+                # reset does not restart as it does the plant's clock
                 self.telemetry.add_apex(
-                    self._plant_time, float(ev.apex), self._settings.reference_height
+                    self._ticks * self.period_s, float(ev.apex), self._settings.reference_height
                 )
             case BounceEstimate():
                 if bouncing:
@@ -546,7 +555,7 @@ class StationRuntime:
             if verdict == "end":
                 self._end_attract()
             elif verdict == "abandon":
-                mode.active = False
+                self._restore_settings()
             return
         s = mode.next_run(self._state, self._ticks, self._idle_since, self._settings, self.limits)
         if s is None:
@@ -558,8 +567,17 @@ class StationRuntime:
                 self._end_attract()
                 return
 
+    def _restore_settings(self) -> None:
+        """A demo run is over: the operator's settings (saved at its start) are back."""
+        saved = self._attract_mode.restore()
+        if saved is None or saved == self._settings:
+            return
+        if saved.reference_height != self._settings.reference_height:
+            self.loop.set_reference(saved.reference_height)
+        self._settings = saved
+        self._event("settings", {"settings": jsonable(saved)})
+
     def _end_attract(self) -> None:
-        self._attract_mode.active = False
         if self._state in (StationState.ARMED, StationState.BOUNCING):
             self.loop.stop()
             self._set_state(StationState.STOPPED)
@@ -568,7 +586,12 @@ class StationRuntime:
             # places the ball again, and the plant keeps its clock (no full reset).
             self.loop.stop()
             self._set_state(StationState.IDLE)
+        self._restore_settings()
         self._event("attract", {"active": False})
+
+    def _next_demo_s(self) -> float | None:
+        ticks = self._attract_mode.starts_in(self._state, self._ticks, self._idle_since)
+        return None if ticks is None else ticks * self.period_s
 
     def _to_idle(self) -> None:
         """Plant and controller back to the start (the loop's ``reset`` when it has one:
@@ -598,6 +621,7 @@ class StationRuntime:
             contact_force=self._force,
             faults=self._faults.shown(self._ticks),
             attract=self._attract_mode.active,
+            next_demo_s=self._next_demo_s(),
             allowed=tuple(sorted(str(a) for a in ALLOWED[self._state])),
             awaiting_pin=self._awaiting_pin,
             link=self._link,

@@ -56,6 +56,8 @@ class Snapshot:
     link: tuple[tuple[str, float], ...] = ()
     """The bridge to the robot: loss, latency, jitter, garbage and foreign datagrams...
     (``BridgePlant.stats()``), refreshed a few times a second; empty on a simulator."""
+    next_demo_s: float | None = None
+    """Seconds until attract mode's next demo run if nobody acts (None: none coming)."""
 
 
 Codec = tuple[Callable[[Any], Any], Callable[[Any], Any]]
@@ -150,8 +152,10 @@ class ForceTrace:
 
 class Telemetry:
     """The buffers that readers copy: the contact force (:class:`ForceTrace`), the events
-    (numbered from 1, the newest ``EVENTS_KEPT``) and the (plant time, apex, reference) of
-    the recent bounces. One thread writes; any thread reads."""
+    (numbered from 1, the newest ``EVENTS_KEPT``) and the (station time, apex, reference)
+    of the recent bounces: station time, not the plant's, because a reset restarts the
+    plant's clock and readers take the apexes newer than the last they had. One thread
+    writes; any thread reads."""
 
     def __init__(self, force_capacity: int) -> None:
         self.force_trace = ForceTrace(force_capacity)
@@ -199,7 +203,7 @@ class Telemetry:
         self._apexes.clear()
 
     def apex_history(self) -> list[tuple[float, float, float]]:
-        """(plant time, apex, reference) of the recent bounces."""
+        """(station time, apex, reference) of the recent bounces."""
         return list(self._apexes)
 
     def last_apexes(self, n: int) -> tuple[float, ...]:
