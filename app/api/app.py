@@ -15,12 +15,14 @@ from fastapi import FastAPI
 from fastapi.exceptions import RequestValidationError
 from fastapi.staticfiles import StaticFiles
 
-from app.api import pages, routes_auth, routes_control, routes_status, telemetry
+from app.api import pages, routes_auth, routes_control, routes_day, routes_status, telemetry
 from app.api.auth import Sessions
 from app.api.deps import Station
 from app.api.errors import validation_error
 from app.api.middleware import StationGuard
+from app.recording.daylog import DayLog
 from app.station.contracts import RuntimeView
+from app.station.daylog_feed import DayLogFeed
 from app.station.settings import StationSettings
 
 
@@ -50,9 +52,14 @@ def create_app(
         station_max_failures=settings.login_station_max_failures,
     )
 
+    day_log = DayLog(settings.data_dir / "day.sqlite") if settings.data_dir else None
+    feed = DayLogFeed(day_log, runtime) if day_log is not None else None
+
     @asynccontextmanager
     async def lifespan(app: FastAPI) -> AsyncIterator[None]:
         runtime.start()
+        if feed is not None:
+            feed.start()
         if scene is not None:
             scene.start()
         try:
@@ -61,6 +68,9 @@ def create_app(
             if scene is not None:
                 scene.stop()
             runtime.close()
+            if feed is not None:
+                feed.stop()
+                feed.log.close()
 
     app = FastAPI(
         title="T-Flex bouncing demo station",
@@ -77,7 +87,8 @@ def create_app(
         secrets.token_hex(8),
         scene_input=guard.counts if guard is not None else None,
     )
-    for r in (routes_auth, routes_status, routes_control, telemetry, pages):
+    app.state.day_log = day_log
+    for r in (routes_auth, routes_status, routes_control, routes_day, telemetry, pages):
         app.include_router(r.router)
     app.mount("/static", StaticFiles(directory=pages.STATIC), name="static")
     app.add_exception_handler(RequestValidationError, validation_error)  # type: ignore[arg-type]

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import os
 import secrets
+from pathlib import Path
 from typing import Any, Literal
 
 from pydantic import Field, SecretStr, field_validator, model_validator
@@ -148,6 +149,10 @@ class StationSettings(BaseSettings):
     """On the simulator, drop and bounce by itself after ``attract_idle_s`` idle."""
     attract_idle_s: float = Field(20.0, gt=0)
     attract_run_s: float = Field(45.0, gt=0)
+
+    data_dir: Path | None = None
+    """The station's data folder: its day log (``day.sqlite``) lives here; none, no day
+    log (the booth sets ``TFLEX_DATA_DIR``, deploy/station.env.example)."""
 
     @classmethod
     def without_env_file(cls, **values: Any) -> StationSettings:
