@@ -11,7 +11,15 @@ import pytest
 
 from app.bounce.events import Apex, BounceEstimate, BouncerEvent, Impact, Lost
 from app.constants import G
-from app.plant import Fault, PlantSpec, PlatformLimits, PlatformStates, SampleBatch, Truth
+from app.plant import (
+    Fault,
+    PlantSpec,
+    PlatformLimits,
+    PlatformStates,
+    SampleBatch,
+    SetpointHorizon,
+    Truth,
+)
 
 with warnings.catch_warnings():
     # starlette's TestClient asks for httpx2 over httpx at import; httpx (a declared test
@@ -26,6 +34,7 @@ class ScriptTick:
     states: PlatformStates
     events: tuple[BouncerEvent, ...]
     faults: tuple[Fault, ...]
+    plan: SetpointHorizon | None = None
 
 
 def impact_event(t_start: float, t_end: float, impulse: float, peak: float) -> Impact:

@@ -85,10 +85,11 @@ class Recorder:
             self._channels[topic] = cid
         return cid
 
-    def write(self, msg: Message) -> None:
-        """One message (topic, time in s, JSON object)."""
+    def write(self, msg: Message, log_offset: float = 0.0) -> None:
+        """One message (topic, time in s, JSON object), logged at its time plus
+        ``log_offset`` (the live station's: from the plant's clock to the station's)."""
         topic, t, data = msg
-        ns = _ns(t)
+        ns = _ns(t + log_offset)
         self._sequence += 1
         self._writer.add_message(
             self._channel(topic),
@@ -99,17 +100,17 @@ class Recorder:
         )
         self.messages += 1
 
-    def tick(self, tick: RecordedTick) -> None:
-        """Everything one loop tick saw and did."""
+    def tick(self, tick: RecordedTick, log_offset: float = 0.0) -> None:
+        """Everything one loop tick saw and did (times: see :meth:`write`)."""
         for msg in sample_messages(tick.batch, tick.states):
-            self.write(msg)
+            self.write(msg, log_offset)
         if tick.plan is not None:
-            self.write(setpoint_message(tick.plan))
+            self.write(setpoint_message(tick.plan), log_offset)
         for ev in tick.events:
-            self.write(event_message(ev))
+            self.write(event_message(ev), log_offset)
         t_last = float(tick.batch.t[-1]) if len(tick.batch) else 0.0
         for f in tick.faults:
-            self.write(fault_message(t_last, f))
+            self.write(fault_message(t_last, f), log_offset)
 
     def state(self, t: float, **fields: Any) -> None:
         """The station's state (e.g. ``state="bouncing", mode="1d"``) at ``t``."""

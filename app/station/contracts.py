@@ -7,7 +7,7 @@ from __future__ import annotations
 from concurrent.futures import Future
 from typing import Any, Protocol, runtime_checkable
 
-from app.plant import Fault, Plant, PlantSpec, PlatformStates, SampleBatch
+from app.plant import Fault, Plant, PlantSpec, PlatformStates, SampleBatch, SetpointHorizon
 from app.station.limits import OperatorLimits
 from app.station.state import Outcome, Request
 from app.station.telemetry import ForceTrace, Snapshot
@@ -16,8 +16,8 @@ from app.station.timing import PeriodStats
 
 class Tick(Protocol):
     """What the runtime reads of one loop iteration (:class:`app.station.loop.LoopTick`):
-    the samples, the platform's states sensed from them, the controller's events and the
-    faults."""
+    the samples, the platform's states sensed from them, the controller's events, the
+    faults, and the guarded plan issued (if any: the recorder keeps it)."""
 
     @property
     def batch(self) -> SampleBatch: ...
@@ -27,6 +27,8 @@ class Tick(Protocol):
     def events(self) -> tuple[Any, ...]: ...
     @property
     def faults(self) -> tuple[Fault, ...]: ...
+    @property
+    def plan(self) -> SetpointHorizon | None: ...
 
 
 class StationLoop(Protocol):

@@ -26,6 +26,7 @@ from typing import Any
 from app.bounce.events import Apex, BounceEstimate, BouncerEvent, Impact, Lost
 from app.plant import Fault, LinkStats, PacedPlant, PlantSpec
 from app.realtime import hold_cpu_wake_latency, request_fifo
+from app.recording.live import LiveRecorder, RecordingPlan
 from app.station.attract import AttractMode, AttractPlan
 from app.station.contracts import (
     PhaseReportingLoop,
@@ -87,6 +88,7 @@ class StationRuntime:
         on_tick: Callable[[StationRuntime], None] | None = None,
         snapshot_every: int = 1,
         startup: StartUp | None = None,
+        recording: RecordingPlan | None = None,
     ) -> None:
         self.loop = loop
         self._startup = startup if startup is not None else StartUp()
@@ -107,6 +109,8 @@ class StationRuntime:
         self._attract_mode = AttractMode(attract if spec.can_drop_ball else None)
         self._on_close = on_close
         self._on_tick = on_tick
+        self.recorder = LiveRecorder(recording) if recording is not None else None
+        """The flight recorder (``tflex serve --record-dir``): ticks, states, actions."""
         self._snapshot_every = max(1, snapshot_every)
         """Ticks between snapshots; the loop process publishes every few ticks anyway,
         so it makes one only for those (and at every state change)."""
@@ -185,6 +189,8 @@ class StationRuntime:
         if self._thread is not None:
             return
         self._running.set()
+        if self.recorder is not None:
+            self.recorder.start()
         self._thread = threading.Thread(target=self._run, name="station-loop", daemon=True)
         self._thread.start()
 
@@ -198,6 +204,8 @@ class StationRuntime:
             self.loop.stop()
         if self._on_close is not None:
             self._on_close()
+        if self.recorder is not None:
+            self.recorder.close()
         if self._cpu_latency_fd is not None:
             os.close(self._cpu_latency_fd)  # the CPUs may sleep deeply again
             self._cpu_latency_fd = None
@@ -318,6 +326,11 @@ class StationRuntime:
                 self._fault(Fault("station.request", f"{req.action} failed: {exc}"))
                 out = Outcome(False, self._state, f"{req.action} failed: {exc}")
             self._dirty = True  # whoever asked sees the result in the next snapshot
+            if self.recorder is not None:
+                self.recorder.action(
+                    action=str(req.action), operator=req.operator, accepted=out.accepted,
+                    settings=jsonable(req.settings), reason=out.reason,
+                )  # fmt: skip
             if req.action is Action.RESET and out.accepted:
                 self._resets.append(fut)  # answered once the plant shows it came back
             elif not fut.done():
@@ -442,6 +455,8 @@ class StationRuntime:
         if new is StationState.IDLE:
             self._idle_since = self._ticks
         self._event("state", {"from": str(old), "to": str(new)})
+        if self.recorder is not None:
+            self.recorder.state(**{"from": str(old), "to": str(new)})
 
     def _fault(self, f: Fault) -> None:
         first = f.code not in self._faults.latched
@@ -479,6 +494,8 @@ class StationRuntime:
         self.telemetry.push_event(rec)
 
     def _take_tick(self, tick: Tick) -> None:
+        if self.recorder is not None and len(tick.batch):
+            self.recorder.offer(tick)
         states = tick.states
         if len(states):
             self._plant_time = float(states.t[-1])
