@@ -15,6 +15,14 @@ hexapod    the MuJoCo T-Flex with servo and sensing      the same
 bridge     the real robot over the bridge protocol       ``tflex serve``, runs
 kinematic  an ideal platform without a ball              a virtual target (commissioning)
 ========== ============================================= ===============================
+
+The MuJoCo T-Flex's world is a plant parameter: ``profile = "realistic"`` draws the ball
+(mass, COR, felt wear, drag), the robot (masses, flexures, joint offsets) and the drive's
+signals (rates from the quantised encoders, sample-time jitter) from ``seed``, unknown to
+the controller, and ``ball_draw`` picks another ball of that world; ``profile =
+"nominal"`` is the ideal plant of the controller's own model (``sim.hexapod_world``).
+``make_plant("hexapod", {"profile": "realistic", "seed": 7})`` builds one; a live plant
+takes another ball between runs with ``HexapodPlant.swap_ball``.
 """
 
 from __future__ import annotations

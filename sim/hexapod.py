@@ -60,6 +60,7 @@ from sim.hexapod_model import (
 )
 from sim.hexapod_params import HexapodParams
 from sim.hexapod_sensors import HexapodSensors, TrueSamples
+from sim.hexapod_world import WEAR_STEP, Ball, contact_damping_for, draw_ball, draw_world
 
 
 @dataclass(frozen=True)
@@ -73,6 +74,11 @@ class _Load:
 
 LOAD_RAMP = 0.1
 """s: a hand puts a weight down (or lifts it) over about 0.1 s."""
+SETTLE = 0.3
+"""s: a drawn robot settles this long under the servo before its clock starts (the
+servo's 60 Hz bandwidth settles in ~20 ms)."""
+NOMINAL_DAMPING = 3.15
+"""Ns/m: the nominal plant's contact damping (COR 0.75 with 5 kN/m, measured)."""
 
 
 class HexapodPlant:
@@ -97,24 +103,29 @@ class HexapodPlant:
             raise ValueError("ff_every must be >= 1")
         self.params = p
         self.desc = desc
+        """The robot as the station knows it (nominal); the model is the drawn world's."""
         self._sub = round(sub)
         kp, kd = desc.servo_gains_at(p.servo_bandwidth_hz)
         self._kp, self._kd = kp, kd
-        opt = ModelOptions(
-            timestep=p.timestep,
-            ball=p.ball,
-            contact_stiffness=p.contact_stiffness,
-            contact_damping=p.contact_damping,
-            ball_cd=p.ball_cd + (p.tube_drag_cd if p.ball == "tube" else 0.0),
-            tube_mass=p.tube_mass,
-            tube_sway_hz=p.tube_sway_hz,
-            kp=kp,
-            kd=kd,
+        self.world = draw_world(p.profile, p.seed, p.ball_draw)
+        ball = self.world.ball
+        self._ball = Ball(
+            mass=ball.mass if p.ball_mass is None else p.ball_mass,
+            cor=ball.cor if p.ball_cor is None else p.ball_cor,
+            wear=ball.wear,
+            cd=ball.cd if p.ball_cd is None else p.ball_cd,
         )
-        self.mjcf = build_mjcf(desc, opt)
-        m = mujoco.MjModel.from_xml_string(self.mjcf)
-        self._m = m
-        self._d = mujoco.MjData(m)
+        # the contact damping: set, or the nominal one, or from the ball's (worn) COR
+        self._damping: float | None = p.contact_damping
+        if self._damping is None and p.profile == "nominal" and p.ball_cor is None:
+            self._damping = NOMINAL_DAMPING
+        self._ball_draw = p.ball_draw
+        self._age0 = 0  # ticks the ball was in play before tick _born
+        self._born = 0
+        self._wear_ticks = round(WEAR_STEP / p.tick)
+        self._pj = 0
+        self._build(self._ball)
+        m = self._m
         self._dyn = TFlexDynamics(desc)
         self._spec_state = mujoco.mjtState.mjSTATE_FULLPHYSICS
         self._nstate = mujoco.mj_stateSize(m, self._spec_state)
@@ -133,7 +144,7 @@ class HexapodPlant:
         self._hold_eq = int(m.equality("ball_hold").id)
         self._touch = int(m.sensor("contact").adr[0])
         self._z_contact = desc.neutral_height + BALL_RADIUS
-        self._sensors = HexapodSensors(p, desc)
+        self._sensors = HexapodSensors(p, desc, self.world)
         self._spec = PlantSpec(
             name=f"hexapod-{p.ball}",
             tick=p.tick,
@@ -144,15 +155,79 @@ class HexapodPlant:
         )
         self.reset()
 
+    def _build(self, ball: Ball) -> None:
+        """The MuJoCo model of the world with ``ball`` (``mjcf``, ``_m``, ``_d``)."""
+        p = self.params
+        opt = ModelOptions(
+            timestep=p.timestep,
+            ball=p.ball,
+            contact_stiffness=p.contact_stiffness,
+            contact_damping=self._damping_at(ball, 0.0),
+            ball_cd=ball.cd + (p.tube_drag_cd if p.ball == "tube" else 0.0),
+            tube_mass=p.tube_mass,
+            tube_sway_hz=p.tube_sway_hz,
+            kp=self._kp,
+            kd=self._kd,
+            ball_mass=ball.mass,
+            robot=self.world.robot,
+        )
+        self.mjcf = build_mjcf(self.desc, opt)
+        self._m = mujoco.MjModel.from_xml_string(self.mjcf)
+        self._d = mujoco.MjData(self._m)
+
+    def _damping_at(self, ball: Ball, age: float) -> float:
+        """The contact damping: the set (or nominal) one, else the one that gives the
+        ball's COR at ``age`` s in play (``contact_damping_for``)."""
+        if self._damping is not None:
+            return self._damping
+        return contact_damping_for(ball.cor_at(age), self.params.contact_stiffness, ball.mass)
+
+    @property
+    def ball_now(self) -> Ball:
+        """The ball in play (its COR when new; ``cor_now`` is its worn COR)."""
+        return self._ball
+
+    @property
+    def cor_now(self) -> float:
+        """The ball's COR at the next tick, with its felt wear (``Ball.cor_at``, stepped
+        every ``WEAR_STEP`` of the ball's age)."""
+        return self._ball.cor_at(self._wear_age(self._age_ticks(self._pj)))
+
+    def swap_ball(self, ball_draw: int | None = None) -> Ball:
+        """Take another ball out of the box: ball ``ball_draw`` of this world's seed (the
+        next one when not given; ``sim.hexapod_world.draw_ball``), new mass, COR, felt wear
+        and drag, in play from the next tick, new (its wear starts again). Only while the
+        ball is parked (between runs: before ``drop_ball``, or after a ``reset``);
+        the parameters' ``ball_mass``, ``ball_cor`` and ``ball_cd`` held the first ball
+        only, a set ``contact_damping`` holds for every ball. Returns the new ball."""
+        if not self._ball_parked(self._pending):
+            raise ValueError("swap_ball: the ball is in play; reset (or stop) before a swap")
+        k = self._ball_draw + 1 if ball_draw is None else ball_draw
+        if not 0 <= k <= 1_000_000:
+            raise ValueError(f"swap_ball: ball_draw {k!r} outside [0, 1000000]")
+        self._ball_draw = k
+        self._ball = draw_ball(self.params.seed, k)
+        if self.params.contact_damping is None:
+            self._damping = None  # the new ball's own COR
+        self._age0, self._born = 0, self._pj
+        self._build(self._ball)
+        self._set_state(self._pending)
+        return self._ball
+
     # ------------------------------------------------------------------ contract
     @property
     def spec(self) -> PlantSpec:
         return self._spec
 
     def reset(self) -> None:
+        """Back to t = 0 at neutral with the ball parked; the ball in play stays (and keeps
+        its age), a drawn robot starts settled at its own rest under the servo."""
         m, d = self._m, self._d
+        self._age0, self._born = self._age_ticks(self._pj), 0  # the ball's age carries over
         mujoco.mj_resetData(m, d)
         self._park_ball()
+        if not self.world.robot.ideal:
+            self._settle()
         self._sp_t = np.zeros(0)
         self._sp_pose = np.zeros((0, 6))
         self._loads: list[_Load] = []
@@ -287,6 +362,41 @@ class HexapodPlant:
         self._loads[handle] = _Load(ld.mass, ld.x, ld.y, ld.j_on, self._pj)
 
     # ------------------------------------------------------------------ internals
+    def _wear_age(self, age_ticks: int) -> float:
+        """The ball's age that its felt wear has reached (s): held over each step."""
+        return (age_ticks // self._wear_ticks) * self._wear_ticks * self.params.tick
+
+    def _age_ticks(self, j: int) -> int:
+        """The ball's age in play at tick ``j``, ticks."""
+        return self._age0 + j - self._born
+
+    def _set_cor(self, j: int) -> int:
+        """Set the contact damping for the ball's COR at tick ``j``; the ticks from ``j``
+        until its COR steps next (``WEAR_STEP``), or 0 when it never changes."""
+        if self._damping is not None or self._ball.wear == 0.0:
+            return 0
+        age = self._age_ticks(j)
+        d = self._damping_at(self._ball, self._wear_age(age))
+        k, mb = self.params.contact_stiffness, self._ball.mass
+        self._m.pair_solref[0] = (-k / mb, -d / mb)
+        return self._wear_ticks - age % self._wear_ticks
+
+    def _settle(self) -> None:
+        """A drawn robot at its own rest: the servo holds the encoders at zero (the cranks
+        at their joint offsets, the platform where the legs put it) with the nominal
+        feedforward at neutral, for ``SETTLE`` s; then the clock starts at 0."""
+        m, d = self._m, self._d
+        _, b0 = self._dyn.joint_space(np.zeros((1, 6)), np.zeros((1, 6)))
+        d.ctrl[:6] = 0.0
+        d.ctrl[6:12] = b0[0]
+        for _ in range(round(SETTLE / self.params.timestep)):
+            mujoco.mj_step(m, d)
+        d.time = 0.0
+        d.qvel[:] = 0.0
+        d.ctrl[:] = 0.0
+        self._park_ball()  # exactly where a parked ball waits
+        mujoco.mj_forward(m, d)
+
     def _park_ball(self) -> None:
         d = self._d
         d.eq_active[self._hold_eq] = 1
@@ -389,6 +499,16 @@ class HexapodPlant:
         return np.asarray((A @ thdd[..., None])[..., 0] + b)
 
     def _advance(self, n: int) -> None:
+        """Complete samples pj .. pj+n-1: one rollout, or one between two steps of the
+        ball's worn COR (each stretch with its tick's COR, so a recomputed stretch sees
+        the same ball)."""
+        while n > 0:
+            left = self._set_cor(self._pj)
+            k = n if left == 0 else min(n, left)
+            self._advance_rollout(k)
+            n -= k
+
+    def _advance_rollout(self, n: int) -> None:
         """Complete samples pj .. pj+n-1 in one C rollout from the pending state."""
         p, m, d = self.params, self._m, self._d
         js = np.arange(self._pj, self._pj + n)
@@ -509,6 +629,8 @@ class HexapodPlant:
         """Keep what a rewind or the latency line can still need."""
         s = self._samples
         need = self._sensors.latency_ticks + 2
+        if self._sensors.history_ticks:  # the drive's rate filter reads back its taps
+            need += self._sensors.history_ticks + 1
         back = need
         if self._spec.lookahead:
             back += round(self.params.lookahead_max / self.params.tick)

@@ -23,13 +23,16 @@ a feedforward motor (``ff{i}``: model torque + kd * ref rate), so the drive's to
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+import math
+from dataclasses import dataclass, replace
 from typing import Literal
 
 import numpy as np
 
 from app.constants import G
+from app.plant import FloatArray
 from app.tflex.description import TFlexDescription
+from sim.hexapod_world import NOMINAL_ROBOT, Robot
 
 BallMode = Literal["tube", "plate"]
 
@@ -56,6 +59,9 @@ class ModelOptions:
     tube_sway_damping: float = 0.05
     kp: float = 1000.0
     kd: float = 5.0
+    ball_mass: float = BALL_MASS
+    robot: Robot = NOMINAL_ROBOT
+    """The real robot against the description (masses, flexures, joint offsets)."""
 
 
 def _v(x: np.ndarray | list[float] | tuple[float, ...]) -> str:
@@ -80,30 +86,46 @@ VISUAL = 'contype="0" conaffinity="0" density="0"'
 """A geom that only shows: no collision, no mass."""
 
 
-def _legs(desc: TFlexDescription) -> str:
+def _offset_quat(axis: FloatArray, angle: float) -> str:
+    """A crank's joint offset: its body turned by ``angle`` about its hinge axis (w x y z);
+    empty at zero (the description's own crank)."""
+    if angle == 0.0:
+        return ""
+    h = 0.5 * angle
+    return f' quat="{_v([math.cos(h), *(math.sin(h) * np.asarray(axis))])}"'
+
+
+def _legs(desc: TFlexDescription, robot: Robot = NOMINAL_ROBOT) -> str:
     """The six legs: crank ``crank{i}`` on its actuated hinge, rod ``rod{i}`` on the two
-    U-flexure hinges at the crank tip."""
+    U-flexure hinges at the crank tip; ``robot`` scales each link's mass (and its inertia
+    with it) and each flexure's stiffness, and turns each crank by its joint offset."""
     a1, a2 = desc.flex_axes
     L = desc.rod_length
-    ci = desc.crank_inertia_world()
-    ri = desc.rod_inertia_world()
     vis, nofluid = VISUAL, NOFLUID
     legs = []
     for i in range(6):
+        sc, sr = robot.crank_mass[i], robot.rod_mass[i]
+        dc = desc if sc == 1.0 else replace(desc, crank_mass=desc.crank_mass * sc)
+        dr = desc if sr == 1.0 else replace(desc, rod_mass=desc.rod_mass * sr)
+        ci = dc.crank_inertia_world()
+        ri = dr.rod_inertia_world()
+        ka = desc.k_flex_u * robot.flex_stiffness[2 * i]
+        kb = desc.k_flex_u * robot.flex_stiffness[2 * i + 1]
         b = desc.base_points[i]
         tip = desc.crank_length * desc.crank_e1[i]
+        quat = _offset_quat(desc.hinge_axes[i], robot.joint_offset[i])
         legs.append(
             f"""
-    <body name="crank{i}" pos="{_v(b)}">
+    <body name="crank{i}" pos="{_v(b)}"{quat}>
       <joint name="act{i}" type="hinge" axis="{_v(desc.hinge_axes[i])}"/>
-      <inertial pos="{_v(desc.crank_com()[i])}" mass="{desc.crank_mass:.9g}"
+      <inertial pos="{_v(desc.crank_com()[i])}" mass="{dc.crank_mass:.9g}"
                 fullinertia="{_full(ci[i])}"/>
       <geom type="capsule" fromto="0 0 0 {_v(tip)}" size="0.012" rgba="0.3 0.3 0.35 1"
             {vis} {nofluid}/>
       <body name="rod{i}" pos="{_v(tip)}">
-        <joint name="flex{i}a" type="hinge" axis="{_v(a1[i])}" stiffness="{desc.k_flex_u}"/>
-        <joint name="flex{i}b" type="hinge" axis="{_v(a2[i])}" stiffness="{desc.k_flex_u}"/>
-        <inertial pos="{_v(desc.rod_com()[i])}" mass="{desc.rod_mass:.9g}"
+        <joint name="flex{i}a" type="hinge" axis="{_v(a1[i])}" stiffness="{ka}"/>
+        <joint name="flex{i}b" type="hinge" axis="{_v(a2[i])}" stiffness="{kb}"/>
+        <inertial pos="{_v(desc.rod_com()[i])}" mass="{dr.rod_mass:.9g}"
                   fullinertia="{_full(ri[i])}"/>
         <geom type="capsule" fromto="0 0 0 {_v(L * desc.rod_dirs0[i])}"
               size="{desc.rod_radius}" rgba="0.8 0.8 0.85 1" {vis} {nofluid}/>
@@ -140,11 +162,12 @@ def _ball(desc: TFlexDescription, opt: ModelOptions) -> tuple[str, str]:
     holds it parked while absent."""
     z_contact = desc.neutral_height + BALL_RADIUS
     cd_coef = blunt_drag_coefficient(opt.ball_cd)
+    mb = opt.ball_mass
     if opt.ball == "tube":
         ball_body = f"""
     <body name="ball" pos="0 0 {z_contact:.12g}">
       <joint name="ball_z" type="slide" axis="0 0 1"/>
-      <geom name="ball" type="sphere" size="{BALL_RADIUS}" mass="{BALL_MASS}" rgba="0.8 0.9 0.1 1"
+      <geom name="ball" type="sphere" size="{BALL_RADIUS}" mass="{mb}" rgba="0.8 0.9 0.1 1"
             contype="0" conaffinity="0" fluidshape="ellipsoid" fluidcoef="{cd_coef:.9g} 0 0 0 0"/>
       <site name="ball_touch" type="sphere" size="{1.2 * BALL_RADIUS}"/>
     </body>"""
@@ -153,7 +176,7 @@ def _ball(desc: TFlexDescription, opt: ModelOptions) -> tuple[str, str]:
         ball_body = f"""
     <body name="ball" pos="0 0 {z_contact + PARK_HEIGHT:.12g}">
       <freejoint name="ball_free"/>
-      <geom name="ball" type="sphere" size="{BALL_RADIUS}" mass="{BALL_MASS}" rgba="0.8 0.9 0.1 1"
+      <geom name="ball" type="sphere" size="{BALL_RADIUS}" mass="{mb}" rgba="0.8 0.9 0.1 1"
             contype="0" conaffinity="0" fluidshape="ellipsoid" fluidcoef="{cd_coef:.9g} 0 0 0 0"/>
       <site name="ball_touch" type="sphere" size="{1.2 * BALL_RADIUS}"/>
     </body>"""
@@ -186,14 +209,23 @@ def _actuators(opt: ModelOptions) -> str:
     )
 
 
+def contact_solref(stiffness: float, damping: float, ball_mass: float) -> str:
+    """The ball-plate pair's solref: stiffness and damping per unit effective mass (the
+    platform is ~25x heavier than the ball: the ball's mass; stack-notes)."""
+    return f"{-stiffness / ball_mass:.9g} {-damping / ball_mass:.9g}"
+
+
 def build_mjcf(desc: TFlexDescription, opt: ModelOptions) -> str:
     """The hexapod's MJCF, text."""
-    pb = desc.platform_body
+    sp = opt.robot.platform_mass
+    pb = (
+        desc if sp == 1.0 else replace(desc, end_effector_mass=desc.end_effector_mass * sp)
+    ).platform_body
     h = desc.anchor_depth
-    m_eff = BALL_MASS  # the platform is ~25x heavier: per-unit-mass solref (stack-notes)
-    solref_c = f"{-opt.contact_stiffness / m_eff:.9g} {-opt.contact_damping / m_eff:.9g}"
+    solref_c = contact_solref(opt.contact_stiffness, opt.contact_damping, opt.ball_mass)
     solimp_c = "0.0001 0.0001 0.001 0.5 2"
     ball_body, hold = _ball(desc, opt)
+    legs = _legs(desc, opt.robot)
     sensors = "\n    ".join(f'<jointactuatorfrc name="tau{i}" joint="act{i}"/>' for i in range(6))
     return f"""<mujoco model="tflex">
   <compiler angle="radian" autolimits="true"/>
@@ -204,7 +236,7 @@ def build_mjcf(desc: TFlexDescription, opt: ModelOptions) -> str:
   <size memory="4M"/>
   <worldbody>
     <light pos="0 0 3" dir="0 0 -1"/>
-    <geom name="floor" type="plane" size="1 1 0.1" rgba="0.9 0.9 0.9 1" {VISUAL}/>{_legs(desc)}
+    <geom name="floor" type="plane" size="1 1 0.1" rgba="0.9 0.9 0.9 1" {VISUAL}/>{legs}
     <body name="platform" pos="{_v(desc.neutral_position)}">
       <freejoint name="platform"/>
       <inertial pos="{_v(pb.com)}" mass="{pb.mass:.9g}" diaginertia="{_v(pb.inertia)}"/>

@@ -1,14 +1,21 @@
-"""The simulated T-Flex's parameters: ball, steps, contact, drag, plant faults, sensors, servo.
+"""The simulated T-Flex's parameters: world, ball, steps, contact, drag, plant faults,
+sensors, servo.
 
 Every name is settable per scenario (``--set name=value``); the defaults are the booth's
-T-Flex with the tennis ball in the 1D tube and no fault.
+T-Flex with the tennis ball in the 1D tube and no fault. ``profile`` picks the world
+(:mod:`sim.hexapod_world`): ``realistic`` draws the ball, the robot and the drive's signals
+from ``seed``; ``nominal`` is the ideal plant the controller's model describes. A ball
+parameter left unset (``None``) is the profile's: the nominal ball, or the drawn one.
 """
 
 from __future__ import annotations
 
 from typing import Literal
 
-from pydantic import BaseModel, ConfigDict, Field
+from pydantic import BaseModel, ConfigDict, Field, model_validator
+
+PROFILE_DEFAULT: Literal["realistic", "nominal"] = "nominal"
+"""The profile of a plant whose parameters do not name one."""
 
 
 class HexapodParams(BaseModel):
@@ -16,6 +23,26 @@ class HexapodParams(BaseModel):
 
     model_config = ConfigDict(frozen=True, extra="forbid")
 
+    profile: Literal["realistic", "nominal"] = Field(
+        default=PROFILE_DEFAULT,
+        description="the world: realistic (ball, robot and the drive's signals drawn from "
+        "seed, unknown to the controller) or nominal (the controller's own model)",
+    )
+    ball_draw: int = Field(
+        default=0,
+        ge=0,
+        le=1_000_000,
+        description="which ball of the seed's world (realistic): a ball swap takes another",
+    )
+    ball_mass: float | None = Field(
+        default=None, ge=0.03, le=0.1, description="ball mass, kg (unset: the profile's)"
+    )
+    ball_cor: float | None = Field(
+        default=None,
+        gt=0.3,
+        lt=0.98,
+        description="ball's COR when new, sets the contact damping (unset: the profile's)",
+    )
     ball: Literal["tube", "plate"] = Field(
         default="tube",
         description="tennis ball in the 1D tube (vertical guide) or on the open plate",
@@ -33,11 +60,18 @@ class HexapodParams(BaseModel):
         "need a finer timestep (the contact's onset within a 1 ms step makes the COR "
         "jitter: std 1.2 % here, 1.7 % at 10 kN/m)",
     )
-    contact_damping: float = Field(
-        default=3.15, ge=0, le=100, description="ball-plate contact damping, Ns/m (COR 0.75)"
+    contact_damping: float | None = Field(
+        default=None,
+        ge=0,
+        le=100,
+        description="ball-plate contact damping, Ns/m (unset: 3.15, COR 0.75, in the nominal "
+        "profile; from the ball's COR otherwise)",
     )
-    ball_cd: float = Field(
-        default=0.55, ge=0, le=5, description="ball drag coefficient in free air"
+    ball_cd: float | None = Field(
+        default=None,
+        ge=0,
+        le=5,
+        description="ball drag coefficient in free air (unset: 0.55 nominal, or drawn)",
     )
     tube_drag_cd: float = Field(
         default=0.0,
@@ -71,7 +105,23 @@ class HexapodParams(BaseModel):
     torque_resolution: float = Field(default=6e-3, ge=0, le=1, description="Nm")
     torque_noise: float = Field(default=18.5e-3, ge=0, le=1, description="Nm RMS")
     servo_bandwidth_hz: float = Field(default=60.0, gt=1, le=300, description="servo PD bandwidth")
-    seed: int = Field(default=0, ge=0, description="sensor-noise seed")
+    seed: int = Field(
+        default=0, ge=0, description="sensor-noise seed; in the realistic profile the world's"
+    )
+    sample_jitter: float | None = Field(
+        default=None,
+        ge=0,
+        le=2e-4,
+        description="RMS jitter of the drive's sample instant, s (unset: 0 nominal, 20 us "
+        "realistic)",
+    )
+    qd_filter_hz: float | None = Field(
+        default=None,
+        gt=10,
+        le=5000,
+        description="joint rates from the quantised encoders, low-passed at this cut-off, Hz "
+        "(unset: the exact rate nominal, 250 Hz realistic)",
+    )
     ff_every: int = Field(
         default=20,
         ge=1,
@@ -82,3 +132,9 @@ class HexapodParams(BaseModel):
     lookahead_max: float = Field(
         default=0.5, gt=0, le=10, description="lookahead: most time computed per read, s"
     )
+
+    @model_validator(mode="after")
+    def _one_damping(self) -> HexapodParams:
+        if self.contact_damping is not None and self.ball_cor is not None:
+            raise ValueError("set contact_damping or ball_cor, not both (one gives the other)")
+        return self

@@ -7,10 +7,24 @@ same noise. Plant faults that act here (settable per scenario, all off by defaul
 31 % low impulse), ``model_drift`` a slow drift of the apparent Fz/Mz (the thesis's
 Dahl-hysteresis offset), ``latency`` delays every sensor. (``tube_mass``, an unmodelled
 swaying mass on the platform, is part of the MuJoCo model.)
+
+The drive's signals in a drawn world (:mod:`sim.hexapod_world`; the nominal plant reports
+the exact joint rate at the exact tick):
+
+- sample-time jitter: the encoders latch at ``t_j + eps_j`` (``eps`` N(0, sigma), clipped
+  at 3 sigma, a hash of (seed, tick) like the noise) while the sample says ``t_j``:
+  ``q_meas = Q(q(t_j) + eps_j qd(t_j))``, first order in ``eps`` (20 us against a 1 ms
+  tick); the torque's mean over the tick is left as it is;
+- joint rates as the drive computes them: backward differences of the quantised encoder
+  readings through a first-order low-pass at ``f_c``, discretised impulse-invariantly
+  (``y_j = a y_{j-1} + (1 - a) x_j``, ``a = exp(-2 pi f_c T)``) and kept as its FIR
+  truncation at ``a^K < 1e-9`` (K = 14 taps at 250 Hz), so a recomputed tick gets the same
+  rate. The rate lags the true one by ``T/2 + a T/(1 - a)`` (0.76 ms at 250 Hz).
 """
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from typing import Any
 
@@ -20,14 +34,17 @@ from app.plant import Fault, FloatArray, SampleBatch, Truth
 from app.tflex.description import TFlexDescription
 from app.tflex.kinematics import jacobian
 from sim.hexapod_params import HexapodParams
+from sim.hexapod_world import NOMINAL_BALL, NOMINAL_ROBOT, World
 
 
-def hash_normal(seed: int, tick: FloatArray, n_axes: int) -> FloatArray:
-    """Deterministic N(0, 1) per (seed, tick, axis): splitmix64 + Box-Muller."""
+def hash_normal(seed: int, tick: FloatArray, n_axes: int, stream: int = 0) -> FloatArray:
+    """Deterministic N(0, 1) per (seed, stream, tick, axis): splitmix64 + Box-Muller."""
     k: Any = np.asarray(tick, dtype=np.uint64)[:, None] * np.uint64(n_axes) + np.arange(
         n_axes, dtype=np.uint64
     )
-    salt = (seed * 0x9E3779B97F4A7C15 + 0x632BE59BD9B4E019) % (1 << 64)
+    salt = (seed * 0x9E3779B97F4A7C15 + 0x632BE59BD9B4E019 + stream * 0xD1B54A32D192ED03) % (
+        1 << 64
+    )
     base = np.full(k.shape, salt, dtype=np.uint64)
 
     def mix(z: Any) -> Any:
@@ -73,13 +90,34 @@ SAMPLE_FIELDS = ("j", "state", "q", "qd", "tau", "contact", "ball_pos", "ball_ve
 """The fields of :class:`TrueSamples`, in order."""
 
 
+JITTER_STREAM = 1
+"""hash_normal's stream of the sample-time jitter (the torque noise is stream 0)."""
+NOMINAL_WORLD = World("nominal", NOMINAL_ROBOT, NOMINAL_BALL, 0.0, None)
+
+
+def lowpass_taps(cutoff_hz: float, tick: float) -> FloatArray:
+    """The drive's rate filter as FIR taps (module docstring): ``(1 - a) a^k``,
+    ``k < K``, ``a^K < 1e-9``, normalised to a unit DC gain."""
+    a = math.exp(-2.0 * math.pi * cutoff_hz * tick)
+    n = max(1, math.ceil(math.log(1e-9) / math.log(a))) if a > 0.0 else 1
+    w = (1.0 - a) * a ** np.arange(n, dtype=np.float64)
+    return np.asarray(w / w.sum())
+
+
 class HexapodSensors:
     """True samples -> what the T-Flex's sensors give (the module docstring)."""
 
-    def __init__(self, params: HexapodParams, desc: TFlexDescription) -> None:
+    def __init__(
+        self, params: HexapodParams, desc: TFlexDescription, world: World = NOMINAL_WORLD
+    ) -> None:
         self.params = params
         self.desc = desc
         self.latency_ticks = round(params.latency / params.tick)
+        self.jitter = world.sample_jitter if params.sample_jitter is None else params.sample_jitter
+        f_c = world.qd_filter_hz if params.qd_filter_hz is None else params.qd_filter_hz
+        self.taps: FloatArray | None = None if f_c is None else lowpass_taps(f_c, params.tick)
+        self.history_ticks = 0 if self.taps is None else len(self.taps)
+        """Samples before the oldest measured one that the rates read back."""
         J0 = jacobian(desc, np.zeros(6))
         # torques that make the sensed wrench drift along (Fz, Mz) = (1, 0.1) per unit
         self._drift_tau = -np.linalg.solve(J0.T, np.array([0, 0, 1.0, 0, 0, 0.1]))
@@ -97,12 +135,39 @@ class HexapodSensors:
         tau = self.faulty_tau(src) + hash_normal(p.seed, s.j, 6) * p.torque_noise
         if p.torque_resolution > 0:
             tau = np.round(tau / p.torque_resolution) * p.torque_resolution
-        q = src.q
-        if p.encoder_resolution > 0:
-            q = np.round(q / p.encoder_resolution) * p.encoder_resolution
+        q = self.encoders(src)
+        qd = src.qd.copy() if self.taps is None else self.drive_rate(src, kept)
         t = (s.j * p.tick).astype(np.float64)
         truth = Truth(s.ball_pos, s.ball_vel, s.contact, s.pose)
-        return SampleBatch(t, q, src.qd.copy(), tau, faults, truth)
+        return SampleBatch(t, q, qd, tau, faults, truth)
+
+    def encoders(self, s: TrueSamples) -> FloatArray:
+        """The encoders' readings: latched at the jittered instant, quantised."""
+        p = self.params
+        q = s.q
+        if self.jitter > 0.0:
+            eps = np.clip(hash_normal(p.seed, s.j, 1, JITTER_STREAM), -3.0, 3.0) * self.jitter
+            q = q + eps * s.qd
+        if p.encoder_resolution > 0:
+            q = np.round(q / p.encoder_resolution) * p.encoder_resolution
+        return np.asarray(q)
+
+    def drive_rate(self, s: TrueSamples, kept: TrueSamples) -> FloatArray:
+        """The drive's joint rate at each sample of ``s``: the low-passed backward
+        differences of the encoder readings at ticks ``j, j-1, ..., j-K`` (read in
+        ``kept``; before its first sample the first one, as a robot at rest)."""
+        taps = self.taps
+        assert taps is not None
+        src = TrueSamples.cat(kept, s) if len(kept) else s
+        order = np.argsort(src.j, kind="stable")
+        jj = src.j[order]
+        q_all = self.encoders(src)[order]
+        lags = np.arange(len(taps) + 1)
+        want = np.maximum(s.j[:, None] - lags[None, :], jj[0])
+        idx = np.minimum(np.searchsorted(jj, want), len(jj) - 1)
+        qh = q_all[idx]  # (n, K + 1, 6): q_j, q_{j-1}, ...
+        diff = (qh[:, :-1] - qh[:, 1:]) / self.params.tick
+        return np.asarray(np.einsum("k,nka->na", taps, diff))
 
     def faulty_tau(self, s: TrueSamples) -> FloatArray:
         """The drives' torque with the plant faults: the contact's effect scaled by
