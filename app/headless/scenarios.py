@@ -102,6 +102,22 @@ BUILTIN_SCENARIOS: dict[str, Scenario] = {
         controller={"mode": "2d", "landing": "alternate", "x_amplitude": 0.05, "v_terminal": 22.0},
         description="tennis ball on the open plate of the simulated T-Flex, +-50 mm in x",
     ),
+    "hexapod-1d-realistic": Scenario(
+        name="hexapod-1d-realistic",
+        plant="hexapod",
+        run=RunSettings(duration=60.0, drop_height=0.5, reference_height=0.5),
+        plant_params={"ball": "tube", "profile": "realistic"},
+        description="hexapod-1d in a world drawn from plant.seed: ball, robot and the drive's "
+        "signals off the controller's model (sim.hexapod_world)",
+    ),
+    "hexapod-2d-realistic": Scenario(
+        name="hexapod-2d-realistic",
+        plant="hexapod",
+        run=RunSettings(duration=60.0, drop_height=0.5, reference_height=0.5, drop_x=0.05),
+        plant_params={"ball": "plate", "profile": "realistic"},
+        controller={"mode": "2d", "landing": "alternate", "x_amplitude": 0.05, "v_terminal": 22.0},
+        description="hexapod-2d in a world drawn from plant.seed (sim.hexapod_world)",
+    ),
     "hexapod-3d": Scenario(
         name="hexapod-3d",
         plant="hexapod",
