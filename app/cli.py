@@ -1,4 +1,4 @@
-"""The ``tflex`` command: ``serve | cert | run | sweep | target``.
+"""The ``tflex`` command: ``serve | cert | run | sweep | soak | target``.
 
 Bad input (unknown scenario, unknown or out-of-range parameter, malformed TOML, a busy
 port) ends with one line on stderr naming what is wrong and exit status 2, never a
@@ -78,7 +78,7 @@ def _print_run(summary: dict[str, Any]) -> None:
     Console(stderr=False).print(table)
 
 
-def _recorder(path: str | None, scenario: str) -> Any:
+def _recorder(path: str | None, scenario: str, plant: str) -> Any:
     """A recorder writing ``path`` (an MCAP file), or None; a folder that is missing fails
     here, before the run."""
     if path is None:
@@ -89,7 +89,7 @@ def _recorder(path: str | None, scenario: str) -> Any:
     if not folder.is_dir():
         raise CliError(f"--record {path}: the folder {folder.name!r} does not exist")
     try:
-        return Recorder(path, metadata={"scenario": scenario})
+        return Recorder(path, metadata={"scenario": scenario, "plant": plant})
     except OSError as exc:
         raise CliError(f"cannot write {path}: {exc.strerror}") from None
 
@@ -110,7 +110,7 @@ def cmd_run(args: argparse.Namespace) -> int:
     from app.headless.report import plot_run
     from app.headless.run import run_scenario
 
-    recorder = _recorder(args.record, scenario.name)
+    recorder = _recorder(args.record, scenario.name, scenario.plant)
     with Progress(transient=True) as bar:
         task = bar.add_task(f"run {scenario.name}", total=scenario.run.duration)
         try:
@@ -132,15 +132,48 @@ def cmd_run(args: argparse.Namespace) -> int:
     return 0
 
 
-def cmd_sweep(args: argparse.Namespace) -> int:
-    from app.headless.report import plot_sweep
+def _sweep_to_run(args: argparse.Namespace) -> tuple[Any, dict[int, Any], str | None]:
+    """(sweep, cases already finished, JSON path) of ``tflex sweep``: a SWEEP, or the
+    partial JSON of ``--resume FILE`` (its own definition, every --set already in it)."""
+    from app.headless.partial import read_partial
     from app.headless.scenarios import load_sweep, with_params
+
+    if args.resume is None:
+        if args.sweep is None:
+            raise CliError("give a SWEEP (built-in name or .toml) or --resume FILE")
+        sweep = load_sweep(args.sweep)
+        fixed = _parse_sets(args.set)
+        if fixed:
+            sweep = sweep.model_copy(update={"base": with_params(sweep.base, fixed)})
+        return sweep, {}, args.json
+    if args.sweep is not None or args.set or args.compare:
+        raise CliError("--resume FILE continues the sweep FILE holds: no SWEEP, --set or --compare")
+    sweep, previous = read_partial(Path(args.resume))
+    return sweep, previous, args.json or args.resume
+
+
+def _write_sweep_json(path: str | None, data: dict[str, Any]) -> None:
+    """The finished sweep's JSON, in place of its partial JSON at once (a rename)."""
+    from app.headless.partial import write_atomic
+
+    if path is None:
+        return
+    public = {k: v for k, v in data.items() if not k.startswith("_")}
+    try:
+        write_atomic(Path(path), json.dumps(public, indent=2) + "\n")
+    except OSError as exc:
+        raise CliError(f"cannot write {path}: {exc.strerror}") from None
+
+
+def cmd_sweep(args: argparse.Namespace) -> int:
+    from app.headless.cluster import ClusterError
+    from app.headless.report import plot_sweep
+    from app.headless.scenarios import with_params
     from app.headless.sweep import run_sweep
 
-    sweep = load_sweep(args.sweep)
-    fixed = _parse_sets(args.set)
-    if fixed:
-        sweep = sweep.model_copy(update={"base": with_params(sweep.base, fixed)})
+    if args.scheduler is not None and args.workers is not None:
+        raise CliError("--workers sets the local pool; a Dask cluster (--scheduler) has its own")
+    sweep, previous, json_path = _sweep_to_run(args)
     variants: list[tuple[str, Any]] = [("", sweep)]
     if args.compare:
         name, sep, values = args.compare.partition("=")
@@ -154,15 +187,28 @@ def cmd_sweep(args: argparse.Namespace) -> int:
             )
             for v in options
         ]
+    # one sweep writes its partial JSON as its cases finish (for --resume)
+    partial = Path(json_path) if json_path and len(variants) == 1 else None
     results: dict[str, dict[str, Any]] = {}
     for label, sw in variants:
-        result = run_sweep(sw, workers=args.workers)
+        try:
+            result = run_sweep(
+                sw, args.workers, scheduler=args.scheduler, partial=partial, previous=previous
+            )
+        except ClusterError as exc:
+            raise CliError(str(exc)) from None
+        except KeyboardInterrupt:
+            if partial is not None:
+                print(
+                    f"interrupted; continue with: tflex sweep --resume {partial}", file=sys.stderr
+                )
+            raise
         shown = {k: v for k, v in result.items() if not k.startswith("_") and k != "failed"}
         shown["failed"] = len(result["failed"])
         _print_run({"scenario": f"sweep {sweep.name} {label}".strip(), **shown})
         results[label] = result
     if len(results) == 1:
-        _write_json(args.json, results[""])
+        _write_sweep_json(json_path, results[""])
         if args.plot:
             plot_sweep(results[""], Path(args.plot))
             print(f"plot: {args.plot}")
@@ -170,7 +216,7 @@ def cmd_sweep(args: argparse.Namespace) -> int:
     public = {
         k: {kk: vv for kk, vv in r.items() if not kk.startswith("_")} for k, r in results.items()
     }
-    _write_json(args.json, {"sweep": sweep.name, "compare": public})
+    _write_json(json_path, {"sweep": sweep.name, "compare": public})
     if args.plot:
         from app.headless.report import plot_compare
 
@@ -191,6 +237,17 @@ def cmd_serve(args: argparse.Namespace) -> int:
         tls_cert=args.tls_cert,
         tls_key=args.tls_key,
     )
+
+
+def cmd_replay(args: argparse.Namespace) -> int:
+    from app.replay import replay
+
+    if not Path(args.file).is_file():
+        raise CliError(f"no recording at {args.file}")
+    try:
+        return replay(args.file, args.speed, args.start, port=args.port, viser_port=args.viser_port)
+    except ValueError as exc:
+        raise CliError(str(exc)) from None
 
 
 def cmd_cert(args: argparse.Namespace) -> int:
@@ -235,6 +292,21 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--tls-key", default=None, help="its private key, PEM (TFLEX_TLS_KEY)")
     s.set_defaults(func=cmd_serve)
 
+    rp = sub.add_parser(
+        "replay", help="play a recording (.mcap) back in the kiosk, operator page and scene"
+    )
+    rp.add_argument(
+        "file",
+        metavar="FILE.mcap",
+        help="a recording: tflex run --record, a ring or black-box file",
+    )
+    rp.add_argument("--speed", type=float, default=1.0, help="playback speed (0.25: a quarter)")
+    rp.add_argument("--from", dest="start", type=float, default=None, metavar="T",
+                    help="start at this time of the recording (its own clock, s)")  # fmt: skip
+    rp.add_argument("--port", type=int, default=None, help="the pages' port (default 8000)")
+    rp.add_argument("--viser-port", type=int, default=None, help="the scene's port")
+    rp.set_defaults(func=cmd_replay)
+
     c = sub.add_parser("cert", help="the booth's HTTPS certificate (and its own CA)")
     c.add_argument("--dir", default="tls", help="where to write them (default: ./tls)")
     c.add_argument(
@@ -258,11 +330,23 @@ def build_parser() -> argparse.ArgumentParser:
     )
     r.set_defaults(func=cmd_run)
 
-    w = sub.add_parser("sweep", help="a grid of scenarios on all cores")
-    w.add_argument("sweep", help="built-in name (thesis-1d) or a .toml file")
-    w.add_argument("--json", metavar="FILE")
+    w = sub.add_parser(
+        "sweep", help="a grid or random design of scenarios on all cores or a Dask cluster"
+    )
+    w.add_argument("sweep", nargs="?", help="built-in name (thesis-1d) or a .toml file")
+    w.add_argument("--json", metavar="FILE", help="the results (the partial results meanwhile)")
     w.add_argument("--plot", metavar="FILE.png")
-    w.add_argument("--workers", type=int, default=None)
+    w.add_argument("--workers", type=int, default=None, help="local processes (default: cores)")
+    w.add_argument(
+        "--scheduler",
+        metavar="tcp://HOST:PORT",
+        help="run the cases on this Dask distributed cluster (the 'cluster' extra)",
+    )
+    w.add_argument(
+        "--resume",
+        metavar="FILE",
+        help="continue the interrupted sweep whose partial JSON is FILE (runs the missing cases)",
+    )
     w.add_argument("--set", action="append", default=[], metavar="NAME=VALUE", help="every case")
     w.add_argument(
         "--compare",
@@ -270,6 +354,14 @@ def build_parser() -> argparse.ArgumentParser:
         help="run the sweep once per value and report them side by side (e.g. law=derived,thesis)",
     )
     w.set_defaults(func=cmd_sweep)
+
+    k = sub.add_parser("soak", help="an operator's booth day, accelerated, through the station")
+    k.add_argument("--hours", type=float, default=9.0, help="simulated hours (default 9)")
+    k.add_argument("--plant", default="lumped", choices=["lumped", "hexapod"])
+    k.add_argument("--seed", type=int, default=0, help="the day's script and world")
+    k.add_argument("--json", metavar="FILE")
+    k.add_argument("--plot", metavar="FILE.png")
+    k.set_defaults(func=cmd_soak)
 
     t = sub.add_parser("target", help="a virtual T-Flex real-time target over UDP (simulator)")
     t.add_argument(
@@ -282,6 +374,16 @@ def build_parser() -> argparse.ArgumentParser:
     )
     t.set_defaults(func=cmd_target)
     return p
+
+
+def cmd_soak(args: argparse.Namespace) -> int:
+    from app.headless.soak_report import soak_command
+
+    try:
+        soak_command(args.hours, args.plant, args.seed, args.json, args.plot)
+    except ValueError as exc:
+        raise CliError(str(exc)) from None
+    return 0
 
 
 def main(argv: list[str] | None = None) -> int:

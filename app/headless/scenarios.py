@@ -20,6 +20,9 @@ Sweep file (TOML); parameters outside the grid hold for every case::
     [grid]
     k_c = [2000, 3000]
     drop_height = [0.25, 1.0]
+
+A ``[random]`` table beside or instead of ``[grid]`` draws ``cases`` designs from a
+distribution per parameter, reproduced from its ``seed`` (:mod:`app.headless.design`).
 """
 
 from __future__ import annotations
@@ -32,6 +35,7 @@ from typing import Any, Literal
 from pydantic import BaseModel, ConfigDict, Field, ValidationError
 
 from app import plants
+from app.headless.design import DesignError, RandomDesign, parse_random
 
 
 class ScenarioError(ValueError):
@@ -311,36 +315,73 @@ def load_scenario(ref: str, overrides: dict[str, Any] | None = None) -> Scenario
 
 
 class Sweep(BaseModel):
+    """A sweep's cases: every combination of ``grid``, inside every draw of ``random``."""
+
     model_config = ConfigDict(frozen=True)
 
     name: str
     base: Scenario
     grid: dict[str, list[Any]]
+    random: RandomDesign | None = None
 
     def cases(self) -> list[dict[str, Any]]:
         keys = list(self.grid)
-        return [
+        combos = [
             dict(zip(keys, combo, strict=True)) for combo in itertools.product(*self.grid.values())
         ]
+        if self.random is None:
+            return combos
+        return [{**draw, **combo} for draw in self.random.draws() for combo in combos]
+
+
+def _sweep_file(path: Path) -> tuple[str, str, dict[str, Any], RandomDesign | None, Scenario]:
+    """(name, base name, grid, random design, base scenario) of a sweep file."""
+    data = _read_toml(path)
+    base_name = data.get("scenario", "thesis-1d")
+    grid = data.get("grid", {})
+    design = None
+    if "random" in data:
+        try:
+            design = parse_random(data["random"])
+        except DesignError as exc:
+            raise ScenarioError(f"{path}: {exc}") from None
+    if not isinstance(grid, dict) or not (grid or design):
+        raise ScenarioError(
+            f"{path}: needs a non-empty [grid] table of parameter lists or a [random] table"
+        )
+    name = str(data.get("name", path.stem))
+    if not isinstance(base_name, str):
+        raise ScenarioError(f"{path}: 'scenario' must be a name, got {base_name!r}")
+    fixed = {k: v for k, v in data.items() if k not in ("scenario", "grid", "random", "name")}
+    for key, value in fixed.items():
+        if isinstance(value, dict | list):
+            raise ScenarioError(f"{path}: parameter {key!r} must be a single value")
+    return name, base_name, grid, design, load_scenario(base_name, fixed)
+
+
+def _check_design(name: str, base: Scenario, design: RandomDesign, grid: dict[str, Any]) -> None:
+    """Every drawn value valid on its own, no parameter both drawn and in the grid."""
+    for key in design.params:
+        if key in grid:
+            raise ScenarioError(f"sweep {name!r}: random.{key} is also in the grid; use one")
+        where(base, key)  # an unknown name fails once, not once per draw
+    for i, draw in enumerate(design.draws()):
+        for key, value in draw.items():
+            try:
+                with_params(base, {key: value})
+            except ScenarioError as exc:
+                raise ScenarioError(
+                    f"sweep {name!r}: random.{key}, draw {i} ({value!r}): {exc}"
+                ) from None
 
 
 def load_sweep(ref: str) -> Sweep:
-    """A built-in sweep name or a TOML file with ``scenario`` and a ``[grid]`` table."""
+    """A built-in sweep name or a TOML file with ``scenario`` and a ``[grid]`` or
+    ``[random]`` table."""
     path = Path(ref)
+    design: RandomDesign | None = None
     if ref.endswith(".toml") or path.is_file():
-        data = _read_toml(path)
-        base_name = data.get("scenario", "thesis-1d")
-        grid = data.get("grid")
-        if not isinstance(grid, dict) or not grid:
-            raise ScenarioError(f"{path}: needs a non-empty [grid] table of parameter lists")
-        name = str(data.get("name", path.stem))
-        if not isinstance(base_name, str):
-            raise ScenarioError(f"{path}: 'scenario' must be a name, got {base_name!r}")
-        fixed = {k: v for k, v in data.items() if k not in ("scenario", "grid", "name")}
-        for key, value in fixed.items():
-            if isinstance(value, dict | list):
-                raise ScenarioError(f"{path}: parameter {key!r} must be a single value")
-        base = load_scenario(base_name, fixed)
+        name, base_name, grid, design, base = _sweep_file(path)
     elif ref in BUILTIN_SWEEPS:
         base_name, grid = BUILTIN_SWEEPS[ref]
         base, name = _builtin(base_name), ref
@@ -353,4 +394,6 @@ def load_sweep(ref: str) -> Sweep:
             raise ScenarioError(f"sweep {name!r}: grid.{key} must be a non-empty list")
         for v in values:  # every value valid on its own: fail before running anything
             with_params(base, {key: v})
-    return Sweep(name=name, base=base, grid=grid)
+    if design is not None:
+        _check_design(name, base, design, grid)
+    return Sweep(name=name, base=base, grid=grid, random=design)

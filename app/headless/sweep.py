@@ -19,12 +19,15 @@ from __future__ import annotations
 
 import os
 import time
+from collections.abc import Callable, Iterator
 from concurrent.futures import ProcessPoolExecutor, as_completed
-from typing import Any
+from pathlib import Path
+from typing import Any, Protocol, TypeVar
 
 import numpy as np
 from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
 
+from app.headless.partial import PartialWriter, Result
 from app.headless.run import ERROR_KEYS, run_scenario, spread
 from app.headless.scenarios import Scenario, Sweep, where, with_params
 
@@ -52,13 +55,25 @@ def _run_group(
     return out
 
 
+def run_chunk(
+    base: Scenario, chunk: list[list[dict[str, Any]]]
+) -> list[tuple[dict[str, Any], dict[str, Any] | str]]:
+    """Several tasks in one (a Dask task): each on its own plant, as :func:`_run_group`."""
+    return [row for cases in chunk for row in _run_group(base, cases)]
+
+
+def plant_groups(base: Scenario, cases: list[dict[str, Any]]) -> list[list[int]]:
+    """Indices of the cases grouped by the values of their plant parameters, in grid order."""
+    groups: dict[tuple[Any, ...], list[int]] = {}
+    for i, case in enumerate(cases):
+        key = tuple(sorted((k, v) for k, v in case.items() if where(base, k)[0] == "plant"))
+        groups.setdefault(key, []).append(i)
+    return list(groups.values())
+
+
 def group_by_plant(base: Scenario, cases: list[dict[str, Any]]) -> list[list[dict[str, Any]]]:
     """Cases grouped by the values of their plant parameters, in grid order."""
-    groups: dict[tuple[Any, ...], list[dict[str, Any]]] = {}
-    for case in cases:
-        key = tuple(sorted((k, v) for k, v in case.items() if where(base, k)[0] == "plant"))
-        groups.setdefault(key, []).append(case)
-    return list(groups.values())
+    return [[cases[i] for i in g] for g in plant_groups(base, cases)]
 
 
 TAIL_PIECE = 3
@@ -66,8 +81,10 @@ TAIL_PIECE = 3
 the others finish theirs, up to a whole group (12 cases of table 3.1, ~0.8 s); tasks of 3
 cases (~0.2 s) bound that wait for a plant build each (~5 ms)."""
 
+T = TypeVar("T")
 
-def tasks_for(groups: list[list[dict[str, Any]]], workers: int) -> list[list[dict[str, Any]]]:
+
+def tasks_for(groups: list[list[T]], workers: int) -> list[list[T]]:
     """The workers' tasks: the groups in grid order, the last ``2 * workers`` of them in
     pieces of :data:`TAIL_PIECE` cases (one worker: the groups as they are)."""
     if workers < 2:
@@ -75,6 +92,20 @@ def tasks_for(groups: list[list[dict[str, Any]]], workers: int) -> list[list[dic
     n_head = max(len(groups) - 2 * workers, 0)
     tail = [g[k : k + TAIL_PIECE] for g in groups[n_head:] for k in range(0, len(g), TAIL_PIECE)]
     return groups[:n_head] + tail
+
+
+def pack(tasks: list[list[T]], min_cases: int) -> list[list[list[T]]]:
+    """Consecutive tasks packed into chunks of at least ``min_cases`` cases (each task
+    stays whole: its cases still share one plant); ``min_cases`` 0: a task a chunk."""
+    chunks: list[list[list[T]]] = []
+    size = min_cases  # the first task opens a chunk
+    for task in tasks:
+        if size >= min_cases:
+            chunks.append([])
+            size = 0
+        chunks[-1].append(task)
+        size += len(task)
+    return chunks
 
 
 def bare_rate(base: Scenario, workers: int, seconds: float = 3.0) -> float | None:
@@ -88,55 +119,144 @@ def bare_rate(base: Scenario, workers: int, seconds: float = 3.0) -> float | Non
     return float(bare_steps_per_second(params, seconds, workers, min_wall=2.0))
 
 
-def run_sweep(
-    sweep: Sweep, workers: int | None = None, show_progress: bool = True
-) -> dict[str, Any]:
-    cases = sweep.cases()
-    workers = max(1, workers or os.cpu_count() or 1)
-    done: list[tuple[dict[str, Any], dict[str, Any]]] = []
-    failed_to_run: list[dict[str, Any]] = []
-    # the yardstick before and after the cases: the speed of this shared machine moves by
-    # tens of percent within a minute (the second core's share most), one 2 s sample
-    # after a minute of cases need not be the speed the cases ran at
-    bare_before = bare_rate(sweep.base, workers)
-    wall0 = time.perf_counter()
+Rows = list[tuple[dict[str, Any], Result]]
+
+
+class CasePool(Protocol):
+    """Where the chunks run: this machine's processes or a Dask cluster."""
+
+    workers: int
+    pack_cases: int
+
+    @property
+    def yardstick_workers(self) -> int: ...
+
+    def __enter__(self) -> object: ...
+
+    def __exit__(self, *exc: object) -> None: ...
+
+    def run(
+        self, fn: Callable[..., Rows], base: Scenario, chunks: list[list[list[dict[str, Any]]]]
+    ) -> Iterator[tuple[int, Rows | None, str]]: ...
+
+
+class LocalPool:
+    """The chunks on this machine's processes (a ProcessPoolExecutor of ``workers``)."""
+
+    pack_cases = 0  # a task a chunk: the pool's own overhead is a fraction of a millisecond
+
+    def __init__(self, workers: int | None = None) -> None:
+        self.workers = max(1, workers or os.cpu_count() or 1)
+        self.yardstick_workers = self.workers
+        self._pool: ProcessPoolExecutor | None = None
+
+    def __enter__(self) -> LocalPool:
+        self._pool = ProcessPoolExecutor(max_workers=self.workers)
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        if self._pool is not None:
+            self._pool.shutdown(cancel_futures=True)
+
+    def run(
+        self, fn: Callable[..., Rows], base: Scenario, chunks: list[list[list[dict[str, Any]]]]
+    ) -> Iterator[tuple[int, Rows | None, str]]:
+        assert self._pool is not None
+        futures = {self._pool.submit(fn, base, c): k for k, c in enumerate(chunks)}
+        for fut in as_completed(futures):
+            try:
+                yield futures[fut], fut.result(), ""
+            except Exception as exc:  # the worker itself died
+                yield futures[fut], None, f"{type(exc).__name__}: {exc}"
+
+
+def _run_missing(
+    pool: CasePool,
+    sweep: Sweep,
+    cases: list[dict[str, Any]],
+    results: dict[int, Result],
+    partial: PartialWriter | None,
+    show_progress: bool,
+) -> set[int]:
+    """Every case not in ``results`` through ``pool``, into ``results`` (by case index) as
+    its chunk finishes; the indices of the cases whose chunk could not run (lost)."""
+    groups = [[i for i in g if i not in results] for g in plant_groups(sweep.base, cases)]
+    tasks = tasks_for([g for g in groups if g], pool.workers)
+    chunks = pack(tasks, pool.pack_cases)
+    lost: set[int] = set()
     columns = (
         TextColumn(f"sweep {sweep.name}"),
         BarColumn(),
         MofNCompleteColumn(),
         TimeElapsedColumn(),
     )
-    groups = group_by_plant(sweep.base, cases)
     with Progress(*columns, disable=not show_progress) as bar:
-        task = bar.add_task("cases", total=len(cases))
-        with ProcessPoolExecutor(max_workers=workers) as pool:
-            futures = {
-                pool.submit(_run_group, sweep.base, g): g for g in tasks_for(groups, workers)
-            }
-            for fut in as_completed(futures):
-                try:
-                    rows = fut.result()
-                except Exception as exc:  # the worker itself died
-                    rows = [(c, f"{type(exc).__name__}: {exc}") for c in futures[fut]]
-                for case, res in rows:
-                    if isinstance(res, str):
-                        failed_to_run.append({**case, "error": res})
-                    else:
-                        done.append((case, res))
-                bar.advance(task, len(rows))
-    wall = time.perf_counter() - wall0
-    bare_after = bare_rate(sweep.base, workers)
+        task = bar.add_task("cases", total=len(cases), completed=len(results))
+        as_cases = [[[cases[i] for i in t] for t in chunk] for chunk in chunks]
+        for k, rows, error in pool.run(run_chunk, sweep.base, as_cases):
+            indices = [i for t in chunks[k] for i in t]
+            if rows is None:  # not a result of the cases: not kept in the partial JSON
+                lost.update(indices)
+                rows = [(cases[i], error) for i in indices]
+            for i, (_, res) in zip(indices, rows, strict=True):
+                results[i] = res
+            bar.advance(task, len(indices))
+            if partial is not None:
+                partial.update({i: r for i, r in results.items() if i not in lost})
+    if partial is not None:
+        partial.update({i: r for i, r in results.items() if i not in lost}, force=True)
+    return lost
+
+
+def run_sweep(
+    sweep: Sweep,
+    workers: int | None = None,
+    show_progress: bool = True,
+    *,
+    scheduler: str | None = None,
+    partial: Path | None = None,
+    previous: dict[int, Result] | None = None,
+    yardstick: bool = True,
+) -> dict[str, Any]:
+    """Every case of ``sweep`` on ``workers`` local processes, or on the Dask cluster at
+    ``scheduler``; ``partial``: the JSON file the finished cases are written to as they
+    finish (for ``--resume``); ``previous``: cases already finished, by index (not run
+    again); ``yardstick``: measure the bare rollout beside the cases."""
+    cases = sweep.cases()
+    pool: CasePool
+    if scheduler is not None:
+        from app.headless.cluster import DaskPool
+
+        pool = DaskPool(scheduler)
+    else:
+        pool = LocalPool(workers)
+    results: dict[int, Result] = dict(previous or {})
+    writer = PartialWriter(partial, sweep, cases) if partial is not None else None
+    with pool:
+        n_yard = pool.yardstick_workers
+        # the yardstick before and after the cases: the speed of this shared machine moves
+        # by tens of percent within a minute (the second core's share most), one 2 s sample
+        # after a minute of cases need not be the speed the cases ran at
+        bare_before = bare_rate(sweep.base, n_yard) if yardstick else None
+        wall0 = time.perf_counter()
+        _run_missing(pool, sweep, cases, results, writer, show_progress)
+        wall = time.perf_counter() - wall0
+    bare_after = bare_rate(sweep.base, n_yard) if yardstick else None
     samples = [b for b in (bare_before, bare_after) if b is not None]
     bare = sum(samples) / len(samples) if samples else None
     # one thread beside all of them: what the machine's second core adds just now (its
     # speed, and so the wall time, moves by tens of percent on a shared machine)
-    bare_one = bare_rate(sweep.base, 1) if workers > 1 else bare
+    bare_one = bare_rate(sweep.base, 1) if n_yard > 1 and yardstick else bare
+    # in the order of the one-worker run (grid order by plant group), however they finished
+    order = [i for g in plant_groups(sweep.base, cases) for i in g]
+    done = [(cases[i], r) for i in order if isinstance(r := results[i], dict)]
+    failed_to_run = [{**cases[i], "error": r} for i in order if isinstance(r := results[i], str)]
     steps = sum(r["summary"]["steps"] for _, r in done)
     rate = steps / wall if wall > 0 else None
     return {
         "sweep": sweep.name,
         **aggregate(done, failed_to_run, len(cases), sideways=sweep.base.controller.get("mode")),
-        "workers": workers,
+        "workers": pool.workers,
         "wall_seconds": wall,
         "steps": steps,
         "steps_per_second": rate,
