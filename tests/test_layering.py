@@ -15,7 +15,7 @@ LAYERS: list[tuple[str, ...]] = [
     ("app.plants", "app.estimation", "app.recording"),
     ("app.station",),
     ("app.api", "app.scene"),
-    ("app.serve", "app.target"),
+    ("app.serve", "app.target", "app.replay"),
     ("app.headless",),
     ("app.cli", "app.__main__"),
     ("benchmarks",),

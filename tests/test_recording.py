@@ -25,7 +25,7 @@ def recorded(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, object, li
     path = tmp_path_factory.mktemp("rec") / "run.mcap"
     ticks: list[LoopTick] = []
     scenario = load_scenario("thesis-1d", {"duration": 3.0})
-    with Recorder(path, metadata={"scenario": scenario.name}) as rec:
+    with Recorder(path, metadata={"scenario": scenario.name, "plant": scenario.plant}) as rec:
 
         def both(tick: LoopTick) -> None:
             ticks.append(tick)
@@ -48,7 +48,7 @@ def test_every_sample_and_event_of_the_run_is_in_the_recording(recorded) -> None
     )
     assert counts["/controller/bounce_estimate"] >= len(result.record.estimates) >= 3
     assert counts["/platform/setpoint"] == sum(t.plan is not None for t in ticks) >= 3
-    assert metadata(path) == {"run": {"scenario": "thesis-1d"}}
+    assert metadata(path) == {"run": {"scenario": "thesis-1d", "plant": "lumped-1d"}}
 
 
 def test_the_recorded_truth_is_the_run_s_truth_and_in_time_order(recorded) -> None:  # type: ignore[no-untyped-def]

@@ -56,7 +56,7 @@ def test_the_ring_holds_the_samples_states_and_actions_in_station_time(tmp_path:
     assert len(segments) == 3  # 2.5 s of ticks in 1 s segments
     counts: dict[str, int] = {}
     for seg in segments:
-        assert metadata(seg) == {"run": {"kind": "ring"}}
+        assert metadata(seg) == {"run": {"kind": "ring", "plant": ""}}
         for k, v in topic_counts(seg).items():
             counts[k] = counts.get(k, 0) + v
     loop = rt.loop
@@ -108,7 +108,7 @@ def test_a_lost_ball_leaves_a_black_box_of_the_seconds_around_it(tmp_path: Path)
     rt.recorder.drain()
     (box,) = rt.recorder.black_boxes
     assert box.name.startswith("blackbox-") and box.name.endswith("-lost.mcap")
-    assert metadata(box)["run"] == {"kind": "blackbox", "reason": "lost"}
+    assert metadata(box)["run"] == {"kind": "blackbox", "reason": "lost", "plant": ""}
     samples = [m.t for m in messages(box, topics=["/plant/sample"])]
     assert samples[0] >= t_lost - 1.0 - 0.002 and samples[-1] <= t_lost + 0.5 + 0.002
     assert 1300 <= len(samples) <= 1700  # pre_s + post_s at 1 kHz

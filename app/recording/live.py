@@ -37,6 +37,8 @@ class RecordingPlan:
     ``record_cap_mb``)."""
 
     folder: Path
+    plant: str = ""
+    """The plant recorded (its registry name, for the replay)."""
     cap_bytes: int = 2_000_000_000
     segment_s: float = 600.0
     pre_s: float = 30.0
@@ -128,7 +130,7 @@ class LiveRecorder:
         if self._segment is not None:
             self._segment.close()
         path = self.plan.folder / f"ring-{_stamp(wall)}-{int(wall * 1000) % 1000:03d}.mcap"
-        self._segment = Recorder(path, metadata={"kind": "ring"})
+        self._segment = Recorder(path, metadata={"kind": "ring", "plant": self.plan.plant})
         self._segment_start = wall
         self._enforce_cap(keep=path)
 
@@ -145,7 +147,8 @@ class LiveRecorder:
     def _write_black_box(self, t: float, reason: str) -> None:
         path = self.plan.folder / f"blackbox-{_stamp(t)}-{reason}.mcap"
         lo, hi = t - self.plan.pre_s, t + self.plan.post_s
-        with Recorder(path, metadata={"kind": "blackbox", "reason": reason}) as rec:
+        meta = {"kind": "blackbox", "reason": reason, "plant": self.plan.plant}
+        with Recorder(path, metadata=meta) as rec:
             for item in self._recent:
                 if lo <= item.wall <= hi:
                     _write_item(rec, item)
