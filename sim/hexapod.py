@@ -123,6 +123,8 @@ class HexapodPlant:
         self._age0 = 0  # ticks the ball was in play before tick _born
         self._born = 0
         self._wear_ticks = round(WEAR_STEP / p.tick)
+        self._offset = np.asarray(self.world.robot.joint_offset, dtype=np.float64)
+        """Joint offsets: a crank stands at its encoder's reading plus its offset."""
         self._pj = 0
         self._build(self._ball)
         m = self._m
@@ -383,11 +385,11 @@ class HexapodPlant:
 
     def _settle(self) -> None:
         """A drawn robot at its own rest: the servo holds the encoders at zero (the cranks
-        at their joint offsets, the platform where the legs put it) with the nominal
+        at their joint offsets, the platform where they put it) with the nominal
         feedforward at neutral, for ``SETTLE`` s; then the clock starts at 0."""
         m, d = self._m, self._d
         _, b0 = self._dyn.joint_space(np.zeros((1, 6)), np.zeros((1, 6)))
-        d.ctrl[:6] = 0.0
+        d.ctrl[:6] = self._offset
         d.ctrl[6:12] = b0[0]
         for _ in range(round(SETTLE / self.params.timestep)):
             mujoco.mj_step(m, d)
@@ -535,7 +537,8 @@ class HexapodPlant:
         self._ref_store(js, th_ref)
         ctrl = np.zeros((n, self._nctrl))
         nu = m.nu
-        ctrl[:, :6] = th_ref
+        # the servo holds its encoders, which are off by the joint offsets
+        ctrl[:, :6] = th_ref + self._offset if self._offset.any() else th_ref
         ctrl[:, 6:12] = ff + self._kd * thd_ref
         xf = self._xfrc(js)
         if xf is not None:
@@ -570,7 +573,7 @@ class HexapodPlant:
         new = TrueSamples(
             js,
             S,
-            qpos[:, self._act_q],
+            qpos[:, self._act_q] - self._offset if self._offset.any() else qpos[:, self._act_q],
             qvel[:, self._act_v],
             Y[:, :6],
             Y[:, self._touch],

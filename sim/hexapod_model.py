@@ -23,14 +23,12 @@ a feedforward motor (``ff{i}``: model torque + kd * ref rate), so the drive's to
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass, replace
 from typing import Literal
 
 import numpy as np
 
 from app.constants import G
-from app.plant import FloatArray
 from app.tflex.description import TFlexDescription
 from sim.hexapod_world import NOMINAL_ROBOT, Robot
 
@@ -86,19 +84,11 @@ VISUAL = 'contype="0" conaffinity="0" density="0"'
 """A geom that only shows: no collision, no mass."""
 
 
-def _offset_quat(axis: FloatArray, angle: float) -> str:
-    """A crank's joint offset: its body turned by ``angle`` about its hinge axis (w x y z);
-    empty at zero (the description's own crank)."""
-    if angle == 0.0:
-        return ""
-    h = 0.5 * angle
-    return f' quat="{_v([math.cos(h), *(math.sin(h) * np.asarray(axis))])}"'
-
-
 def _legs(desc: TFlexDescription, robot: Robot = NOMINAL_ROBOT) -> str:
     """The six legs: crank ``crank{i}`` on its actuated hinge, rod ``rod{i}`` on the two
     U-flexure hinges at the crank tip; ``robot`` scales each link's mass (and its inertia
-    with it) and each flexure's stiffness, and turns each crank by its joint offset."""
+    with it) and each flexure's stiffness (its joint offsets act in the servo and the
+    encoders, ``sim.hexapod``)."""
     a1, a2 = desc.flex_axes
     L = desc.rod_length
     vis, nofluid = VISUAL, NOFLUID
@@ -113,10 +103,9 @@ def _legs(desc: TFlexDescription, robot: Robot = NOMINAL_ROBOT) -> str:
         kb = desc.k_flex_u * robot.flex_stiffness[2 * i + 1]
         b = desc.base_points[i]
         tip = desc.crank_length * desc.crank_e1[i]
-        quat = _offset_quat(desc.hinge_axes[i], robot.joint_offset[i])
         legs.append(
             f"""
-    <body name="crank{i}" pos="{_v(b)}"{quat}>
+    <body name="crank{i}" pos="{_v(b)}">
       <joint name="act{i}" type="hinge" axis="{_v(desc.hinge_axes[i])}"/>
       <inertial pos="{_v(desc.crank_com()[i])}" mass="{dc.crank_mass:.9g}"
                 fullinertia="{_full(ci[i])}"/>

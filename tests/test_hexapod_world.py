@@ -44,7 +44,23 @@ def test_nominal_profile_is_the_ideal_world_whatever_the_seed() -> None:
     assert a.world.robot.ideal and a.world.ball == NOMINAL_BALL
     assert a.world.sample_jitter == 0.0 and a.world.qd_filter_hz is None
     assert a.mjcf == b.mjcf  # the seed picks only the sensor noise
-    assert "quat=" not in a.mjcf  # no joint offsets
+
+
+def test_joint_offsets_move_the_platform_the_encoders_do_not_see() -> None:
+    """At rest the servo holds the encoders at zero, so the cranks stand at their offsets
+    and the platform at ``J^-1 offset`` (``qd = J xi``, app.tflex.kinematics), while the
+    station's kinematics of the encoders says neutral."""
+    from app.tflex.kinematics import jacobian
+
+    plant = HexapodPlant(HexapodParams(profile="realistic", seed=3, torque_noise=0.0))
+    b = plant.read()
+    assert b.truth is not None
+    offset = np.array(plant.world.robot.joint_offset)
+    want = np.linalg.solve(jacobian(plant.desc, np.zeros(6)), offset)
+    # the encoders: ~0 (the servo's error under the masses its feedforward does not know)
+    assert np.abs(b.q).max() < 0.01 * np.abs(offset).max()
+    got = b.truth.platform_pose[0]
+    assert np.abs(got - want).max() < 0.05 * np.abs(want).max()
 
 
 def test_a_seed_reproduces_its_world_and_two_seeds_differ() -> None:
