@@ -8,8 +8,8 @@ from typing import Any
 import pytest
 
 from app.plant import Fault
-from app.station.runtime import BACKLOG_SAMPLES, StationRuntime
-from app.station.startup import STARTUP_SETTLE_S, StartUp, behind_ns, late_fault
+from app.station.runtime import StationRuntime
+from app.station.startup import BACKLOG_SAMPLES, STARTUP_SETTLE_S, StartUp, behind_ns, late_fault
 from app.station.state import Action, Request, StationState
 from tests.conftest import ScriptedLoop, lumped_like_spec
 

@@ -37,7 +37,8 @@ from app.station.contracts import (
     Tick,
 )
 from app.station.limits import OperatorLimits
-from app.station.startup import LATE_PERIODS, StartUp, behind_ns, late_fault
+from app.station.pacing import Pacer
+from app.station.startup import StartUp, late_fault, skip_backlog
 from app.station.state import (
     ALLOWED,
     Action,
@@ -48,12 +49,7 @@ from app.station.state import (
     StationState,
 )
 from app.station.telemetry import Snapshot, Telemetry, event_record, jsonable, numbers
-from app.station.timing import SLOW_TICK_NS, PeriodStats, SlowTick, TickRecord
-
-BACKLOG_READS = 16
-BACKLOG_SAMPLES = 8
-"""At the start, reads of a robot's samples are dropped until one brings at most this
-many (16 reads at most: the link's queue holds 256 samples a read)."""
+from app.station.timing import PeriodStats, TickRecord
 
 RESET_ANSWER_S = 0.5
 """A reset is answered once the plant's next samples show no error; none this long after
@@ -232,66 +228,26 @@ class StationRuntime:
             self.scheduling += f"; {how}"
 
     def _run(self) -> None:
-        """Absolute deadlines: tick k starts at t0 + k * period (perf_counter_ns); a
-        tick more than 50 periods behind resynchronises instead of bursting. A plant that
-        paces the loop is the schedule itself (:func:`behind_ns`). The schedule starts
-        when the station has (:class:`StartUp`): a start's first ticks are not late."""
+        """The paced loop (:class:`Pacer`); the schedule starts when the station has
+        (:class:`StartUp`): a start's first ticks are not late."""
         self._set_scheduling()
         self._skip_backlog()
-        period = round(self.period_s * 1e9)
-        deadline = time.perf_counter_ns()
-        last_start = 0
-        last_end = deadline
+        pacer = Pacer(round(self.period_s * 1e9), self._plant_paces, self._times)
         while self._running.is_set():
-            start = time.perf_counter_ns()
-            if last_start:
-                self._times.periods.add(start - last_start)
-                if start - deadline > period:
-                    self._times.overruns += 1
-            last_start = start
+            pacer.begin()
             self.tick_once()
             mid = time.perf_counter_ns()
             if self._on_tick is not None:
                 self._on_tick(self)
-            end = time.perf_counter_ns()
-            if end - start > SLOW_TICK_NS or start - last_end > SLOW_TICK_NS + period:
-                self._times.slow.append(
-                    SlowTick(
-                        self._plant_time,
-                        (end - start) / 1e6,
-                        (mid - start) / 1e6,
-                        (start - last_end) / 1e6,
-                        str(self._state),
-                    )
-                )
-            behind = behind_ns(self._plant_paces, end, last_end, deadline + period)
-            last_end = end
-            self._times.compute.add(end - start)
-            deadline += period
-            if self._startup.active:
-                deadline = max(deadline, end)  # paced as ever, but no lateness kept
-            elif behind > LATE_PERIODS * period:
-                deadline = end
+            behind = pacer.end(mid, self._plant_time, self._state, self._startup.active)
+            if behind:
                 self._note(late_fault(behind, self._plant_paces, self.period_s))
-            delay = deadline - time.perf_counter_ns()
-            if delay > 0 and not self._plant_paces:
-                time.sleep(delay / 1e9)
+            pacer.wait()
 
     def _skip_backlog(self) -> None:
-        """A plant that paces the loop (the robot) sends from the moment it is built: what
-        queued before the loop starts is old. Read it away (its faults are taken, under
-        the start's rules) until a read brings no more than a few ticks' samples."""
-        plant = self._plant
-        if not self._plant_paces or plant is None:
-            return
-        for _ in range(BACKLOG_READS):
-            try:
-                batch = plant.read()
-            except Exception:
-                return  # the loop's first step meets it and reports it
-            self._plant_faults(batch.faults)
-            if len(batch) <= BACKLOG_SAMPLES:
-                return
+        """What a robot queued before the loop started is old (:func:`skip_backlog`)."""
+        if self._plant_paces and self._plant is not None:
+            skip_backlog(self._plant, self._plant_faults)
 
     def tick_once(self) -> None:
         """One tick: apply queued requests, step the control loop, take its events and

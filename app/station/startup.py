@@ -12,14 +12,19 @@ a robot that never answers is a fault a few seconds after the start.
 from __future__ import annotations
 
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 
-from app.plant import Fault
+from app.plant import Fault, Plant
 
 STARTUP_SETTLE_S = 0.2
 """Plant time of samples without an error that ends the start."""
 STARTUP_TIMEOUT_S = 3.0
 """The start ends this long (wall time) after the first tick whatever the plant did."""
+
+BACKLOG_READS = 16
+BACKLOG_SAMPLES = 8
+"""At the start, reads of a robot's samples are dropped until one brings at most this
+many (16 reads at most: the link's queue holds 256 samples a read)."""
 
 LATE_PERIODS = 50
 """The loop is late when it is this many periods behind its schedule."""
@@ -81,3 +86,17 @@ def late_fault(behind: int, paced: bool, period_s: float) -> Fault:
         hz = 1 / period_s
         why = f"fell {behind / 1e6:.0f} ms behind its {hz:.0f} Hz schedule and skipped ahead"
     return Fault("loop.late", f"the control loop {why}", "warning")
+
+
+def skip_backlog(plant: Plant, take_faults: Callable[[Sequence[Fault]], None]) -> None:
+    """A plant that paces the loop (the robot) sends from the moment it is built: what
+    queued before the loop starts is old. Read it away (its faults go to ``take_faults``,
+    under the start's rules) until a read brings no more than a few ticks' samples."""
+    for _ in range(BACKLOG_READS):
+        try:
+            batch = plant.read()
+        except Exception:
+            return  # the loop's first step meets it and reports it
+        take_faults(batch.faults)
+        if len(batch) <= BACKLOG_SAMPLES:
+            return
