@@ -36,12 +36,10 @@ import gc
 import pickle
 import select
 import socket
-import struct
 import subprocess
 import sys
 import threading
 import time
-from collections import deque
 from concurrent.futures import Future
 from typing import Any
 
@@ -49,16 +47,16 @@ import numpy as np
 
 from app.plant import Fault, PlantSpec
 from app.station.attract import AttractPlan
+from app.station.framing import Inbox, Outbox, frame
 from app.station.limits import OperatorLimits
 from app.station.ring import FrameRing
 from app.station.runtime import StationRuntime
-from app.station.state import OperatorSettings, Outcome, Request, StationState
+from app.station.state import Action, OperatorSettings, Outcome, Request, StationState
 from app.station.telemetry import Snapshot, Telemetry
 from app.station.telemetry import snapshot_from_wire as snapshot_from_wire
 from app.station.telemetry import snapshot_to_wire as snapshot_to_wire
 from app.station.timing import PeriodStats
 
-_HEADER = struct.Struct("!I")
 PUBLISH_S = 0.01
 """Time between frames (100 Hz): adds at most 10 ms to the telemetry latency (a frame is
 also sent at once with every answer to a request)."""
@@ -71,10 +69,6 @@ def publish_every(period_s: float) -> int:
 
 
 STATS_S = 0.5  # time between period statistics in the frames
-PENDING_CAP = 1 << 20
-"""Bytes of answers the child keeps for a parent that does not read (frozen): beyond
-it, answers not yet started are dropped; the loop never waits for the server. Frames go
-through the ring, which drops what does not fit in the same way."""
 POLL_S = 0.004
 """How often the server process takes the frames from the ring: adds at most 4 ms to
 the telemetry latency (budget 50 ms), 250 wake-ups a second of the server process."""
@@ -82,102 +76,12 @@ RING_BYTES = 1 << 22
 """4 MiB: a minute of frames (about 600 bytes at 100 Hz) if the server stops reading."""
 
 
-def _frame(obj: object) -> bytes:
-    data = pickle.dumps(obj, protocol=pickle.HIGHEST_PROTOCOL)
-    return _HEADER.pack(len(data)) + data
-
-
-class _Outbox:
-    """Non-blocking framed writer: whole frames queue, the socket takes what it can."""
-
-    def __init__(self, sock: socket.socket) -> None:
-        self.sock = sock
-        self.frames: deque[bytes] = deque()
-        self.offset = 0  # bytes of frames[0] already written
-        self.size = 0
-        self.dropped = 0
-
-    def put(self, obj: object) -> None:
-        f = _frame(obj)
-        self.frames.append(f)
-        self.size += len(f)
-        while self.size > PENDING_CAP and len(self.frames) > 2:
-            old = self.frames[1]  # frames[0] may be half written: keep it
-            del self.frames[1]
-            self.size -= len(old)
-            self.dropped += 1
-
-    def flush(self) -> None:
-        while self.frames:
-            head = self.frames[0]
-            try:
-                n = self.sock.send(memoryview(head)[self.offset :])
-            except BlockingIOError:
-                return
-            self.offset += n
-            if self.offset < len(head):
-                return
-            self.frames.popleft()
-            self.size -= len(head)
-            self.offset = 0
-
-
-class _Inbox:
-    """Framed reader over a socket (blocking or not)."""
-
-    def __init__(self, sock: socket.socket) -> None:
-        self.sock = sock
-        self.buf = bytearray()
-        self.eof = False
-
-    def _parse(self) -> list[Any]:
-        out = []
-        while len(self.buf) >= _HEADER.size:
-            (n,) = _HEADER.unpack_from(self.buf)
-            if len(self.buf) < _HEADER.size + n:
-                break
-            out.append(pickle.loads(bytes(self.buf[_HEADER.size : _HEADER.size + n])))
-            del self.buf[: _HEADER.size + n]
-        return out
-
-    def read_available(self) -> list[Any]:
-        while True:
-            try:
-                chunk = self.sock.recv(1 << 16)
-            except BlockingIOError:
-                break
-            if not chunk:
-                self.eof = True
-                break
-            self.buf += chunk
-        return self._parse()
-
-    def read_once(self) -> list[Any]:
-        """One receive (the socket is readable), then the complete messages."""
-        chunk = self.sock.recv(1 << 16)
-        if not chunk:
-            self.eof = True
-        self.buf += chunk
-        return self._parse()
-
-    def read_blocking(self) -> list[Any]:
-        while True:
-            out = self._parse()
-            if out:
-                return out
-            chunk = self.sock.recv(1 << 16)
-            if not chunk:
-                self.eof = True
-                return []
-            self.buf += chunk
-
-
 class _Publisher:
     """The child's side, called by the loop at the end of every tick."""
 
     def __init__(self, sock: socket.socket, ring: FrameRing, period_s: float) -> None:
-        self.inbox = _Inbox(sock)
-        self.outbox = _Outbox(sock)
+        self.inbox = Inbox(sock)
+        self.outbox = Outbox(sock)
         self.ring = ring
         self.every = publish_every(period_s)
         # a multiple of ``every``, so that a regular frame carries them
@@ -230,7 +134,7 @@ class _Publisher:
 def _child_main(sock: socket.socket, ring: FrameRing) -> None:
     """The loop process: take the configuration, build the loop, say hello, wait for
     start, run, close."""
-    first = _Inbox(sock).read_blocking()
+    first = Inbox(sock).read_blocking()
     if not first or first[0][0] != "config":
         return
     _, plant, loop_kwargs, rt_kwargs = first[0]
@@ -249,9 +153,9 @@ def _child_main(sock: socket.socket, ring: FrameRing) -> None:
             **rt_kwargs,
         )
     except Exception as exc:
-        sock.sendall(_frame(("error", f"{type(exc).__name__}: {exc}")))
+        sock.sendall(frame(("error", f"{type(exc).__name__}: {exc}")))
         return
-    sock.sendall(_frame(("hello", spec, rt.snapshot())))
+    sock.sendall(frame(("hello", spec, rt.snapshot())))
     inbox = pub.inbox
     while True:
         msgs = inbox.read_blocking()
@@ -260,7 +164,10 @@ def _child_main(sock: socket.socket, ring: FrameRing) -> None:
             return
         kinds = [m[0] for m in msgs]
         if "start" in kinds:
-            pub.backlog = msgs[kinds.index("start") + 1 :]  # requests right behind it
+            at = kinds.index("start")
+            pub.backlog = msgs[at + 1 :]  # requests right behind it
+            if msgs[at][1:] == ("reset",):  # a loop after one that died: its plant anew
+                loop.reset()
             break
     gc.collect()
     gc.freeze()  # the start-up objects are never collected: shorter collections later
@@ -279,6 +186,85 @@ def _child_main(sock: socket.socket, ring: FrameRing) -> None:
                 pub.outbox.offset = 0
 
 
+@dataclasses.dataclass
+class _Child:
+    """One loop process, as its hello found it."""
+
+    proc: subprocess.Popen[bytes]
+    sock: socket.socket
+    inbox: Inbox
+    ring: FrameRing
+    spec: PlantSpec
+    snapshot: Snapshot
+    closed: bool = False
+
+    def close(self, ring: bool = True) -> None:
+        """Its socket (and its ring, unless a reader may still be taking frames), once."""
+        if not self.closed:
+            self.sock.close()
+            if ring:
+                self.ring.close()
+                self.closed = True
+
+    def wait(self, timeout: float) -> bool:
+        """Wait for the process to end (and reap it); whether it did."""
+        try:
+            self.proc.wait(timeout=timeout)
+            return True
+        except subprocess.TimeoutExpired:
+            return False
+
+    def reap(self) -> int:
+        """The process's exit status, once it is gone (killed if it lingers): no zombie."""
+        if not self.wait(2.0):
+            self.proc.kill()
+            self.proc.wait()
+        return int(self.proc.returncode)
+
+
+def _spawn(
+    plant: str, loop_kwargs: dict[str, Any], rt_kwargs: dict[str, Any], timeout: float
+) -> _Child:
+    """A loop process built on ``plant`` and waiting for ``start``; RuntimeError naming
+    why when it does not say hello within ``timeout`` s."""
+    parent, child = socket.socketpair()
+    ring = FrameRing.create(RING_BYTES)
+    # A fresh interpreter (not fork: no copy of the server's threads; not
+    # multiprocessing's spawn: that re-runs the server's __main__), the socket as fd.
+    fd, ring_fd = child.fileno(), ring.fd
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "app.station.process", str(fd), str(ring_fd)],
+        pass_fds=(fd, ring_fd),
+    )
+    child.close()
+    parent.sendall(frame(("config", plant, loop_kwargs, rt_kwargs)))
+    inbox = Inbox(parent)
+    parent.settimeout(timeout)
+    try:
+        msgs = inbox.read_blocking()
+    except (TimeoutError, OSError) as exc:
+        proc.kill()
+        proc.wait()
+        parent.close()
+        ring.close()
+        raise RuntimeError(f"the loop process did not start within {timeout} s") from exc
+    parent.settimeout(None)
+    if not msgs or msgs[0][0] != "hello":
+        with contextlib.suppress(subprocess.TimeoutExpired):
+            proc.wait(5.0)
+        parent.close()
+        ring.close()
+        why = msgs[0][1] if msgs and msgs[0][0] == "error" else "it ended"
+        raise RuntimeError(f"the loop process failed to start: {why}")
+    _, spec, snap = msgs[0]
+    return _Child(proc, parent, inbox, ring, spec, snap)
+
+
+RESPAWN_S = 1.0
+"""Between two attempts to build a new loop process after one ended (a robot target
+takes a new session only after the dead one's has been silent for its 1 s)."""
+
+
 class LoopProcess:
     """The station runtime in a child process, seen from the server process.
 
@@ -286,6 +272,13 @@ class LoopProcess:
     ``limits``, ``snapshot()``, ``submit()``, ``events_since()``, ``event_seq``,
     ``force_trace``, ``apex_history()``, ``period_stats()``, ``reset_stats()``,
     ``scheduling``, ``running``, ``start()``, ``close()``.
+
+    A loop process that ends by itself (a crash, ``kill -9``) is seen at once (its end
+    of the socket pair closes): it is reaped, the snapshot shows ``fault`` with
+    ``loop.ended`` and no action allowed, every request but a reset is refused as
+    unavailable (503), and a supervisor (the reader thread) builds a new loop process at
+    once, retrying every ``RESPAWN_S``. A reset starts it (its plant reset: a robot's
+    latched faults cleared) and is answered from its first frame, ``idle``.
     """
 
     def __init__(
@@ -301,9 +294,9 @@ class LoopProcess:
         loop_kwargs: dict[str, Any] | None = None,
         startup_timeout: float = 60.0,
     ) -> None:
-        parent, child = socket.socketpair()
-        self._ring = FrameRing.create(RING_BYTES)
-        rt_kwargs = {
+        self._plant = plant
+        self._loop_kwargs = loop_kwargs or {}
+        self._rt_kwargs: dict[str, Any] = {
             "period_s": period_s,
             "realtime": realtime,
             "realtime_priority": realtime_priority,
@@ -311,53 +304,41 @@ class LoopProcess:
             "attract": attract,
             "initial": initial,
         }
-        # A fresh interpreter (not fork: no copy of the server's threads; not
-        # multiprocessing's spawn: that re-runs the server's __main__), the socket as fd.
-        fd, ring_fd = child.fileno(), self._ring.fd
-        self._proc = subprocess.Popen(
-            [sys.executable, "-m", "app.station.process", str(fd), str(ring_fd)],
-            pass_fds=(fd, ring_fd),
-        )
-        child.close()
-        parent.sendall(_frame(("config", plant, loop_kwargs or {}, rt_kwargs)))
-        self._sock = parent
-        self._inbox = _Inbox(parent)
-        parent.settimeout(startup_timeout)
-        try:
-            msgs = self._inbox.read_blocking()
-        except TimeoutError as exc:
-            self._proc.kill()
-            parent.close()
-            self._ring.close()
-            raise RuntimeError(
-                f"the loop process did not start within {startup_timeout} s"
-            ) from exc
-        parent.settimeout(None)
-        if not msgs or msgs[0][0] != "hello":
-            self._wait(5.0)
-            parent.close()
-            self._ring.close()
-            why = msgs[0][1] if msgs and msgs[0][0] == "error" else "it ended"
-            raise RuntimeError(f"the loop process failed to start: {why}")
-        _, spec, snap = msgs[0]
-        self.spec: PlantSpec = spec
-        self.limits = OperatorLimits.from_spec(spec)
+        self._startup_timeout = startup_timeout
+        self._child = _spawn(plant, self._loop_kwargs, self._rt_kwargs, startup_timeout)
+        self.spec: PlantSpec = self._child.spec
+        self.limits = OperatorLimits.from_spec(self.spec)
         self.period_s = period_s
         self.telemetry = Telemetry(max(16, int(4.0 / period_s)))
         self.force_trace = self.telemetry.force_trace
-        self._snapshot: Snapshot = snap
+        self._snapshot: Snapshot = self._child.snapshot
         self._stats = PeriodStats(0, 0.0, 0.0, 0.0, 0.0, 0, 0.0, "not started")
         self._send_lock = threading.Lock()
         self._futures: dict[int, Future[Outcome]] = {}
         self._next_id = 0
-        self._running = False
+        self._running = False  # the current loop process runs
         self._closing = False
         self._reader: threading.Thread | None = None
+        self._wake = threading.Event()  # a reset asks for the new loop, or close
+        self._stop = threading.Event()  # close
+        self._restart: Future[Outcome] | None = None  # that reset's answer
+        self._event_base = 0  # the new loop numbers its events from 1 again
+        self.ended_at: float | None = None
+        """time.monotonic() when the server saw the last loop process end by itself."""
+        self.exit_codes: list[int] = []
+        """Exit status of each loop process that ended by itself, reaped (-9: SIGKILL)."""
+        self.restarts = 0
 
     # ---- the runtime's reading side ----------------------------------------------
     @property
     def running(self) -> bool:
-        return self._running
+        """Serving requests: the loop runs, or it ended and a reset starts a new one."""
+        return self._reader is not None and not self._closing
+
+    @property
+    def pid(self) -> int:
+        """The current loop process."""
+        return int(self._child.proc.pid)
 
     @property
     def scheduling(self) -> str:
@@ -381,15 +362,29 @@ class LoopProcess:
 
     def submit(self, request: Request) -> Future[Outcome]:
         fut: Future[Outcome] = Future()
-        if not self._running:
+        if self._reader is None or self._closing:
             fut.set_result(Outcome(False, self._snapshot.state, "the loop process is not running"))
             return fut
         with self._send_lock:
+            if not self._running:
+                return self._while_ended(request, fut)
             self._next_id += 1
             rid = self._next_id
             self._futures[rid] = fut
             self._send(("request", rid, request))
         return fut
+
+    def _while_ended(self, request: Request, fut: Future[Outcome]) -> Future[Outcome]:
+        """The loop process ended: a reset starts the new one (answered once it runs),
+        anything else is unavailable."""
+        if request.action is not Action.RESET:
+            why = "the control loop process ended; reset starts a new one"
+            fut.set_result(Outcome(False, self._snapshot.state, why, unavailable=True))
+            return fut
+        if self._restart is None:
+            self._restart = fut
+            self._wake.set()
+        return self._restart
 
     def reset_stats(self) -> None:
         """Restart the period statistics; the next frames carry the new window."""
@@ -402,7 +397,7 @@ class LoopProcess:
         if self._reader is not None:
             return
         self._running = True
-        self._reader = threading.Thread(target=self._read, name="station-loop-link", daemon=True)
+        self._reader = threading.Thread(target=self._serve, name="station-loop-link", daemon=True)
         self._reader.start()
         with self._send_lock:
             self._send(("start",))
@@ -410,71 +405,122 @@ class LoopProcess:
     def close(self, timeout: float = 10.0) -> None:
         """Ask the loop to stop (platform to neutral, plant closed) and wait for it."""
         self._closing = True
+        self._stop.set()
+        self._wake.set()
         with self._send_lock, contextlib.suppress(OSError):
             self._send(("close",))
         if self._reader is not None:
             self._reader.join(timeout=timeout)
-        if not self._wait(timeout):
-            self._proc.kill()
-            self._wait(2.0)
+        child = self._child
+        if not child.wait(timeout):
+            child.proc.kill()
+            child.wait(2.0)
         self._running = False
-        self._sock.close()
-        if self._reader is None or not self._reader.is_alive():
-            self._ring.close()
+        child.close(ring=self._reader is None or not self._reader.is_alive())
         self._fail_waiting("the loop process ended")
 
     @property
     def alive(self) -> bool:
-        """The loop process has not ended."""
-        return self._proc.poll() is None
-
-    def _wait(self, timeout: float) -> bool:
-        try:
-            self._proc.wait(timeout=timeout)
-            return True
-        except subprocess.TimeoutExpired:
-            return False
+        """The current loop process has not ended."""
+        return self._child.proc.poll() is None
 
     def _send(self, msg: object) -> None:
         try:
-            self._sock.sendall(_frame(msg))
+            self._child.sock.sendall(frame(msg))
         except OSError:
             self._running = False
 
-    def _read(self) -> None:
+    # ---- the reader and supervisor thread -------------------------------------------
+    def _serve(self) -> None:
+        """Read the loop process; when it ends by itself, reap it, show the fault,
+        build the next one and start it at a reset."""
+        while True:
+            self._read(self._child)
+            self._running = False
+            if self._closing:
+                break
+            self._ended()
+            nxt = self._prepare()
+            if nxt is None:
+                break
+            self._wake.wait()
+            if self._closing:  # the new one was never started: it ends at its socket's close
+                nxt.close()
+                nxt.reap()
+                break
+            self._swap(nxt)
+        self._fail_waiting("the loop process ended")
+        if self._restart is not None and not self._restart.done():
+            self._restart.set_result(Outcome(False, self._snapshot.state, "the station closed"))
+
+    def _read(self, child: _Child) -> None:
         while True:
             try:
-                ready, _, _ = select.select([self._sock], [], [], POLL_S)
-                msgs = self._inbox.read_once() if ready else []
-                for data in self._ring.take():  # before the answers that follow them
+                ready, _, _ = select.select([child.sock], [], [], POLL_S)
+                msgs = child.inbox.read_once() if ready else []
+                frames = child.ring.take()
+                for data in frames:  # before the answers that follow them
                     self._take_frame(pickle.loads(data))
             except (OSError, ValueError):
                 break
             except Exception as exc:  # a frame that does not unpickle: a bug, say so
                 print(f"station: loop link failed: {type(exc).__name__}: {exc}", file=sys.stderr)
                 break
+            if frames and self._restart is not None:
+                restart, self._restart = self._restart, None
+                restart.set_result(Outcome(True, self._snapshot.state))
             for msg in msgs:
                 self._take(msg)
-            if self._inbox.eof:
+            if child.inbox.eof:
                 break
-        self._running = False
-        if not self._closing:  # it ended by itself: say so where the operator looks
-            snap = self._snapshot
-            ended = Fault("loop.ended", "the control loop process ended unexpectedly")
-            self._snapshot = dataclasses.replace(
-                snap,
-                state=StationState.FAULT,
-                faults=(*snap.faults, ended),
-                allowed=(),
-                wall_time=time.time(),
-            )
-        self._fail_waiting("the loop process ended")
 
-    def _take_frame(self, frame: tuple[Any, ...]) -> None:
-        snap, events, force_t, force_f, apexes, stats = frame
+    def _ended(self) -> None:
+        """The loop process ended by itself: reaped, and said where the operator looks."""
+        self.ended_at = time.monotonic()
+        snap = self._snapshot
+        ended = Fault("loop.ended", "the control loop process ended unexpectedly; reset")
+        self._snapshot = dataclasses.replace(
+            snap,
+            state=StationState.FAULT,
+            faults=(*(f for f in snap.faults if f.code != "loop.ended"), ended),
+            allowed=(str(Action.RESET),),
+            wall_time=time.time(),
+        )
+        rec: dict[str, Any] = {"kind": "fault", "code": ended.code, "message": ended.message}
+        rec |= {"severity": ended.severity, "plant_time": snap.plant_time, "wall_time": time.time()}
+        self._event_base = self.telemetry.event_seq + 1
+        self.telemetry.add_events([(self._event_base, rec)])
+        self._fail_waiting("the loop process ended")
+        child = self._child
+        self.exit_codes.append(child.reap())
+        child.close()
+
+    def _prepare(self) -> _Child | None:
+        """The next loop process, built and waiting for its start (None: closing)."""
+        rt_kwargs = {**self._rt_kwargs, "initial": self._snapshot.settings}
+        while not self._closing:
+            try:
+                return _spawn(self._plant, self._loop_kwargs, rt_kwargs, self._startup_timeout)
+            except RuntimeError as exc:
+                print(f"station: {exc}; trying again", file=sys.stderr)
+                self._stop.wait(RESPAWN_S)
+        return None
+
+    def _swap(self, nxt: _Child) -> None:
+        """The new loop process takes over, its plant reset first."""
+        with self._send_lock:
+            self._wake.clear()
+            self._child = nxt
+            self.restarts += 1
+            self._running = True
+            self._send(("start", "reset"))
+
+    def _take_frame(self, wire: tuple[Any, ...]) -> None:
+        snap, events, force_t, force_f, apexes, stats = wire
         if force_t:
             self.force_trace.extend(np.asarray(force_t), np.asarray(force_f))
-        self.telemetry.add_events(events)
+        base = self._event_base
+        self.telemetry.add_events([(s + base, rec) for s, rec in events] if base else events)
         self.telemetry.add_apexes(apexes)
         if stats is not None:
             self._stats = stats
@@ -493,7 +539,7 @@ class LoopProcess:
         futures, self._futures = self._futures, {}
         for fut in futures.values():
             if not fut.done():
-                fut.set_result(Outcome(False, self._snapshot.state, why))
+                fut.set_result(Outcome(False, self._snapshot.state, why, unavailable=True))
 
 
 def wait_for_state(rt: LoopProcess | StationRuntime, state: StationState, timeout: float) -> bool:
