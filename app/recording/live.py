@@ -84,6 +84,8 @@ class LiveRecorder:
         self._pending: list[tuple[float, str]] = []  # (trigger time, reason)
         self.black_boxes: list[Path] = []
         self.dropped = 0
+        self.messages = 0
+        """Messages written to the ring so far."""
         self._wake = threading.Event()
         self._stop = threading.Event()
         self._thread: threading.Thread | None = None
@@ -106,6 +108,7 @@ class LiveRecorder:
         while self._queue:
             item = self._queue.popleft()
             self._write_ring(item)
+            time.sleep(0)  # hand the GIL to the loop thread between items, not every 5 ms
             self._recent.append(item)
             reason = trigger_of(item)
             if reason is not None:
@@ -124,7 +127,9 @@ class LiveRecorder:
         if self._segment is None or item.wall - self._segment_start >= self.plan.segment_s:
             self._rotate(item.wall)
         assert self._segment is not None
+        before = self._segment.messages
         _write_item(self._segment, item)
+        self.messages += self._segment.messages - before
 
     def _rotate(self, wall: float) -> None:
         if self._segment is not None:
