@@ -27,6 +27,13 @@ the known drop height (``fall``), so the very first bounces already count.
 Block: :class:`ImpulseGainCalibrator` (pure ``update(state, contact) -> (state,
 estimate)``); :class:`OnlineCalibration` keeps the state, takes the bouncer's ``Impact``
 events and hands the gain to ``Bouncer.set_impulse_gain``.
+
+Bounded over hours: a gain estimate outside ``GAIN_PLAUSIBLE`` is no sensor's; the window
+is then emptied, the bouncer's gain returns to its nominal value and the estimate
+re-converges from the next bounces. The force baseline's drift rate (the least-squares
+slope of the detector's baseline over the window's contacts, :class:`BaselineDrift`) is
+bounded by ``DRIFT_PLAUSIBLE``: beyond it the impulses were measured against a baseline
+moving faster than any torque model drifts, and the window is emptied the same way.
 """
 
 from __future__ import annotations
@@ -61,6 +68,16 @@ V_T_GRID: tuple[float, ...] = (
     5.0,
 )
 """Terminal speeds tried, m/s (free air ~22 m/s; the loose piston in the tube far less)."""
+
+
+GAIN_PLAUSIBLE: tuple[float, float] = (0.5, 1.5)
+"""Measured impulse / true impulse that a working sensor can give: the thesis's robot
+measured 0.69 (31 % low, its torque model); outside a factor of 1.5 either way the
+estimate is taken as gone wrong (merged bounces, a changed ball, a wrong drag)."""
+
+DRIFT_PLAUSIBLE = 1.0
+"""|d baseline / dt| a torque model drifts at most, N/s (the thesis's Dahl-hysteresis
+offset: a few newtons over minutes; the simulated T-Flex's drift fault reaches 1 N/s)."""
 
 
 @dataclass(frozen=True, slots=True)
@@ -273,24 +290,65 @@ class ImpulseGainCalibrator:
         return CalibrationEstimate(gain, std, v_t, identified, n)
 
 
+class BaselineDrift:
+    """The force baseline's drift rate, N/s: the least-squares slope of the detector's
+    baseline ``b`` over the last ``window`` contacts' start times ``t``,
+    :math:`\\hat r = \\sum (t - \\bar t)(b - \\bar b) / \\sum (t - \\bar t)^2`."""
+
+    def __init__(self, window: int = 20) -> None:
+        self.window = window
+        self.points: list[tuple[float, float]] = []
+
+    def add(self, t: float, baseline: float) -> None:
+        if not (math.isfinite(t) and math.isfinite(baseline)):
+            return
+        if self.points and t <= self.points[-1][0]:
+            self.points.clear()  # the plant's clock restarted (a reset)
+        self.points.append((t, baseline))
+        del self.points[: -self.window]
+
+    def rate(self) -> float:
+        """The slope, N/s; 0 with fewer than three contacts."""
+        if len(self.points) < 3:
+            return 0.0
+        t = np.array([p[0] for p in self.points])
+        b = np.array([p[1] for p in self.points])
+        dt = t - t.mean()
+        sxx = float((dt * dt).sum())
+        return float((dt * (b - b.mean())).sum() / sxx) if sxx > 0 else 0.0
+
+
 class OnlineCalibration:
     """The calibrator with its state, fed with the bouncer's events.
 
     ``observe(events)`` takes every ``Impact`` in the events of a loop tick; with
     ``bouncer`` given and ``apply`` true, the gain goes to ``bouncer.set_impulse_gain``
-    once it is known to ``max_rel_std``."""
+    once it is known to ``max_rel_std``. An estimate outside ``plausible``, or a
+    baseline drifting faster than ``drift_max``, is a recovery (module docstring): the
+    window emptied, the bouncer's gain back to ``nominal`` (None: its parameter
+    ``impulse_gain``), counted in ``recoveries``."""
 
     def __init__(
         self,
         params: CalibrationParams | None = None,
         apply: bool = True,
         max_rel_std: float = 0.03,
+        plausible: tuple[float, float] = GAIN_PLAUSIBLE,
+        drift_max: float = DRIFT_PLAUSIBLE,
+        nominal: float | None = None,
     ) -> None:
+        if not 0 < plausible[0] < plausible[1]:
+            raise ValueError(f"impulse-gain plausibility bounds {plausible} are not 0 < lo < hi")
         self.block = ImpulseGainCalibrator(params)
         self.state = CalibrationState.initial()
         self.estimate: CalibrationEstimate | None = None
         self.apply = apply
         self.max_rel_std = max_rel_std
+        self.plausible = plausible
+        self.drift = BaselineDrift(self.block.p.window)
+        self.drift_max = drift_max
+        self.nominal = nominal
+        self.recoveries = 0
 
     def arm(self, drop_height: float) -> None:
         """A new drop from ``drop_height`` (m above the neutral contact height)."""
@@ -300,8 +358,11 @@ class OnlineCalibration:
         for ev in events:
             if isinstance(ev, Impact):
                 self.state, est = self.block.update(self.state, Contact.of(ev))
+                self.drift.add(float(ev.t_start), float(ev.baseline))
                 if est is not None:
                     self.estimate = est
+                if self._implausible():
+                    self._recover(bouncer)
         est = self.estimate
         if (
             self.apply
@@ -311,3 +372,20 @@ class OnlineCalibration:
             and est.gain_std <= self.max_rel_std * est.gain
         ):
             bouncer.set_impulse_gain(est.gain)
+
+    def _implausible(self) -> bool:
+        est = self.estimate
+        lo, hi = self.plausible
+        gain_bad = est is not None and not lo <= est.gain <= hi
+        return gain_bad or abs(self.drift.rate()) > self.drift_max
+
+    def _recover(self, bouncer: Any) -> None:
+        """Empty the window, forget the estimate and the drift, and give the bouncer
+        its nominal gain again; the estimate re-converges from the next bounces."""
+        self.recoveries += 1
+        self.state = replace(self.state, pairs=())
+        self.estimate = None
+        self.drift.points.clear()
+        if self.apply and bouncer is not None:
+            nominal = self.nominal if self.nominal is not None else bouncer.params.impulse_gain
+            bouncer.set_impulse_gain(nominal)

@@ -207,12 +207,23 @@ class ForwardEstimator:
         return ForwardEstimate(flight, dp, arr.tau, var_tau, v_pred, var_vp, arr.apex, True)
 
 
+COR_PLAUSIBLE: tuple[float, float] = (0.5, 0.95)
+"""Where a filtered COR can be, physically: a tennis ball's is 0.73-0.76 new (ITF type 2,
+thesis 3.2.1) and falls with felt wear, never near 0.5 while it still bounces a metre;
+0.95 is above any ball (a superball's 0.9). The apparent COR against a platform of
+mass ``M`` is ``(e - mu)/(1 + mu)``, ``mu = m/M`` under 0.01 here (docstring below)."""
+
+
 @dataclass(frozen=True, slots=True)
 class CORState:
     e: float
     var: float
     n: int  # accepted bounces
     rejected: int  # consecutive rejections
+    e0: float = 0.75
+    """the nominal COR the filter started from (``initial``), where a recovery restarts"""
+    recoveries: int = 0
+    """times the estimate left ``COR_PLAUSIBLE`` and was restarted from ``e0``"""
 
 
 @dataclass(frozen=True, slots=True)
@@ -237,6 +248,10 @@ class CORFilter:
     from the estimate (merged bounces, misdetections) are rejected; after ``reset_after``
     rejections in a row the filter restarts from the measurement (a different ball).
 
+    Plausibility: a filtered COR outside ``plausible`` (``COR_PLAUSIBLE``, physical
+    bounds) is no ball's; the filter then restarts from its nominal ``e0`` with the
+    initial variance and re-converges on the next bounces (``recoveries`` counts it).
+
     Measured against the platform velocity before the impact, the COR also absorbs the
     platform's own reaction: for a free platform of mass ``M`` and a ball ``m``
     (``μ = m/M``) with true COR ``e``, the apparent COR is ``(e - μ)/(1 + μ)``, and the
@@ -251,7 +266,11 @@ class CORFilter:
         e_max: float = 1.2,
         reset_after: int = 3,
         var_floor: float = 1e-6,
+        plausible: tuple[float, float] = COR_PLAUSIBLE,
     ) -> None:
+        if not plausible[0] < plausible[1]:
+            raise ValueError(f"COR plausibility bounds {plausible} are not increasing")
+        self.plausible = plausible
         self.q = q
         self.gate = gate
         self.e_min = e_min
@@ -260,8 +279,8 @@ class CORFilter:
         self.var_floor = var_floor
 
     @staticmethod
-    def initial(e_init: float, sigma_init: float = 0.1) -> CORState:
-        return CORState(e_init, sigma_init * sigma_init, 0, 0)
+    def initial(e_init: float, sigma_init: float = 0.1, recoveries: int = 0) -> CORState:
+        return CORState(e_init, sigma_init * sigma_init, 0, 0, e_init, recoveries)
 
     @staticmethod
     def measure(
@@ -277,14 +296,24 @@ class CORFilter:
         return e, de_dvi * de_dvi * var_v_i + de_ddv * de_ddv * dp_var_over_m2
 
     def update(self, state: CORState, e_meas: float, var_meas: float) -> tuple[CORState, bool]:
-        """The filtered COR after one bounce; the flag says whether it was accepted."""
+        """The filtered COR after one bounce; the flag says whether it was accepted. An
+        estimate leaving ``plausible`` restarts the filter from ``state.e0``."""
+        new, ok = self._update(state, e_meas, var_meas)
+        lo, hi = self.plausible
+        if not lo <= new.e <= hi:
+            return CORFilter.initial(state.e0, recoveries=state.recoveries + 1), ok
+        return new, ok
+
+    def _update(self, state: CORState, e_meas: float, var_meas: float) -> tuple[CORState, bool]:
         P = state.var + self.q * self.q
         R = max(var_meas, self.var_floor)
+        keep = (state.e0, state.recoveries)
         if not (math.isfinite(e_meas) and self.e_min <= e_meas <= self.e_max):
-            return CORState(state.e, P, state.n, state.rejected + 1), False
+            return CORState(state.e, P, state.n, state.rejected + 1, *keep), False
         if state.n > 0 and abs(e_meas - state.e) > self.gate * math.sqrt(P + R):
             if state.rejected + 1 >= self.reset_after:
-                return CORState(e_meas, R + self.q * self.q, 1, 0), True
-            return CORState(state.e, P, state.n, state.rejected + 1), False
+                return CORState(e_meas, R + self.q * self.q, 1, 0, *keep), True
+            return CORState(state.e, P, state.n, state.rejected + 1, *keep), False
         K = P / (P + R)
-        return CORState(state.e + K * (e_meas - state.e), (1.0 - K) * P, state.n + 1, 0), True
+        e = state.e + K * (e_meas - state.e)
+        return CORState(e, (1.0 - K) * P, state.n + 1, 0, *keep), True
