@@ -50,7 +50,7 @@ from app.bridge.protocol import (
     max_points,
 )
 from app.bridge.session import Opened
-from app.bridge.station_link import StationLink
+from app.bridge.station_link import RECEIVE_LIMIT, StationLink
 from app.bridge.status import StatusWatch
 from app.bridge.track import SetpointTrack, window_rows
 from app.bridge.udp import BridgeError
@@ -155,6 +155,9 @@ class BridgePlant:
         self._target_spec: PlantSpec | None = None if intro is None else intro.spec
         self._simulated = False if intro is None else intro.simulated
         self._last_sample = -math.inf
+        self._open_ns = self._clock.ns()
+        self._last_arrival: int | None = None  # kernel stamp (ns) of the newest samples
+        self._checked = self._open_ns  # ns: every datagram that arrived before is read
         self._last_heartbeat = self._link.t_open
         self._last_send_sp = -math.inf
         self._watchdog_active = False
@@ -190,11 +193,23 @@ class BridgePlant:
         """
         now = self._clock.now()
         self._loop_alive = now
-        self._housekeeping(now)
+        self._link.receive(0.0, self._on_datagram, _never)  # a backlog first: the plan is
+        self._housekeeping(self._clock.now())  # re-sent from the newest sample's time
         if not self._pending:
-            self._link.receive(now + self.config.read_timeout, self._on_datagram, self._has_samples)
-        self._link.receive(0.0, self._on_datagram, _never)  # whatever else is already there
+            self._link.receive(
+                self._clock.now() + self.config.read_timeout, self._on_datagram, self._has_samples
+            )
+        self._drain()
         return self._take_batch()
+
+    def _drain(self) -> None:
+        """Read whatever is waiting, and note when: every datagram that had arrived by
+        then is read (the watchdog judges the target's silence up to that moment, on the
+        kernel's receive stamps, not by when this process got to run)."""
+        checked = self._clock.ns()
+        got = self._link.receive(0.0, self._on_datagram, _never)
+        if got < RECEIVE_LIMIT:
+            self._checked = checked
 
     def command(self, horizon: SetpointHorizon) -> None:
         """Send the next ``window`` of ``horizon`` at once, then merge it into the plan
@@ -522,6 +537,8 @@ class BridgePlant:
             c.missing += max(0, span - n_fresh)
         self._last_t = t_last
         self._last_sample = self._clock.now()
+        if self._last_arrival is None or arrival > self._last_arrival:
+            self._last_arrival = arrival
         if self._pending_arrival is None:
             self._pending_arrival = arrival
         self._pending.append((msg.t[i:], msg.q[i:], msg.qd[i:], msg.tau[i:]))
@@ -557,9 +574,18 @@ class BridgePlant:
             self._track.prune(float(t[-1]))
         return SampleBatch(t, q, qd, tau, faults)
 
+    def silence(self) -> float:
+        """How long the target has been silent (s): from the kernel's receive stamp of
+        its newest samples (or the link's opening) to the last moment the socket was
+        read empty. A station that was not scheduled (a host stall, SIGSTOP) finds the
+        samples that arrived meanwhile in its socket's buffer: their stamps show the
+        target spoke all along, and the stall is the station's lateness, not silence."""
+        last = self._open_ns if self._last_arrival is None else self._last_arrival
+        return max(0, self._checked - last) * 1e-9
+
     def _faults(self, now: float) -> tuple[Fault, ...]:
         out: list[Fault] = []
-        silent = now - max(self._last_sample, self._link.t_open)
+        silent = self.silence()
         active = silent > self.config.watchdog
         if active and not self._watchdog_active:
             self._c.watchdog_trips += 1

@@ -19,6 +19,9 @@ from app.bridge.protocol import Heartbeat, Message, Spec
 from app.bridge.session import Dropped, Opened, StationSession
 from app.bridge.udp import StationSocket, resolve, route_source
 
+RECEIVE_LIMIT = 256
+"""Datagrams one receive hands on at most."""
+
 Handler = Callable[[bytes, Address, int], None]
 """What takes a datagram: its bytes, its sender, its arrival (ns on the clock)."""
 
@@ -83,22 +86,28 @@ class StationLink:
     # ---------------------------------------------------------------- receiving
 
     def receive(
-        self, deadline: float, handle: Handler, done: Callable[[], bool], limit: int = 256
-    ) -> None:
+        self,
+        deadline: float,
+        handle: Handler,
+        done: Callable[[], bool],
+        limit: int = RECEIVE_LIMIT,
+    ) -> int:
         """Hand datagrams to ``handle`` until ``deadline`` (monotonic; 0: only what is
-        waiting), at most ``limit``; return early, once none is waiting, if ``done()``."""
+        waiting), at most ``limit``; return early, once none is waiting, if ``done()``.
+        Returns how many were handed (``limit``: more may be waiting)."""
         handled = 0
         while handled < limit:
             got = self.udp.recv()
             if got is None:
                 if done():
-                    return
+                    return handled
                 rem = deadline - self.clock.now()
                 if rem <= 0 or not self.udp.wait(rem):
-                    return
+                    return handled
                 continue
             handled += 1
             handle(*got)
+        return handled
 
     def open(self, data: bytes, addr: Address) -> Opened | None:
         """The datagram if it is the target's and passes the session's checks, else

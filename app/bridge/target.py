@@ -5,8 +5,9 @@ reads one tick from the plant and sends the samples to its station in a SAMPLE_B
 Between deadlines it waits on its socket and applies what arrives at once: setpoint
 horizons go to ``plant.command``; ENABLE, DISABLE, ESTOP, RESET and (simulation only)
 DROP_BALL are applied once per command id. When it hears no setpoint for
-``setpoint_timeout`` (50 ms) while tracking, it latches SETPOINT_TIMEOUT, ramps the
-platform to neutral and reports it (ERROR message and status bits) until a RESET.
+``setpoint_timeout`` (50 ms) while tracking and the plan it holds has run out (a
+station sends 60 ms of plan each time), it latches SETPOINT_TIMEOUT, ramps the platform
+to neutral and reports it (ERROR message and status bits) until a RESET.
 
 Every datagram is authenticated (app.bridge.session): the target needs the link's key,
 serves one station at a time, and takes another only once the first has disabled it
@@ -373,10 +374,17 @@ class VirtualTarget:
         self._ramp_end = float(ramp.t[-1])
 
     def _check_timeout(self) -> None:
+        """The setpoint watchdog: no setpoint for ``setpoint_timeout`` while the plan it
+        holds has run out (``plan_grace`` past its last setpoint), or none for
+        ``plan_hold_max`` whatever it holds. A station that stalls for less than the
+        plan it sent (60 ms) finds the target still following it."""
         if not (self._tracking and self._armed) or self._timeout_latched:
             return
+        cfg = self.config
         silent = self.clock() - self._last_setpoint
-        if silent > self.config.setpoint_timeout:
+        plan_end = float(self._track.t[-1]) if len(self._track) else -math.inf
+        starved = self._t_plant > plan_end + cfg.plan_grace
+        if silent > cfg.setpoint_timeout and (starved or silent > cfg.plan_hold_max):
             self._timeout_latched = True
             self._c["timeouts"] += 1
             self._start_ramp()

@@ -13,7 +13,14 @@ class TargetConfig:
     """Timing and reactions of the virtual target."""
 
     setpoint_timeout: float = 0.05
-    """s without a setpoint while tracking before the ramp to neutral (issue 6)."""
+    """s without a setpoint while tracking before the ramp to neutral (issue 6), once
+    the plan the target holds has run out."""
+    plan_grace: float = 0.01
+    """s the target holds the last setpoint of a plan that ran out (STARVED) before its
+    setpoint watchdog counts the plan as gone."""
+    plan_hold_max: float = 0.1
+    """s without a setpoint after which the target ramps to neutral whatever plan it
+    still holds: a station that sent a long plan and went silent is not followed blind."""
     ramp_fraction: float = 0.25
     """Share of the velocity and acceleration limits a ramp to neutral may use: a
     controlled stop, gentle on the flexures (chosen; the thesis is silent)."""
