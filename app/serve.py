@@ -7,6 +7,7 @@ use it); :func:`serve` builds, prints the addresses, the PIN and the settings, a
 
 from __future__ import annotations
 
+import contextlib
 import gc
 import socket
 import sys
@@ -30,6 +31,8 @@ from app.station.runtime import StationRuntime
 from app.station.settings import PlantName, StationSettings
 
 WS_MAX_BYTES = 65536
+EXIT_USAGE = 2
+"""Exit status for bad input (a busy port, a bad target), as the ``tflex`` command's."""
 """Largest WebSocket message a client may send (uvicorn's default is 16 MB)."""
 GIL_SWITCH_INTERVAL_S = 0.0005
 """Python hands the GIL over every 5 ms by default: a loop thread waiting for it would
@@ -127,8 +130,10 @@ def assemble_station(
     loop: StationLoop,
     spec: PlantSpec,
     on_close: Callable[[], None] | None = None,
+    attract: AttractPlan | None = None,
 ) -> Station:
-    """A runtime thread in this process around a built loop, the scene and the app."""
+    """A runtime thread in this process around a built loop, the scene and the app;
+    ``attract`` replaces the settings' attract plan (tests: a short wait)."""
     _check_period(settings, spec)
     runtime = StationRuntime(
         loop,
@@ -137,7 +142,7 @@ def assemble_station(
         realtime=settings.realtime,
         realtime_priority=settings.realtime_priority,
         cpu_idle_poll=settings.realtime and settings.cpu_idle_poll,
-        attract=_attract(settings),
+        attract=attract if attract is not None else _attract(settings),
         on_close=on_close,
     )
     return _with_scene_and_app(settings, runtime)
@@ -153,11 +158,70 @@ def _with_scene_and_app(settings: StationSettings, runtime: RuntimeView) -> Stat
 
 def _shown_host(host: str) -> str:
     if host in ("0.0.0.0", "::", ""):
-        try:
-            return socket.gethostname()
-        except OSError:
-            return "127.0.0.1"
+        return host_addresses()[0]
     return host
+
+
+def host_addresses() -> list[str]:
+    """The host's IPv4 addresses a tablet can use: the one the default route leaves from
+    first, then the others the host name resolves to; 127.0.0.1 when it has none."""
+    found: list[str] = []
+    with contextlib.suppress(OSError), socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+        s.connect(("192.0.2.1", 9))  # TEST-NET-1: no datagram is sent, a route is chosen
+        found.append(str(s.getsockname()[0]))
+    with contextlib.suppress(OSError):
+        for info in socket.getaddrinfo(socket.gethostname(), None, socket.AF_INET):
+            found.append(str(info[4][0]))
+    out = [a for a in dict.fromkeys(found) if not a.startswith("127.") and a != "0.0.0.0"]
+    return out or ["127.0.0.1"]
+
+
+def _port_busy(host: str, port: int) -> bool:
+    """Whether ``port`` on ``host`` cannot be listened on now (as uvicorn and viser
+    would: SO_REUSEADDR, so a port in TIME_WAIT is free)."""
+    if port == 0:
+        return False
+    family = socket.AF_INET6 if ":" in host else socket.AF_INET
+    with socket.socket(family, socket.SOCK_STREAM) as s:
+        s.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
+        try:
+            s.bind((host, port))
+        except OSError:
+            return True
+    return False
+
+
+def check_target(target: str) -> str | None:
+    """What is wrong with a bridge target ``HOST:PORT`` (None: nothing)."""
+    host, sep, port_text = target.rpartition(":")
+    if not sep or not host:
+        return f"--target {target!r}: expected HOST:PORT of the robot's target, e.g. 10.0.0.2:5005"
+    if not port_text.isdigit() or not 1 <= int(port_text) <= 65535:
+        return f"--target {target!r}: the port must be a number from 1 to 65535"
+    try:
+        socket.getaddrinfo(host.strip("[]"), int(port_text), type=socket.SOCK_DGRAM)
+    except OSError:
+        return f"--target {target!r}: the host {host!r} cannot be resolved"
+    return None
+
+
+def preflight(settings: StationSettings) -> str | None:
+    """Before anything is built or printed: what would stop the station from serving,
+    in one line (a busy port, a bridge without a usable target), else None."""
+    if settings.plant == "bridge":
+        if not settings.target:
+            return "--plant bridge needs the robot's target: --target HOST:PORT"
+        if (why := check_target(settings.target)) is not None:
+            return why
+    ports = [("the API and pages", "--port", settings.host, settings.port)]
+    ports.append(("the 3D scene", "--viser-port", settings.scene_host, settings.viser_port))
+    for what, flag, host, port in ports:
+        if _port_busy(host, port):
+            return (
+                f"port {port} ({what}) is already in use on {host}: stop what uses it "
+                f"or choose another with {flag}"
+            )
+    return None
 
 
 def prepare_server_process(settings: StationSettings) -> None:
@@ -197,25 +261,12 @@ def serve(
     given |= {"tls_cert": tls_cert, "tls_key": tls_key}
     overrides: dict[str, Any] = {k: v for k, v in given.items() if v is not None}
     settings = StationSettings(**overrides)
+    if (why := preflight(settings)) is not None:
+        print(f"tflex serve: {why}", file=sys.stderr)
+        return EXIT_USAGE
     nice = apply_process_nice(settings)
     station = build_station(settings)
-    shown = _shown_host(settings.host)
-    vport = station.viser_server.get_port()
-    print("T-Flex bouncing demo station")
-    print(f"  plant     {settings.plant} ({station.runtime.spec.name})")
-    web = f"{'https' if settings.tls_cert else 'http'}://{shown}:{settings.port}"
-    print(f"  kiosk     {web}/kiosk")
-    print(f"  operator  {web}/operator")
-    print(f"  API docs  {web}/docs")
-    print(f"  scene     http://{_shown_host(settings.scene_host)}:{vport}/")
-    if station.pin_generated:
-        print(f"  operator PIN (random, set TFLEX_OPERATOR_PIN to fix it): {station.pin}")
-    else:
-        print("  operator PIN from TFLEX_OPERATOR_PIN")
-    print(f"  server    {nice}; loop in its own process: {settings.loop_process}")
-    print("settings:")
-    print(settings.describe())
-    sys.stdout.flush()
+    print_banner(settings, station, nice)
     prepare_server_process(settings)
     server = uvicorn.Server(http_config(station.app, settings, settings.host, settings.port))
     try:
@@ -228,6 +279,31 @@ def serve(
         return 1  # uvicorn logged why (a busy port)
     print(f"loop: {station.runtime.scheduling}; {station.runtime.period_stats()}")
     return 0
+
+
+def print_banner(settings: StationSettings, station: Station, nice: str) -> None:
+    """The addresses (each of the host's when it listens on all), the PIN, the settings."""
+    scheme = "https" if settings.tls_cert else "http"
+    hosts = host_addresses() if settings.host in ("0.0.0.0", "::", "") else [settings.host]
+    vport = station.viser_server.get_port()
+    print("T-Flex bouncing demo station")
+    print(f"  plant     {settings.plant} ({station.runtime.spec.name})")
+    for h in hosts:
+        print(f"  kiosk     {scheme}://{h}:{settings.port}/kiosk")
+    for h in hosts:
+        print(f"  operator  {scheme}://{h}:{settings.port}/operator")
+    print(f"  API docs  {scheme}://{hosts[0]}:{settings.port}/docs")
+    print(f"  scene     http://{_shown_host(settings.scene_host)}:{vport}/")
+    if station.pin_generated:
+        print(f"  operator PIN (random, set TFLEX_OPERATOR_PIN to fix it): {station.pin}")
+    else:
+        print("  operator PIN from TFLEX_OPERATOR_PIN")
+    print(f"  server    {nice}; loop in its own process: {settings.loop_process}")
+    print("settings:")
+    # the PIN has its own line above; the dump leaves it out (it would read "None")
+    lines = settings.describe().splitlines()
+    print("\n".join(line for line in lines if line.split()[:1] != ["operator_pin"]))
+    sys.stdout.flush()
 
 
 def http_config(app: FastAPI, settings: StationSettings, host: str, port: int) -> uvicorn.Config:
