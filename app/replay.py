@@ -8,6 +8,8 @@ from pathlib import Path
 from typing import Any
 
 import uvicorn
+from fastapi import APIRouter, HTTPException
+from pydantic import BaseModel
 
 from app.plant import PlantSpec
 from app.plants import canonical, make_plant
@@ -42,7 +44,9 @@ def build_replay_station(
     runtime = StationRuntime(
         loop, spec, period_s=spec.tick, realtime=settings.realtime, attract=None
     )
-    return _with_scene_and_app(settings, ReplayControls(runtime)), loop
+    station = _with_scene_and_app(settings, ReplayControls(runtime))
+    station.app.include_router(replay_router(loop, Path(path).name))
+    return station, loop
 
 
 def _spec_of(name: str) -> PlantSpec:
@@ -75,3 +79,39 @@ def replay(path: str, speed: float, start: float | None, **given: Any) -> int:
         station.viser_server.stop()
     print(f"replayed to {loop.t - loop.t_first:.1f} s of the recording")
     return 0 if server.started else 1
+
+
+class PauseIn(BaseModel):
+    paused: bool
+
+
+def replay_router(loop: ReplayLoop, name: str) -> APIRouter:
+    """The replay's own controls: where it is, pause, and one step while paused."""
+    router = APIRouter(prefix="/api/replay", tags=["replay"])
+
+    def where() -> dict[str, Any]:
+        return {
+            "file": name,
+            "t": loop.t - loop.t_first,
+            "speed": loop.speed,
+            "paused": loop.paused,
+            "ended": loop.ended,
+        }
+
+    @router.get("")
+    def status() -> dict[str, Any]:
+        return where()
+
+    @router.post("/pause")
+    def pause(body: PauseIn) -> dict[str, Any]:
+        loop.paused = body.paused
+        return where()
+
+    @router.post("/step")
+    def step() -> dict[str, Any]:
+        if not loop.paused:
+            raise HTTPException(409, "pause the replay first, then step it")
+        loop.step_once()
+        return where()
+
+    return router

@@ -15,7 +15,15 @@ from fastapi import FastAPI
 from fastapi.exceptions import RequestValidationError
 from fastapi.staticfiles import StaticFiles
 
-from app.api import pages, routes_auth, routes_control, routes_day, routes_status, telemetry
+from app.api import (
+    pages,
+    routes_auth,
+    routes_control,
+    routes_day,
+    routes_recordings,
+    routes_status,
+    telemetry,
+)
 from app.api.auth import Sessions
 from app.api.deps import Station
 from app.api.errors import validation_error
@@ -68,6 +76,8 @@ def create_app(
             if scene is not None:
                 scene.stop()
             runtime.close()
+            if (replay := getattr(app.state, "replay_process", None)) is not None:
+                replay.close()
             if feed is not None:
                 feed.stop()
                 feed.log.close()
@@ -88,7 +98,8 @@ def create_app(
         scene_input=guard.counts if guard is not None else None,
     )
     app.state.day_log = day_log
-    for r in (routes_auth, routes_status, routes_control, routes_day, telemetry, pages):
+    routers = (routes_auth, routes_status, routes_control, routes_day, routes_recordings)
+    for r in (*routers, telemetry, pages):
         app.include_router(r.router)
     app.mount("/static", StaticFiles(directory=pages.STATIC), name="static")
     app.add_exception_handler(RequestValidationError, validation_error)  # type: ignore[arg-type]

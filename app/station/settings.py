@@ -10,6 +10,8 @@ from typing import Any, Literal
 from pydantic import Field, SecretStr, field_validator, model_validator
 from pydantic_settings import BaseSettings, SettingsConfigDict
 
+from app.recording.live import RecordingPlan
+
 PlantName = Literal["hexapod", "lumped", "bridge"]
 MIN_PIN = 6
 MAX_PIN = 32  # the login's limit
@@ -153,6 +155,18 @@ class StationSettings(BaseSettings):
     data_dir: Path | None = None
     """The station's data folder: its day log (``day.sqlite``) lives here; none, no day
     log (the booth sets ``TFLEX_DATA_DIR``, deploy/station.env.example)."""
+
+    record_dir: Path | None = None
+    """Where the flight recorder keeps its ring of recent hours and its black-box files
+    (``tflex serve --record-dir``); none, no recording."""
+    record_cap_mb: float = Field(2000.0, gt=1.0, le=1e7)
+    """The ring's size cap; the oldest segments go first (black-box files are kept)."""
+
+    def recording_plan(self) -> RecordingPlan | None:
+        """The live recorder's plan, or None when the station does not record."""
+        if self.record_dir is None:
+            return None
+        return RecordingPlan(self.record_dir, self.plant, int(self.record_cap_mb * 1e6))
 
     @classmethod
     def without_env_file(cls, **values: Any) -> StationSettings:
