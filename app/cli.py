@@ -236,6 +236,7 @@ def cmd_serve(args: argparse.Namespace) -> int:
         target=args.target,
         tls_cert=args.tls_cert,
         tls_key=args.tls_key,
+        record_dir=args.record_dir,
     )
 
 
@@ -290,6 +291,13 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--target", default=None, help="HOST:PORT of the robot's target (bridge)")
     s.add_argument("--tls-cert", default=None, help="HTTPS certificate, PEM (TFLEX_TLS_CERT)")
     s.add_argument("--tls-key", default=None, help="its private key, PEM (TFLEX_TLS_KEY)")
+    s.add_argument(
+        "--record-dir",
+        default=None,
+        metavar="DIR",
+        help="record a size-capped ring of recent hours and a black-box file for every lost"
+        " ball, fault and e-stop here (TFLEX_RECORD_DIR, cap TFLEX_RECORD_CAP_MB)",
+    )
     s.set_defaults(func=cmd_serve)
 
     rp = sub.add_parser(

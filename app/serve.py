@@ -112,6 +112,7 @@ def build_station(settings: StationSettings, **loop_kwargs: Any) -> Station:
             cpu_idle_poll=settings.realtime and settings.cpu_idle_poll,
             attract=_attract(settings),
             loop_kwargs=loop_kwargs,
+            recording=settings.recording_plan(),
         )
         try:
             _check_period(settings, proc.spec)
@@ -144,6 +145,7 @@ def assemble_station(
         cpu_idle_poll=settings.realtime and settings.cpu_idle_poll,
         attract=attract if attract is not None else _attract(settings),
         on_close=on_close,
+        recording=settings.recording_plan(),
     )
     return _with_scene_and_app(settings, runtime)
 
@@ -254,11 +256,12 @@ def serve(
     target: str | None = None,
     tls_cert: str | None = None,
     tls_key: str | None = None,
+    record_dir: str | None = None,
 ) -> int:
     """Run the station until interrupted; arguments given override the settings."""
     given = {"plant": plant, "host": host, "port": port, "viser_port": viser_port}
     given["target"] = target
-    given |= {"tls_cert": tls_cert, "tls_key": tls_key}
+    given |= {"tls_cert": tls_cert, "tls_key": tls_key, "record_dir": record_dir}
     overrides: dict[str, Any] = {k: v for k, v in given.items() if v is not None}
     settings = StationSettings(**overrides)
     if (why := preflight(settings)) is not None:

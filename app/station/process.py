@@ -46,6 +46,7 @@ from typing import Any
 import numpy as np
 
 from app.plant import Fault, PlantSpec
+from app.recording.live import RecordingPlan
 from app.station.attract import AttractPlan
 from app.station.framing import Inbox, Outbox, frame
 from app.station.limits import OperatorLimits
@@ -293,6 +294,7 @@ class LoopProcess:
         initial: OperatorSettings | None = None,
         loop_kwargs: dict[str, Any] | None = None,
         startup_timeout: float = 60.0,
+        recording: RecordingPlan | None = None,
     ) -> None:
         self._plant = plant
         self._loop_kwargs = loop_kwargs or {}
@@ -303,6 +305,7 @@ class LoopProcess:
             "cpu_idle_poll": cpu_idle_poll,
             "attract": attract,
             "initial": initial,
+            "recording": recording,  # the recorder runs in the loop process, off its loop thread
         }
         self._startup_timeout = startup_timeout
         self._child = _spawn(plant, self._loop_kwargs, self._rt_kwargs, startup_timeout)
