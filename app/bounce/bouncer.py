@@ -78,11 +78,10 @@ from app.bounce.impacts import DetectorState, ImpactDetector
 from app.bounce.law import Law1D, LawInput
 from app.bounce.law3d import LandingState
 from app.bounce.params import BounceParams
+from app.bounce.plans import AxisPlans
 from app.bounce.reference import Reference, ReferenceInput
 from app.bounce.sideways import Flight3, Sideways
 from app.bounce.trajectory import (
-    AxisState,
-    PlatformPlan,
     TrajectoryGenerator,
     TrajectoryLimits,
     TrajectoryResult,
@@ -174,7 +173,7 @@ class Bouncer:
             self.sideways = Sideways(
                 p, limits, self.traj_limits, self.backward, self.forward, self.compliance, v_t
             )
-        self._plans: dict[int, PlatformPlan] = {}
+        self._axes = AxisPlans(tick, self._generator)
         self._det = DetectorState.initial()
         self._z_ref = p.reference_height
         self._pending_ref: float | None = None
@@ -301,7 +300,7 @@ class Bouncer:
                 and float(t[pos - 1]) >= self._deadline
             ):
                 events.append(Lost(float(t[pos - 1]), "no contact within the window"))
-                lost_plan = self._rest_plan(states, pos - 1)
+                lost_plan = self._axes.to_rest(states, pos - 1)
                 self._deadline = None
                 self._phase = "lost"
                 return BouncerOutput(pos, lost_plan, tuple(events), self._hint())
@@ -365,17 +364,17 @@ class Bouncer:
         v_pc = float(ev.twist_start[2])
         e, e_meas = self._cor(ev, bwd.v_i, bwd.var, fwd.flight.v_o, v_pc)
         t0 = float(states.t[last])
-        start = self._commanded(states, last)
+        start = self._axes.commanded(states, last)
         index = self._next_bounce()
         if not fwd.reaches:
             return self._no_rise(index, bwd, ev, fwd, e, e_meas, v_pc, states, last)
         v_ref, v_p = self._law_1d(ev, fwd, e)
         t_hit, before, after = self._window(fwd)
         res = self.trajectory.step(WindowRequest(t0, start, t_hit, v_p, before, after))
-        self._plans = {2: res.plan}
+        self._axes.plans = {2: res.plan}
         self._expect(t_hit, after)
         est = self._estimate(index, bwd, ev, fwd, e, e_meas, v_ref, v_pc, v_p, res)
-        return self._horizon(t0), [est]
+        return self._axes.horizon(t0), [est]
 
     def _on_impact_3d(
         self, sw: Sideways, ev: Impact, states: PlatformStates, last: int
@@ -406,7 +405,7 @@ class Bouncer:
         t_hit, before, after = self._window(fwd.z)  # GT: z, then the axes beside it
         z_req = WindowRequest(
             t0,
-            self._commanded(states, last, 2),
+            self._axes.commanded(states, last, 2),
             t_hit,
             float(cmd.v_p[2]),
             before,
@@ -414,12 +413,12 @@ class Bouncer:
             sw.window_height(aim, tilt),
         )
         res = self.trajectory.step(z_req)
-        starts = {a: self._commanded(states, last, a) for a in (0, *sw.tilt_axes)}
-        self._plans = {2: res.plan, **sw.plans(t0, starts, t_hit, (before, after), cmd, tilt)}
+        starts = {a: self._axes.commanded(states, last, a) for a in (0, *sw.tilt_axes)}
+        self._axes.plans = {2: res.plan, **sw.plans(t0, starts, t_hit, (before, after), cmd, tilt)}
         self._expect(t_hit, after)
         v_r = float(v_ref[2])
         est = self._estimate(index, bwd.z, ev, fwd.z, e, e_meas, v_r, v_pc, 0.0, res)
-        return self._horizon(t0), [sw.report(est, at, ev, bwd, fwd, aim, aimed, cmd, tilt)]
+        return self._axes.horizon(t0), [sw.report(est, at, ev, bwd, fwd, aim, aimed, cmd, tilt)]
 
     # ------------------------------------------------------------------ stages
     def _contact_seen(self, ev: Impact) -> None:
@@ -465,7 +464,7 @@ class Bouncer:
         self._phase = "lost"
         est = self._estimate(index, bwd, ev, fwd, e, e_meas, math.nan, v_pc, math.nan, None)
         t0 = float(states.t[last])
-        return self._rest_plan(states, last), [est, Lost(t0, "the ball no longer rises")]
+        return self._axes.to_rest(states, last), [est, Lost(t0, "the ball no longer rises")]
 
     def _law_1d(self, ev: Impact, fwd: ForwardEstimate, e: float) -> tuple[float, float]:
         """CRV and C (thesis eqs. 3.13-3.15): ``v_ref = sqrt(2 g (z_ref - z_o))`` and
@@ -538,49 +537,11 @@ class Bouncer:
         )
 
     # ------------------------------------------------------------------ plans
-    def _commanded(self, states: PlatformStates, k: int, axis: int = 2) -> AxisState:
-        """Where the current plan has the platform's ``axis`` (pose column) at sample
-        ``k``: the new plan continues the setpoint stream in position, velocity and
-        acceleration. Before any plan the station has commanded rest at neutral (the
-        loop's guard starts there), not the measured pose: a plate the ball has just
-        pushed is not where it was sent."""
-        t0 = float(states.t[k])
-        plan = self._plans.get(axis)
-        if plan is not None:
-            return AxisState(*plan.at(t0))
-        return AxisState(0.0, 0.0, 0.0)
-
     def _generator(self, axis: int) -> TrajectoryGenerator:
         """The plan generator of a pose column."""
         if axis == 2 or self.sideways is None:
             return self.trajectory
         return self.sideways.generator(axis)
-
-    def _rest_plan(self, states: PlatformStates, k: int) -> SetpointHorizon:
-        """Every planned axis from its commanded state at sample ``k`` to rest at neutral."""
-        t0 = float(states.t[k])
-        axes = set(self._plans) | {2}
-        self._plans = {
-            a: self._generator(a).to_rest(t0, self._commanded(states, k, a), "lost") for a in axes
-        }
-        return self._horizon(t0)
-
-    def _horizon(self, t0: float) -> SetpointHorizon:
-        """Setpoints at the plant tick from one tick after ``t0`` until every axis is at
-        rest at neutral (at least one setpoint)."""
-        h = self.tick
-        t_rest = max(pl.t_rest for pl in self._plans.values())
-        m = max(1, math.ceil((t_rest - t0) / h - 1e-9))
-        # on the tick grid n·h, so that two plans name the same tick by the same float
-        n0 = round(t0 / h)
-        times = h * np.arange(n0 + 1, n0 + m + 1, dtype=np.float64)
-        pose = np.zeros((m, 6))
-        twist = np.zeros((m, 6))
-        for axis, plan in self._plans.items():
-            z, v, _a = plan.sample_increasing(times)
-            pose[:, axis] = z
-            twist[:, axis] = v
-        return SetpointHorizon(times, pose, twist)
 
     def _hint(self) -> float | None:
         """Plant time by which the next decision is expected (see BouncerOutput)."""

@@ -61,98 +61,17 @@ from __future__ import annotations
 
 import dataclasses
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from typing import Literal
 
 import numpy as np
 
 from app.bounce.baseline import BaselineScan, signal_rows
+from app.bounce.contact import CHUNK, ContactChunk, ContactSums
 from app.bounce.events import Impact, ImpactStart
 from app.plant import FloatArray, PlatformStates
 
 _IDLE, _CONTACT, _TAIL = 0, 1, 2
-_CHUNK = 32  # contact samples converted to floats at a time (a contact: ~20 plus the pad)
-
-_Rot = tuple[float, float, float]
-
-
-@dataclass(frozen=True, slots=True)
-class _Chunk:
-    """Samples ``a..b-1`` of a batch as the contact loop reads them: the signal rows as
-    Python floats, and per sample what the accumulator may keep, computed in one go.
-    The arrays are private to the chunk and never written (the accumulator keeps rows of
-    them)."""
-
-    sig: FloatArray  # (m, 7) signal rows: t, F, Mx, My, Fx, Fy, Mz (see signal_rows)
-    rows: list[list[float]]  # the same as floats
-    i0: int  # batch index of rows[0]
-    end_pose: FloatArray  # pose + twist * off1: the pose at a contact end
-    next_pose: FloatArray  # pose + twist * off0: the pose at a split second contact's start
-    twist: FloatArray  # a copy of the twist rows
-    rot: list[list[float]]  # rotation vector at each sample's impulse centre, θ + ω c
-
-    @staticmethod
-    def of(
-        states: PlatformStates, sig: FloatArray, a: int, off0: float, off1: float, c: float
-    ) -> _Chunk:
-        """The chunk of the samples from ``a`` whose signal rows are ``sig``."""
-        b = a + len(sig)
-        pose = states.pose[a:b]
-        twist = states.twist[a:b].copy()
-        return _Chunk(
-            sig=sig,
-            rows=sig.tolist(),
-            i0=a,
-            end_pose=pose + twist * off1,
-            next_pose=pose + twist * off0,
-            twist=twist,
-            rot=(pose[:, 3:6] + twist[:, 3:6] * c).tolist(),
-        )
-
-
-@dataclass(slots=True)
-class _Acc:
-    """Accumulators of the contact in progress (copied at the start of every step, so the
-    states a step was given stay as they were)."""
-
-    t_first: float  # first sample over the threshold (reference of s_ft)
-    t_last: float  # last sample over the threshold
-    t_on0: float  # first sample of the contact over the onset level
-    t_on1: float  # last sample over the onset level
-    baseline: tuple[float, ...]  # (6,) F, Mx, My, Fx, Fy, Mz
-    onset: float = 0.0  # this contact's onset level (raised above the noise), N
-    s_f: float = 0.0  # Σ f over every sample of the contact, pads included
-    s_ft: float = 0.0  # Σ f (t - t_first)
-    a_f: float = 0.0  # Σ f over the samples above the threshold
-    a_mx: float = 0.0
-    a_my: float = 0.0
-    # sideways (2D/3D): the ball's horizontal force, padded sums and first moments, and the
-    # above-threshold sums of the horizontal force and of Mz (for the location on a tilt)
-    s_fx: float = 0.0
-    s_fy: float = 0.0
-    s_fxt: float = 0.0
-    s_fyt: float = 0.0
-    a_fx: float = 0.0
-    a_fy: float = 0.0
-    a_mz: float = 0.0
-    a_rot: _Rot = (0.0, 0.0, 0.0)  # Σ f θ, threshold on
-    peak: float = 0.0
-    pose_start: FloatArray = field(default_factory=lambda: np.zeros(6))
-    twist_start: FloatArray = field(default_factory=lambda: np.zeros(6))
-    pose_end: FloatArray = field(default_factory=lambda: np.zeros(6))
-    twist_end: FloatArray = field(default_factory=lambda: np.zeros(6))
-    merged: bool = False
-    tail: int = 0
-    # double-peak tracking: the lowest point after the peak, and the sums up to it
-    valley: float = math.inf
-    valley_snap: tuple[float, ...] = ()
-    valley_rot: _Rot = (0.0, 0.0, 0.0)
-    valley_pose: FloatArray | None = None
-    valley_twist: FloatArray | None = None
-    next_pose: FloatArray | None = None
-    next_twist: FloatArray | None = None
-    after_valley_max: float = 0.0
-    want_next: bool = False
 
 
 @dataclass(frozen=True, slots=True)
@@ -163,7 +82,7 @@ class DetectorState:
     n_clean: int  # trailing samples of ``hist`` that belong to no contact
     phase: int
     last_baseline: tuple[float, ...]  # (6,) used when too few clean samples precede a contact
-    acc: _Acc | None
+    acc: ContactSums | None
     warm: bool = False  # a full baseline window has been seen (before it: no detection)
     last_noise: float = 0.0  # force std of the last baseline window, N
 
@@ -240,13 +159,13 @@ class ImpactDetector:
 
         Idle, the samples up to the first one over the threshold are scanned at once
         (:class:`~app.bounce.baseline.BaselineScan`); from there on each sample is
-        handled as Python floats (:class:`_Chunk`), and the contact's samples enter the
+        handled as Python floats (:class:`ContactChunk`), and the contact's samples enter the
         history in one push when the step ends (they are not clean, and nothing reads the
         history during a contact)."""
         stop = len(states) if stop is None else min(stop, len(states))
         n = max(stop - start, 0)
         events: list[ImpactStart | Impact] = []
-        chunk: _Chunk | None = None
+        chunk: ContactChunk | None = None
         j = 0  # next row of ``chunk``
         if state.phase == _IDLE:
             cross = self.base.scan(
@@ -289,13 +208,13 @@ class ImpactDetector:
 
     def _begin(
         self, state: DetectorState, states: PlatformStates, start: int, n: int, cross: int
-    ) -> tuple[DetectorState, _Chunk, _Acc]:
+    ) -> tuple[DetectorState, ContactChunk, ContactSums]:
         """A contact crosses the threshold at sample ``cross`` (from ``start``): the
         samples before it are clean history (the last H of them kept), its baseline and
         noise are those of the window before it, its first chunk begins at the crossing
         (one signal block for both)."""
         a0 = max(start, start + cross - self.H)
-        sig = signal_rows(states, a0, start + min(n, cross + _CHUNK))
+        sig = signal_rows(states, a0, start + min(n, cross + CHUNK))
         base = self.base
         hist, n_clean = base.push(state.hist, state.n_clean, sig[: start + cross - a0], cross, True)
         b = base.mean(hist, n_clean, state.last_baseline)
@@ -310,16 +229,16 @@ class ImpactDetector:
 
     def _contact(
         self,
-        acc: _Acc,
+        acc: ContactSums,
         phase: int,
-        chunk: _Chunk | None,
+        chunk: ContactChunk | None,
         j: int,
         states: PlatformStates,
         start: int,
         k: int,
         n: int,
         events: list[ImpactStart | Impact],
-    ) -> tuple[_Acc, int, _Chunk | None, int]:
+    ) -> tuple[ContactSums, int, ContactChunk | None, int]:
         """The contact state machine over samples ``k..n-1`` (from ``start``; ``j`` the
         next row of ``chunk``): over the threshold (``_CONTACT``), then ``pad`` samples
         below it (``_TAIL``) close the impact, a rise within them starts a merged second
@@ -361,12 +280,12 @@ class ImpactDetector:
 
     def _chunk(
         self, states: PlatformStates, a: int, stop: int, sig: FloatArray | None = None
-    ) -> _Chunk:
-        """The next contact samples from batch index ``a`` (at most ``_CHUNK``, before
+    ) -> ContactChunk:
+        """The next contact samples from batch index ``a`` (at most ``CHUNK``, before
         ``stop``); ``sig``: their signal rows when already built."""
         if sig is None:
-            sig = signal_rows(states, a, min(stop, a + _CHUNK))
-        return _Chunk.of(states, sig, a, self._off0, self._off1, self._c)
+            sig = signal_rows(states, a, min(stop, a + CHUNK))
+        return ContactChunk.of(states, sig, a, self._off0, self._off1, self._c)
 
     # ------------------------------------------------------------------ contact
     def _fresh(
@@ -378,13 +297,13 @@ class ImpactDetector:
         merged: bool,
         t_on0: float | None = None,
         onset: float | None = None,
-    ) -> _Acc:
+    ) -> ContactSums:
         """A contact whose first sample over the threshold is ``row`` (batch index ``i``),
         begun at ``t_on0`` (default: that sample); its start pose moved there."""
         t_i = row[0]
         t0 = t_i if t_on0 is None else t_on0
         pose = states.pose[i] + states.twist[i] * (t0 + self._off0 - t_i)
-        return _Acc(
+        return ContactSums(
             t_first=t_i,
             t_last=t_i,
             t_on0=t0,
@@ -402,12 +321,12 @@ class ImpactDetector:
         self,
         hist: FloatArray,
         n_clean: int,
-        chunk: _Chunk,
+        chunk: ContactChunk,
         b: tuple[float, ...],
         states: PlatformStates,
         merged: bool,
         onset: float,
-    ) -> _Acc:
+    ) -> ContactSums:
         """The contact that crosses the threshold at ``chunk``'s first sample, with the
         padding samples before it from the history."""
         npre = min(self.pad, n_clean, len(hist))
@@ -425,7 +344,12 @@ class ImpactDetector:
         return acc
 
     def _add(
-        self, acc: _Acc, row: list[float], f: float, chunk: _Chunk | None = None, j: int = 0
+        self,
+        acc: ContactSums,
+        row: list[float],
+        f: float,
+        chunk: ContactChunk | None = None,
+        j: int = 0,
     ) -> None:
         """Add a sample (``f`` its baseline-corrected force) to the padded sums; with the
         sample's ``chunk`` (not a padding sample from the history) it may end the contact."""
@@ -446,8 +370,8 @@ class ImpactDetector:
             acc.twist_end = chunk.twist[j]
 
     def _above(
-        self, acc: _Acc, row: list[float], f: float, chunk: _Chunk, j: int
-    ) -> tuple[Impact, _Acc] | None:
+        self, acc: ContactSums, row: list[float], f: float, chunk: ContactChunk, j: int
+    ) -> tuple[Impact, ContactSums] | None:
         """Add a sample over the threshold (row ``j`` of ``chunk``); returns (first impact,
         second contact) when it confirms a double peak."""
         self._add(acc, row, f, chunk, j)
@@ -499,7 +423,7 @@ class ImpactDetector:
             return self._split(acc)
         return None
 
-    def _split(self, acc: _Acc) -> tuple[Impact, _Acc]:
+    def _split(self, acc: ContactSums) -> tuple[Impact, ContactSums]:
         """A confirmed double peak: the first impact ends at the valley (its sums as they
         were there), the second contact starts right after it with the rest."""
         s_f, s_ft, a_f, a_mx, a_my, t_v, s_fx, s_fy, s_fxt, s_fyt, a_fx, a_fy, a_mz = (
@@ -531,7 +455,7 @@ class ImpactDetector:
         )
         t2 = t_v + self.h
         sF2 = acc.s_f - s_f
-        second = _Acc(
+        second = ContactSums(
             t_first=t2,
             t_last=acc.t_last,
             t_on0=t2,
@@ -560,7 +484,7 @@ class ImpactDetector:
         )
         return self._close(first), second
 
-    def _close(self, acc: _Acc) -> Impact:
+    def _close(self, acc: ContactSums) -> Impact:
         """The impact of a finished contact: ``J = h Σ f``, its first moment
         ``h ((t_end - t_first - c) Σ f - Σ f (t - t_first))``, the location
         ``(My, -Mx) / F`` and the force-weighted tilt (module docstring)."""
@@ -599,7 +523,7 @@ class ImpactDetector:
             tilt_mean=tilt,
         )
 
-    def _start_event(self, acc: _Acc) -> ImpactStart:
+    def _start_event(self, acc: ContactSums) -> ImpactStart:
         """The start of the contact ``acc``."""
         return ImpactStart(
             t_start=acc.t_on0 + self._off0,
