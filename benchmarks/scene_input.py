@@ -35,13 +35,19 @@ CAMERA = {
     "image_height": 720,
     "image_width": 1280,
 }
-BAD = [
+MALFORMED = [
     b"\x00 not msgpack",
     enc({"type": "NoSuchMessage"}),
+    enc({"no": "type"}),
     enc([1, 2]),
     enc(CAMERA | {"position": None}),
     enc(CAMERA | {"fov": "wide"}),
+    enc(CAMERA | {"wxyz": (1.0, 0.0)}),
+    enc(CAMERA | {"near": float("nan")}),
+    b"",
 ]
+"""Messages the scene's guard drops (``tests/test_scene_guard.py`` sends them too): not
+msgpack, unknown types, fields of the wrong kind, empty."""
 
 
 def send_all(st: RunningStation, clients: int, messages: list[bytes]) -> None:
@@ -68,7 +74,9 @@ def main(argv: list[str] | None = None) -> int:
         send_all(st, args.clients, [enc(CAMERA)] * args.messages)
         floor = len(st.log_text().splitlines()) - start
         before = len(st.log_text().splitlines())
-        bad = [BAD[i % len(BAD)] for i in range(args.messages)] + [enc({"type": "ShareUrlRequest"})]
+        bad = [MALFORMED[i % len(MALFORMED)] for i in range(args.messages)] + [
+            enc({"type": "ShareUrlRequest"})
+        ]
         send_all(st, args.clients, bad)
         lines = st.log_text().splitlines()[before:]
         tracebacks = sum("Traceback" in line for line in lines)

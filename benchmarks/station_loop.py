@@ -40,6 +40,8 @@ from typing import Any
 
 import numpy as np
 
+from benchmarks._common import latency
+
 CHROMIUM = "/usr/bin/chromium"
 CHROMIUM_ARGS = [
     "--headless",
@@ -51,18 +53,6 @@ CHROMIUM_ARGS = [
     "--disable-component-update",
     "--disable-sync",
 ]
-
-
-def _pct(xs: list[float]) -> dict[str, float]:
-    if not xs:
-        return {"n": 0}
-    a = np.asarray(xs)
-    return {
-        "n": len(xs),
-        "p50": float(np.percentile(a, 50)),
-        "p99": float(np.percentile(a, 99)),
-        "max": float(a.max()),
-    }
 
 
 # ---- the booth side (child process) ------------------------------------------------
@@ -202,16 +192,16 @@ def booth_client(url: str, pin: str, seconds: float, rate: float, role: str) -> 
     if role == "ws":
         msgs = ws_out["messages"]
         result: dict[str, Any] = {
-            "telemetry_event_ms": _pct(ws_out["event_ms"]),
-            "telemetry_snapshot_age_ms": _pct(ws_out["snapshot_age_ms"]),
+            "telemetry_event_ms": latency(ws_out["event_ms"]),
+            "telemetry_snapshot_age_ms": latency(ws_out["snapshot_age_ms"]),
             "impacts": len(ws_out["impacts"]),
-            "server_ms": _pct(ws_out["server_ms"]),
-            "transit_ms": _pct(ws_out["transit_ms"]),
+            "server_ms": latency(ws_out["server_ms"]),
+            "transit_ms": latency(ws_out["transit_ms"]),
             "telemetry_rate_hz": (len(msgs) - 1) / (msgs[-1] - msgs[0]) if len(msgs) > 1 else 0.0,
         }
     else:
         result = {
-            "http_latency_ms": _pct(http_out["latency_ms"]),
+            "http_latency_ms": latency(http_out["latency_ms"]),
             "http_codes": http_out["codes"],
             "http_errors": len(http_out["errors"]),
             "http_rate": len(http_out["latency_ms"]) / seconds,
@@ -261,7 +251,7 @@ def floor_loop(seconds: float, period_ns: int = 1_000_000) -> None:
         periods[i] = now - last
         last = now
     ms = (periods / 1e6).tolist()
-    result = {"floor_period_ms": _pct(ms), "floor_over_5ms": int((periods > 5_000_000).sum())}
+    result = {"floor_period_ms": latency(ms), "floor_over_5ms": int((periods > 5_000_000).sum())}
     print("RESULT " + json.dumps(result), flush=True)
 
 
@@ -431,33 +421,33 @@ def _report(stats: Any, result: dict[str, Any], steal: dict[str, float]) -> None
         ev, age = result["telemetry_event_ms"], result["telemetry_snapshot_age_ms"]
         print(
             f"telemetry {result['telemetry_rate_hz']:.1f} Hz; loop event -> WebSocket client: "
-            f"p50 {ev.get('p50', 0):.1f} ms, p99 {ev.get('p99', 0):.1f} ms, "
-            f"max {ev.get('max', 0):.1f} ms (n={ev['n']}); state age at arrival p99 "
-            f"{age.get('p99', 0):.1f} ms"
+            f"p50 {ev.get('p50_ms', 0):.1f} ms, p99 {ev.get('p99_ms', 0):.1f} ms, "
+            f"max {ev.get('max_ms', 0):.1f} ms (n={ev['n']}); state age at arrival p99 "
+            f"{age.get('p99_ms', 0):.1f} ms"
         )
         srv, tr = result["server_ms"], result["transit_ms"]
         print(
-            f"  of which: state age when sent p99 {srv.get('p99', 0):.1f} ms (loop process "
-            f"and server), send to arrival p99 {tr.get('p99', 0):.1f} ms"
+            f"  of which: state age when sent p99 {srv.get('p99_ms', 0):.1f} ms (loop process "
+            f"and server), send to arrival p99 {tr.get('p99_ms', 0):.1f} ms"
         )
         http = result["http_latency_ms"]
         print(
             f"API {result['http_rate']:.1f} req/s, codes {result['http_codes']}, "
-            f"errors {result['http_errors']}, latency p99 {http.get('p99', 0):.1f} ms"
+            f"errors {result['http_errors']}, latency p99 {http.get('p99_ms', 0):.1f} ms"
         )
     print(f"impacts during the window (attract mode): {result.get('impacts', 0)}")
     if "floor_period_ms" in result:
         fl = result["floor_period_ms"]
         print(
             f"machine floor (empty 1 kHz loop just below the station's): p99 "
-            f"{fl.get('p99', 0):.3f} ms, max {fl.get('max', 0):.3f} ms, "
+            f"{fl.get('p99_ms', 0):.3f} ms, max {fl.get('max_ms', 0):.3f} ms, "
             f"periods over 5 ms {result['floor_over_5ms']}"
         )
     if steal:
         shown = ", ".join(f"{cpu} {ms:.0f} ms" for cpu, ms in sorted(steal.items()))
         print(f"host steal during the window (the VM's CPUs given to others): {shown}")
     ok = stats.p99_ms <= 1.2 and stats.max_ms <= 5.0
-    ok = ok and bool(result) and result["telemetry_event_ms"].get("p99", 1e9) <= 50.0
+    ok = ok and bool(result) and result["telemetry_event_ms"].get("p99_ms", 1e9) <= 50.0
     print(
         "targets (p99 <= 1.2 ms, max <= 5 ms, telemetry p99 <= 50 ms): "
         + ("met" if ok else "NOT met")

@@ -17,32 +17,10 @@ from websockets.sync.client import ClientConnection, connect
 from app.scene import HexapodShape, StationScene
 from app.scene.guard import REFUSED, SceneInputGuard
 from app.station.runtime import StationRuntime
+from benchmarks.scene_input import CAMERA, MALFORMED
 from tests.conftest import ScriptedLoop, lumped_like_spec
 
 enc = msgspec.msgpack.encode
-CAMERA = {
-    "type": "ViewerCameraMessage",
-    "wxyz": (1.0, 0.0, 0.0, 0.0),
-    "position": (1.0, 1.0, 1.0),
-    "fov": 1.0,
-    "near": 0.01,
-    "far": 100.0,
-    "look_at": (0.0, 0.0, 0.0),
-    "up_direction": (0.0, 0.0, 1.0),
-    "image_height": 720,
-    "image_width": 1280,
-}
-MALFORMED = [
-    b"\x00 not msgpack",
-    enc({"type": "NoSuchMessage"}),
-    enc({"no": "type"}),
-    enc([1, 2]),
-    enc(CAMERA | {"position": None}),
-    enc(CAMERA | {"fov": "wide"}),
-    enc(CAMERA | {"wxyz": (1.0, 0.0)}),
-    enc(CAMERA | {"near": float("nan")}),
-    b"",
-]
 
 
 class Tunnels:
