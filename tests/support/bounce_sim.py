@@ -33,6 +33,19 @@ from app.constants import G
 from app.plant import FloatArray, PlatformStates, SetpointHorizon
 
 
+def contact_pulse(J: float, T_c: float, d: float) -> tuple[float, float, float, float]:
+    """A raised-cosine contact force of impulse ``J`` lasting ``T_c``, ``d`` after its start
+    (``d`` held at ``T_c`` once it is over): ``(d, f, ∫f, ∫∫f)`` with ``A = J / T_c``,
+    ``w = 2π / T_c``: ``f = A (1 - cos w d)``, ``∫f = A (d - sin(w d) / w)``,
+    ``∫∫f = A (d²/2 + (cos(w d) - 1) / w²)``."""
+    A, T, w = J / T_c, T_c, 2 * math.pi / T_c
+    d = min(d, T)
+    f = A * (1 - math.cos(w * d)) if d < T else 0.0
+    imp = A * (d - math.sin(w * d) / w)
+    mom = A * (0.5 * d * d + (math.cos(w * d) - 1) / (w * w))
+    return d, f, imp, mom
+
+
 @dataclass
 class Samples:
     t: FloatArray
@@ -214,11 +227,7 @@ class IdealCorPlant:
         d = t - s.t0
         if s.mode == "free":
             return s.z0 + s.v0 * d - 0.5 * g * d * d, s.v0 - g * d, 0.0
-        A, T, w = s.J / self.T_c, self.T_c, 2 * math.pi / self.T_c
-        d = min(d, T)
-        f = A * (1 - math.cos(w * d)) if d < T else 0.0
-        imp = A * (d - math.sin(w * d) / w)
-        mom = A * (0.5 * d * d + (math.cos(w * d) - 1) / (w * w))
+        d, f, imp, mom = contact_pulse(s.J, self.T_c, d)
         z = s.z0 + s.v0 * d - 0.5 * g * d * d + mom / self.m_b
         v = s.v0 - g * d + imp / self.m_b
         return z, v, f
@@ -385,11 +394,7 @@ class IdealCorPlant3D:
         gz = np.array([0.0, 0.0, g])
         if s.mode == "free":
             return s.b0 + s.v0 * d - 0.5 * gz * d * d, s.v0 - gz * d, 0.0
-        A, T, w = s.J / self.T_c, self.T_c, 2 * math.pi / self.T_c
-        d = min(d, T)
-        f = A * (1 - math.cos(w * d)) if d < T else 0.0
-        imp = A * (d - math.sin(w * d) / w)
-        mom = A * (0.5 * d * d + (math.cos(w * d) - 1) / (w * w))
+        d, f, imp, mom = contact_pulse(s.J, self.T_c, d)
         b = s.b0 + s.v0 * d - 0.5 * gz * d * d + s.n * mom / self.m_b
         v = s.v0 - gz * d + s.n * imp / self.m_b
         return b, v, f
