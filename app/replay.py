@@ -45,6 +45,7 @@ def build_replay_station(
         loop, spec, period_s=spec.tick, realtime=settings.realtime, attract=None
     )
     station = _with_scene_and_app(settings, ReplayControls(runtime))
+    station.scene.show_estimate = True  # the truth ball and the estimated flight side by side
     station.app.include_router(replay_router(loop, Path(path).name))
     return station, loop
 

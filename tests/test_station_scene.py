@@ -128,3 +128,30 @@ def test_scene_shows_the_estimated_ball_without_simulator_truth() -> None:
         assert not scene._ball.visible
     finally:
         server.stop()
+
+
+def test_a_replay_shows_the_estimated_flight_beside_the_true_ball() -> None:
+    loop = ScriptedLoop(lumped_like_spec())
+    rt = StationRuntime(loop, loop.spec)
+    server = viser.ViserServer(host="127.0.0.1", port=0, verbose=False)
+    try:
+        scene = StationScene(server, rt, HexapodShape())
+        rt.tick_once()
+        snap = dataclasses.replace(
+            rt.snapshot(),
+            ball_position=(0.0, 0.0, 0.30),
+            ball_flight=(0.0, 0.0, 2.0),
+            plant_time=0.1,
+        )
+        scene.update(snap)
+        assert scene._ball.visible and not scene._estimate.visible  # the booth: truth only
+        scene.show_estimate = True
+        scene.update(snap)
+        h = TFLEX.neutral_height + BALL_RADIUS
+        assert abs(float(scene._ball.position[2]) - (h + 0.30)) < 1e-6
+        est = h + 2.0 * 0.1 - 0.5 * 9.81 * 0.01
+        assert scene._estimate.visible and abs(float(scene._estimate.position[2]) - est) < 1e-6
+        scene.update(dataclasses.replace(snap, ball_flight=None))
+        assert not scene._estimate.visible
+    finally:
+        server.stop()

@@ -68,6 +68,9 @@ class StationScene:
         self.runtime = runtime
         self.shape = shape
         self.rate_hz = rate_hz
+        self.show_estimate = False
+        """Beside the simulator's ball, the controller's estimated flight as a wireframe
+        ball (a replay sets it: where the station believed the ball was)."""
         self.frames = 0
         self._stop = threading.Event()
         self._thread: threading.Thread | None = None
@@ -91,6 +94,14 @@ class StationScene:
         h = self.neutral_height
         self._ball = sc.add_icosphere(
             "/ball", radius=BALL_RADIUS, color=(205, 230, 40), position=(0.0, 0.0, -1.0)
+        )
+        self._estimate = sc.add_icosphere(
+            "/ball_estimate",
+            radius=BALL_RADIUS,
+            color=(255, 150, 40),
+            wireframe=True,
+            position=(0.0, 0.0, -1.0),
+            visible=False,
         )
         self._trail_node = sc.add_point_cloud(
             "/trail",
@@ -206,6 +217,11 @@ class StationScene:
             else:
                 self._ball.visible = False
                 self._trail.clear()
+            beside = self.show_estimate and snap.ball_flight is not None
+            if beside and snap.ball_flight is not None:
+                est = flight_position(snap.ball_flight, snap.plant_time)
+                self._estimate.position = ball_world(est, h)
+            self._estimate.visible = beside
             if self._trail:
                 pts = np.asarray(self._trail, dtype=np.float32)
                 pad = np.repeat(pts[:1], TRAIL_POINTS - len(pts), axis=0)
