@@ -192,7 +192,7 @@ class TFlexDescription:
         hinge axis made perpendicular to the rod, a2 = n0 x a1."""
         n0, u = self.rod_dirs0, self.hinge_axes
         a1 = u - n0 * np.sum(u * n0, axis=1, keepdims=True)
-        a1 /= np.linalg.norm(a1, axis=1, keepdims=True)
+        a1 = a1 / np.linalg.norm(a1, axis=1, keepdims=True)
         a2 = np.cross(n0, a1)
         return a1, a2
 

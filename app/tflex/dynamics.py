@@ -289,19 +289,9 @@ class TFlexDynamics:
         wl = (Rt @ xi[:, 3:, None])[..., 0]
         al = (Rt @ xid[:, :3, None])[..., 0] - cross(wl, vl)
         wdl = (Rt @ xid[:, 3:, None])[..., 0]
-        # column k is sample k (Fortran order: what the batched call reads without a copy)
-        Q = np.empty((25, n), order="F")
-        V = np.empty((24, n), order="F")
-        A = np.empty((24, n), order="F")
-        Q[:18] = cs.q.reshape(n, 18).T
-        Q[18:21] = x[:, :3].T
-        Q[21:] = quat.T
-        V[:18] = cs.qd.reshape(n, 18).T
-        V[18:21] = vl.T
-        V[21:] = wl.T
-        A[:18] = cs.qdd.reshape(n, 18).T
-        A[18:21] = al.T
-        A[21:] = wdl.T
+        Q = _sample_columns(cs.q.reshape(n, 18), x[:, :3], quat)
+        V = _sample_columns(cs.qd.reshape(n, 18), vl, wl)
+        A = _sample_columns(cs.qdd.reshape(n, 18), al, wdl)
         return Q, V, A
 
     def _rnea(self, Q: FloatArray, V: FloatArray, A: FloatArray) -> FloatArray:
@@ -325,9 +315,9 @@ class TFlexDynamics:
         f_leg = F[:, :18].reshape(n, 6, 3) + self._k * q
         # G_k = [row_k, r x row_k]: sum over each leg's joints, then over the legs
         g = np.einsum("nlk,nlkj->nlj", f_leg, rows)  # (n, 6, 3)
-        Fxi = np.concatenate([g.sum(1), cross(arms, g).sum(1)], 1)
-        Fxi[:, :3] += (R @ F[:, 18:21, None])[..., 0]
-        Fxi[:, 3:] += (R @ F[:, 21:24, None])[..., 0]
+        force = g.sum(1) + (R @ F[:, 18:21, None])[..., 0]
+        moment = cross(arms, g).sum(1) + (R @ F[:, 21:24, None])[..., 0]
+        Fxi = np.concatenate([force, moment], 1)
         if Jinv is not None:
             return np.asarray(np.einsum("nji,nj->ni", Jinv, Fxi))
         return np.asarray(np.linalg.solve(np.swapaxes(J, 1, 2), Fxi[..., None])[..., 0])
@@ -345,6 +335,17 @@ class TFlexDynamics:
         xi = np.asarray(np.linalg.solve(J, np.atleast_2d(qd)[..., None])[..., 0], np.float64)
         tau, _ = self.tau_from_motion(pose, xi, theta_dd=np.atleast_2d(qdd), st=st)
         return tau[0] if one else tau
+
+
+def _sample_columns(*blocks: FloatArray) -> FloatArray:
+    """Per-sample blocks (n, k_i) side by side as ONE Fortran-ordered (sum k_i, n) array:
+    column j is sample j, what pinocchio's batched ``rneaInParallel`` reads without a copy."""
+    out = np.empty((sum(b.shape[1] for b in blocks), blocks[0].shape[0]), order="F")
+    row = 0
+    for b in blocks:
+        out[row : row + b.shape[1]] = b.T
+        row += b.shape[1]
+    return out
 
 
 def _quat_xyzw(R: FloatArray) -> FloatArray:

@@ -245,16 +245,23 @@ def fk_stream(
         rows = np.flatnonzero(bad)[ok]
         x[rows] = xn[ok]
         err[rows] = en[ok]
-        for f in _LEG_FIELDS:
-            getattr(st, f)[rows] = getattr(stn, f)[ok]
+        _set_rows(st, rows, stn, ok)
         bad[rows] = False
     if np.any(bad):
         xb, stb, eb = fk_legs(desc, th[bad], x[bad] if np.all(np.isfinite(x[bad])) else None)
         x[bad] = xb
         err[bad] = eb
-        for f in _LEG_FIELDS:  # only those rows anew
-            getattr(st, f)[bad] = getattr(stb, f)
+        _set_rows(st, bad, stb)  # only those rows anew
     return x, st, err
+
+
+def _set_rows(
+    st: LegState, rows: FloatArray, src: LegState, pick: FloatArray | None = None
+) -> None:
+    """In place: rows ``rows`` of every field of ``st`` from ``src`` (its rows ``pick``)."""
+    for f in _LEG_FIELDS:
+        value = getattr(src, f)
+        getattr(st, f)[rows] = value if pick is None else value[pick]
 
 
 def fk(
