@@ -3,8 +3,12 @@
 ``python -m benchmarks.hexapod [--seconds 20]`` prints
 - the plant alone (MuJoCo rollout, servo, sensors) against real time, ball bouncing on the
   still platform, read in lookahead batches of 0.5 s;
+- the floor: the bare plant's stepping, microseconds per sample;
 - the sensing (FK, Jacobian, pinocchio inverse dynamics, wrench) per sample, on the same
-  batches, and per sample when fed one sample at a time (the live 1 kHz path);
+  batches (p50, p95 over the batches), and per sample when fed one sample at a time (the
+  live 1 kHz path, ``app.tflex.live_wrench``; p50, p95 over the samples), on the still
+  platform and on the closed loop's first 2 s (the platform moving to hit the ball); each
+  p50 also over the floor's figure;
 - the closed loop ``hexapod-1d`` (plant, sensing, bouncer, guard) against real time, and
   its ratio to the bare plant's (the floor, measured in the same run).
 
@@ -21,6 +25,8 @@ import json
 import time
 from collections.abc import Mapping
 from pathlib import Path
+
+import numpy as np
 
 from app.plant import SampleBatch
 from app.tflex.wrench import ActuatorWrenchSensing
@@ -41,33 +47,41 @@ def bench(seconds: float = 20.0) -> dict[str, float]:
     cpu = time.process_time() - t0
     n = sum(len(b) for b in batches)
     out["plant_realtime_factor"] = n * plant.spec.tick / cpu
+    # the floor: the bare plant's stepping, per sample
+    out["plant_us_per_sample"] = 1e6 * cpu / n
     sens = ActuatorWrenchSensing(plant.desc)
-    t0 = time.process_time()
+    per_batch = []
     for b in batches:
+        t0 = time.process_time()
         sens(b)
-    out["sensing_us_per_sample_batched"] = 1e6 * (time.process_time() - t0) / n
-    sens.reset()
-    k = 0
-    t0 = time.process_time()
-    for b in batches[:2]:
-        for i in range(len(b)):
-            sens(b.head(i + 1) if i == 0 else _row(b, i))
-            k += 1
-    out["sensing_us_per_sample_live"] = 1e6 * (time.process_time() - t0) / k
+        per_batch.append(1e6 * (time.process_time() - t0) / len(b))
+    out["sensing_us_per_sample_batched"] = float(
+        np.sum(np.multiply(per_batch, _lengths(batches))) / n
+    )
+    out.update(_spread("sensing_us_per_sample_batched", per_batch))
+    # the live path, one sample a call: on the still platform, then on the closed loop's
+    out.update(_live(batches[:2], "sensing_us_per_sample_live"))
     from app.station.loop import build_loop
 
     loop = build_loop("hexapod", {"ball": "tube"}, {}, lookahead=True)
     loop.set_reference(0.5)
     loop.arm(0.5)
     loop.plant.drop_ball(0.5)
+    moving = []
     t0 = time.process_time()
     while loop.t < seconds:
-        loop.step()
+        tick = loop.step()
+        if loop.t < 2.0 and len(tick.batch):
+            moving.append(tick.batch)
     out["closed_loop_realtime_factor"] = loop.t / (time.process_time() - t0)
     # the figure beside its floor from the same run: the closed loop against the bare plant
     out["closed_loop_over_plant"] = (
         out["closed_loop_realtime_factor"] / out["plant_realtime_factor"]
     )
+    out.update(_live(moving, "sensing_us_per_sample_live_moving"))
+    floor = out["plant_us_per_sample"]
+    for key in ("batched", "live", "live_moving"):
+        out[f"sensing_{key}_p50_over_plant"] = out[f"sensing_us_per_sample_{key}_p50"] / floor
     return out
 
 
@@ -76,13 +90,47 @@ def _row(b: SampleBatch, i: int) -> SampleBatch:
     return SampleBatch(b.t[s], b.q[s], b.qd[s], b.tau[s])
 
 
+def _lengths(batches: list[SampleBatch]) -> list[int]:
+    return [len(b) for b in batches]
+
+
+def _spread(name: str, us: list[float]) -> dict[str, float]:
+    """p50 and p95 of per-sample figures, and how many there were."""
+    return {
+        f"{name}_p50": float(np.percentile(us, 50)),
+        f"{name}_p95": float(np.percentile(us, 95)),
+        f"{name}_count": float(len(us)),
+    }
+
+
+def _live(batches: list[SampleBatch], name: str) -> dict[str, float]:
+    """The live path: the samples of ``batches`` one a call to a fresh block, each timed;
+    the first sample (no history: the batched path) and those the live path handed to the
+    batched FK are counted apart."""
+    sens = ActuatorWrenchSensing()
+    us = []
+    for b in batches:
+        for i in range(len(b)):
+            row = _row(b, i)
+            k = sens.live_samples
+            t0 = time.process_time()
+            sens(row)
+            dt = time.process_time() - t0
+            if sens.live_samples > k:
+                us.append(1e6 * dt)
+    total = sum(len(b) for b in batches)
+    return {
+        name: float(np.mean(us)),
+        **_spread(name, us),
+        f"{name}_not_live": float(total - len(us)),
+    }
+
+
 def bounce(
     seconds: float, plant_params: dict[str, object], drop: float = 0.5, reference: float = 0.5
 ) -> dict[str, object]:
     """hexapod-1d closed loop with the online impulse-gain calibration applied (what the
     station's run adds once it wires ``OnlineCalibration``): gain estimate, apexes."""
-    import numpy as np
-
     from app.bounce.calibration import OnlineCalibration
     from app.station.loop import build_loop
 

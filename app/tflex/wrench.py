@@ -46,6 +46,7 @@ from app.tflex.kinematics import (
     jacobian_from_legs,
     legs,
 )
+from app.tflex.live_wrench import Legs, LiveWrench
 
 
 class ActuatorWrenchSensing:
@@ -62,6 +63,7 @@ class ActuatorWrenchSensing:
         self.desc = desc
         self.dynamics = dynamics if dynamics is not None else TFlexDynamics(desc)
         self.tare = tare
+        self._live = LiveWrench(desc, self.dynamics)
         self.reset()
 
     def reset(self) -> None:
@@ -74,6 +76,8 @@ class ActuatorWrenchSensing:
         """the tare: static wrench of what is mounted (and model offsets), N, Nm"""
         self.payload_mass = 0.0
         """kg, from the tare's vertical force"""
+        self.live_samples = 0
+        """samples the live path took (one at a time, after the last one seen)"""
 
     def _previous(self, t0: float) -> tuple[Any, ...] | None:
         """(t, q, qd, pose, tau, twist, J, legs (1 row), J^-1) of the last sample seen
@@ -81,8 +85,11 @@ class ActuatorWrenchSensing:
         for seg in reversed(self._hist):
             i = int(np.searchsorted(seg[0], t0 - 1e-9)) - 1
             if i >= 0:
-                st: LegState = seg[7]
-                row = LegState(*(getattr(st, f)[i : i + 1] for f in _LEG))
+                st: LegState | Legs = seg[7]
+                if isinstance(st, Legs):  # a sample of the live path
+                    row = LegState(*(getattr(st, f)[None] for f in _LEG))
+                else:
+                    row = LegState(*(getattr(st, f)[i : i + 1] for f in _LEG))
                 return (*(a[i] for a in seg[:7]), row, seg[8][i])
         return None
 
@@ -96,6 +103,10 @@ class ActuatorWrenchSensing:
             self.reset()  # the plant started over: time went back past any rewind
         if self._t_start is None:
             self._t_start = float(t[0])
+        if n <= LIVE_MAX and self._hist and self._hist[-1][0][-1] < t[0] - 1e-9:
+            live = self._live_samples(batch)
+            if live is not None:  # else a jump: the batched FK from neutral below
+                return live
         prev = self._previous(float(t[0]))
         # FK, warm-started by the linear predictor from the previous pose
         pose, st, err = fk_stream(
@@ -131,8 +142,10 @@ class ActuatorWrenchSensing:
             J_m = np.concatenate([prev[6][None], J[:-1]])
             Ji_m = np.concatenate([prev[8][None], Jinv[:-1]])
             tau_m = np.concatenate([prev[4][None], tau[:-1]])
-            qdd = np.diff(np.concatenate([prev[2][None], qd]), axis=0)
-            qdd /= np.diff(np.concatenate([[prev[0]], t]))[:, None]
+            qdd = (
+                np.diff(np.concatenate([prev[2][None], qd]), axis=0)
+                / np.diff(np.concatenate([[prev[0]], t]))[:, None]
+            )
             first = 0
         else:
             st_m = LegState(*(getattr(st, f)[:-1] for f in _LEG))
@@ -151,6 +164,76 @@ class ActuatorWrenchSensing:
             )
         self._hist = [*self._hist[-1:], (t, q, qd, pose, tau, twist, J, st, Jinv)]
         return PlatformStates(t, pose, twist, wrench)
+
+    def _live_samples(self, batch: SampleBatch) -> PlatformStates | None:
+        """A few samples after the last one seen (a robot's tick, or a late link's few),
+        one at a time by the live path; None where one of them needs the batched FK (the
+        block then stands where it stood)."""
+        if len(batch) == 1:
+            return self._live_sample(batch, self._hist[-1])
+        hist, tare, k = self._hist, self._tare_state(), self.live_samples
+        out = []
+        for i in range(len(batch)):
+            s = slice(i, i + 1)
+            row = self._live_sample(
+                SampleBatch(batch.t[s], batch.q[s], batch.qd[s], batch.tau[s]), self._hist[-1]
+            )
+            if row is None:
+                self._hist, self.live_samples = hist, k
+                self._tare_restore(tare)
+                return None
+            out.append(row)
+        return PlatformStates(
+            batch.t, *(np.concatenate([getattr(r, f) for r in out]) for f in _STATES)
+        )
+
+    def _tare_state(self) -> tuple[FloatArray, int, FloatArray, float]:
+        return self._tare_sum.copy(), self._tare_n, self.static_wrench, self.payload_mass
+
+    def _tare_restore(self, st: tuple[FloatArray, int, FloatArray, float]) -> None:
+        self._tare_sum, self._tare_n, self.static_wrench, self.payload_mass = st
+
+    def _live_sample(self, batch: SampleBatch, seg: tuple[Any, ...]) -> PlatformStates | None:
+        """The live path (app.tflex.live_wrench): one sample after the last one seen."""
+        t, th, thd = float(batch.t[0]), batch.q[0], batch.qd[0]
+        t_p, th_p, thd_p, x_p, tau_p, xi_p, J_p = (a[-1] for a in seg[:7])
+        Ji_p = seg[8][-1]
+        fk = self._live.pose(th, x_p, th_p, Ji_p)
+        if fk is None:
+            return None
+        x, lg = fk
+        J = self._live.jacobian(lg)
+        Jinv = np.linalg.inv(J)
+        xi = Jinv @ thd
+        lg_p = seg[7] if isinstance(seg[7], Legs) else _legs_row(seg[7])
+        tau_model, xid = self._live.inverse_dynamics(
+            x_p, xi_p, (thd - thd_p) / (t - t_p), lg_p, Ji_p
+        )
+        raw = -(J_p.T @ (tau_p - tau_model))  # wrench_estimate
+        wrench = self._tared_sample(raw, xid, float(t_p))
+        pose, twist = x[None], xi[None]
+        # one segment a sample: keep as many samples as two batches of LIVE_MAX for a rewind
+        self._hist = [
+            *self._hist[1 - 2 * LIVE_MAX :],
+            (batch.t, batch.q, batch.qd, pose, batch.tau, twist, J[None], lg, Jinv[None]),
+        ]
+        self.live_samples += 1
+        return PlatformStates(batch.t, pose, twist, wrench[None])
+
+    def _tared_sample(self, raw: FloatArray, acc: FloatArray, t: float) -> FloatArray:
+        """:meth:`_tared` for one sample."""
+        assert self._t_start is not None
+        if t < self._t_start + self.tare - 1e-9:
+            self._tare_sum += raw
+            self._tare_n += 1
+            self.static_wrench = self._tare_sum / self._tare_n
+            self.payload_mass = max(0.0, -float(self.static_wrench[2]) / G)
+            return raw
+        if self._tare_n == 0:
+            return raw
+        out = raw - self.static_wrench
+        out[:3] += self.payload_mass * acc[:3]
+        return out
 
     def _tared(self, raw: FloatArray, acc: FloatArray, t: FloatArray) -> FloatArray:
         """Collect the tare over its window, then remove it (module docstring)."""
@@ -176,6 +259,16 @@ class ActuatorWrenchSensing:
 
 
 _LEG = ("theta", "R", "anchors", "arms", "tips", "rods")
+_STATES = ("pose", "twist", "wrench")
+
+LIVE_MAX = 4
+"""Batches of up to this many samples after the last one seen go one sample at a time
+through the live path (cheaper than the batched path's fixed cost up to about here)."""
+
+
+def _legs_row(st: LegState) -> Legs:
+    """The last sample of a batch's legs."""
+    return Legs(*(getattr(st, f)[-1] for f in _LEG))
 
 
 def estimate_batch(batch: SampleBatch, desc: TFlexDescription = TFLEX) -> PlatformStates:
