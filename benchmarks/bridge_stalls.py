@@ -11,11 +11,12 @@ the target's own counts (its setpoint watchdog's trips, its status bits). A case
 ends in a fault is reset, armed and dropped again before the next, which also says
 whether a reset recovers.
 
-Floors (exit status 1 when one is not met): a stall shorter than the 60 ms of plan the
-target holds (10, 30, 50 ms) leaves the bouncing going (more bounces after it, no
-fault, no trip of the target's watchdog); a longer one (200 ms, 2 s) trips the target's
-watchdog (it ramps to neutral), the station shows ``bridge.setpoint_timeout``, and a
-reset bounces again.
+Floors (exit status 1 when one is not met): with no stall at all (``0``: the machine
+alone, whose own stalls hit station and target alike) and with a stall shorter than the
+60 ms of plan the target holds (10, 30, 50 ms), the bouncing goes on (more bounces
+after it, no fault, no trip of the target's watchdog); a longer one (200 ms, 2 s) trips
+the target's watchdog (it ramps to neutral), the station shows
+``bridge.setpoint_timeout``, and a reset bounces again.
 
 Then ``kill -9`` of the loop process while bouncing: how long the server takes to show
 ``fault`` / ``loop.ended`` (floor 100 ms), beside the same signal's delivery to a bare
@@ -159,7 +160,7 @@ def stall_case(
     ready = bouncing(station)
     trips0 = target.counts()[0]
     before = station.snapshot().bounces
-    took = stall(station.pid, ms / 1000)
+    took = stall(station.pid, ms / 1000) if ms > 0 else 0.0  # 0: the machine alone
     t_end = time.monotonic() + after
     while time.monotonic() < t_end and station.snapshot().state is StationState.BOUNCING:
         time.sleep(0.01)
@@ -267,6 +268,47 @@ def kill_case(station: LoopProcess, target: TargetProcess) -> dict[str, Any]:
     }
 
 
+def summary(cases: list[dict[str, Any]]) -> list[dict[str, Any]]:
+    """Per stall: how many cases, how many bounced on, the faults by code, the target's
+    watchdog trips, the resets that bounced again."""
+    out = []
+    for ms in sorted({c["stall_ms"] for c in cases}):
+        cs = [c for c in cases if c["stall_ms"] == ms]
+        faults: dict[str, int] = {}
+        for c in cs:
+            for code in c["station_faults"]:
+                faults[code] = faults.get(code, 0) + 1
+        measured = [c["stall_measured_ms"] for c in cs]
+        out.append(
+            {
+                "stall_ms": ms,
+                "cases": len(cs),
+                "measured_ms_max": max(measured),
+                "bounced_on": sum(c["state"] == "bouncing" for c in cs),
+                "bounces_before": sum(c["bounces_before"] for c in cs),
+                "bounces_after": sum(c["bounces_after"] for c in cs),
+                "station_faults": faults,
+                "target_watchdog_trips": sum(c["target_watchdog_trips"] for c in cs),
+                "resets_bounced_again": sum(bool(c.get("reset_bounces_again")) for c in cs),
+            }
+        )
+    return out
+
+
+def _summary_table(rows: list[dict[str, Any]]) -> None:
+    print(
+        f"{'stall ms':>9} {'cases':>5} {'max meas.':>9} {'bounced on':>10} "
+        f"{'target trips':>12} {'resets ok':>9}  station faults"
+    )
+    for r in rows:
+        faults = ", ".join(f"{k} x{v}" for k, v in r["station_faults"].items()) or "-"
+        print(
+            f"{r['stall_ms']:>9} {r['cases']:>5} {r['measured_ms_max']:>9} "
+            f"{r['bounced_on']:>10} {r['target_watchdog_trips']:>12} "
+            f"{r['resets_bounced_again']:>9}  {faults}"
+        )
+
+
 def _table(cases: list[dict[str, Any]]) -> None:
     print(f"{'stall ms':>9} {'measured':>9} {'before':>7} {'after':>6}  state     faults")
     for c in cases:
@@ -282,7 +324,9 @@ def _table(cases: list[dict[str, Any]]) -> None:
 
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--stalls", default="10,30,50,200,2000", help="ms, comma-separated")
+    ap.add_argument(
+        "--stalls", default="0,10,30,50,200,2000", help="ms, comma-separated (0: no stall)"
+    )
     ap.add_argument("--repeat", type=int, default=3, help="times each stall is injected")
     ap.add_argument("--after", type=float, default=3.0, help="s of bouncing watched after")
     ap.add_argument("--no-kill", action="store_true", help="skip the kill -9 case")
@@ -292,8 +336,8 @@ def main(argv: list[str] | None = None) -> int:
         stalls = [int(x) for x in a.stalls.split(",") if x.strip()]
     except ValueError:
         ap.error(f"--stalls {a.stalls!r}: expected ms, comma-separated, e.g. 10,30,50")
-    if not stalls or min(stalls) <= 0 or a.repeat < 1 or a.after <= 0:
-        ap.error("--stalls must be positive ms, --repeat >= 1, --after > 0")
+    if not stalls or min(stalls) < 0 or a.repeat < 1 or a.after <= 0:
+        ap.error("--stalls must be ms >= 0, --repeat >= 1, --after > 0")
     target = TargetProcess()
     problems: list[str] = []
     figures: dict[str, Any] = {}
@@ -306,6 +350,8 @@ def main(argv: list[str] | None = None) -> int:
                     cases.append(stall_case(station, target, ms, a.after))
                     print(f"stall {ms} ms: {cases[-1]}", flush=True)
             _table(cases)
+            figures["summary"] = summary(cases)
+            _summary_table(figures["summary"])
             problems += [f"stall {c['stall_ms']} ms: {p}" for c in cases if (p := stall_floor(c))]
             figures["stalls"] = cases
             if not a.no_kill:

@@ -23,6 +23,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import os
 import threading
 from collections import deque
 
@@ -92,6 +93,11 @@ def connect(
     return BridgePlant(link, spec, intro, config=cfg)
 
 
+AWAY_NS = 10_000_000
+"""Between two reads of the socket more than this (10 ms, twice the longest a read
+blocks) is the station's own absence (app.bridge.client.BridgePlant.silence)."""
+
+
 def _never() -> bool:
     return False
 
@@ -128,6 +134,7 @@ class BridgePlant:
             for got, arrival in introduction.early:  # what came with the SPEC, in order
                 self._dispatch(got, arrival)
         self._loop_alive = self._clock.now()
+        self._loop_thread: int | None = None  # native id of the thread that reads
         if cfg.enable:
             self.enable()
         self._keepalive: Periodic | None = None
@@ -158,6 +165,7 @@ class BridgePlant:
         self._open_ns = self._clock.ns()
         self._last_arrival: int | None = None  # kernel stamp (ns) of the newest samples
         self._checked = self._open_ns  # ns: every datagram that arrived before is read
+        self._excused = 0  # ns of the station's own absences since the newest samples
         self._last_heartbeat = self._link.t_open
         self._last_send_sp = -math.inf
         self._watchdog_active = False
@@ -193,6 +201,7 @@ class BridgePlant:
         """
         now = self._clock.now()
         self._loop_alive = now
+        self._loop_thread = threading.get_native_id()
         self._link.receive(0.0, self._on_datagram, _never)  # a backlog first: the plan is
         self._housekeeping(self._clock.now())  # re-sent from the newest sample's time
         if not self._pending:
@@ -207,8 +216,12 @@ class BridgePlant:
         then is read (the watchdog judges the target's silence up to that moment, on the
         kernel's receive stamps, not by when this process got to run)."""
         checked = self._clock.ns()
+        previous = self._checked
         got = self._link.receive(0.0, self._on_datagram, _never)
         if got < RECEIVE_LIMIT:
+            last = self._open_ns if self._last_arrival is None else self._last_arrival
+            if last < previous:  # nothing came while the station was away: not held
+                self._excused += max(0, checked - previous - AWAY_NS)  # against the target
             self._checked = checked
 
     def command(self, horizon: SetpointHorizon) -> None:
@@ -377,6 +390,7 @@ class BridgePlant:
         and the robot seen. Measures the longest the process went unscheduled."""
         cfg = self.config
         now = self._clock.now()
+        self._follow_loop_scheduling()
         self._account.woke(now - self._ka_last - cfg.resend_interval / 2)
         self._ka_last = now
         if self._closed.is_set():
@@ -386,6 +400,24 @@ class BridgePlant:
         with self._io:
             if now - self._last_send_sp >= cfg.resend_interval:
                 self._send_window(self._last_t + self._spec.tick)
+
+    def _follow_loop_scheduling(self) -> None:
+        """The re-sending thread takes the loop thread's scheduling (SCHED_FIFO and its
+        priority, where the loop has it): holding the GIL at the normal scheduler, it
+        would be preempted by every busy process while the real-time loop waits for it
+        (after a stall both wake at once, and the plan's re-send then came late)."""
+        tid = self._loop_thread
+        if tid is None:
+            return
+        try:
+            policy, param = os.sched_getscheduler(tid), os.sched_getparam(tid)
+            if (policy, param.sched_priority) != (
+                os.sched_getscheduler(0),
+                os.sched_getparam(0).sched_priority,
+            ):
+                os.sched_setscheduler(0, policy, param)
+        except (AttributeError, OSError):  # not Linux, not permitted, the loop gone
+            self._loop_thread = None
 
     def _send_rows(self, rows: FloatArray) -> int:
         """Rows ``[t, pose[, twist]]`` as one horizon of up to ``max_parts`` datagrams;
@@ -539,6 +571,7 @@ class BridgePlant:
         self._last_sample = self._clock.now()
         if self._last_arrival is None or arrival > self._last_arrival:
             self._last_arrival = arrival
+            self._excused = 0
         if self._pending_arrival is None:
             self._pending_arrival = arrival
         self._pending.append((msg.t[i:], msg.q[i:], msg.qd[i:], msg.tau[i:]))
@@ -579,9 +612,13 @@ class BridgePlant:
         its newest samples (or the link's opening) to the last moment the socket was
         read empty. A station that was not scheduled (a host stall, SIGSTOP) finds the
         samples that arrived meanwhile in its socket's buffer: their stamps show the
-        target spoke all along, and the stall is the station's lateness, not silence."""
+        target spoke all along, and the stall is the station's lateness, not silence.
+        When nothing arrived while the station was away (more than ``AWAY_NS`` between
+        two reads), the whole machine stalled with it (a guest kernel stamps what its
+        host held back on resuming): that time is not counted against the target, so
+        its silence is what the station saw while it was there to see it."""
         last = self._open_ns if self._last_arrival is None else self._last_arrival
-        return max(0, self._checked - last) * 1e-9
+        return max(0, self._checked - last - self._excused) * 1e-9
 
     def _faults(self, now: float) -> tuple[Fault, ...]:
         out: list[Fault] = []
