@@ -35,9 +35,8 @@ duration = 3.0
 k_c = [2000.0, 4000.0]
 d_s = [10.0, 30.0]
 drop_height = [0.5, 1.0]
-reference_height = [0.5, 0.75]
 """
-"""16 short cases, 4 plants: a few chunks a worker."""
+"""8 short cases on 4 plants: 2 chunks of 4 cases (tasks_for's tail pieces, packed)."""
 
 
 def _by_case(result: dict[str, Any]) -> list[Any]:
@@ -81,7 +80,7 @@ def cluster() -> Iterator[Any]:
             threads_per_worker=1,
             processes=True,
             host="127.0.0.1",
-            dashboard_address=None,
+            dashboard_address="127.0.0.1:0",  # none of the machine's fixed ports
         ) as lc,
         Client(lc, set_as_default=False) as client,
     ):
@@ -93,8 +92,8 @@ def test_dask_cluster_gives_the_local_results_case_for_case(
     grid: Sweep, local: dict[str, Any], cluster: Any
 ) -> None:
     res = run_sweep(grid, show_progress=False, scheduler=cluster.scheduler.address, yardstick=False)
-    assert res["workers"] == 2 and res["cases"] == 16
-    assert len(res["_cases"]) == 16  # every case ran (none crashed or was lost)
+    assert res["workers"] == 2 and res["cases"] == 8
+    assert len(res["_cases"]) == 8  # every case ran (none crashed or was lost)
     assert not [c for c in res["failed"] if "error" in c]
     assert _by_case(res) == _by_case(local)
     assert _public(res) == _public(local)
@@ -126,7 +125,7 @@ def test_a_worker_killed_mid_sweep_loses_no_case(
     assert killed, "no worker was seen running a chunk"
     worker, _pid, n_chunks = killed[0]
     assert n_chunks >= 1
-    assert len(res["_cases"]) == 16 and not [c for c in res["failed"] if "error" in c]
+    assert len(res["_cases"]) == 8 and not [c for c in res["failed"] if "error" in c]
     # it is gone from the cluster: its chunks ran again on the other worker (or its heir)
     assert worker not in cluster.scheduler_info()["workers"]
     assert _by_case(res) == _by_case(local)
@@ -190,6 +189,12 @@ def test_a_bad_random_table_is_one_line_and_exit_2(
     assert words in err and len(err.strip().splitlines()) == 1, err
     if words == "random.k_c":
         assert "unknown distribution 'unifrom'" in err
+
+
+def test_the_shipped_sweep_files_load() -> None:
+    files = sorted((Path(__file__).resolve().parents[1] / "sweeps").glob("*.toml"))
+    counts = {f.stem: len(load_sweep(str(f)).cases()) for f in files}
+    assert counts == {"thesis-1d-mismatch": 300, "thesis-1d-random": 500}
 
 
 SIDEWAYS = """scenario = "thesis-2d"

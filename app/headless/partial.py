@@ -8,9 +8,10 @@ While a sweep runs with ``--json FILE``, FILE holds::
                   "apex_errors": [...]} | {"index": i, "case": {...}, "error": "..."}]}
 
 written atomically (a temporary file beside it, then ``os.replace``), at most once per
-``every`` seconds and once at the end; the finished sweep's JSON then replaces it. Floats
-round-trip exactly through JSON (``repr``), so the cases read back aggregate to the same
-figures as the cases kept in memory.
+``every`` seconds (and per 50 times the last write's own time) and once at the end; the
+finished sweep's JSON then replaces it. Floats round-trip exactly through JSON
+(``repr``), so the cases read back aggregate to the same figures as the cases kept in
+memory.
 """
 
 from __future__ import annotations
@@ -69,10 +70,11 @@ class PartialWriter:
     def __init__(self, path: Path, sweep: Sweep, cases: list[dict[str, Any]], every: float = 2.0):
         self.path, self.sweep, self.cases, self.every = path, sweep, cases, every
         self._last = -float("inf")
+        self._cost = 0.0  # the last write's seconds: writes take at most 2 % of the time
 
     def update(self, results: dict[int, Result], force: bool = False) -> None:
         now = time.monotonic()
-        if not force and now - self._last < self.every:
+        if not force and now - self._last < max(self.every, 50 * self._cost):
             return
         self._last = now
         doc = {
@@ -85,6 +87,7 @@ class PartialWriter:
             "results": [_encode(i, self.cases[i], results[i]) for i in sorted(results)],
         }
         write_atomic(self.path, json.dumps(doc) + "\n")
+        self._cost = time.monotonic() - now
 
 
 def read_partial(path: Path) -> tuple[Sweep, dict[int, Result]]:
