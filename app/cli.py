@@ -275,15 +275,37 @@ def cmd_target(args: argparse.Namespace) -> int:
     return serve_target(args.plant, args.host, **kwargs)
 
 
+def _version() -> str:
+    from importlib.metadata import PackageNotFoundError, version
+
+    try:
+        return version("tflex-bounce")
+    except PackageNotFoundError:
+        return "unknown (not installed)"
+
+
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(
         prog="tflex", description="T-Flex ball-bouncing demo station and its headless tools"
     )
+    p.add_argument("--version", action="version", version=f"%(prog)s {_version()}")
     sub = p.add_subparsers(dest="command", required=True)
 
-    s = sub.add_parser("serve", help="the demo station: API, kiosk and operator pages, 3D scene")
+    s = sub.add_parser(
+        "serve",
+        help="the demo station: API, kiosk and operator pages, 3D scene",
+        description="The demo station. It prints the kiosk and operator addresses and the "
+        "operator PIN: a random 6-digit PIN at every start unless TFLEX_OPERATOR_PIN sets "
+        "one (6 to 32 characters; a restart then keeps the tablets' PIN). Settings also "
+        "come from TFLEX_* variables and a .env file. A busy port or a bad --target ends "
+        "with one line and exit status 2.",
+    )
     s.add_argument(
-        "--plant", default=None, choices=["hexapod", "lumped", "bridge"], help="default: hexapod"
+        "--plant",
+        default=None,
+        choices=["hexapod", "lumped", "bridge"],
+        help="hexapod: the simulated T-Flex (default); lumped: the thesis's lumped 1D "
+        "model; bridge: the real robot through its target (needs --target)",
     )
     s.add_argument("--host", default=None, help="listen address (TFLEX_HOST)")
     s.add_argument("--port", type=int, default=None, help="API and pages (TFLEX_PORT)")

@@ -65,3 +65,15 @@ def test_a_busy_port_is_one_line_and_exit_status_2() -> None:
     assert run.stdout == ""  # no banner and no PIN that would not work
     lines = run.stderr.strip().splitlines()
     assert len(lines) == 1 and lines[0].startswith("tflex serve: port "), lines
+
+
+def test_version_and_the_serve_help_name_the_pin(capsys: pytest.CaptureFixture[str]) -> None:
+    from app.cli import main
+
+    with pytest.raises(SystemExit) as out:
+        main(["--version"])
+    assert out.value.code == 0 and capsys.readouterr().out.startswith("tflex 0.")
+    with pytest.raises(SystemExit):
+        main(["serve", "--help"])
+    text = " ".join(capsys.readouterr().out.split())
+    assert "TFLEX_OPERATOR_PIN" in text and "operator PIN" in text
