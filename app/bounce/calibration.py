@@ -118,7 +118,7 @@ class Flights:
     contact: float  # B's (padded) contact time, s
 
 
-@functools.lru_cache(maxsize=16384)
+@functools.lru_cache(maxsize=1024)  # the window's flights (2 a pair, each grid speed)
 def flight_velocities(
     z_o: float, z_i: float, dt: float, g: float, v_t: float
 ) -> tuple[float, float]:
@@ -139,7 +139,7 @@ def true_integral(f: Flights, v_t: float, m_b: float, g: float) -> float:
     return m_b * (v_o - v_i) + m_b * g * f.contact
 
 
-@functools.lru_cache(maxsize=4096)
+@functools.lru_cache(maxsize=64)  # the window's pairs (20): more only held memory
 def grid_row(f: Flights, grid: tuple[float, ...], m_b: float, g: float) -> FloatArray:
     """:func:`true_integral` of one pair for every terminal speed of ``grid``; cached: a
     pair stays in the window for many bounces, so its row is computed once (read-only:
