@@ -15,19 +15,23 @@ the plant recomputes the rest under that plan, so both paths see the same sample
 
 from __future__ import annotations
 
+import math
 from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Any
+from time import perf_counter_ns
+from typing import Any, cast
 
 import numpy as np
 
 from app.bounce.bouncer import BounceParams, Bouncer
 from app.bounce.calibration import OnlineCalibration
 from app.bounce.events import BouncerEvent
+from app.bounce.impacts import DetectorOutput, DetectorState, ImpactDetector
 from app.estimation import PlatformEstimator, estimator_for
 from app.plant import Fault, Plant, PlatformStates, SampleBatch, SetpointHorizon
 from app.plants import implied_by_mode, implied_controller, make_plant, plant_for_mode
 from app.station.guard import GuardState, SetpointGuard, state_before
+from app.station.timing import COMMAND, DETECTION, GUARD, PLANNING, READ, SENSING, PhaseClock
 
 
 @dataclass(frozen=True, slots=True)
@@ -40,6 +44,28 @@ class LoopTick:
     faults: tuple[Fault, ...]
     plan: SetpointHorizon | None = None
     """The guarded plan issued in this iteration, if any."""
+
+
+class _TimedDetector:
+    """The bouncer's impact detector with its time kept (``ns``, summed over the calls of
+    one bouncer step): the rest of the bouncer's step is its planning."""
+
+    __slots__ = ("inner", "ns")
+
+    def __init__(self, inner: ImpactDetector) -> None:
+        self.inner = inner
+        self.ns = 0
+
+    def step(
+        self, state: DetectorState, states: PlatformStates, start: int = 0, stop: int | None = None
+    ) -> DetectorOutput:
+        t0 = perf_counter_ns()
+        out = self.inner.step(state, states, start, stop)
+        self.ns += perf_counter_ns() - t0
+        return out
+
+    def __getattr__(self, name: str) -> Any:
+        return getattr(self.inner, name)
 
 
 class ControlLoop:
@@ -78,6 +104,13 @@ class ControlLoop:
         self._hint: float | None = None
         self._t = 0.0
         self._drop_height: float | None = None
+        self.phases = PhaseClock()
+        """Where each step's time goes (read, sensing, detection, planning, guard,
+        command); the station's runtime adds its own blocks and ends each tick."""
+        self._timed: _TimedDetector | None = None
+        self._ramp: _StopRamp | None = None
+        """The stop's ramp being guarded a chunk a tick (live, a plant stepped a tick at
+        a time)."""
 
     @property
     def t(self) -> float:
@@ -91,6 +124,7 @@ class ControlLoop:
     # --- operator actions, applied between iterations -------------------------------
     def arm(self, drop_height: float) -> None:
         """Get ready for a ball released from ``drop_height`` above the neutral platform."""
+        self._finish_ramp()
         self._drop_height = drop_height
         self.bouncer.arm(drop_height)
         if self.calibration is not None:
@@ -138,11 +172,49 @@ class ControlLoop:
         return self.bouncer.phase
 
     def stop(self) -> None:
-        """Controller idle, platform ramped back to neutral."""
+        """Controller idle, platform ramped back to neutral. Live on a plant stepped a
+        tick at a time (the lumped simulator, the robot), the ramp is guarded
+        ``STOP_CHUNK`` samples a tick, each chunk sent well before it is due: the guard's
+        sequential limiter over a whole ramp from a moving platform (400 samples) took a
+        tick of ~10 ms; headless, and on a lookahead simulator, whole."""
         self.bouncer.disarm()
         self._drop_height = None
         tick = self.plant.spec.tick
-        self._send(self.guard.ramp_to_neutral(self._guard_state_at(self._t + tick)))
+        start = self._guard_state_at(self._t + tick)
+        finite = np.isfinite(start.pose).all() and np.isfinite(start.velocity).all()
+        if self.plant.spec.lookahead or not finite:
+            self._ramp = None
+            self._send(self.guard.ramp_to_neutral(start))
+            return
+        self._ramp = _StopRamp(neutral_request(start, self.guard, tick), start)
+        self._ramp_chunk()
+
+    def _ramp_chunk(self) -> None:
+        """The next chunk of the stop's ramp guarded from where the last one ended, and
+        sent (the plan so far: the chunks before it, then it)."""
+        ramp = self._ramp
+        if ramp is None:
+            return
+        req, i = ramp.request, ramp.next
+        j = min(len(req), i + STOP_CHUNK)
+        t0 = perf_counter_ns()
+        out = self.guard.apply(SetpointHorizon(req.t[i:j], req.pose[i:j]), ramp.state)
+        self.phases.add(GUARD, perf_counter_ns() - t0)
+        guarded = out.horizon
+        if self._plan is not None and i > 0:
+            before = self._plan.slice(-math.inf, float(req.t[i]) - 0.5 * self.plant.spec.tick)
+            guarded = _joined(before, guarded)
+        ramp.next, ramp.state = j, _state_at(out.horizon, j - i - 1, ramp.state)
+        if j >= len(req):
+            self._ramp = None
+        t1 = perf_counter_ns()
+        self._plan = guarded
+        if self.plant.spec.horizon is None:
+            self.plant.command(out.horizon)
+            self._guard_state = out.state
+        else:
+            self._send_window()
+        self.phases.add(COMMAND, perf_counter_ns() - t1)
 
     def reset(self) -> None:
         """Plant and controller back to the start: the plant's clock restarts, so the
@@ -155,6 +227,7 @@ class ControlLoop:
         self.plant.reset()
         self._guard_state = GuardState.at_rest()
         self._plan = None
+        self._ramp = None
         self._plan_start = self._guard_state
         self._hint = None
         self._t = 0.0
@@ -164,6 +237,7 @@ class ControlLoop:
     # --- the iteration ----------------------------------------------------------------
     def step(self) -> LoopTick:
         spec = self.plant.spec
+        ph = self.phases
         hint = self._hint
         if hint is not None and hint < self._t + spec.tick:
             hint = None  # a stale expectation: let the plant take its default chunk
@@ -172,14 +246,23 @@ class ControlLoop:
             hint = self._paced_until if hint is None else min(hint, self._paced_until)
             if hint < self._t + 0.5 * spec.tick:
                 hint = self._t + spec.tick
+        t0 = perf_counter_ns()
         batch = self.plant.read(until=hint if spec.lookahead else None)
+        t1 = perf_counter_ns()
+        ph.add(READ, t1 - t0)
         if len(batch) == 0:
             empty = PlatformStates(batch.t, batch.q, batch.qd, batch.tau)
             return LoopTick(batch, empty, (), batch.faults)
         states = self.estimator(batch)
+        t2 = perf_counter_ns()
+        ph.add(SENSING, t2 - t1)
+        timed = self._timed_detector()
         out = self.bouncer.step(states)
         if self.calibration is not None and out.events:
             self.calibration.observe(out.events, self.bouncer)
+        t3 = perf_counter_ns()
+        ph.add(DETECTION, timed.ns)
+        ph.add(PLANNING, t3 - t2 - timed.ns)
         if out.consumed < len(batch):
             batch = batch.head(out.consumed)
             states = PlatformStates(
@@ -193,22 +276,50 @@ class ControlLoop:
         faults = batch.faults
         sent: SetpointHorizon | None = None
         if out.plan is not None and len(out.plan):
+            self._ramp = None  # a new plan replaces the stop's ramp
             faults = faults + self._send(out.plan)
             sent = self._plan
+        elif self._ramp is not None:
+            if self._ramp.fresh:
+                self._ramp.fresh = False  # its first chunk went with the stop
+            else:
+                self._ramp_chunk()
         elif spec.horizon is not None and self._plan is not None:
+            t4 = perf_counter_ns()
             self._send_window()
+            ph.add(COMMAND, perf_counter_ns() - t4)
         return LoopTick(batch, states, tuple(out.events), faults, sent)
+
+    def _finish_ramp(self) -> None:
+        """The rest of a stop's ramp guarded now (a new run starts from its end)."""
+        while self._ramp is not None:
+            self._ramp_chunk()
+
+    def _timed_detector(self) -> _TimedDetector:
+        """The current bouncer's detector, timed (a new bouncer gets it timed anew)."""
+        det = self.bouncer.detector
+        timed = self._timed
+        if timed is None or det is not timed:
+            inner = det.inner if isinstance(det, _TimedDetector) else det
+            timed = self._timed = _TimedDetector(inner)
+            self.bouncer.detector = cast(ImpactDetector, timed)
+        timed.ns = 0
+        return timed
 
     def _send(self, plan: SetpointHorizon) -> tuple[Fault, ...]:
         """Guard a new plan, keep it, and send it (whole, or its first window)."""
+        t0 = perf_counter_ns()
         start = self._guard_state_at(float(plan.t[0]))
         result = self.guard.apply(plan, start)
         self._plan, self._plan_start = result.horizon, start
+        t1 = perf_counter_ns()
+        self.phases.add(GUARD, t1 - t0)
         if self.plant.spec.horizon is None:
             self.plant.command(result.horizon)
             self._guard_state = result.state
         else:
             self._send_window()
+        self.phases.add(COMMAND, perf_counter_ns() - t1)
         return result.faults
 
     def _guard_state_at(self, t0: float) -> GuardState:
@@ -229,6 +340,52 @@ class ControlLoop:
         window = plan.slice(self._t + 0.5 * spec.tick, self._t + spec.horizon)
         if len(window):
             self.plant.command(window)
+
+
+STOP_CHUNK = 10
+"""Samples of a stop's ramp guarded in one tick (about 0.3 ms where the limiter works
+sample by sample): 10 ms of ramp, sent 9 ticks before the next chunk is due."""
+
+
+@dataclass(slots=True)
+class _StopRamp:
+    """A stop's ramp to neutral as asked (``request``), guarded up to sample ``next``,
+    the guard's output there being ``state``."""
+
+    request: SetpointHorizon
+    state: GuardState
+    next: int = 0
+    fresh: bool = True
+
+
+def neutral_request(state: GuardState, guard: SetpointGuard, tick: float) -> SetpointHorizon:
+    """The ramp to neutral :meth:`SetpointGuard.ramp_to_neutral` limits, as asked: a
+    smoothstep from ``state``'s pose at 0.05 m/s (or the velocity limit), one sample a
+    tick, ending at rest at neutral."""
+    pose0 = state.pose
+    speed = min(0.05, guard.limits.velocity)
+    steps = max(1, int(np.ceil(float(np.linalg.norm(pose0)) / (speed * tick))))
+    s = np.linspace(0.0, 1.0, steps + 1)[1:]
+    smooth = s * s * (3.0 - 2.0 * s)  # zero velocity at both ends
+    t = state.t + tick * np.arange(1, steps + 1, dtype=np.float64)
+    return SetpointHorizon(t, pose0[None, :] * (1.0 - smooth[:, None]))
+
+
+def _state_at(h: SetpointHorizon, k: int, before: GuardState) -> GuardState:
+    """The guarded horizon's sample ``k`` with its rates ``(p[k] - p[k-1]) / h[k]``
+    (moving: a chunk of a ramp continues from it)."""
+    p_prev = h.pose[k - 1] if k > 0 else before.pose
+    t_prev = float(h.t[k - 1]) if k > 0 else before.t
+    return GuardState(float(h.t[k]), h.pose[k].copy(), (h.pose[k] - p_prev) / (h.t[k] - t_prev))
+
+
+def _joined(a: SetpointHorizon, b: SetpointHorizon) -> SetpointHorizon:
+    """``a``'s setpoints, then ``b``'s (rates kept where both have them)."""
+    if not len(a):
+        return b
+    both = len(a.twist) and len(b.twist)
+    tw = np.concatenate((a.twist, b.twist)) if both else np.zeros((0, 6))
+    return SetpointHorizon(np.concatenate((a.t, b.t)), np.concatenate((a.pose, b.pose)), tw)
 
 
 def build_loop(

@@ -25,7 +25,13 @@ from typing import Any
 
 from app.bounce.events import Apex, BounceEstimate, BouncerEvent, Impact, Lost
 from app.plant import Fault, LinkStats, PacedPlant, PlantSpec
-from app.realtime import hold_cpu_wake_latency, request_fifo
+from app.realtime import (
+    ChosenCollections,
+    hold_cpu_wake_latency,
+    lock_memory,
+    quiet_collector,
+    request_fifo,
+)
 from app.recording.live import LiveRecorder, RecordingPlan
 from app.station.attract import AttractMode, AttractPlan
 from app.station.contracts import (
@@ -49,7 +55,7 @@ from app.station.state import (
     StationState,
 )
 from app.station.telemetry import Snapshot, Telemetry, event_record, jsonable, numbers
-from app.station.timing import PeriodStats, TickRecord
+from app.station.timing import PUBLISH, REQUESTS, PeriodStats, PhaseClock, TickRecord
 
 RESET_ANSWER_S = 0.5
 """A reset is answered once the plant's next samples show no error; none this long after
@@ -131,6 +137,12 @@ class StationRuntime:
         self.force_trace = self.telemetry.force_trace
 
         self._times = TickRecord()
+        clock = getattr(loop, "phases", None)
+        if isinstance(clock, PhaseClock):  # the control loop's blocks and the runtime's
+            self._times.phases = clock
+        self._work_ns = 0  # this tick's requests and control loop
+        self._collections: ChosenCollections | None = None
+        self.memory = "as the OS sets it"
         self.scheduling = "not started"
 
         self._thread: threading.Thread | None = None
@@ -165,7 +177,11 @@ class StationRuntime:
         return self.telemetry.apex_history()
 
     def period_stats(self) -> PeriodStats:
-        return self._times.stats(self.scheduling)
+        if self._collections is not None:
+            return self._times.stats(
+                self.scheduling, f"{self.memory}; {self._collections.describe()}"
+            )
+        return self._times.stats(self.scheduling, self.memory)
 
     def reset_stats(self) -> None:
         """Forget the recorded periods (a benchmark starts its window here)."""
@@ -173,7 +189,11 @@ class StationRuntime:
 
     def run_here(self) -> None:
         """Run the paced loop in the calling thread until :meth:`request_stop` (the loop
-        process runs it in its main thread, so that no other Python thread shares it)."""
+        process runs it in its main thread, so that no other Python thread shares it),
+        its memory locked and the collector out of the ticks (:mod:`app.realtime`)."""
+        _, locked = lock_memory() if self._realtime else (False, "memory not locked")
+        self.memory = f"{locked}; {quiet_collector()}"
+        self._collections = ChosenCollections()
         self._running.set()
         self._run()
 
@@ -236,12 +256,12 @@ class StationRuntime:
         while self._running.is_set():
             pacer.begin()
             self.tick_once()
-            mid = time.perf_counter_ns()
-            if self._on_tick is not None:
-                self._on_tick(self)
+            mid = pacer.start + self._work_ns  # its requests and control loop done
             behind = pacer.end(mid, self._plant_time, self._state, self._startup.active)
             if behind:
                 self._note(late_fault(behind, self._plant_paces, self.period_s))
+            if self._collections is not None and self._state is StationState.IDLE:
+                self._collections.maybe()  # nothing at stake: the rare cycle freed
             pacer.wait()
 
     def _skip_backlog(self) -> None:
@@ -251,8 +271,12 @@ class StationRuntime:
 
     def tick_once(self) -> None:
         """One tick: apply queued requests, step the control loop, take its events and
-        faults, run attract mode, publish the snapshot."""
+        faults, run attract mode, publish the snapshot (and ``on_tick``); each block's
+        time goes to the tick's :class:`PhaseClock`."""
+        phases = self._times.phases
+        t0 = time.perf_counter_ns()
         self._apply_requests()
+        phases.add(REQUESTS, time.perf_counter_ns() - t0)
         try:
             tick = self.loop.step()
         except Exception as exc:  # a bug below the loop: a fault, and the loop goes on
@@ -261,14 +285,23 @@ class StationRuntime:
                 traceback.print_exc()
             self._fault(Fault("loop.exception", f"control loop: {type(exc).__name__}: {exc}"))
         self._ticks += 1
+        t1 = time.perf_counter_ns()
         if tick is not None:
             self._take_tick(tick)
             self._check_controller()
         self._answer_resets(tick)
-        self._attract()
+        t2 = time.perf_counter_ns()
+        self._attract()  # attract mode's actions are requests too
+        t3 = time.perf_counter_ns()
+        phases.add(REQUESTS, t3 - t2)
+        self._work_ns = t3 - t0 - (t2 - t1)
         if self._ticks % self._snapshot_every == 0 or self._dirty:
             self._snapshot = self._make_snapshot()
             self._dirty = False
+        if self._on_tick is not None:
+            self._on_tick(self)
+        phases.add(PUBLISH, time.perf_counter_ns() - t3 + t2 - t1)
+        phases.end_tick()
 
     def _apply_requests(self) -> None:
         while True:
@@ -555,9 +588,9 @@ class StationRuntime:
             self.loop.stop()
             self._set_state(StationState.STOPPED)
         if self._state in (StationState.LOST, StationState.STOPPED):
-            # Between demo runs the platform only returns to neutral: the next drop
-            # places the ball again, and the plant keeps its clock (no full reset).
-            self.loop.stop()
+            # Between demo runs the platform only returns to neutral (on its way already:
+            # each way into lost or stopped sent it; a second ramp cost a tick ~10 ms):
+            # the next drop places the ball again, the plant keeps its clock (no reset).
             self._set_state(StationState.IDLE)
         self._restore_settings()
         self._event("attract", {"active": False})

@@ -24,6 +24,11 @@ class LatencyHistogram:
         self.sum_ns = 0
         self.max_ns = 0
 
+    def clear(self) -> None:
+        """Empty it, in place (no new buffer)."""
+        self.bins[:] = 0
+        self.count = self.sum_ns = self.max_ns = 0
+
     def add(self, ns: int) -> None:
         self.bins[min(ns // self.BIN_NS, self.BINS - 1)] += 1
         self.count += 1
@@ -36,10 +41,79 @@ class LatencyHistogram:
 
     def percentile_ms(self, q: float) -> float:
         """Upper edge of the bin holding the q-th percentile (at most 10 µs high)."""
+        return self.percentiles_ms((q,))[0]
+
+    def percentiles_ms(self, qs: tuple[float, ...]) -> tuple[float, ...]:
+        """:meth:`percentile_ms` of each of ``qs``, from one cumulative sum (10 us)."""
         if not self.count:
-            return 0.0
-        k = int(np.searchsorted(np.cumsum(self.bins), q / 100.0 * self.count))
-        return min((k + 1) * self.BIN_NS, max(self.max_ns, 1)) / 1e6
+            return (0.0,) * len(qs)
+        cum = np.cumsum(self.bins)
+        top = max(self.max_ns, 1)
+        ks = np.searchsorted(cum, [q / 100.0 * self.count for q in qs])
+        return tuple(min((int(k) + 1) * self.BIN_NS, top) / 1e6 for k in ks)
+
+
+PHASES = (
+    "requests",
+    "read",
+    "sensing",
+    "detection",
+    "planning",
+    "guard",
+    "command",
+    "publish",
+)
+"""The blocks of a tick, in order: the operator's requests applied, the plant's samples
+read, sensed (wrench, pose), the impact detector, the bouncer's planning (estimators, law,
+trajectory), the setpoint guard, the plan sent to the plant, and the publishing (events,
+telemetry buffers, snapshot, the loop process's frames)."""
+(REQUESTS, READ, SENSING, DETECTION, PLANNING, GUARD, COMMAND, PUBLISH) = range(len(PHASES))
+
+
+@dataclass(frozen=True, slots=True)
+class PhaseStats:
+    """One block's time per tick over the window (ms): every tick counts, 0 where the
+    block did not run."""
+
+    name: str
+    p50_ms: float
+    p99_ms: float
+    max_ms: float
+
+
+class PhaseClock:
+    """Where a tick's time goes: the loop stamps ``time.perf_counter_ns()`` around each
+    block and adds the difference with :meth:`add`; :meth:`end_tick` puts this tick's
+    sums into one preallocated :class:`LatencyHistogram` per block of :data:`PHASES`.
+    Nothing is allocated per tick but the integers themselves (which the cyclic GC does
+    not track)."""
+
+    __slots__ = ("_ns", "hist")
+
+    def __init__(self) -> None:
+        self.hist = tuple(LatencyHistogram() for _ in PHASES)
+        self._ns = [0] * len(PHASES)
+
+    def add(self, phase: int, ns: int) -> None:
+        self._ns[phase] += ns
+
+    def end_tick(self) -> None:
+        ns = self._ns
+        for i, h in enumerate(self.hist):
+            h.add(ns[i])
+            ns[i] = 0
+
+    def reset(self) -> None:
+        """Start a new window (a tick in progress keeps its sums)."""
+        for h in self.hist:
+            h.clear()
+
+    def stats(self) -> tuple[PhaseStats, ...]:
+        out = []
+        for name, h in zip(PHASES, self.hist, strict=True):
+            p50, p99 = h.percentiles_ms((50.0, 99.0))
+            out.append(PhaseStats(name, p50, p99, h.max_ns / 1e6))
+        return tuple(out)
 
 
 SLOW_TICK_NS = 5_000_000  # a tick (or a gap between ticks) over 5 ms is recorded
@@ -51,7 +125,7 @@ class SlowTick:
 
     plant_time: float
     total_ms: float
-    tick_ms: float  # of which tick_once (requests, control loop, snapshot)
+    tick_ms: float  # of which the tick's own work (requests to publishing)
     gap_ms: float  # from the end of the previous tick to the start of this one
     state: str
 
@@ -71,6 +145,12 @@ class PeriodStats:
     scheduling: str
     slow: tuple[SlowTick, ...] = ()
     """The most recent slow ticks (diagnosis)."""
+    compute_max_ms: float = 0.0
+    """The longest compute of one tick."""
+    phases: tuple[PhaseStats, ...] = ()
+    """Where the ticks' time went, a block of :data:`PHASES` each."""
+    memory: str = ""
+    """How the loop process's memory is held (locked, or why not; the collector)."""
 
 
 class TickRecord:
@@ -80,25 +160,33 @@ class TickRecord:
 
     def __init__(self) -> None:
         self.slow: deque[SlowTick] = deque(maxlen=20)
-        self.reset()
-
-    def reset(self) -> None:
-        """Start a new window."""
+        self.phases = PhaseClock()
         self.periods = LatencyHistogram()
         self.compute = LatencyHistogram()
         self.overruns = 0
+
+    def reset(self) -> None:
+        """Start a new window."""
+        self.periods.clear()
+        self.compute.clear()
+        self.phases.reset()
+        self.overruns = 0
         self.slow.clear()
 
-    def stats(self, scheduling: str) -> PeriodStats:
+    def stats(self, scheduling: str, memory: str = "") -> PeriodStats:
         p, c = self.periods, self.compute
+        p50, p99 = p.percentiles_ms((50.0, 99.0))
         return PeriodStats(
             p.count,
             p.mean_ms(),
-            p.percentile_ms(50),
-            p.percentile_ms(99),
+            p50,
+            p99,
             p.max_ns / 1e6,
             self.overruns,
             c.percentile_ms(99),
             scheduling,
             tuple(self.slow),
+            c.max_ns / 1e6,
+            self.phases.stats(),
+            memory,
         )
