@@ -73,12 +73,13 @@ def test_ball_swap_parameters() -> None:
     hexapod = plant_params("hexapod", world, {"ball": "tube"}, seed=3)
     assert hexapod["impulse_gain"] == FAULTS["impulse_gain"]
     assert hexapod["latency"] == FAULTS["latency"] and "tube_mass" not in hexapod
+    assert hexapod["ball_draw"] == 0 and "ball_mass" not in hexapod
 
 
 def _figures(out: dict[str, object]) -> dict[str, object]:
-    return {k: v for k, v in out.items() if k not in ("wall_seconds", "rss_mb")} | {
-        "simulated_hours_per_wall_hour": None
-    }
+    timing = ("wall_seconds", "rss_mb", "cpu_seconds")
+    rates = ("simulated_hours_per_wall_hour", "simulated_hours_per_cpu_hour")
+    return {k: v for k, v in out.items() if k not in timing + rates}
 
 
 def test_short_day_on_the_lumped_plant_is_sane_and_reproducible() -> None:

@@ -33,7 +33,7 @@ import numpy as np
 import psutil
 
 from app.estimation import estimator_for
-from app.headless.soak_script import Run, ScriptParams, World, day_script
+from app.headless.soak_script import Run, ScriptParams, World, day_runs
 from app.plant import Plant
 from app.plants import make_plant, params_model, plant_for_mode
 from app.station.guard import SetpointGuard
@@ -64,16 +64,16 @@ def contact_damping(cor: float, k: float, m: float) -> float:
 
 def plant_params(plant: str, world: World, base: dict[str, Any], seed: int) -> dict[str, Any]:
     """The plant's parameters for ``world``: the ball (the lumped models: ``m_b`` and the
-    contact damping for its COR; the T-Flex: ``ball_mass``/``ball_cor`` where its
-    parameters have them) and the faults its parameters know."""
+    contact damping for its COR; the T-Flex: ball ``draw`` of its seed's world) and the
+    faults its parameters know."""
     fields = frozenset(params_model(plant).model_fields)
     out = dict(base)
     if "m_b" in fields:
         k = float(out.get("k_c", params_model(plant).model_fields["k_c"].default))
         out["m_b"] = world.m_b
         out["d_c"] = round(contact_damping(world.cor, k, world.m_b), 4)
-    if "ball_mass" in fields and "ball_cor" in fields:
-        out["ball_mass"], out["ball_cor"] = world.m_b, world.cor
+    if "ball_draw" in fields:
+        out["ball_draw"] = world.draw  # the T-Flex's world draws its own balls
     if "seed" in fields:
         out.setdefault("seed", seed)
     for name in ("impulse_gain", "tube_mass", "model_drift", "latency"):
@@ -103,6 +103,8 @@ class DayRecord:
     """(t, apex, reference, settled)"""
     gains: list[tuple[float, float, float]] = field(default_factory=list)
     """(t, impulse gain in use, filtered COR) at each bounce estimate"""
+    gain_errors: list[float] = field(default_factory=list)
+    """the gain in use over the plant's true gain, less 1, at each bounce estimate"""
     events: list[tuple[float, str]] = field(default_factory=list)
     losses: list[tuple[float, str]] = field(default_factory=list)
     faults: Counter[str] = field(default_factory=Counter)
@@ -123,7 +125,10 @@ class Soak:
         plant: str = "lumped",
         seed: int = 0,
         script: ScriptParams | None = None,
+        base: dict[str, Any] | None = None,
     ) -> None:
+        """``base``: plant parameters the day starts from (e.g. the T-Flex's
+        ``profile``); the ball and the faults are the script's."""
         if plant not in SOAK_PLANTS:
             raise ValueError(f"unknown soak plant {plant!r}; known: {', '.join(SOAK_PLANTS)}")
         if not 0 < hours <= 24:
@@ -133,21 +138,21 @@ class Soak:
         self.lookahead = pace is not None
         self.world = World()
         self._mode = "1d"
-        self.base: dict[str, Any] = {"ball": "tube"} if plant == "hexapod" else {}
+        self.base: dict[str, Any] = dict(base or {})
         self.loop: ControlLoop = build_loop(plant, plant_params=self._params("1d"), pace=pace)
         spec = self.loop.plant.spec
         self.runtime = StationRuntime(self.loop, spec, period_s=self.period, realtime=False)
         lim = self.runtime.limits
         two_d = "2d" in lim.modes or plant == "lumped"
         faults = bool({"impulse_gain", "latency"} & set(params_model(plant).model_fields))
-        self.script = day_script(
-            hours * 2.0,
+        self.script = day_runs(
             seed,
             reference_range=(lim.reference_min, lim.reference_max),
             two_d=two_d,
             faults=faults,
             params=script,
         )
+        """the day's runs, drawn as they are played (a run lost early takes less time)"""
         self.rec = DayRecord()
         self._seq = 0
         self._day_base = 0.0
@@ -157,6 +162,9 @@ class Soak:
         self._since_change = 0
         self._next_rss = 0.0
         self.wall = 0.0
+        self.cpu = 0.0
+        """the process's CPU seconds for the day: on a shared machine the wall time is
+        the load's, the CPU time the soak's own"""
 
     # ---- the plant and the clock ---------------------------------------------------
     def _params(self, mode: str) -> dict[str, Any]:
@@ -235,6 +243,14 @@ class Soak:
             e = r.get("e")
             gain = self.loop.bouncer.forward.gain
             rec.gains.append((self.t, gain, float(e) if e is not None else math.nan))
+            rec.gain_errors.append(gain / self._true_gain() - 1.0)
+
+    def _true_gain(self) -> float:
+        """The plant's true impulse gain: the fault's where it is on, else 1 (the lumped
+        models' impulses are exact up to the force sampling)."""
+        known = params_model(plant_for_mode(self.plant, self._mode)).model_fields
+        on = self.world.fault_params(frozenset(known))
+        return float(on.get("impulse_gain", 1.0))
 
     # ---- one run -----------------------------------------------------------------------
     def _settings(self, run: Run, reference: float) -> OperatorSettings:
@@ -250,8 +266,13 @@ class Soak:
                     f"{name} {'on' if name in run.world.faults else 'off'}" for name in run.toggled
                 )
                 self.rec.events.append((self.t, what.strip()))
+            swap_only = run.mode == self._mode and run.world.faults == self.world.faults
             self.world, self._mode = run.world, run.mode
-            self._install(run.mode)
+            swap = getattr(self.loop.plant, "swap_ball", None)
+            if swap_only and swap is not None:
+                swap(run.world.draw)  # the plant's own ball swap, between runs
+            else:
+                self._install(run.mode)
         self._submit(Request(Action.SETTINGS, self._settings(run, run.reference)))
         self._submit(Request(Action.ARM))
         self._submit(Request(Action.DROP))
@@ -291,7 +312,7 @@ class Soak:
     def run(self, progress: Callable[[Soak], None] | None = None) -> dict[str, Any]:
         """Play the script until the day's simulated hours are done; the summary."""
         t_day = self.hours * 3600.0
-        w0 = time.perf_counter()
+        w0, c0 = time.perf_counter(), time.process_time()
         self._tick()
         for run in self.script:
             if self.t >= t_day:
@@ -305,6 +326,7 @@ class Soak:
             if progress is not None:
                 progress(self)
         self.wall = time.perf_counter() - w0
+        self.cpu = time.process_time() - c0
         self.runtime.close()
         return summary(self)
 
@@ -355,9 +377,12 @@ def summary(s: Soak) -> dict[str, Any]:
         "saturated_bounces": rec.saturated,
         "faults": dict(sorted(rec.faults.items())),
         "impulse_gain": _spread([g for _, g, _ in rec.gains]),
+        "impulse_gain_rel_error": _spread(rec.gain_errors),
         "cor_estimate": _spread([e for _, _, e in rec.gains]),
         "calibration_recoveries": cal.recoveries if cal is not None else None,
         "rss_mb": _rss(rec),
         "wall_seconds": s.wall,
         "simulated_hours_per_wall_hour": sim_h / (s.wall / 3600.0) if s.wall > 0 else None,
+        "cpu_seconds": s.cpu,
+        "simulated_hours_per_cpu_hour": sim_h / (s.cpu / 3600.0) if s.cpu > 0 else None,
     }

@@ -10,11 +10,12 @@ and plant faults switched on or off (impulse gain 0.69, tube mass, force drift, 
 the simulated T-Flex's fault parameters, ``sim.hexapod_params``). A plant without a fault
 parameter (the lumped models) keeps only the ball swaps.
 
-Pure: :func:`day_script` depends on its arguments alone (``numpy.random.default_rng``).
+Pure: :func:`day_runs` depends on its arguments alone (``numpy.random.default_rng``).
 """
 
 from __future__ import annotations
 
+from collections.abc import Iterator
 from dataclasses import dataclass, field
 from typing import Any, Literal
 
@@ -50,6 +51,9 @@ class World:
     m_b: float = 0.057
     cor: float = 0.75
     faults: tuple[str, ...] = ()
+    draw: int = 0
+    """the ball's number in the day (a plant that draws its own balls, the T-Flex's
+    realistic world, takes ball ``draw`` of its seed instead of ``m_b`` and ``cor``)"""
 
     def fault_params(self, known: frozenset[str]) -> dict[str, Any]:
         """The 'on' faults' plant parameters, for a plant whose parameters are ``known``."""
@@ -100,49 +104,44 @@ def _world(rng: np.random.Generator, w: World, p: ScriptParams, faults: bool) ->
             round(float(rng.uniform(*BALL_MASS_RANGE)), 5),
             round(float(rng.uniform(*BALL_COR_RANGE)), 3),
             w.faults,
+            w.draw + 1,
         )
     if faults and rng.random() < p.p_toggle:
         name = str(rng.choice(sorted(FAULTS)))
         on = set(w.faults) ^ {name}
-        w = World(w.m_b, w.cor, tuple(sorted(on)))
+        w = World(w.m_b, w.cor, tuple(sorted(on)), w.draw)
     return w
 
 
-def day_script(
-    hours: float,
+def day_runs(
     seed: int,
     *,
     reference_range: tuple[float, float] = REFERENCE_RANGE,
     two_d: bool = True,
     faults: bool = True,
     params: ScriptParams | None = None,
-) -> list[Run]:
-    """The runs of a day of ``hours`` simulated hours (their idle and run times add up to
-    at least that), drawn from ``seed``. ``reference_range``: the day's range clipped to
-    the plant's operator range; ``two_d``: the plant offers 2D; ``faults``: it has fault
-    parameters."""
-    if not hours > 0:
-        raise ValueError(f"hours must be positive, got {hours}")
-    lo, hi = (
-        max(REFERENCE_RANGE[0], reference_range[0]),
-        min(REFERENCE_RANGE[1], reference_range[1]),
-    )
+) -> Iterator[Run]:
+    """The day's runs one after another, without end, drawn from ``seed``.
+    ``reference_range``: the day's range clipped to the plant's operator range;
+    ``two_d``: the plant offers 2D; ``faults``: it has fault parameters."""
+    lo = max(REFERENCE_RANGE[0], reference_range[0])
+    hi = min(REFERENCE_RANGE[1], reference_range[1])
     if not lo < hi:
         raise ValueError(f"reference range {reference_range} leaves none of {REFERENCE_RANGE}")
     p = params or ScriptParams()
     rng = np.random.default_rng(seed)
-    runs: list[Run] = []
     world = World()
-    total = 0.0
-    while total < hours * 3600.0:
-        new = _world(rng, world, p, faults) if runs else world
+    first = True
+    while True:
+        new = world if first else _world(rng, world, p, faults)
+        first = False
         length = round(float(rng.uniform(*p.run_s)), 1)
         changes: list[tuple[float, float]] = []
         t = float(rng.uniform(*p.change_s))
         while t < length - 10.0:
             changes.append((round(t, 1), _reference(rng, lo, hi)))
             t += float(rng.uniform(*p.change_s))
-        run = Run(
+        yield Run(
             idle_s=round(float(rng.uniform(*p.idle_s)), 1),
             mode="2d" if two_d and rng.random() < p.p_2d else "1d",
             drop_height=float(rng.choice(PIN_HOLES)),
@@ -151,10 +150,22 @@ def day_script(
             changes=tuple(changes),
             end="estop" if rng.random() < p.p_estop else "stop",
             world=new,
-            swapped=(new.m_b, new.cor) != (world.m_b, world.cor),
+            swapped=new.draw != world.draw,
             toggled=tuple(sorted(set(new.faults) ^ set(world.faults))),
         )
-        runs.append(run)
         world = new
+
+
+def day_script(hours: float, seed: int, **kwargs: Any) -> list[Run]:
+    """The first runs of :func:`day_runs` whose idle and run times add up to at least
+    ``hours`` simulated hours (a day where every run goes to its end)."""
+    if not hours > 0:
+        raise ValueError(f"hours must be positive, got {hours}")
+    out: list[Run] = []
+    total = 0.0
+    for run in day_runs(seed, **kwargs):
+        if total >= hours * 3600.0:
+            break
+        out.append(run)
         total += run.idle_s + run.length_s
-    return runs
+    return out
