@@ -4,13 +4,16 @@ from __future__ import annotations
 
 from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Annotated, Any
+from typing import TYPE_CHECKING, Annotated
 
 from fastapi import Depends, Request
 
 from app.api.auth import Sessions
 from app.station.contracts import RuntimeView
 from app.station.settings import StationSettings
+
+if TYPE_CHECKING:
+    from app.api.telemetry import TelemetryHub
 
 
 @dataclass
@@ -25,7 +28,7 @@ class Station:
     """New at every start: a page that sees it change knows the station restarted."""
     scene_input: Callable[[], dict[str, int]] | None = None
     """What the scene's guard dropped from its clients (malformed, refused)."""
-    telemetry_hub: Any = None
+    telemetry_hub: TelemetryHub | None = None
     """The telemetry frames' builder (:class:`app.api.telemetry.TelemetryHub`), made by
     the first telemetry client."""
 

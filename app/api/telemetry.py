@@ -229,7 +229,7 @@ class TelemetryHub:
 
 
 def _hub(station: Station) -> TelemetryHub:
-    hub: TelemetryHub | None = getattr(station, "telemetry_hub", None)
+    hub = station.telemetry_hub
     if hub is None:
         s = station.settings
         hub = TelemetryHub(
