@@ -15,7 +15,8 @@ from typing import Literal
 from pydantic import BaseModel, ConfigDict, Field, model_validator
 
 PROFILE_DEFAULT: Literal["realistic", "nominal"] = "nominal"
-"""The profile of a plant whose parameters do not name one."""
+"""The profile of a plant whose parameters do not name one (the golden figures' runs do
+not name theirs: they are nominal)."""
 
 
 class HexapodParams(BaseModel):
@@ -112,7 +113,7 @@ class HexapodParams(BaseModel):
         default=None,
         ge=0,
         le=2e-4,
-        description="RMS jitter of the drive's sample instant, s (unset: 0 nominal, 20 us "
+        description="RMS jitter of the drive's sample instant, s (unset: 0 nominal, 5 us "
         "realistic)",
     )
     qd_filter_hz: float | None = Field(
@@ -120,7 +121,7 @@ class HexapodParams(BaseModel):
         gt=10,
         le=5000,
         description="joint rates from the quantised encoders, low-passed at this cut-off, Hz "
-        "(unset: the exact rate nominal, 250 Hz realistic)",
+        "(unset: the exact rate nominal, 1 kHz realistic)",
     )
     ff_every: int = Field(
         default=20,

@@ -11,15 +11,17 @@ swaying mass on the platform, is part of the MuJoCo model.)
 The drive's signals in a drawn world (:mod:`sim.hexapod_world`; the nominal plant reports
 the exact joint rate at the exact tick):
 
-- sample-time jitter: the encoders latch at ``t_j + eps_j`` (``eps`` N(0, sigma), clipped
-  at 3 sigma, a hash of (seed, tick) like the noise) while the sample says ``t_j``:
-  ``q_meas = Q(q(t_j) + eps_j qd(t_j))``, first order in ``eps`` (20 us against a 1 ms
-  tick); the torque's mean over the tick is left as it is;
-- joint rates as the drive computes them: backward differences of the quantised encoder
-  readings through a first-order low-pass at ``f_c``, discretised impulse-invariantly
-  (``y_j = a y_{j-1} + (1 - a) x_j``, ``a = exp(-2 pi f_c T)``) and kept as its FIR
-  truncation at ``a^K < 1e-9`` (K = 14 taps at 250 Hz), so a recomputed tick gets the same
-  rate. The rate lags the true one by ``T/2 + a T/(1 - a)`` (0.76 ms at 250 Hz).
+- joint rates as the drive computes them on its own clock: backward differences of its
+  quantised encoder readings through a first-order low-pass at ``f_c``, discretised
+  impulse-invariantly (``y_j = a y_{j-1} + (1 - a) x_j``, ``a = exp(-2 pi f_c T)``) and
+  kept as its FIR truncation at ``a^K < 1e-9`` (K = 4 taps at 1 kHz), so a recomputed tick
+  gets the same rate. The rate lags the true one by ``T/2 + a T/(1 - a)`` (0.5 ms plus
+  0.0019 ms at 1 kHz, 0.76 ms at 250 Hz);
+- sample-time jitter: the station's sample latches the drive's position and rate at
+  ``t_j + eps_j`` (``eps`` N(0, sigma), clipped at 3 sigma, a hash of (seed, tick) like
+  the noise) while it says ``t_j``: ``q_meas = Q(q(t_j) + eps_j qd(t_j))`` and the rate
+  moved by ``eps_j`` along its own slope, first order in ``eps`` (20 us against a 1 ms
+  tick); the torque's mean over the tick is left as it is.
 """
 
 from __future__ import annotations
@@ -141,33 +143,42 @@ class HexapodSensors:
         truth = Truth(s.ball_pos, s.ball_vel, s.contact, s.pose)
         return SampleBatch(t, q, qd, tau, faults, truth)
 
+    def _jitter(self, j: np.ndarray) -> FloatArray:
+        """The sample instants' offsets from their ticks, s, (n, 1)."""
+        eps = np.clip(hash_normal(self.params.seed, j, 1, JITTER_STREAM), -3.0, 3.0)
+        return np.asarray(eps * self.jitter)
+
+    def _quantise(self, q: FloatArray) -> FloatArray:
+        res = self.params.encoder_resolution
+        return np.asarray(np.round(q / res) * res) if res > 0 else q
+
     def encoders(self, s: TrueSamples) -> FloatArray:
         """The encoders' readings: latched at the jittered instant, quantised."""
-        p = self.params
-        q = s.q
-        if self.jitter > 0.0:
-            eps = np.clip(hash_normal(p.seed, s.j, 1, JITTER_STREAM), -3.0, 3.0) * self.jitter
-            q = q + eps * s.qd
-        if p.encoder_resolution > 0:
-            q = np.round(q / p.encoder_resolution) * p.encoder_resolution
-        return np.asarray(q)
+        q = s.q + self._jitter(s.j) * s.qd if self.jitter > 0.0 else s.q
+        return self._quantise(q)
 
     def drive_rate(self, s: TrueSamples, kept: TrueSamples) -> FloatArray:
-        """The drive's joint rate at each sample of ``s``: the low-passed backward
-        differences of the encoder readings at ticks ``j, j-1, ..., j-K`` (read in
-        ``kept``; before its first sample the first one, as a robot at rest)."""
+        """The drive's joint rate at each sample of ``s``: on the drive's own clock the
+        low-passed backward differences of its quantised encoder readings at ticks ``j,
+        j-1, ..., j-K`` (read in ``kept``; before its first sample the first one, as a
+        robot at rest), latched with the sample at the jittered instant (first order:
+        ``+ eps_j (r_j - r_{j-1}) / T``)."""
         taps = self.taps
         assert taps is not None
         src = TrueSamples.cat(kept, s) if len(kept) else s
         order = np.argsort(src.j, kind="stable")
         jj = src.j[order]
-        q_all = self.encoders(src)[order]
-        lags = np.arange(len(taps) + 1)
+        q_all = self._quantise(src.q[order])
+        lags = np.arange(len(taps) + 2)
         want = np.maximum(s.j[:, None] - lags[None, :], jj[0])
         idx = np.minimum(np.searchsorted(jj, want), len(jj) - 1)
-        qh = q_all[idx]  # (n, K + 1, 6): q_j, q_{j-1}, ...
+        qh = q_all[idx]  # (n, K + 2, 6): q_j, q_{j-1}, ...
         diff = (qh[:, :-1] - qh[:, 1:]) / self.params.tick
-        return np.asarray(np.einsum("k,nka->na", taps, diff))
+        rate = np.einsum("k,nka->na", taps, diff[:, :-1])
+        if self.jitter <= 0.0:
+            return np.asarray(rate)
+        before = np.einsum("k,nka->na", taps, diff[:, 1:])
+        return np.asarray(rate + self._jitter(s.j) * (rate - before) / self.params.tick)
 
     def faulty_tau(self, s: TrueSamples) -> FloatArray:
         """The drives' torque with the plant faults: the contact's effect scaled by

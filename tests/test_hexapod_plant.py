@@ -1,5 +1,6 @@
-"""The MuJoCo T-Flex plant: servo, sensors, ball, drag, the lookahead rewind, and each
-plant fault changing what it should and nothing else."""
+"""The MuJoCo T-Flex plant in its nominal profile (the controller's own model): servo,
+sensors, ball, drag, the lookahead rewind, and each plant fault changing what it should and
+nothing else. The drawn world: tests/test_hexapod_world.py."""
 
 from __future__ import annotations
 
@@ -29,7 +30,7 @@ def cat(batches: list[SampleBatch]) -> dict[str, np.ndarray]:
 def run(
     params: dict | None = None, T: float = 1.0, drop: float | None = None, chunk: float = 0.25
 ) -> tuple[dict[str, np.ndarray], HexapodPlant]:
-    plant = HexapodPlant(HexapodParams(**(params or {})), lookahead=True)
+    plant = HexapodPlant(HexapodParams(**{"profile": "nominal", **(params or {})}), lookahead=True)
     if drop is not None:
         plant.drop_ball(drop)
     bs = []
@@ -58,7 +59,7 @@ def nominal() -> dict[str, np.ndarray]:
 
 
 def test_is_a_plant_with_joint_sensing() -> None:
-    p = HexapodPlant()
+    p = HexapodPlant(HexapodParams(profile="nominal"))
     assert isinstance(p, Plant)
     assert p.spec.sensing == "joint" and p.spec.can_drop_ball
 
@@ -78,7 +79,7 @@ def test_model_matches_the_plant_at_rest() -> None:
 
 
 def test_known_static_load_recovered_from_the_torques() -> None:
-    plant = HexapodPlant(HexapodParams(**QUIET), lookahead=True)
+    plant = HexapodPlant(HexapodParams(profile="nominal", **QUIET), lookahead=True)
     sens = ActuatorWrenchSensing()
     s0 = sens(plant.read(until=0.199))
     w0 = s0.wrench[s0.t > 0.1].mean(0)
@@ -132,7 +133,7 @@ def test_air_drag_in_the_tube(extra_cd: float) -> None:
 
 
 def test_paced_and_lookahead_see_the_same_samples_after_a_rewind() -> None:
-    params = HexapodParams(seed=3)
+    params = HexapodParams(profile="nominal", seed=3)
     t0 = 0.3
     hz = SetpointHorizon(
         np.array([t0, 0.4, 0.5]),
@@ -207,7 +208,7 @@ def test_fault_tube_mass_is_an_unmodelled_load_the_tare_absorbs() -> None:
 def test_tare_removes_the_mounted_mass_under_acceleration() -> None:
     """A 0.3 kg tube on the platform moving at up to 7 m/s^2: the raw estimate shows
     m a (2 N), the tared one only the tube's sway."""
-    plant = HexapodPlant(HexapodParams(**QUIET, tube_mass=0.3), lookahead=True)
+    plant = HexapodPlant(HexapodParams(profile="nominal", **QUIET, tube_mass=0.3), lookahead=True)
     t = np.arange(0.2, 1.2, 0.001)
     pose = np.zeros((len(t), 6))
     pose[:, 2] = 0.02 * (1 - np.cos(2 * np.pi * 3 * (t - 0.2)))
@@ -223,7 +224,10 @@ def test_tare_removes_the_mounted_mass_under_acceleration() -> None:
 
 
 def test_bad_input_is_refused_and_changes_nothing() -> None:
-    a, b = HexapodPlant(HexapodParams(seed=1)), HexapodPlant(HexapodParams(seed=1))
+    a, b = (
+        HexapodPlant(HexapodParams(profile="nominal", seed=1)),
+        HexapodPlant(HexapodParams(profile="nominal", seed=1)),
+    )
     for bad in (-1.0, 0.0, 2.5, float("nan")):
         with pytest.raises(ValueError, match="drop height"):
             a.drop_ball(bad)
@@ -235,15 +239,15 @@ def test_bad_input_is_refused_and_changes_nothing() -> None:
             ra.truth.ball_pos, rb.truth.ball_pos
         )
     with pytest.raises(ValueError, match="multiple"):
-        HexapodPlant(HexapodParams(timestep=0.0007))
+        HexapodPlant(HexapodParams(profile="nominal", timestep=0.0007))
     with pytest.raises(pydantic.ValidationError):
-        HexapodParams(impulse_gain=0.0)
+        HexapodParams(profile="nominal", impulse_gain=0.0)
     with pytest.raises(pydantic.ValidationError):
-        HexapodParams(no_such_field=1.0)  # type: ignore[call-arg]
+        HexapodParams(profile="nominal", no_such_field=1.0)  # type: ignore[call-arg]
 
 
 def test_reset_returns_to_the_start() -> None:
-    p = HexapodPlant()
+    p = HexapodPlant(HexapodParams(profile="nominal"))
     first = p.read()
     p.drop_ball(0.5)
     for _ in range(50):
@@ -258,7 +262,9 @@ def test_open_plate_impact_location_from_the_moments() -> None:
     """A ball on the open plate at (40, -30) mm: the location from the sensed moments."""
     from app.tflex.dynamics import impact_location
 
-    plant = HexapodPlant(HexapodParams(ball="plate", torque_noise=0.0), lookahead=True)
+    plant = HexapodPlant(
+        HexapodParams(profile="nominal", ball="plate", torque_noise=0.0), lookahead=True
+    )
     sens = ActuatorWrenchSensing()
     sens(plant.read(until=0.1))
     plant.drop_ball(0.4, x=0.04, y=-0.03)
@@ -275,7 +281,7 @@ def test_open_plate_impact_location_from_the_moments() -> None:
 
 def test_servo_tracks_a_fast_motion_with_the_model_feedforward() -> None:
     """3 Hz, 40 mm peak to peak (7 m/s^2): the feedforward keeps the error to tens of um."""
-    plant = HexapodPlant(HexapodParams(), lookahead=True)
+    plant = HexapodPlant(HexapodParams(profile="nominal"), lookahead=True)
     t = np.arange(0.0, 1.0, 0.001)
     pose = np.zeros((len(t), 6))
     pose[:, 2] = 0.02 * (1 - np.cos(2 * np.pi * 3 * t))
@@ -288,12 +294,12 @@ def test_servo_tracks_a_fast_motion_with_the_model_feedforward() -> None:
 
 
 def test_late_setpoints_are_reported_not_silently_dropped() -> None:
-    paced = HexapodPlant()
+    paced = HexapodPlant(HexapodParams(profile="nominal"))
     for _ in range(20):
         paced.read()
     paced.command(SetpointHorizon(np.array([0.005, 0.05]), np.zeros((2, 6))))
     assert any(f.code == "command.late" for f in paced.read().faults)
-    ahead = HexapodPlant(HexapodParams(lookahead_max=0.1), lookahead=True)
+    ahead = HexapodPlant(HexapodParams(profile="nominal", lookahead_max=0.1), lookahead=True)
     for k in range(1, 5):
         ahead.read(until=0.1 * k)
     ahead.command(SetpointHorizon(np.array([0.01, 0.5]), np.zeros((2, 6))))
@@ -303,7 +309,7 @@ def test_late_setpoints_are_reported_not_silently_dropped() -> None:
 def test_sensing_follows_a_rewind_and_a_reset_like_one_fresh_stream() -> None:
     """Overlapping batches (a lookahead rewind) and a plant reset give the same states
     as a fresh block on the same samples."""
-    plant = HexapodPlant(HexapodParams(seed=5), lookahead=True)
+    plant = HexapodPlant(HexapodParams(profile="nominal", seed=5), lookahead=True)
     plant.drop_ball(0.3)
     a = plant.read(until=0.4)
     ref = ActuatorWrenchSensing()(a)
@@ -320,7 +326,7 @@ def test_sensing_follows_a_rewind_and_a_reset_like_one_fresh_stream() -> None:
 
 def test_sensing_one_sample_at_a_time_equals_batches() -> None:
     """The live path (one sample a call) and the headless path (batches) agree."""
-    plant = HexapodPlant(HexapodParams(), lookahead=True)
+    plant = HexapodPlant(HexapodParams(profile="nominal"), lookahead=True)
     plant.drop_ball(0.3)
     b = plant.read(until=0.45)
     ref = ActuatorWrenchSensing()(b)

@@ -143,10 +143,11 @@ def _sine_samples(j: np.ndarray, amp: float, f: float, tick: float) -> TrueSampl
 def test_joint_rate_from_the_quantised_encoders_is_near_the_true_rate(jitter: float) -> None:
     """A 5 Hz, 0.05 rad motion. The drive's rate is the true rate delayed by the
     filter's lag ``T/2 + a T / (1 - a)`` (module docstring) up to: the lag's curvature
-    error (``|qddd| lag^2 / 2``), the quantisation (``2 res / T``) and the jitter (each
-    difference moves by at most ``6 sigma |qd| / T``, the taps sum to 1)."""
-    p = HexapodParams(profile="realistic", sample_jitter=jitter)
-    sens = HexapodSensors(p, HexapodPlant().desc, draw_world("realistic", 0))
+    error (``|qddd| lag^2 / 2``), the quantisation (``2 res / T``) and the jitter (the
+    rate latched at most ``3 sigma`` off its tick: ``3 sigma |qdd|``, with 5 % for the
+    filtered slope)."""
+    p = HexapodParams(profile="realistic", sample_jitter=jitter, qd_filter_hz=250.0)
+    sens = HexapodSensors(p, HexapodPlant(p).desc, draw_world("realistic", 0))
     tick, amp, f = p.tick, 0.05, 5.0
     j = np.arange(2000)
     s = _sine_samples(j, amp, f, tick)
@@ -159,7 +160,7 @@ def test_joint_rate_from_the_quantised_encoders_is_near_the_true_rate(jitter: fl
     t = j[1000:] * tick - lag
     truth = amp * w * np.cos(w * t[:, None] + np.arange(6) * 0.7)
     err = np.abs(batch.qd - truth)
-    bound = amp * w**3 * lag**2 / 2 + 2 * 13e-9 / tick + 6 * jitter * amp * w / tick + 1e-4
+    bound = amp * w**3 * lag**2 / 2 + 2 * 13e-9 / tick + 3 * jitter * amp * w**2 * 1.05 + 1e-4
     assert err.max() <= bound
     # and it is the delayed rate, not the exact one: the lag shows
     assert np.abs(batch.qd - late.qd).max() > 0.5 * amp * w**2 * lag
@@ -308,3 +309,21 @@ def test_ball_swap_draws_another_ball_only_between_runs() -> None:
     plant.reset()
     plant.swap_ball(3)
     assert plant.ball_now == draw_world("realistic", 6, 3).ball
+
+
+def test_the_builtin_scenarios_say_their_world() -> None:
+    """The realistic runs name their profile; the others (the golden figures' runs) are
+    the nominal plant, the default."""
+    from app.headless.scenarios import BUILTIN_SCENARIOS
+
+    assert HexapodParams().profile == "nominal"
+    hexapod = {n: s for n, s in BUILTIN_SCENARIOS.items() if s.plant == "hexapod"}
+    profiles = {n: HexapodParams(**s.plant_params).profile for n, s in hexapod.items()}
+    assert profiles == {
+        "hexapod-1d": "nominal",
+        "hexapod-2d": "nominal",
+        "hexapod-3d": "nominal",
+        "weights": "nominal",
+        "hexapod-1d-realistic": "realistic",
+        "hexapod-2d-realistic": "realistic",
+    }
