@@ -14,6 +14,19 @@ from pathlib import Path
 from typing import Any
 
 EXIT_USAGE = 2
+SCENARIOS = (
+    "thesis-1d",
+    "thesis-2d",
+    "hexapod-1d",
+    "hexapod-2d",
+    "hexapod-3d",
+    "hexapod-1d-realistic",
+    "hexapod-2d-realistic",
+    "weights",
+)
+"""The built-in scenarios and sweeps named in the help (kept here, not imported: the
+help must come fast; a test checks them against app.headless.scenarios)."""
+SWEEPS = ("thesis-1d", "thesis-2d")
 
 
 class CliError(Exception):
@@ -284,6 +297,15 @@ def _version() -> str:
         return "unknown (not installed)"
 
 
+def _check_output_folders(args: argparse.Namespace) -> None:
+    """Before a run: a --json or --plot file whose folder does not exist is an error now,
+    not after the run."""
+    for flag in ("json", "plot"):
+        path = getattr(args, flag, None)
+        if path and not Path(path).parent.is_dir():
+            raise CliError(f"--{flag} {path}: the folder {Path(path).parent} does not exist")
+
+
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(
         prog="tflex", description="T-Flex ball-bouncing demo station and its headless tools"
@@ -349,10 +371,16 @@ def build_parser() -> argparse.ArgumentParser:
     c.set_defaults(func=cmd_cert)
 
     r = sub.add_parser("run", help="one scenario headless: summary, JSON, plot")
-    r.add_argument("scenario", help="built-in name (thesis-1d, hexapod-1d, weights) or a .toml")
-    r.add_argument("--json", metavar="FILE")
-    r.add_argument("--plot", metavar="FILE.png")
-    r.add_argument("--set", action="append", default=[], metavar="NAME=VALUE")
+    r.add_argument("scenario", help=f"built-in name ({', '.join(SCENARIOS)}) or a .toml file")
+    r.add_argument("--json", metavar="FILE", help="write the summary as JSON")
+    r.add_argument("--plot", metavar="FILE.png", help="plot the apexes against the reference")
+    r.add_argument(
+        "--set",
+        action="append",
+        default=[],
+        metavar="NAME=VALUE",
+        help="a parameter by its thesis name (repeat), e.g. k_c=2000 or plant.m_b=0.058",
+    )
     r.add_argument(
         "--record",
         metavar="FILE.mcap",
@@ -363,9 +391,9 @@ def build_parser() -> argparse.ArgumentParser:
     w = sub.add_parser(
         "sweep", help="a grid or random design of scenarios on all cores or a Dask cluster"
     )
-    w.add_argument("sweep", nargs="?", help="built-in name (thesis-1d) or a .toml file")
+    w.add_argument("sweep", nargs="?", help=f"built-in name ({', '.join(SWEEPS)}) or a .toml file")
     w.add_argument("--json", metavar="FILE", help="the results (the partial results meanwhile)")
-    w.add_argument("--plot", metavar="FILE.png")
+    w.add_argument("--plot", metavar="FILE.png", help="plot the cases' figures")
     w.add_argument("--workers", type=int, default=None, help="local processes (default: cores)")
     w.add_argument(
         "--scheduler",
@@ -424,6 +452,7 @@ def main(argv: list[str] | None = None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
     try:
+        _check_output_folders(args)
         return int(args.func(args))
     except (CliError, ScenarioError) as exc:
         print(f"tflex {args.command}: {exc}", file=sys.stderr)

@@ -6,6 +6,7 @@ from __future__ import annotations
 import socket
 import subprocess
 import sys
+from pathlib import Path
 
 import pytest
 
@@ -77,3 +78,22 @@ def test_version_and_the_serve_help_name_the_pin(capsys: pytest.CaptureFixture[s
         main(["serve", "--help"])
     text = " ".join(capsys.readouterr().out.split())
     assert "TFLEX_OPERATOR_PIN" in text and "operator PIN" in text
+
+
+def test_the_help_names_every_built_in_scenario_and_sweep() -> None:
+    from app.cli import SCENARIOS, SWEEPS
+    from app.headless.scenarios import BUILTIN_SCENARIOS, BUILTIN_SWEEPS
+
+    assert set(SCENARIOS) == set(BUILTIN_SCENARIOS) and set(SWEEPS) == set(BUILTIN_SWEEPS)
+
+
+def test_a_plot_into_a_missing_folder_fails_before_the_run(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    from app.cli import main
+
+    missing = tmp_path / "nowhere" / "run.png"
+    assert main(["run", "thesis-1d", "--plot", str(missing)]) == 2
+    err = capsys.readouterr().err.strip()
+    assert err == f"tflex run: --plot {missing}: the folder {missing.parent} does not exist"
+    assert not missing.parent.exists()
