@@ -281,6 +281,10 @@ def serve(
     if not server.started:
         return 1  # uvicorn logged why (a busy port)
     print(f"loop: {station.runtime.scheduling}; {station.runtime.period_stats()}")
+    sys.stdout.flush()
+    del station, server
+    gc.unfreeze()  # the start-up objects, frozen while serving, released before exit
+    gc.collect()
     return 0
 
 

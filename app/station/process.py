@@ -35,6 +35,7 @@ import dataclasses
 import gc
 import pickle
 import select
+import signal
 import socket
 import subprocess
 import sys
@@ -559,4 +560,11 @@ if __name__ == "__main__":  # the loop process: python -m app.station.process FD
     # through the imported module, so that what it pickles names app.station.process
     from app.station import process
 
+    # Ctrl-C at the terminal reaches the whole process group: the server closes this loop
+    # as it stops (platform to neutral first), so the loop does not die on it mid-tick.
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
     process._child_main(socket.socket(fileno=int(sys.argv[1])), FrameRing.attach(int(sys.argv[2])))
+    # The start-up objects were frozen (gc.freeze): collected now, before the interpreter
+    # shuts down, the controller's ruckig objects are released (no nanobind leak report).
+    gc.unfreeze()
+    gc.collect()
