@@ -163,6 +163,9 @@ class Soak:
         self._next_rss = 0.0
         self.wall = 0.0
         self.cpu = 0.0
+        self._w0 = self._c0 = 0.0
+        self.done = False
+        """the day is over (a summary before it is partial)"""
         """the process's CPU seconds for the day: on a shared machine the wall time is
         the load's, the CPU time the soak's own"""
 
@@ -308,11 +311,16 @@ class Soak:
                 self._submit(Request(Action.RESET))
         raise RuntimeError(f"the station did not come back to idle (now {self.state})")
 
+    def clocks(self) -> None:
+        """Bring ``wall`` and ``cpu`` up to now (a partial summary reads them)."""
+        self.wall = time.perf_counter() - self._w0
+        self.cpu = time.process_time() - self._c0
+
     # ---- the day -----------------------------------------------------------------------
     def run(self, progress: Callable[[Soak], None] | None = None) -> dict[str, Any]:
         """Play the script until the day's simulated hours are done; the summary."""
         t_day = self.hours * 3600.0
-        w0, c0 = time.perf_counter(), time.process_time()
+        self._w0, self._c0 = time.perf_counter(), time.process_time()
         self._tick()
         for run in self.script:
             if self.t >= t_day:
@@ -325,8 +333,8 @@ class Soak:
             self._end(run)
             if progress is not None:
                 progress(self)
-        self.wall = time.perf_counter() - w0
-        self.cpu = time.process_time() - c0
+        self.clocks()
+        self.done = True
         self.runtime.close()
         return summary(self)
 
@@ -365,6 +373,7 @@ def summary(s: Soak) -> dict[str, Any]:
     return {
         "plant": s.plant,
         "seed": s.seed,
+        "complete": s.done,
         "simulated_hours": sim_h,
         "bounces": rec.bounces,
         "runs": rec.runs,

@@ -6,6 +6,7 @@ and the process's memory."""
 from __future__ import annotations
 
 import json
+import time
 from pathlib import Path
 from typing import Any
 
@@ -18,7 +19,16 @@ from rich.console import Console
 from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
 from rich.table import Table
 
-from app.headless.soak import Soak
+from app.headless.soak import Soak, summary
+
+PARTIAL_EVERY_S = 60.0
+"""Wall seconds between writes of the day so far (``complete`` false) to the JSON and
+the plot, at the end of a run: a long day can be read while it runs."""
+
+
+def _legend(ax: Any) -> None:
+    if ax.get_legend_handles_labels()[0]:  # a day before its first bounce has none
+        ax.legend(loc="upper right", fontsize=8, markerscale=4)
 
 
 def plot_day(soak: Soak, path: Path) -> None:
@@ -52,18 +62,18 @@ def plot_day(soak: Soak, path: Path) -> None:
         f"soak on {soak.plant}, seed {soak.seed}: {rec.runs} runs, {rec.bounces} bounces, "
         f"{len(rec.losses)} unplanned losses"
     )
-    ax.legend(loc="upper right", fontsize=8, markerscale=4)
+    _legend(ax)
     ax = axes[1]
     if rec.gains:
         g = np.array(rec.gains, dtype=float)
         ax.plot(g[:, 0] / 3600.0, g[:, 1], ".", ms=1.5, label="impulse gain in use")
         ax.plot(g[:, 0] / 3600.0, g[:, 2], ".", ms=1.5, label="filtered COR")
     ax.set_ylabel("estimate")
-    ax.legend(loc="upper right", fontsize=8, markerscale=4)
+    _legend(ax)
     ax = axes[2]
     if rec.rss:
         r = np.array(rec.rss, dtype=float)
-        ax.plot(r[:, 0] / 3600.0, r[:, 1], "-")
+        ax.plot(r[:, 0] / 3600.0, r[:, 1], ".-")
     ax.set_ylabel("RSS (MB)")
     ax.set_xlabel("simulated time of the day (h)")
     fig.tight_layout()
@@ -94,7 +104,8 @@ def soak_command(
     plot_path: str | None = None,
 ) -> dict[str, Any]:
     """Build the day (ValueError naming a bad argument, before anything runs), run it
-    with a progress bar, print the figures, write the JSON and the plot."""
+    with a progress bar, print the figures, write the JSON and the plot (the day so far
+    every ``PARTIAL_EVERY_S``, at a run's end)."""
     for what, p in (("--json", json_path), ("--plot", plot_path)):
         if p is not None and not Path(p).resolve().parent.is_dir():
             raise ValueError(f"{what} {p}: its directory does not exist")
@@ -111,6 +122,8 @@ def soak_command(
     with Progress(*columns, console=console) as bar:
         task = bar.add_task(f"soak {plant}", total=hours * 3600.0, hours=0.0, bounces=0, losses=0)
 
+        written = [time.perf_counter()]
+
         def show(s: Soak) -> None:
             bar.update(
                 task,
@@ -119,13 +132,22 @@ def soak_command(
                 bounces=s.rec.bounces,
                 losses=len(s.rec.losses),
             )
+            if time.perf_counter() - written[0] >= PARTIAL_EVERY_S:
+                s.clocks()
+                _write(s, summary(s), json_path, plot_path)  # the day so far
+                written[0] = time.perf_counter()
 
         out = soak.run(show)
         show(soak)
     console.print(_table(out))
+    _write(soak, out, json_path, plot_path)
+    if plot_path is not None:
+        console.print(f"plot: {plot_path}")
+    return out
+
+
+def _write(soak: Soak, out: dict[str, Any], json_path: str | None, plot_path: str | None) -> None:
     if json_path is not None:
         Path(json_path).write_text(json.dumps(out, indent=2) + "\n")
     if plot_path is not None:
         plot_day(soak, Path(plot_path))
-        console.print(f"plot: {plot_path}")
-    return out
