@@ -262,6 +262,24 @@ def _spawn(
     return _Child(proc, parent, inbox, ring, spec, snap)
 
 
+QUIET_S = 3 * PUBLISH_S
+"""Without a frame for this long, the reader asks the kernel whether the loop process is
+exiting: a killed process's socket closes only once its memory is freed, which took
+60-140 ms for a loop process on a loaded machine here."""
+_PF_EXITING = 0x4  # include/linux/sched.h
+
+
+def _exiting(pid: int) -> bool:
+    """Whether process ``pid`` is exiting (Linux: PF_EXITING in /proc/PID/stat's flags;
+    elsewhere never: the socket's end tells)."""
+    try:
+        with open(f"/proc/{pid}/stat", "rb") as f:
+            fields = f.read().rpartition(b")")[2].split()
+        return bool(int(fields[6]) & _PF_EXITING)
+    except (OSError, IndexError, ValueError):
+        return False
+
+
 RESPAWN_S = 1.0
 """Between two attempts to build a new loop process after one ended (a robot target
 takes a new session only after the dead one's has been silent for its 1 s)."""
@@ -458,6 +476,7 @@ class LoopProcess:
             self._restart.set_result(Outcome(False, self._snapshot.state, "the station closed"))
 
     def _read(self, child: _Child) -> None:
+        quiet_since = time.monotonic()
         while True:
             try:
                 ready, _, _ = select.select([child.sock], [], [], POLL_S)
@@ -470,6 +489,11 @@ class LoopProcess:
             except Exception as exc:  # a frame that does not unpickle: a bug, say so
                 print(f"station: loop link failed: {type(exc).__name__}: {exc}", file=sys.stderr)
                 break
+            now = time.monotonic()
+            if frames:
+                quiet_since = now
+            elif now - quiet_since > QUIET_S and _exiting(child.proc.pid):
+                break  # killed: its memory is still being freed, its socket not yet closed
             if frames and self._restart is not None:
                 restart, self._restart = self._restart, None
                 restart.set_result(Outcome(True, self._snapshot.state))
