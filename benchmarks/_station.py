@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import contextlib
 import json
+import math
 import os
 import resource
 import secrets
@@ -143,3 +144,84 @@ def summary(xs: list[float]) -> str:
     if not xs:
         return "n 0"
     return f"n {len(xs)}, p50 {pct(xs, 50):.1f}, p99 {pct(xs, 99):.1f}, max {max(xs):.1f} ms"
+
+
+class RssSampler:
+    """Resident memory of named process groups over time (``psutil``), sampled every
+    ``every_s`` in a thread: ``groups`` maps a name to a function giving the pids of the
+    group now (a browser is a tree of processes; a pid that went away counts 0)."""
+
+    def __init__(self, groups: dict[str, Any], every_s: float = 5.0) -> None:
+        import threading
+
+        self.groups = groups
+        self.every_s = every_s
+        self.samples: dict[str, list[tuple[float, float]]] = {name: [] for name in groups}
+        self.until = math.inf
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._run, name="rss-sampler", daemon=True)
+
+    def start(self, seconds: float = math.inf) -> RssSampler:
+        """Sample for ``seconds`` at most (the window: not while the clients close)."""
+        self.until = time.monotonic() + seconds
+        self._thread.start()
+        return self
+
+    def stop(self) -> None:
+        self._stop.set()
+        self._thread.join(timeout=10)
+
+    def sample(self) -> None:
+        import psutil
+
+        now = time.monotonic()
+        for name, pids in self.groups.items():
+            total = 0
+            for pid in pids():
+                with contextlib.suppress(psutil.Error):
+                    total += psutil.Process(pid).memory_info().rss
+            self.samples[name].append((now, total / 2**20))
+
+    def _run(self) -> None:
+        while not self._stop.is_set() and time.monotonic() < self.until:
+            self.sample()
+            self._stop.wait(self.every_s)
+
+    def slopes(self, skip_s: float = 60.0) -> dict[str, dict[str, float | int | None]]:
+        """Per group: start and end RSS (MB), and the least-squares slope in MB/h over
+        the samples after the first ``skip_s`` (start-up, the browser's first frames);
+        None with fewer than three samples left."""
+        out: dict[str, dict[str, float | int | None]] = {}
+        for name, rows in self.samples.items():
+            if not rows:
+                out[name] = {"n": 0}
+                continue
+            t0 = rows[0][0]
+            # a group that is gone (the browser closed at the end) counts no more
+            kept = [(t, mb) for t, mb in rows if t - t0 >= skip_s and mb > 0]
+            slope = None
+            if len(kept) >= 3:
+                t = np.array([r[0] for r in kept]) / 3600.0
+                mb = np.array([r[1] for r in kept])
+                slope = float(np.polyfit(t - t[0], mb, 1)[0])
+            out[name] = {
+                "n": len(kept),
+                "start_mb": rows[0][1],
+                "end_mb": kept[-1][1] if kept else rows[-1][1],
+                "slope_mb_per_h": slope,
+            }
+        return out
+
+
+def pids_where(pred: Any, root: int | None = None) -> list[int]:
+    """The pids of ``root``'s descendants (all processes without one) for which
+    ``pred(cmdline)`` holds."""
+    import psutil
+
+    procs = psutil.Process(root).children(recursive=True) if root else psutil.process_iter()
+    out = []
+    for p in procs:
+        with contextlib.suppress(psutil.Error):
+            if pred(" ".join(p.cmdline())):
+                out.append(p.pid)
+    return out

@@ -20,7 +20,18 @@ Printed at the end:
 - with ``--floor``, the periods of an empty 1 kHz loop run beside the station just below
   its priority: what the machine does to any loop;
 - the host's steal time per CPU over the window (on a VM: the time its CPUs were given
-  to other guests).
+  to other guests);
+- the station's p99 and max period beside the floor's, their differences (issue 17's
+  targets: +0.1 ms and +1 ms) and the longest compute of a tick; where a tick's time
+  goes (requests, read, sensing, detection, planning, guard, command, publish; p50, p99,
+  max); how the loop process holds its memory (locked, the collector);
+- the resident memory of the server, the loop process and the browser over the window
+  (start, end, slope in MB/h after the first 60 s, while the buffers fill), whether the
+  telemetry still flows at the end on the window's one connection, and the kiosk's own
+  buffers at the end.
+
+The API load keeps the ball bouncing as an operator would (arm and drop again when it is
+not bouncing): attract mode waits while an operator acts.
 """
 
 from __future__ import annotations
@@ -99,6 +110,8 @@ def _http_load(
                     r = c.get("/api/info")
                 else:
                     r = c.get("/api/status")
+                    if r.status_code == 200:
+                        _keep_bouncing(c, h, r.json()["state"], out)
                 out["codes"][r.status_code] = out["codes"].get(r.status_code, 0) + 1
             except httpx.HTTPError as exc:
                 out["errors"].append(str(exc))
@@ -106,6 +119,19 @@ def _http_load(
             k += 1
             t_next += period
             time.sleep(max(0.0, t_next - time.monotonic()))
+
+
+def _keep_bouncing(c: Any, h: dict[str, str], state: str, out: dict[str, Any]) -> None:
+    """The operator drops the ball again whenever it is not bouncing: attract mode waits
+    while an operator acts, and the load's reference changes are an operator's."""
+    steps = {"idle": ("arm", "drop"), "armed": ("drop",)}.get(state)
+    if state in ("lost", "stopped"):
+        steps = ("reset", "arm", "drop")
+    for action in steps or ():
+        r = c.post(f"/api/{action}", headers=h)
+        out["codes"][r.status_code] = out["codes"].get(r.status_code, 0) + 1
+    if steps:
+        out["drops"] = out.get("drops", 0) + 1
 
 
 def _hold_nice(stop: threading.Event, target: int) -> None:
@@ -184,8 +210,17 @@ def booth_client(url: str, pin: str, seconds: float, rate: float, role: str) -> 
     t_end = time.monotonic() + seconds
     while time.monotonic() < t_end:
         time.sleep(0.5)
+    t_stop = time.time()
     stop.set()
     work.join(timeout=10)
+    buffers = None
+    if role == "pages":  # the kiosk's own buffers at the end (force trace, apex history)
+        with contextlib.suppress(Exception):
+            buffers = kiosk.evaluate(
+                "({force: force.t.length, apexes: apexes.length, seen: apexesSeen,"
+                " heap_mb: performance.memory ? performance.memory.usedJSHeapSize / 1048576"
+                " : null})"
+            )
     if ctx is not None and pw is not None:
         ctx.close()
         pw.stop()
@@ -198,6 +233,9 @@ def booth_client(url: str, pin: str, seconds: float, rate: float, role: str) -> 
             "server_ms": latency(ws_out["server_ms"]),
             "transit_ms": latency(ws_out["transit_ms"]),
             "telemetry_rate_hz": (len(msgs) - 1) / (msgs[-1] - msgs[0]) if len(msgs) > 1 else 0.0,
+            # one connection for the whole window (a drop ends the client: no reconnect)
+            "telemetry_last_message_s_before_end": t_stop - msgs[-1] if msgs else None,
+            "telemetry_messages_last_10s": sum(1 for t in msgs if t > t_stop - 10.0),
         }
     else:
         result = {
@@ -205,7 +243,10 @@ def booth_client(url: str, pin: str, seconds: float, rate: float, role: str) -> 
             "http_codes": http_out["codes"],
             "http_errors": len(http_out["errors"]),
             "http_rate": len(http_out["latency_ms"]) / seconds,
+            "operator_drops": http_out.get("drops", 0),
         }
+        if buffers is not None:
+            result["kiosk_buffers"] = buffers
     print("RESULT " + json.dumps(result), flush=True)
 
 
@@ -325,6 +366,50 @@ def _role_setup(role: str, args: argparse.Namespace, settings: Any, policy: int)
     return functools.partial(_other_machine, policy, prio, settings.process_nice)
 
 
+def _window(
+    rt: Any,
+    children: list[subprocess.Popen[str]],
+    roles: list[str],
+    result: dict[str, Any],
+    seconds: float,
+) -> tuple[Any, dict[str, float]]:
+    """The measured window: the booth clients started together, the resident memory of
+    the server, the loop process and the browser sampled throughout (``result["rss"]``);
+    the loop's statistics and the host's steal time per CPU."""
+    from benchmarks._station import RssSampler, pids_where
+
+    for ch in children:
+        assert ch.stdout is not None
+        while not ch.stdout.readline().startswith("READY"):
+            pass
+    me = os.getpid()
+    pages = [ch.pid for ch, role in zip(children, roles, strict=True) if role == "pages"]
+    rss = RssSampler(
+        {
+            "server": lambda: [me],
+            "loop_process": lambda: pids_where(lambda c: "app.station.process" in c, me),
+            "browser": lambda: [p for r in pages for p in pids_where(lambda c: "chromium" in c, r)],
+        }
+    )
+    rt.reset_stats()
+    steal0 = _steal_ms()
+    for ch in children:
+        assert ch.stdin is not None
+        ch.stdin.write("GO\n")
+        ch.stdin.flush()
+    rss.start(seconds - 2.0)
+    for ch in children:
+        assert ch.stdout is not None
+        for line in ch.stdout:
+            if line.startswith("RESULT "):
+                result.update(json.loads(line[7:]))
+    rss.stop()
+    result["rss"] = rss.slopes()
+    stats = rt.period_stats()
+    steal = {cpu: ms - steal0.get(cpu, 0.0) for cpu, ms in _steal_ms().items()}
+    return stats, steal
+
+
 def _measure(
     args: argparse.Namespace, seconds: float
 ) -> tuple[Any, dict[str, Any], dict[str, float]]:
@@ -376,23 +461,7 @@ def _measure(
                     preexec_fn=setup,
                 )
             )
-        for ch in children:
-            assert ch.stdout is not None
-            while not ch.stdout.readline().startswith("READY"):
-                pass
-        rt.reset_stats()
-        steal0 = _steal_ms()
-        for ch in children:
-            assert ch.stdin is not None
-            ch.stdin.write("GO\n")
-            ch.stdin.flush()
-        for ch in children:
-            assert ch.stdout is not None
-            for line in ch.stdout:
-                if line.startswith("RESULT "):
-                    result.update(json.loads(line[7:]))
-        stats = rt.period_stats()
-        steal = {cpu: ms - steal0.get(cpu, 0.0) for cpu, ms in _steal_ms().items()}
+        stats, steal = _window(rt, children, roles, result, seconds)
         for ch in children:
             if ch.wait() != 0:
                 print(f"booth client failed with status {ch.returncode}")
@@ -446,12 +515,55 @@ def _report(stats: Any, result: dict[str, Any], steal: dict[str, float]) -> None
     if steal:
         shown = ", ".join(f"{cpu} {ms:.0f} ms" for cpu, ms in sorted(steal.items()))
         print(f"host steal during the window (the VM's CPUs given to others): {shown}")
+    _report_ratio(stats, result)
     ok = stats.p99_ms <= 1.2 and stats.max_ms <= 5.0
     ok = ok and bool(result) and result["telemetry_event_ms"].get("p99_ms", 1e9) <= 50.0
     print(
         "targets (p99 <= 1.2 ms, max <= 5 ms, telemetry p99 <= 50 ms): "
         + ("met" if ok else "NOT met")
     )
+
+
+def _report_ratio(stats: Any, result: dict[str, Any]) -> None:
+    """The station beside the floor (issue 17's targets: max within 1 ms of the floor's,
+    p99 within 0.1 ms, no tick computing over 1 ms), where the tick's time went, how the
+    loop process holds its memory, and the resident memory's slopes."""
+    fl = result.get("floor_period_ms", {})
+    print(f"loop process memory: {getattr(stats, 'memory', '') or 'not reported'}")
+    print("                      p99 (ms)   max (ms)")
+    print(f"  station period      {stats.p99_ms:8.3f}   {stats.max_ms:8.3f}")
+    if fl.get("n"):
+        dp99, dmax = stats.p99_ms - fl["p99_ms"], stats.max_ms - fl["max_ms"]
+        print(f"  floor period        {fl['p99_ms']:8.3f}   {fl['max_ms']:8.3f}")
+        print(f"  station - floor     {dp99:+8.3f}   {dmax:+8.3f}   (targets +0.100, +1.000)")
+    cmax = getattr(stats, "compute_max_ms", 0.0)
+    print(f"  tick compute        {stats.compute_p99_ms:8.3f}   {cmax:8.3f}   (target max 1.000)")
+    phases = getattr(stats, "phases", ())
+    if phases:
+        print("  where a tick's time goes (ms a tick; 0 where the block did not run):")
+        print("    block          p50      p99      max")
+        for ph in phases:
+            print(f"    {ph.name:<10} {ph.p50_ms:8.3f} {ph.p99_ms:8.3f} {ph.max_ms:8.3f}")
+    for name, r in result.get("rss", {}).items():
+        if not r.get("n"):
+            print(f"  RSS {name}: no samples")
+            continue
+        slope = r["slope_mb_per_h"]
+        shown = "n/a" if slope is None else f"{slope:+.1f} MB/h"
+        print(
+            f"  RSS {name:<12} {r['start_mb']:7.1f} -> {r['end_mb']:7.1f} MB, slope {shown} "
+            f"({r['n']} samples after the first 60 s)"
+        )
+    if "telemetry_messages_last_10s" in result:
+        print(
+            f"  telemetry at the end: {result['telemetry_messages_last_10s']} messages in the "
+            f"last 10 s, the last {result['telemetry_last_message_s_before_end']:.2f} s "
+            "before the end, on the window's one connection (no reconnect)"
+        )
+    if "operator_drops" in result:
+        print(f"  the operator's drops (the ball kept bouncing): {result['operator_drops']}")
+    if "kiosk_buffers" in result:
+        print(f"  kiosk buffers at the end: {result['kiosk_buffers']}")
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -108,6 +108,10 @@ class ControlLoop:
         """Where each step's time goes (read, sensing, detection, planning, guard,
         command); the station's runtime adds its own blocks and ends each tick."""
         self._timed: _TimedDetector | None = None
+        self._deferred: tuple[BouncerEvent, ...] = ()
+        """Live, the contacts of the last tick, for the calibration in this one (the
+        gain it finds applies from the next contact on either way)."""
+        self._live = pace is not None or not spec.lookahead
         self._ramp: _StopRamp | None = None
         """The stop's ramp being guarded a chunk a tick (live, a plant stepped a tick at
         a time)."""
@@ -124,7 +128,7 @@ class ControlLoop:
     # --- operator actions, applied between iterations -------------------------------
     def arm(self, drop_height: float) -> None:
         """Get ready for a ball released from ``drop_height`` above the neutral platform."""
-        self._finish_ramp()
+        self._observe()
         self._drop_height = drop_height
         self.bouncer.arm(drop_height)
         if self.calibration is not None:
@@ -228,6 +232,7 @@ class ControlLoop:
         self._guard_state = GuardState.at_rest()
         self._plan = None
         self._ramp = None
+        self._deferred = ()
         self._plan_start = self._guard_state
         self._hint = None
         self._t = 0.0
@@ -256,10 +261,14 @@ class ControlLoop:
         states = self.estimator(batch)
         t2 = perf_counter_ns()
         ph.add(SENSING, t2 - t1)
+        self._observe()  # the last tick's contacts (live), before the bouncer steps on
         timed = self._timed_detector()
         out = self.bouncer.step(states)
         if self.calibration is not None and out.events:
-            self.calibration.observe(out.events, self.bouncer)
+            if self._live:  # the tick that planned is the long one: calibrate in the next
+                self._deferred = out.events
+            else:
+                self.calibration.observe(out.events, self.bouncer)
         t3 = perf_counter_ns()
         ph.add(DETECTION, timed.ns)
         ph.add(PLANNING, t3 - t2 - timed.ns)
@@ -290,10 +299,11 @@ class ControlLoop:
             ph.add(COMMAND, perf_counter_ns() - t4)
         return LoopTick(batch, states, tuple(out.events), faults, sent)
 
-    def _finish_ramp(self) -> None:
-        """The rest of a stop's ramp guarded now (a new run starts from its end)."""
-        while self._ramp is not None:
-            self._ramp_chunk()
+    def _observe(self) -> None:
+        """The calibration observes the contacts deferred from the last tick."""
+        if self._deferred and self.calibration is not None:
+            self.calibration.observe(self._deferred, self.bouncer)
+        self._deferred = ()
 
     def _timed_detector(self) -> _TimedDetector:
         """The current bouncer's detector, timed (a new bouncer gets it timed anew)."""
