@@ -32,7 +32,10 @@ from app.tflex.description import TFLEX, TFlexDescription
 
 TUBE_HEIGHT = TUBE_APEX_MAX  # m, the 1D tube above the platform (the operator table's)
 TUBE_RADIUS = 0.04  # 80 mm tube (physics.md "Air resistance")
-TRAIL_POINTS = 45  # 1.5 s of trail at 30 Hz
+TRAIL_POINTS = 12  # 0.4 s of trail at 30 Hz: the ball's path, not a column of dots
+CAMERA_FOV_DEG = 40.0  # vertical field of view
+CAMERA_VIEW_HEIGHT = 1.5  # m of height in view at the platform's distance
+CAMERA_PLATFORM_AT = 0.28  # where the platform sits in the view, from the bottom
 
 
 @dataclass(frozen=True)
@@ -84,9 +87,17 @@ class StationScene:
         sc = self.server.scene
         self.server.gui.configure_theme(show_logo=False, show_share_button=False)
         cam = self.server.initial_camera
-        # from the front, a little above the platform: the robot and a 1 m bounce in view
-        cam.position = (0.95, -1.35, 0.75)
-        cam.look_at = (0.0, 0.0, self.neutral_height + 0.35)
+        # Framed on what moves: from the front (the 2D motion in x runs across the
+        # screen), a little to the side and above; 1.5 m of height in view, the platform
+        # at 28 % from the bottom (above the kiosk's plots) and a 1 m bounce below the top.
+        h = self.neutral_height
+        look = np.array([0.0, 0.0, h + CAMERA_VIEW_HEIGHT * (0.5 - CAMERA_PLATFORM_AT)])
+        distance = CAMERA_VIEW_HEIGHT / (2.0 * np.tan(np.radians(CAMERA_FOV_DEG) / 2.0))
+        direction = np.array([0.25, -0.95, 0.18])
+        position = look + distance * direction / np.linalg.norm(direction)
+        cam.fov = float(np.radians(CAMERA_FOV_DEG))
+        cam.position = (float(position[0]), float(position[1]), float(position[2]))
+        cam.look_at = (0.0, 0.0, float(look[2]))
         cam.up = (0.0, 0.0, 1.0)
         sc.set_up_direction("+z")
         sc.add_grid("/floor", width=2.0, height=2.0, cell_size=0.1, position=(0.0, 0.0, 0.0))
@@ -107,7 +118,7 @@ class StationScene:
             "/trail",
             np.zeros((TRAIL_POINTS, 3), dtype=np.float32) - np.array([0, 0, 10.0], np.float32),
             (205, 230, 40),
-            point_size=0.012,
+            point_size=0.008,
             point_shape="circle",
         )
         self._tube = sc.add_cylinder(
