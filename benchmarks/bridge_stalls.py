@@ -176,6 +176,9 @@ def stall_case(
         "bounces_after": snap.bounces,
         "state": str(snap.state),
         "station_faults": error_codes(station),
+        "station_fault_messages": [
+            f"{f.code}: {f.message}" for f in snap.faults if f.severity in ("error", "estop")
+        ],
         "station_warnings": sorted(f.code for f in snap.faults if f.severity == "warning"),
         "target_watchdog_trips": trips - trips0,
         "target_ramped": bool(status & (Status.RAMPING | Status.AT_NEUTRAL)),
@@ -184,6 +187,8 @@ def stall_case(
         t0 = time.monotonic()
         out["reset_bounces_again"] = bouncing(station, 1)
         out["reset_to_bounce_s"] = round(time.monotonic() - t0, 2)
+        after_reset = station.snapshot()
+        out["after_reset"] = f"{after_reset.state}: {[f.code for f in after_reset.faults]}"
     return out
 
 
