@@ -47,6 +47,8 @@ SETTLE_SKIP = 5
 """Apexes after a drop or a reference change that are not yet settled."""
 POLL_TICKS = 20
 """Ticks between reads of the runtime's events (it keeps the newest 512)."""
+PROGRESS_S = 5.0
+"""Simulated seconds between progress reports (and at every run's end)."""
 RSS_EVERY_S = 60.0
 """Simulated seconds between memory samples."""
 AFTER_END_S = 1.0
@@ -164,6 +166,8 @@ class Soak:
         self.wall = 0.0
         self.cpu = 0.0
         self._w0 = self._c0 = 0.0
+        self._progress: Callable[[Soak], None] | None = None
+        self._next_progress = 0.0
         self.done = False
         """the day is over (a summary before it is partial)"""
         """the process's CPU seconds for the day: on a shared machine the wall time is
@@ -205,6 +209,9 @@ class Soak:
     def _until(self, t_end: float, stop: Callable[[], bool] = lambda: False) -> None:
         while self.t < t_end and not stop():
             self._tick(POLL_TICKS)
+            if self._progress is not None and self.t >= self._next_progress:
+                self._next_progress = self.t + PROGRESS_S
+                self._progress(self)
 
     def _submit(self, req: Request) -> None:
         fut = self.runtime.submit(req)
@@ -320,6 +327,7 @@ class Soak:
     def run(self, progress: Callable[[Soak], None] | None = None) -> dict[str, Any]:
         """Play the script until the day's simulated hours are done; the summary."""
         t_day = self.hours * 3600.0
+        self._progress = progress
         self._w0, self._c0 = time.perf_counter(), time.process_time()
         self._tick()
         for run in self.script:
