@@ -16,16 +16,7 @@ from app.plant import Fault
 from app.station.runtime import StationRuntime
 from app.station.settings import StationSettings
 from tests.conftest import ScriptedLoop, lumped_like_spec
-
-PIN = "472913"
-
-
-def make_client(loop: ScriptedLoop, **overrides: object) -> TestClient:
-    settings = StationSettings.without_env_file(
-        operator_pin=PIN, attract=False, realtime=False, **overrides
-    )
-    rt = StationRuntime(loop, loop.spec, realtime=False)
-    return TestClient(create_app(settings, rt, pin=PIN, viser_port=8765))
+from tests.support.api import PIN, auth, make_client
 
 
 @pytest.fixture
@@ -37,12 +28,6 @@ def loop() -> ScriptedLoop:
 def client(loop: ScriptedLoop) -> Iterator[TestClient]:
     with make_client(loop) as c:
         yield c
-
-
-def auth(client: TestClient) -> dict[str, str]:
-    r = client.post("/api/login", json={"pin": PIN})
-    assert r.status_code == 200, r.text
-    return {"Authorization": f"Bearer {r.json()['token']}"}
 
 
 def wait_for(client: TestClient, pred, timeout: float = 10.0) -> dict:

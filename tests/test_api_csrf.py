@@ -9,7 +9,7 @@ from fastapi.testclient import TestClient
 from starlette.websockets import WebSocketDisconnect
 
 from tests.conftest import ScriptedLoop, lumped_like_spec
-from tests.test_api import PIN, make_client
+from tests.support.api import PIN, make_client
 
 OWN = "http://testserver"
 

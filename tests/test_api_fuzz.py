@@ -18,8 +18,8 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 from tests.conftest import ScriptedLoop, lumped_like_spec
+from tests.support.api import PIN, make_client
 from tests.support.served import served
-from tests.test_api import PIN, make_client
 
 FUZZ = settings(
     derandomize=True,

@@ -11,8 +11,8 @@ import pytest
 from fastapi.testclient import TestClient
 
 from tests.conftest import ScriptedLoop, lumped_like_spec
+from tests.support.api import PIN, auth, make_client
 from tests.support.served import served
-from tests.test_api import PIN, auth, make_client
 
 HOSTILE = [
     b'{"pin": NaN}',

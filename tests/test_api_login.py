@@ -17,8 +17,8 @@ from app.api.auth import Sessions
 from app.station.runtime import StationRuntime
 from app.station.settings import StationSettings
 from tests.conftest import ScriptedLoop, lumped_like_spec
+from tests.support.api import PIN
 from tests.support.served import served
-from tests.test_api import PIN
 
 
 class Clock:

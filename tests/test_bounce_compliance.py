@@ -22,7 +22,7 @@ from app.bounce.impacts import DetectorState, Impact, ImpactDetector
 from app.bounce.law3d import Law3D, Law3DInput, impact_outgoing
 from app.plant import FloatArray, PlatformStates
 from tests.support.bounce_sim import IdealCorPlant3D, Loop, _rot
-from tests.test_bounce_sideways import LIMITS, TILT, landing_errors, landings
+from tests.support.sideways import LIMITS, TILT, landing_errors, landings
 
 H = 1e-3
 

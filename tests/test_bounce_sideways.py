@@ -5,8 +5,6 @@ inputs: the rotation of a rotation vector, the contact point from the moments.""
 
 from __future__ import annotations
 
-import itertools
-import math
 from typing import Any, Literal
 
 import numpy as np
@@ -16,10 +14,8 @@ from app.bounce.bouncer import BounceEstimate, BounceParams, Bouncer, Lost
 from app.bounce.sideways import contact_point, rotation_matrix
 from app.geometry import rotvec_to_matrix
 from app.plant import PlatformLimits
-from tests.support.bounce_sim import IdealCorPlant3D, Loop, true_contacts
-
-TILT = math.radians(11.5)
-LIMITS = PlatformLimits(stroke=(0.1, 0.1, 0.1), tilt=TILT, velocity=2.0, acceleration=39.0)
+from tests.support.bounce_sim import IdealCorPlant3D, Loop
+from tests.support.sideways import LIMITS, TILT, landing_errors, landings
 
 
 def run(mode: Literal["2d", "3d"], drop_x: float, duration: float = 8.0, **params: Any) -> Loop:
@@ -34,29 +30,6 @@ def run(mode: Literal["2d", "3d"], drop_x: float, duration: float = 8.0, **param
     loop = Loop(b, p)
     loop.run_until(duration)
     return loop
-
-
-def landings(loop: Loop) -> tuple[np.ndarray, np.ndarray, list[BounceEstimate]]:
-    """True landing points and apexes, and the estimates (an estimate's ``target`` is where
-    the next landing was aimed; ``target_after`` the aim chosen at it)."""
-    smp = loop.joined()
-    cs = true_contacts(smp.force)
-    lands = np.array([smp.ball_xy[a] for a, _ in cs])
-    apex = np.array([smp.ball_z[a[1] + 1 : b[0]].max() for a, b in itertools.pairwise(cs)])
-    est = [e for e in loop.events if isinstance(e, BounceEstimate)]
-    return lands, apex, est
-
-
-def landing_errors(lands: np.ndarray, est: list[BounceEstimate]) -> np.ndarray:
-    for k in range(len(est) - 1):
-        assert est[k + 1].target == est[k].target_after
-    return np.array(
-        [
-            np.linalg.norm(lands[k + 1] - np.array(e.target))
-            for k, e in enumerate(est)
-            if k >= 1 and k + 1 < len(lands)
-        ]
-    )
 
 
 def test_2d_alternating_landings() -> None:
