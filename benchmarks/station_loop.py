@@ -111,7 +111,7 @@ def _http_load(
                 else:
                     r = c.get("/api/status")
                     if r.status_code == 200:
-                        _keep_bouncing(c, h, r.json()["state"], out)
+                        _keep_bouncing(c, h, r.json(), out)
                 out["codes"][r.status_code] = out["codes"].get(r.status_code, 0) + 1
             except httpx.HTTPError as exc:
                 out["errors"].append(str(exc))
@@ -121,12 +121,17 @@ def _http_load(
             time.sleep(max(0.0, t_next - time.monotonic()))
 
 
-def _keep_bouncing(c: Any, h: dict[str, str], state: str, out: dict[str, Any]) -> None:
+def _keep_bouncing(c: Any, h: dict[str, str], status: dict[str, Any], out: dict[str, Any]) -> None:
     """The operator drops the ball again whenever it is not bouncing: attract mode waits
-    while an operator acts, and the load's reference changes are an operator's."""
+    while an operator acts, and the load's reference changes are an operator's. The
+    faults and states that stopped the bouncing are counted (``out["stopped_by"]``)."""
+    state = status["state"]
     steps = {"idle": ("arm", "drop"), "armed": ("drop",)}.get(state)
-    if state in ("lost", "stopped"):
+    if state in ("lost", "stopped", "fault", "estop"):
         steps = ("reset", "arm", "drop")
+        why = out.setdefault("stopped_by", {})
+        for key in [state, *(f["code"] for f in status.get("faults", ()))]:
+            why[key] = why.get(key, 0) + 1
     for action in steps or ():
         r = c.post(f"/api/{action}", headers=h)
         out["codes"][r.status_code] = out["codes"].get(r.status_code, 0) + 1
@@ -244,6 +249,7 @@ def booth_client(url: str, pin: str, seconds: float, rate: float, role: str) -> 
             "http_errors": len(http_out["errors"]),
             "http_rate": len(http_out["latency_ms"]) / seconds,
             "operator_drops": http_out.get("drops", 0),
+            "stopped_by": http_out.get("stopped_by", {}),
         }
         if buffers is not None:
             result["kiosk_buffers"] = buffers
@@ -561,7 +567,10 @@ def _report_ratio(stats: Any, result: dict[str, Any]) -> None:
             "before the end, on the window's one connection (no reconnect)"
         )
     if "operator_drops" in result:
-        print(f"  the operator's drops (the ball kept bouncing): {result['operator_drops']}")
+        print(
+            f"  the operator's drops (the ball kept bouncing): {result['operator_drops']}; "
+            f"what had stopped it: {result.get('stopped_by') or 'nothing'}"
+        )
     if "kiosk_buffers" in result:
         print(f"  kiosk buffers at the end: {result['kiosk_buffers']}")
 

@@ -88,7 +88,7 @@ def test_the_ticks_make_no_reference_cycles() -> None:
 
 
 def test_memory_held_stays_flat_over_many_ticks() -> None:
-    """Once its bounded buffers are full, the station holds no more memory after
+    """Once its bounded buffers are full, the station holds no more allocations after
     another 3,000 ticks of demo runs (bounces, stops, idle) than before them (traced
     from the start, so what the ticks free counts too)."""
     tracemalloc.start()
@@ -105,9 +105,12 @@ def test_memory_held_stays_flat_over_many_ticks() -> None:
         after = tracemalloc.take_snapshot()
     finally:
         tracemalloc.stop()
-    grown = sum(s.size_diff for s in after.compare_to(before, "filename"))
+    diff = after.compare_to(before, "filename")
+    blocks = sum(s.count_diff for s in diff)
     assert rt.event_seq - seq > 10  # impacts, apexes, demo runs ending and starting
-    assert grown < 60_000, grown  # bytes: a plan's arrays come and go (~40 kB)
+    # by allocation count (a plan's arrays are a few blocks whatever their length): one
+    # block kept a tick would be 3,000; the caches that fill to their bound some hundreds
+    assert blocks < 1000, [(str(s.traceback), s.count_diff) for s in diff[:5]]
 
 
 def test_the_loop_process_runs_with_the_collector_off() -> None:
