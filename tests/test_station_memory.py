@@ -14,7 +14,7 @@ import numpy as np
 
 from app.bounce.calibration import CalibrationState, Contact, ImpulseGainCalibrator
 from app.station.attract import AttractPlan
-from app.station.loop import STOP_CHUNK, build_loop
+from app.station.loop import STOP_CHUNK, ControlLoop, build_loop
 from app.station.process import LoopProcess
 from app.station.runtime import StationRuntime
 from app.station.state import Action, Request, StationState
@@ -55,6 +55,7 @@ def test_a_stop_ramps_a_chunk_a_tick_to_what_the_whole_ramp_would_be() -> None:
     rt = _runtime(run_s=60.0)
     _run(rt, 1800)
     loop = rt.loop
+    assert isinstance(loop, ControlLoop)
     assert rt.snapshot().state is StationState.BOUNCING
     whole = loop.guard.ramp_to_neutral(loop._guard_state_at(loop.t + loop.plant.spec.tick))
     rt.submit(Request(Action.STOP))
