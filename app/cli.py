@@ -259,7 +259,14 @@ def cmd_replay(args: argparse.Namespace) -> int:
     if not Path(args.file).is_file():
         raise CliError(f"no recording at {args.file}")
     try:
-        return replay(args.file, args.speed, args.start, port=args.port, viser_port=args.viser_port)
+        return replay(
+            args.file,
+            args.speed,
+            args.start,
+            paused=args.paused,
+            port=args.port,
+            viser_port=args.viser_port,
+        )
     except ValueError as exc:
         raise CliError(str(exc)) from None
 
@@ -357,6 +364,11 @@ def build_parser() -> argparse.ArgumentParser:
                     help="start at this time of the recording (its own clock, s)")  # fmt: skip
     rp.add_argument("--port", type=int, default=None, help="the pages' port (default 8000)")
     rp.add_argument("--viser-port", type=int, default=None, help="the scene's port")
+    rp.add_argument(
+        "--paused",
+        action="store_true",
+        help="held at its start until the operator page resumes it",
+    )
     rp.set_defaults(func=cmd_replay)
 
     c = sub.add_parser("cert", help="the booth's HTTPS certificate (and its own CA)")

@@ -60,10 +60,12 @@ def _spec_of(name: str) -> PlantSpec:
         plant.close()
 
 
-def replay(path: str, speed: float, start: float | None, **given: Any) -> int:
-    """Serve the replay until interrupted."""
+def replay(path: str, speed: float, start: float | None, paused: bool = False, **given: Any) -> int:
+    """Serve the replay until interrupted; ``paused``: held at its first moment until the
+    operator page resumes it (a replay opened from the page is watched from its start)."""
     overrides = {k: v for k, v in given.items() if v is not None}
     station, loop = build_replay_station(path, StationSettings(**overrides), speed, start)
+    loop.paused = paused
     settings = station.settings
     print(f"T-Flex demo station: replay of {Path(path).name} at {speed:g}x")
     print(f"  kiosk     http://{settings.host}:{settings.port}/kiosk")

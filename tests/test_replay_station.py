@@ -73,14 +73,17 @@ def test_a_black_box_opens_in_a_replay_that_pauses_and_steps(tmp_path: Path) -> 
         with httpx.Client(base_url=base, timeout=20.0) as replay:
             status = replay.get("/api/replay").json()
             assert status["file"] == BOX and status["speed"] == 1.0
+            assert status["paused"] and status["t"] == 0.0  # held at its start until resumed
+            stepped = replay.post("/api/replay/step").json()
+            assert stepped["paused"] and stepped["t"] == pytest.approx(0.001, abs=1e-9)
+            assert replay.get("/api/status").json()["state"] == "bouncing"
+            resumed = replay.post("/api/replay/pause", json={"paused": False}).json()
+            assert not resumed["paused"]
             assert replay.post("/api/replay/step").status_code == 409  # not paused
             paused = replay.post("/api/replay/pause", json={"paused": True}).json()
             stepped = replay.post("/api/replay/step").json()
             assert stepped["paused"] and stepped["t"] == pytest.approx(
                 paused["t"] + 0.001, abs=0.01
             )
-            assert replay.get("/api/status").json()["state"] == "bouncing"
-            resumed = replay.post("/api/replay/pause", json={"paused": False}).json()
-            assert not resumed["paused"]
         assert c.app.state.replay_process.proc.poll() is None  # type: ignore[attr-defined]
     assert c.app.state.replay_process.proc is None  # type: ignore[attr-defined]  # closed with the station

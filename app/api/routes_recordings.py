@@ -70,9 +70,10 @@ class ReplayProcess:
         with self._lock:
             self.close()
             port, vport = _free_port(), _free_port()
-            cmd = [sys.executable, "-m", "app", "replay", str(path), "--port", str(port)]
+            # paused at its start: the page shows the whole file, however long the start took
+            cmd = [sys.executable, "-m", "app", "replay", str(path), "--paused"]
             self.proc = subprocess.Popen(
-                [*cmd, "--viser-port", str(vport)],
+                [*cmd, "--port", str(port), "--viser-port", str(vport)],
                 stdout=subprocess.DEVNULL,
                 stderr=subprocess.DEVNULL,
             )
@@ -115,8 +116,9 @@ def recordings(station: StationDep) -> list[dict[str, Any]]:
 def open_replay(
     body: ReplayIn, request: Request, _: Operator, station: StationDep
 ) -> dict[str, Any]:
-    """Replay a black-box file: a replay station starts on its own port; its kiosk and
-    operator pages are at the returned addresses (the operator page opens them)."""
+    """Replay a black-box file: a replay station starts on its own port, paused at the
+    file's start; its kiosk and operator pages are at the returned addresses (the operator
+    page opens them, and resumes the replay)."""
     path = _folder(station) / body.name
     if not path.is_file():
         raise HTTPException(status.HTTP_404_NOT_FOUND, f"no black-box file {body.name}")
