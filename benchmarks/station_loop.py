@@ -384,10 +384,11 @@ def _window(
     the loop's statistics and the host's steal time per CPU."""
     from benchmarks._station import RssSampler, pids_where
 
-    for ch in children:
+    for ch, role in zip(children, roles, strict=True):
         assert ch.stdout is not None
-        while not ch.stdout.readline().startswith("READY"):
-            pass
+        while not (line := ch.stdout.readline()).startswith("READY"):
+            if not line:  # it ended before it was ready (e.g. the browser's page timed out)
+                raise RuntimeError(f"the {role} client ended before it was ready")
     me = os.getpid()
     pages = [ch.pid for ch, role in zip(children, roles, strict=True) if role == "pages"]
     rss = RssSampler(
