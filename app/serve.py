@@ -89,10 +89,13 @@ def _check_period(settings: StationSettings, spec: PlantSpec) -> None:
         )
 
 
-def build_station(settings: StationSettings, **loop_kwargs: Any) -> Station:
+def build_station(
+    settings: StationSettings, attract: AttractPlan | None = None, **loop_kwargs: Any
+) -> Station:
     """The control loop on the plant named in ``settings`` (``build_loop``), in a process
     of its own (``loop_process``, the default) or in a thread of this one; then the
-    viser scene and the app. Nothing is started."""
+    viser scene and the app. Nothing is started. ``attract`` replaces the settings'
+    attract plan (tests: a short wait)."""
     if settings.plant == "bridge":
         if not settings.target:
             raise ValueError("the bridge plant needs the robot's target: --target HOST:PORT")
@@ -110,7 +113,7 @@ def build_station(settings: StationSettings, **loop_kwargs: Any) -> Station:
             realtime=settings.realtime,
             realtime_priority=settings.realtime_priority,
             cpu_idle_poll=settings.realtime and settings.cpu_idle_poll,
-            attract=_attract(settings),
+            attract=attract if attract is not None else _attract(settings),
             loop_kwargs=loop_kwargs,
             recording=settings.recording_plan(),
         )
@@ -123,7 +126,9 @@ def build_station(settings: StationSettings, **loop_kwargs: Any) -> Station:
     from app.station.loop import build_loop
 
     loop = build_loop(settings.plant, **loop_kwargs)
-    return assemble_station(settings, loop, loop.plant.spec, on_close=loop.plant.close)
+    return assemble_station(
+        settings, loop, loop.plant.spec, on_close=loop.plant.close, attract=attract
+    )
 
 
 def assemble_station(

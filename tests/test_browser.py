@@ -87,7 +87,7 @@ def test_operator_drops_and_kiosk_counts_bounces(station_url: str) -> None:
             # log in: a wrong PIN is refused on the page, the right one opens the controls
             op.fill("#pin", "000000")
             op.click("#login-button")
-            expect(op.locator("#login-message")).to_have_text("wrong PIN")
+            expect(op.locator("#login-message")).to_have_text("Wrong PIN. Try again.")
             op.fill("#pin", PIN)
             op.click("#login-button")
             expect(op.locator("#controls")).to_be_visible()

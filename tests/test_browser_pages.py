@@ -49,7 +49,7 @@ def test_pages_work_under_their_policies_and_cannot_be_framed_elsewhere() -> Non
             for _ in range(2):
                 op.fill("#pin", "000000")
                 op.click("#login-button")
-                expect(op.locator("#login-message")).to_have_text("wrong PIN")
+                expect(op.locator("#login-message")).to_have_text("Wrong PIN. Try again.")
             op.fill("#pin", PIN)
             op.click("#login-button")
             expect(op.locator("#controls")).to_be_visible()
