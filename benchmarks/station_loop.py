@@ -188,7 +188,7 @@ def booth_client(url: str, pin: str, seconds: float, rate: float, role: str) -> 
         ctx = pw.chromium.launch(executable_path=CHROMIUM, args=CHROMIUM_ARGS)
         kiosk = ctx.new_page(viewport={"width": 1280, "height": 720})
         kiosk.goto(f"{url}/kiosk")
-        kiosk.frame_locator("#scene").locator("canvas").first.wait_for(timeout=60_000)
+        kiosk.frame_locator("#scene").locator("canvas").first.wait_for(timeout=120_000)
         op = ctx.new_page(viewport={"width": 768, "height": 1024})
         op.goto(f"{url}/operator")
         op.fill("#pin", pin)
