@@ -96,6 +96,8 @@ class BaselineScan:
         stop: int,
         last_b: float,
         warm: bool,
+        hold: int = 0,
+        hold_threshold: float = 0.0,
     ) -> int | None:
         """Index (from ``start``) of the first sample of ``states`` before ``stop`` over the
         threshold, or None. Until the first full baseline window (``warm``) no contact is
@@ -126,8 +128,9 @@ class BaselineScan:
             lo = min(lo, last_b)
         lo -= 1e-9 * (1.0 + abs(lo))
         cand = (k0 + (force[k0:] - lo > self.threshold).nonzero()[0]).tolist()
+        thr_hold = max(self.threshold, hold_threshold)
         for jj in cand[:_FEW]:
-            if self._crosses(full, H, n_clean, jj, last_b):
+            if self._crosses(full, H, n_clean, jj, last_b, thr_hold if jj < hold else None):
                 return jj
         if len(cand) <= _FEW:
             return None
@@ -135,20 +138,29 @@ class BaselineScan:
         k1 = cand[_FEW]
         over = self._over_means(full, H, n_clean, m, k_pos, k_full, last_b)
         for jj in (k1 + over[k1:].nonzero()[0]).tolist():
-            if self._crosses(full, H, n_clean, jj, last_b):
+            if self._crosses(full, H, n_clean, jj, last_b, thr_hold if jj < hold else None):
                 return jj
         return None
 
-    def _crosses(self, full: FloatArray, H: int, n_clean: int, k: int, last_b: float) -> bool:
+    def _crosses(
+        self,
+        full: FloatArray,
+        H: int,
+        n_clean: int,
+        k: int,
+        last_b: float,
+        threshold: float | None = None,
+    ) -> bool:
         """Whether new sample ``k`` (``full[H + k]``) exceeds the exactly rounded mean of its
-        baseline window (:meth:`scan`) by more than the threshold."""
+        baseline window (:meth:`scan`) by more than the threshold (``threshold``: this
+        sample's own, default the scan's)."""
         L = min(max(n_clean + k - self.pad, 0), self.B)
         if L > 0:
             e = H + k - self.pad
             b = math.fsum(full[e - L : e].tolist()) / L
         else:
             b = last_b
-        return float(full[H + k]) - b > self.threshold
+        return float(full[H + k]) - b > (self.threshold if threshold is None else threshold)
 
     def _over_means(
         self,

@@ -149,6 +149,8 @@ class Bouncer:
             p.split_ratio,
             p.onset_level,
             p.force_sample,
+            holdoff=round(p.holdoff / tick),
+            holdoff_threshold=p.holdoff_threshold,
         )
         self.backward = BackwardEstimator(p.g, tick, p.sigma_t, v_t, p.drop_rel_sigma)
         self.forward = ForwardEstimator(p.m_b, p.g, p.impulse_rel_sigma, v_t, p.impulse_gain)

@@ -42,6 +42,17 @@ frictionless impulse is along the normal at each instant, so its direction is th
 ``θ̄`` to first order, not of the tilt at the contact start (derived: ``∫ f n(θ(t)) dt
 = n(θ̄) ∫ f dt`` up to the square of the turn).
 
+Hold-off: for ``holdoff`` samples after a contact's end a new one must exceed
+``holdoff_threshold`` (at least the threshold). The platform's return stroke right after a
+hit is its hardest acceleration; the station's inverse dynamics takes the drive's joint
+rate as exact and the robot's link masses as the description's, and both errors grow
+with the acceleration (a 5 us sample jitter moves the rate by ``eps qdd``, the differenced
+acceleration by ``~0.7 %``): on hexapod-1d-realistic the force estimate then rises by up to
+~2 N while the baseline window, emptied by the contact, has not caught up, and crossed the
+1 N threshold 12-20 ms after the end (seed 2: a burst of false impacts lost the ball).
+A ball that is really back within 30 ms flew under 4 mm; a firm second push (over 3 N)
+is still detected, a fainter one is taken for the estimate's error.
+
 Merged bounces (late, low bounces) are never summed silently:
 
 - the force dips below the threshold and rises over it again within the padding: the
@@ -85,10 +96,11 @@ class DetectorState:
     acc: ContactSums | None
     warm: bool = False  # a full baseline window has been seen (before it: no detection)
     last_noise: float = 0.0  # force std of the last baseline window, N
+    hold: int = 0  # samples left of the hold-off after the last contact's end
 
     @staticmethod
     def initial() -> DetectorState:
-        return DetectorState(np.zeros((0, 7)), 0, _IDLE, (0.0,) * 6, None, False, 0.0)
+        return DetectorState(np.zeros((0, 7)), 0, _IDLE, (0.0,) * 6, None, False, 0.0, 0)
 
     @property
     def in_contact(self) -> bool:
@@ -117,6 +129,8 @@ class ImpactDetector:
         onset: float | None = None,
         sample_interval: Literal["instant", "next", "previous"] = "instant",
         noise_factor: float = 4.0,
+        holdoff: int = 0,
+        holdoff_threshold: float = 0.0,
     ) -> None:
         if threshold <= 0 or pad < 0 or baseline_samples < 1 or tick <= 0:
             raise ValueError(
@@ -137,6 +151,13 @@ class ImpactDetector:
         # 4 sigma: a Gaussian noise sample exceeds it with probability 3e-5, so the
         # padding of a hundred contacts stretches one by noise about once an hour
         self.noise_factor = noise_factor
+        if holdoff < 0 or not (math.isfinite(holdoff_threshold) and holdoff_threshold >= 0.0):
+            raise ValueError(
+                f"impact detector: holdoff {holdoff} samples, holdoff_threshold "
+                f"{holdoff_threshold} N must be >= 0"
+            )
+        self.holdoff = holdoff
+        self.holdoff_threshold = holdoff_threshold
         self.base = BaselineScan(threshold, pad, baseline_samples)
         self.H = self.base.H
         # what a force sample stands for: the force at its instant (a sampled signal, or
@@ -176,6 +197,8 @@ class ImpactDetector:
                 start + n,
                 state.last_baseline[0],
                 state.warm,
+                state.hold,
+                self.holdoff_threshold,
             )
             if cross is None:
                 return DetectorOutput(self._idle(state, states, start, n), (), n)
@@ -195,7 +218,10 @@ class ImpactDetector:
             rows = signal_rows(states, lo, hi)
         hist, n_clean = self.base.push(state.hist, state.n_clean, rows, k - k_contact, False)
         acc_out = None if phase == _IDLE else acc
-        new = dataclasses.replace(state, hist=hist, n_clean=n_clean, phase=phase, acc=acc_out)
+        hold = self.holdoff if phase == _IDLE else 0  # a contact just closed: the hold-off
+        new = dataclasses.replace(
+            state, hist=hist, n_clean=n_clean, phase=phase, acc=acc_out, hold=hold
+        )
         return DetectorOutput(new, tuple(events), k)
 
     def _idle(
@@ -204,7 +230,8 @@ class ImpactDetector:
         """No crossing among the ``n`` samples from ``start``: all of them clean history."""
         rows = signal_rows(states, max(start, start + n - self.H), start + n)
         hist, n_clean = self.base.push(state.hist, state.n_clean, rows, n, clean=True)
-        return dataclasses.replace(state, hist=hist, n_clean=n_clean)
+        hold = max(state.hold - n, 0)
+        return dataclasses.replace(state, hist=hist, n_clean=n_clean, hold=hold)
 
     def _begin(
         self, state: DetectorState, states: PlatformStates, start: int, n: int, cross: int

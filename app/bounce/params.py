@@ -86,6 +86,22 @@ class BounceParams(BaseModel):
     pad: int = Field(
         default=5, ge=0, le=100, description="padding samples at both ends (thesis: 5)"
     )
+    holdoff: float = Field(
+        default=0.03,
+        ge=0.0,
+        le=0.5,
+        description="hold-off after a contact's end, s: within it a new contact must exceed "
+        "holdoff_threshold. The platform's return stroke after a hit is its hardest "
+        "acceleration, and the model's inertia error and the sample jitter's rate error "
+        "(both in proportion to it) leave up to ~2 N on the force estimate then "
+        "(hexapod-1d-realistic); a ball back on the platform within 30 ms flew under 4 mm",
+    )
+    holdoff_threshold: float = Field(
+        default=3.0,
+        ge=0.0,
+        le=50.0,
+        description="impact threshold within the hold-off, N (at least the threshold)",
+    )
     baseline_samples: int = Field(
         default=40, ge=1, le=2000, description="samples averaged for the baseline (thesis: 40)"
     )
