@@ -149,6 +149,10 @@ def stall(pid: int, seconds: float) -> float:
         os.sched_setscheduler(0, before[0], before[1])
 
 
+def _codes(station: LoopProcess) -> set[str]:
+    return {f.code for f in station.snapshot().faults}
+
+
 def error_codes(station: LoopProcess) -> list[str]:
     return sorted(f.code for f in station.snapshot().faults if f.severity in ("error", "estop"))
 
@@ -240,10 +244,12 @@ def kill_case(station: LoopProcess, target: TargetProcess) -> dict[str, Any]:
     dead = station.pid
     t0 = time.monotonic()
     os.kill(dead, signal.SIGKILL)
-    shown = wait_until(lambda: station.snapshot().state is StationState.FAULT, 10.0, poll=0.0005)
+    # loop.ended, not a fault that the machine's own stalls caused just before
+    shown = wait_until(lambda: "loop.ended" in _codes(station), 10.0, poll=0.0005)
     seen_s = time.monotonic() - t0
     ended_s = None if station.ended_at is None else station.ended_at - t0
-    codes = [f.code for f in station.snapshot().faults]
+    snap = station.snapshot()  # as it was shown, before the reset below
+    codes = [f.code for f in snap.faults]
     refused = station.submit(Request(Action.STOP)).result(timeout=5)
     wait_until(lambda: bool(station.exit_codes), 5.0)
     try:
@@ -259,7 +265,7 @@ def kill_case(station: LoopProcess, target: TargetProcess) -> dict[str, Any]:
     again = reset.accepted and bouncing(station, 1)
     return {
         "bouncing_before": ready,
-        "fault_shown": shown and "loop.ended" in codes,
+        "fault_shown": shown and "loop.ended" in codes and snap.state is StationState.FAULT,
         "fault_seen_s": round(seen_s, 4),
         "ended_seen_s": None if ended_s is None else round(ended_s, 4),
         "actions_unavailable": (not refused.accepted) and refused.unavailable,
