@@ -43,6 +43,9 @@ from app.station.settings import StationSettings
 from app.station.state import Action, OperatorSettings, Request, StationState
 
 SOAK_PLANTS = ("lumped", "hexapod")
+SOAK_PROFILE = "realistic"
+"""The T-Flex's world for the day: drawn from the seed, unknown to the controller (issue
+16; the registry's default may stay ``nominal`` for the regression figures)."""
 SETTLE_SKIP = 5
 """Apexes after a drop or a reference change that are not yet settled."""
 POLL_TICKS = 20
@@ -129,8 +132,8 @@ class Soak:
         script: ScriptParams | None = None,
         base: dict[str, Any] | None = None,
     ) -> None:
-        """``base``: plant parameters the day starts from (e.g. the T-Flex's
-        ``profile``); the ball and the faults are the script's."""
+        """``base``: plant parameters the day starts from (the T-Flex's ``profile``:
+        ``SOAK_PROFILE`` unless given); the ball and the faults are the script's."""
         if plant not in SOAK_PLANTS:
             raise ValueError(f"unknown soak plant {plant!r}; known: {', '.join(SOAK_PLANTS)}")
         if not 0 < hours <= 24:
@@ -141,6 +144,8 @@ class Soak:
         self.world = World()
         self._mode = "1d"
         self.base: dict[str, Any] = dict(base or {})
+        if "profile" in params_model(plant).model_fields:
+            self.base.setdefault("profile", SOAK_PROFILE)
         self.loop: ControlLoop = build_loop(plant, plant_params=self._params("1d"), pace=pace)
         spec = self.loop.plant.spec
         self.runtime = StationRuntime(self.loop, spec, period_s=self.period, realtime=False)
