@@ -405,14 +405,18 @@ def _window(
         ch.stdin.write("GO\n")
         ch.stdin.flush()
     rss.start(seconds - 2.0)
+    stats = None
     for ch in children:
         assert ch.stdout is not None
         for line in ch.stdout:
             if line.startswith("RESULT "):
                 result.update(json.loads(line[7:]))
+                # the window's end: the telemetry client's result (the browser may take
+                # minutes to close on a loaded machine, and the floor has stopped)
+                stats = stats if stats is not None else rt.period_stats()
     rss.stop()
     result["rss"] = rss.slopes()
-    stats = rt.period_stats()
+    stats = stats if stats is not None else rt.period_stats()
     steal = {cpu: ms - steal0.get(cpu, 0.0) for cpu, ms in _steal_ms().items()}
     return stats, steal
 
