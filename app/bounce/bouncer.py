@@ -80,7 +80,8 @@ from app.bounce.law3d import LandingState
 from app.bounce.params import BounceParams
 from app.bounce.plans import AxisPlans
 from app.bounce.reference import Reference, ReferenceInput
-from app.bounce.sideways import Flight3, Sideways
+from app.bounce.sideways import Flight3, Sideways, contact_point
+from app.bounce.tilt_bias import TiltBias, TiltBiasState
 from app.bounce.trajectory import (
     TrajectoryGenerator,
     TrajectoryLimits,
@@ -183,6 +184,15 @@ class Bouncer:
         self._cor_state: CORState = CORFilter.initial(p.e_init)
         # a property of the platform, not of the ball: kept from run to run
         self._compliance: ComplianceState = self.compliance.initial()
+        # so is the tilt the encoders cannot see (tilt_bias.py)
+        self.tilt_bias = TiltBias(
+            p.tilt_bias_gain,
+            p.tilt_bias_limit,
+            p.tilt_bias_gate,
+            p.tilt_bias_reset,
+            planar=p.mode == "2d",
+        )
+        self._tilt_bias = TiltBiasState.initial()
         self._reset_run()
         self._phase: Phase = "idle"
 
@@ -384,8 +394,15 @@ class Bouncer:
         """Figure 4.3 at the contact end: the stages of :class:`Sideways` in order (the
         backward estimate again, now at the ball-centre height on the tilted plate)."""
         p = self.params
-        at = sw.locate(ev)
         armed = self._phase == "armed" or self._flight3 is None
+        tb = self.tilt_bias
+        landed = contact_point(ev.pose_start, ev.force_sum, ev.moment_sum, p.r_b)[0][:2]
+        if armed or ev.merged:
+            self._tilt_bias = tb.forget(self._tilt_bias)
+        else:
+            self._tilt_bias = tb.update(self._tilt_bias, ev.t_start, landed)
+        bias = self._tilt_bias.vector
+        at = sw.locate(ev, bias)
         bwd = sw.backward(ev, at, None if armed else self._flight3, self._drop)  # BE
         fwd = sw.forward(ev, at, bwd)  # FE
         if p.tilt_compliance == "learn" and not ev.merged:
@@ -400,10 +417,14 @@ class Bouncer:
         if not fwd.z.reaches:
             return self._no_rise(index, bwd.z, ev, fwd.z, e, e_meas, v_pc, states, last)
         aim = sw.aim(fwd, self._landing)
+        dv_n = float(fwd.flight.vel[2] - bwd.v_i[2])
+        # 2D plans no y: the ball is expected to land where it was, in y
+        pred = np.array([aim.landing[0], landed[1] if sw.planar else aim.landing[1]])
+        self._tilt_bias = tb.predict(self._tilt_bias, ev.t_end, pred, dv_n)
         aimed = aim.landing.copy() if self._aim is None else self._aim
         self._landing, self._aim = aim.state, aim.target
         cmd, v_ref = sw.command(fwd, at, aim, e, self._z_ref, self._t_contact)  # CRV, C
-        tilt = sw.tilt(self._compliance, cmd, aim, self._t_contact)
+        tilt = sw.tilt(self._compliance, cmd, aim, self._t_contact, self._tilt_bias.correction)
         t_hit, before, after = self._window(fwd.z)  # GT: z, then the axes beside it
         z_req = WindowRequest(
             t0,

@@ -249,6 +249,35 @@ class BounceParams(BaseModel):
         "off-centre push and command the tilt less that deflection (compliance.py), or "
         "take the commanded tilt as the one the impulse sees",
     )
+    tilt_bias_gain: float = Field(
+        default=0.2,
+        ge=0.0,
+        le=1.0,
+        description="sideways: the integrator gain of the platform's tilt bias estimate "
+        "(the fixed tilt the encoders cannot see, from the landing against its "
+        "prediction; tilt_bias.py); 0: off",
+    )
+    tilt_bias_limit: float = Field(
+        default=0.01,
+        ge=0.0,
+        le=0.1,
+        description="plausibility limit of the tilt bias estimate, rad: the T-Flex's "
+        "+-3 mrad joint offsets tilt its platform by up to ~6 mrad",
+    )
+    tilt_bias_gate: float = Field(
+        default=0.02,
+        gt=0.0,
+        le=0.5,
+        description="largest tilt bias step one landing may give, rad (larger: a merged "
+        "or false contact, a knocked ball; left out)",
+    )
+    tilt_bias_reset: int = Field(
+        default=20,
+        ge=1,
+        le=100000,
+        description="bounces in a row at the plausibility limit after which the tilt bias "
+        "estimate starts again from zero",
+    )
     compliance_prior: float = Field(
         default=0.2,
         gt=0.0,

@@ -4,7 +4,8 @@ stages of thesis figure 4.3 on vectors, wired by :class:`app.bounce.bouncer.Boun
 At the end of each contact, in this order:
 
 1. :meth:`Sideways.locate`: where the ball touched, from the moments, and the platform
-   normal the impulse saw (:func:`contact_point`);
+   normal the impulse saw (:func:`contact_point`), with the tilt bias the encoders cannot
+   see (``tilt_bias.py``, estimated by the bouncer from the landings);
 2. :meth:`Sideways.backward` (BE): the incoming velocity, vertical from the flight time
    (the 1D block), horizontal from the distance flown, each fused with the prediction;
 3. :meth:`Sideways.forward` (FE): the outgoing velocity and the launch point, from the
@@ -15,7 +16,8 @@ At the end of each contact, in this order:
 6. :meth:`Sideways.aim`: the predicted landing and the landing reference's next target;
 7. :meth:`Sideways.command` (CRV and C): the wanted outgoing velocity, and the impact law
    inverted for the platform normal and its speed along it (``law3d``);
-8. :meth:`Sideways.tilt`: the tilt to command, less the deflection the push will cause;
+8. :meth:`Sideways.tilt`: the tilt to command, less the deflection the push will cause
+   and less the tilt bias;
 9. :meth:`Sideways.window_height` and :meth:`Sideways.plans`: z passes, at the predicted
    impact, the height that puts the contact point under the predicted landing at zero;
    the tilts are held over the window (and x moves, for the thesis's law).
@@ -203,17 +205,22 @@ class Sideways:
             p.circle_radius,
             p.circle_points,
         )
-        self.tilt_axes = (4,) if self.planar else (3, 4)
-        """Pose columns of the tilts commanded: ry in 2D, rx and ry in 3D."""
+        self.tilt_axes = (4,) if self.planar and p.tilt_bias_gain == 0.0 else (3, 4)
+        """Pose columns of the tilts commanded: ry in 2D, rx and ry in 3D; rx in 2D too
+        with the tilt bias estimated (it levels the platform about x)."""
 
     # ------------------------------------------------------------------ estimation
-    def locate(self, ev: Impact) -> Contact3:
+    def locate(self, ev: Impact, bias: FloatArray | None = None) -> Contact3:
         """Stage 1: the ball centre and the normal from the moments; the normal the
-        impulse saw from the force-weighted tilt (the platform turns under the push)."""
+        impulse saw from the force-weighted tilt (the platform turns under the push),
+        plus the estimated tilt ``bias`` the encoders cannot see (``tilt_bias.py``)."""
         centre, n_0 = contact_point(ev.pose_start, ev.force_sum, ev.moment_sum, self.params.r_b)
         if self.planar:
             centre[1] = 0.0
-        n_c = rotation_matrix(np.asarray(ev.tilt_mean, float))[:, 2]
+        tilt = np.asarray(ev.tilt_mean, float)
+        if bias is not None:
+            tilt = tilt + bias
+        n_c = rotation_matrix(tilt)[:, 2]
         return Contact3(centre, n_0, n_c)
 
     def backward(
@@ -353,14 +360,22 @@ class Sideways:
         assert cmd is not None
         return cmd, v_ref
 
-    def tilt(self, state: ComplianceState, cmd: ImpactCommand, aim: Aim, t_contact: float) -> Tilt:
+    def tilt(
+        self,
+        state: ComplianceState,
+        cmd: ImpactCommand,
+        aim: Aim,
+        t_contact: float,
+        bias: FloatArray | None = None,
+    ) -> Tilt:
         """Stage 8: with ``tilt_compliance="learn"``, the push the command gives at the
         predicted landing, ``J = m (v_o - v̂_i) + m g T z``, its moment impulse ``Ĥ``,
-        and ``θ_cmd = θ* - C Ĥ`` within the tilt limit (``compliance.py``)."""
+        and ``θ_cmd = θ* - C Ĥ`` within the tilt limit (``compliance.py``); less the
+        estimated tilt ``bias`` (the platform stands at the command plus it)."""
         p, planar = self.params, self.planar
         tilt_cmd = np.asarray(cmd.tilt, float)
         if p.tilt_compliance != "learn":
-            return Tilt(tilt_cmd, np.zeros(2), cmd.clipped)
+            return Tilt(self._unbias(tilt_cmd, bias), np.zeros(2), cmd.clipped)
         m, n_w = p.m_b, cmd.normal
         J = m * (cmd.v_o - aim.v_i_pred) + np.array([0.0, 0.0, m * p.g * t_contact])
         r_xy = aim.landing - p.r_b * n_w[:2]
@@ -372,7 +387,17 @@ class Sideways:
         tilt_cmd, c2 = self.compliance.command(state, tilt_cmd, H, self.law.tilt_max)
         if planar:
             tilt_cmd[0] = 0.0
-        return Tilt(tilt_cmd, deflection, cmd.clipped or c2)
+        return Tilt(self._unbias(tilt_cmd, bias), deflection, cmd.clipped or c2)
+
+    def _unbias(self, tilt_cmd: FloatArray, bias: FloatArray | None) -> FloatArray:
+        """The command less the tilt bias, within the tilt limit (2D included: its rx,
+        level otherwise, takes out the bias about x)."""
+        if bias is None or not bias.any():
+            return tilt_cmd
+        out = tilt_cmd - bias
+        lim = self.law.tilt_max
+        ang = float(np.linalg.norm(out))
+        return out * (lim / ang) if ang > lim else out
 
     def window_height(self, aim: Aim, tilt: Tilt) -> float:
         """Stage 9: where z passes at the predicted impact, so that the contact point
