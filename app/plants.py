@@ -74,7 +74,7 @@ def _lumped_2d(p: Any, lookahead: bool) -> Plant:
 
 
 def _hexapod_params() -> type[BaseModel]:
-    from sim.hexapod import HexapodParams
+    from sim.hexapod_params import HexapodParams
 
     return HexapodParams
 

@@ -33,7 +33,8 @@ from app.tflex.wrench import ActuatorWrenchSensing
 
 
 def bench(seconds: float = 20.0) -> dict[str, float]:
-    from sim.hexapod import HexapodParams, HexapodPlant
+    from sim.hexapod import HexapodPlant
+    from sim.hexapod_params import HexapodParams
 
     out: dict[str, float] = {}
     plant = HexapodPlant(HexapodParams(), lookahead=True)

@@ -9,6 +9,8 @@
   :mod:`sim.rollout` (the ticks in C, coarse and fine), :mod:`sim.drive` (the
   feedforward drive through the suspension).
 - :mod:`sim.hexapod`: the MuJoCo T-Flex with servo and sensors, its model in
-  :mod:`sim.hexapod_model`.
+  :mod:`sim.hexapod_model`, its servo's reference and feedforward in
+  :mod:`sim.hexapod_servo`, its ball in play in :mod:`sim.hexapod_ball`, weights on its
+  plate in :mod:`sim.hexapod_loads`.
 - ``models/``: the lumped plants' MJCF templates.
 """

@@ -24,19 +24,19 @@ depends only on setpoints used up to ``t_j``, so a lookahead run that rewinds to
 Sensors (thesis 5.1) and the plant faults that act on them (``impulse_gain``,
 ``model_drift``, ``latency``): :mod:`sim.hexapod_sensors`; ``tube_mass``, an unmodelled
 swaying mass on the platform, is part of the model (:mod:`sim.hexapod_model`). The
-parameters: :mod:`sim.hexapod_params`.
+parameters: :mod:`sim.hexapod_params`. The servo's reference and feedforward:
+:mod:`sim.hexapod_servo`; the ball in play and its wear: :mod:`sim.hexapod_ball`; weights
+on the plate: :mod:`sim.hexapod_loads`.
 """
 
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
 
 import mujoco
 import mujoco.rollout
 import numpy as np
 
-from app.constants import G
 from app.plant import (
     Fault,
     FloatArray,
@@ -46,12 +46,8 @@ from app.plant import (
 )
 from app.tflex.description import TFLEX, TFlexDescription
 from app.tflex.dynamics import TFlexDynamics
-from app.tflex.kinematics import (
-    LegState,
-    jacobian_from_legs,
-    legs,
-    rotvec_to_matrix,
-)
+from sim.hexapod_ball import BallInPlay
+from sim.hexapod_loads import PlateLoads, quat_to_rotvec
 from sim.hexapod_model import (
     BALL_RADIUS,
     PARK_HEIGHT,
@@ -60,25 +56,12 @@ from sim.hexapod_model import (
 )
 from sim.hexapod_params import HexapodParams
 from sim.hexapod_sensors import HexapodSensors, TrueSamples
-from sim.hexapod_world import WEAR_STEP, Ball, contact_damping_for, draw_ball, draw_world
+from sim.hexapod_servo import ServoReference
+from sim.hexapod_world import Ball, draw_world
 
-
-@dataclass(frozen=True)
-class _Load:
-    mass: float
-    x: float
-    y: float
-    j_on: int
-    j_off: int | None = None
-
-
-LOAD_RAMP = 0.1
-"""s: a hand puts a weight down (or lifts it) over about 0.1 s."""
 SETTLE = 0.3
 """s: a drawn robot settles this long under the servo before its clock starts (the
 servo's 60 Hz bandwidth settles in ~20 ms)."""
-NOMINAL_DAMPING = 3.15
-"""Ns/m: the nominal plant's contact damping (COR 0.75 with 5 kN/m, measured)."""
 
 
 class HexapodPlant:
@@ -108,27 +91,16 @@ class HexapodPlant:
         kp, kd = desc.servo_gains_at(p.servo_bandwidth_hz)
         self._kp, self._kd = kp, kd
         self.world = draw_world(p.profile, p.seed, p.ball_draw)
-        ball = self.world.ball
-        self._ball = Ball(
-            mass=ball.mass if p.ball_mass is None else p.ball_mass,
-            cor=ball.cor if p.ball_cor is None else p.ball_cor,
-            wear=ball.wear,
-            cd=ball.cd if p.ball_cd is None else p.ball_cd,
-        )
-        # the contact damping: set, or the nominal one, or from the ball's (worn) COR
-        self._damping: float | None = p.contact_damping
-        if self._damping is None and p.profile == "nominal" and p.ball_cor is None:
-            self._damping = NOMINAL_DAMPING
-        self._ball_draw = p.ball_draw
-        self._age0 = 0  # ticks the ball was in play before tick _born
-        self._born = 0
-        self._wear_ticks = round(WEAR_STEP / p.tick)
+        self._life = BallInPlay(p, self.world)
         self._offset = np.asarray(self.world.robot.joint_offset, dtype=np.float64)
         """Joint offsets: a crank stands at its encoder's reading plus its offset."""
         self._pj = 0
-        self._build(self._ball)
+        self._build(self._life.ball)
         m = self._m
         self._dyn = TFlexDynamics(desc)
+        back = 4 + (round(p.lookahead_max / p.tick) if lookahead else 0)
+        self._servo = ServoReference(desc, self._dyn, p.tick, p.ff_every, back)
+        self._loads = PlateLoads(desc, p.tick)
         self._spec_state = mujoco.mjtState.mjSTATE_FULLPHYSICS
         self._nstate = mujoco.mj_stateSize(m, self._spec_state)
         self._spec_ctrl = (
@@ -164,7 +136,7 @@ class HexapodPlant:
             timestep=p.timestep,
             ball=p.ball,
             contact_stiffness=p.contact_stiffness,
-            contact_damping=self._damping_at(ball, 0.0),
+            contact_damping=self._life.damping_at(0.0),
             ball_cd=ball.cd + (p.tube_drag_cd if p.ball == "tube" else 0.0),
             tube_mass=p.tube_mass,
             tube_sway_hz=p.tube_sway_hz,
@@ -177,23 +149,16 @@ class HexapodPlant:
         self._m = mujoco.MjModel.from_xml_string(self.mjcf)
         self._d = mujoco.MjData(self._m)
 
-    def _damping_at(self, ball: Ball, age: float) -> float:
-        """The contact damping: the set (or nominal) one, else the one that gives the
-        ball's COR at ``age`` s in play (``contact_damping_for``)."""
-        if self._damping is not None:
-            return self._damping
-        return contact_damping_for(ball.cor_at(age), self.params.contact_stiffness, ball.mass)
-
     @property
     def ball_now(self) -> Ball:
         """The ball in play (its COR when new; ``cor_now`` is its worn COR)."""
-        return self._ball
+        return self._life.ball
 
     @property
     def cor_now(self) -> float:
         """The ball's COR at the next tick, with its felt wear (``Ball.cor_at``, stepped
         every ``WEAR_STEP`` of the ball's age)."""
-        return self._ball.cor_at(self._wear_age(self._age_ticks(self._pj)))
+        return self._life.cor_at(self._pj)
 
     def swap_ball(self, ball_draw: int | None = None) -> Ball:
         """Take another ball out of the box: ball ``ball_draw`` of this world's seed (the
@@ -204,17 +169,10 @@ class HexapodPlant:
         only, a set ``contact_damping`` holds for every ball. Returns the new ball."""
         if not self._ball_parked(self._pending):
             raise ValueError("swap_ball: the ball is in play; reset (or stop) before a swap")
-        k = self._ball_draw + 1 if ball_draw is None else ball_draw
-        if not 0 <= k <= 1_000_000:
-            raise ValueError(f"swap_ball: ball_draw {k!r} outside [0, 1000000]")
-        self._ball_draw = k
-        self._ball = draw_ball(self.params.seed, k)
-        if self.params.contact_damping is None:
-            self._damping = None  # the new ball's own COR
-        self._age0, self._born = 0, self._pj
-        self._build(self._ball)
+        ball = self._life.swap(ball_draw, self._pj)
+        self._build(ball)
         self._set_state(self._pending)
-        return self._ball
+        return ball
 
     # ------------------------------------------------------------------ contract
     @property
@@ -225,23 +183,14 @@ class HexapodPlant:
         """Back to t = 0 at neutral with the ball parked; the ball in play stays (and keeps
         its age), a drawn robot starts settled at its own rest under the servo."""
         m, d = self._m, self._d
-        self._age0, self._born = self._age_ticks(self._pj), 0  # the ball's age carries over
+        self._life.restart(self._pj)  # the ball's age carries over
         mujoco.mj_resetData(m, d)
         self._park_ball()
         if not self.world.robot.ideal:
             self._settle()
-        self._sp_t = np.zeros(0)
-        self._sp_pose = np.zeros((0, 6))
-        self._loads: list[_Load] = []
+        self._servo.reset()
+        self._loads.clear()
         self._eq_active = d.eq_active.copy()
-        self._ref_j = np.zeros(0, dtype=np.int64)  # theta_ref history (backward differences)
-        self._ref_th = np.zeros((0, 6))
-        A0, b0 = self._dyn.joint_space(np.zeros((1, 6)), np.zeros((1, 6)))
-        self._ff0 = (A0[0], b0[0])  # A and b holding neutral
-        self._ff_j = np.zeros(0, dtype=np.int64)
-        self._ff_A = np.zeros((0, 6, 6))
-        self._ff_b = np.zeros((0, 6))
-        self._last_ref: tuple[FloatArray, FloatArray] | None = None
         self._pending = self._get_state()
         self._pj = 0
         self._samples = TrueSamples(
@@ -292,13 +241,9 @@ class HexapodPlant:
             self._faults = (Fault("setpoint.nan", "setpoints with NaN ignored"),)
             return
         t0 = float(horizon.t[0])
-        keep = self._sp_t < t0 - 1e-12
-        # forget setpoints no interpolation can reach any more (one before the oldest
-        # tick a rewind can return to stays)
+        # the oldest tick a rewind can return to
         oldest = (self._samples.j[0] if len(self._samples) else self._pj) * self.params.tick
-        keep[: max(int(np.searchsorted(self._sp_t, oldest)) - 1, 0)] = False
-        self._sp_t = np.concatenate([self._sp_t[keep], horizon.t])
-        self._sp_pose = np.concatenate([self._sp_pose[keep], horizon.pose])
+        self._servo.accept(horizon, oldest)
         # keep samples at t <= t0 - tick; the interval after the last one is recomputed
         j_keep = math.floor(t0 / self.params.tick - 1.0 + 1e-6)
         s = self._samples
@@ -352,36 +297,20 @@ class HexapodPlant:
     def place_load(self, mass: float, x: float, y: float) -> int:
         """Put a weight of ``mass`` kg on the surface at (x, y) (platform frame) from the
         next tick on (placed over LOAD_RAMP); returns its handle (thesis 5.2)."""
-        if not (0 < mass <= 5) or not (math.hypot(x, y) <= self.desc.platform_disc_radius):
-            raise ValueError(f"load {mass} kg at ({x}, {y}) m: mass in (0, 5] kg, on the plate")
-        self._loads.append(_Load(mass, x, y, self._pj))
-        return len(self._loads) - 1
+        return self._loads.place(mass, x, y, self._pj)
 
     def remove_load(self, handle: int) -> None:
-        ld = self._loads[handle]
-        if ld.j_off is not None:
-            raise ValueError(f"load {handle} already removed")
-        self._loads[handle] = _Load(ld.mass, ld.x, ld.y, ld.j_on, self._pj)
+        self._loads.remove(handle, self._pj)
 
     # ------------------------------------------------------------------ internals
-    def _wear_age(self, age_ticks: int) -> float:
-        """The ball's age that its felt wear has reached (s): held over each step."""
-        return (age_ticks // self._wear_ticks) * self._wear_ticks * self.params.tick
-
-    def _age_ticks(self, j: int) -> int:
-        """The ball's age in play at tick ``j``, ticks."""
-        return self._age0 + j - self._born
-
     def _set_cor(self, j: int) -> int:
         """Set the contact damping for the ball's COR at tick ``j``; the ticks from ``j``
         until its COR steps next (``WEAR_STEP``), or 0 when it never changes."""
-        if self._damping is not None or self._ball.wear == 0.0:
+        step = self._life.solref_at(j)
+        if step is None:
             return 0
-        age = self._age_ticks(j)
-        d = self._damping_at(self._ball, self._wear_age(age))
-        k, mb = self.params.contact_stiffness, self._ball.mass
-        self._m.pair_solref[0] = (-k / mb, -d / mb)
-        return self._wear_ticks - age % self._wear_ticks
+        self._m.pair_solref[0], left = step
+        return left
 
     def _settle(self) -> None:
         """A drawn robot at its own rest: the servo holds the encoders at zero (the cranks
@@ -437,68 +366,8 @@ class HexapodPlant:
             bv = qvel[:, v : v + 3].copy()
         pq = self._plat_q
         pos = qpos[:, pq : pq + 3] - self.desc.neutral_position
-        pose = np.concatenate([pos, _quat_to_rotvec(qpos[:, pq + 3 : pq + 7])], 1)
+        pose = np.concatenate([pos, quat_to_rotvec(qpos[:, pq + 3 : pq + 7])], 1)
         return bp, bv, pose
-
-    def _reference(self, t: FloatArray) -> FloatArray:
-        """Setpoint poses at times t: linear interpolation, held outside."""
-        if len(self._sp_t) == 0:
-            return np.zeros((len(t), 6))
-        out = np.empty((len(t), 6))
-        for a in range(6):
-            out[:, a] = np.interp(t, self._sp_t, self._sp_pose[:, a])
-        return out
-
-    def _feedforward(
-        self,
-        js: np.ndarray,
-        pose_ref: FloatArray,
-        hist: FloatArray,
-        st_ref: LegState | None = None,
-    ) -> FloatArray:
-        """The nominal model's torque at the reference (the T-Flex's non-adaptive
-        feedforward): ``tau_ff = A theta_ref_dd + b`` with the joint-space inertia ``A``
-        and the bias ``b`` (gravity, flexures, velocity terms) of the inverse dynamics at
-        every ``ff_every``-th tick (``TFlexDynamics.joint_space``), held until
-        the next, while the reference acceleration is applied every tick (it changes in
-        milliseconds, A and b with the configuration). Rates by backward differences of
-        theta_ref; ``hist`` (n + 2, 6): theta_ref at the two ticks before and at each
-        tick; ``st_ref``: the legs at ``pose_ref`` when the caller has them. Deterministic
-        per tick, so paced and lookahead runs compute the same."""
-        tick, N = self.params.tick, self.params.ff_every
-        th = hist[2:]
-        th1 = hist[1:-1]
-        thdd = (th - 2 * th1 + hist[:-2]) / tick**2
-        idx = np.flatnonzero(js % N == 0)
-        keep = self._ff_j < js[0]
-        if len(idx):
-            thd = (th[idx] - th1[idx]) / tick
-            st = (
-                legs(self.desc, pose_ref[idx])
-                if st_ref is None
-                else LegState(*(getattr(st_ref, f)[idx] for f in _LEG_FIELDS))
-            )
-            J = jacobian_from_legs(self.desc, st)
-            xi = np.asarray(np.linalg.solve(J, thd[..., None])[..., 0], dtype=np.float64)
-            A_new, b_new = self._dyn.joint_space(pose_ref[idx], xi, st=st, J=J)
-            self._ff_j = np.concatenate([self._ff_j[keep], js[idx]])[-64:]
-            self._ff_A = np.concatenate([self._ff_A[keep], A_new])[-64:]
-            self._ff_b = np.concatenate([self._ff_b[keep], b_new])[-64:]
-        elif not np.all(keep):
-            self._ff_j, self._ff_A, self._ff_b = (
-                self._ff_j[keep],
-                self._ff_A[keep],
-                self._ff_b[keep],
-            )
-        # the hold for each tick: the last A, b computed at or before it
-        k = np.searchsorted(self._ff_j, js, side="right") - 1
-        if np.any(k < 0):  # before any (the start): holding neutral
-            A0, b0 = self._ff0
-            A = np.where((k < 0)[:, None, None], A0, self._ff_A[np.maximum(k, 0)])
-            b = np.where((k < 0)[:, None], b0, self._ff_b[np.maximum(k, 0)])
-        else:
-            A, b = self._ff_A[k], self._ff_b[k]
-        return np.asarray((A @ thdd[..., None])[..., 0] + b)
 
     def _advance(self, n: int) -> None:
         """Complete samples pj .. pj+n-1: one rollout, or one between two steps of the
@@ -512,35 +381,18 @@ class HexapodPlant:
 
     def _advance_rollout(self, n: int) -> None:
         """Complete samples pj .. pj+n-1 in one C rollout from the pending state."""
-        p, m, d = self.params, self._m, self._d
+        m, d = self._m, self._d
         js = np.arange(self._pj, self._pj + n)
-        tick = p.tick
-        pose_ref = self._reference((js * tick).astype(np.float64))
-        st_ref: LegState | None = None
-        if n == 1 and self._last_ref is not None and np.array_equal(pose_ref, self._last_ref[0]):
-            th_ref = self._last_ref[1]  # holding a pose: same IK
-        else:
-            st_ref = legs(self.desc, pose_ref)
-            th_ref = st_ref.theta
-        self._last_ref = (pose_ref[-1:], th_ref[-1:])
-        bad = ~np.all(np.isfinite(th_ref), axis=1)
-        hist = np.concatenate([self._ref_before(int(js[0])), th_ref])
-        if np.any(bad):
+        sc = self._servo.command_at(js)
+        if sc.unreachable:
             self._faults = (Fault("ik.unreachable", "setpoint outside the workspace: held"),)
-            for i in np.flatnonzero(bad):
-                hist[i + 2] = hist[i + 1]
-                pose_ref[i] = pose_ref[i - 1] if i > 0 else 0.0
-            th_ref = hist[2:]
-            st_ref = None  # the poses changed
-        ff = self._feedforward(js, pose_ref, hist, st_ref)
-        thd_ref = (th_ref - hist[1:-1]) / tick
-        self._ref_store(js, th_ref)
+        th_ref = sc.theta_ref
         ctrl = np.zeros((n, self._nctrl))
         nu = m.nu
         # the servo holds its encoders, which are off by the joint offsets
         ctrl[:, :6] = th_ref + self._offset if self._offset.any() else th_ref
-        ctrl[:, 6:12] = ff + self._kd * thd_ref
-        xf = self._xfrc(js)
+        ctrl[:, 6:12] = sc.tau_ff + self._kd * sc.theta_ref_dot
+        xf = self._loads.forces(js, self._pending, self._plat_q, self._plat_body, m.nbody)
         if xf is not None:
             ctrl[:, nu : nu + 6 * m.nbody] = xf
         ctrl[:, nu + 6 * m.nbody :] = self._eq_active
@@ -585,49 +437,6 @@ class HexapodPlant:
         self._pending = st_after[-1].copy()
         self._pj = int(js[-1]) + 1
 
-    def _ref_store(self, js: np.ndarray, th: FloatArray) -> None:
-        """theta_ref per tick, kept as far back as a rewind can reach."""
-        back = 4 + (
-            round(self.params.lookahead_max / self.params.tick) if self._spec.lookahead else 0
-        )
-        keep = self._ref_j < js[0]
-        self._ref_j = np.concatenate([self._ref_j[keep], js])[-back - len(js) :]
-        self._ref_th = np.concatenate([self._ref_th[keep], th])[-back - len(js) :]
-
-    def _ref_before(self, j: int) -> FloatArray:
-        """theta_ref at ticks j-2, j-1 (zeros = neutral before the first tick)."""
-        out = np.zeros((2, 6))
-        for k, jj in enumerate((j - 2, j - 1)):
-            i = int(np.searchsorted(self._ref_j, jj))
-            if i < len(self._ref_j) and self._ref_j[i] == jj:
-                out[k] = self._ref_th[i]
-            elif k == 1:
-                out[k] = out[0]
-        return out
-
-    def _xfrc(self, js: np.ndarray) -> FloatArray | None:
-        """The weights' forces on the platform (at its COM, with the moment of the
-        offset), ramped on and off over LOAD_RAMP."""
-        if not self._loads:
-            return None
-        m, tick = self._m, self.params.tick
-        out = np.zeros((len(js), m.nbody, 6))
-        ps = self._pending
-        pq = 1 + self._plat_q
-        pos = ps[pq : pq + 3]
-        R = rotvec_to_matrix(_quat_to_rotvec(ps[None, pq + 3 : pq + 7]))[0]
-        com = pos + R @ np.array(self.desc.platform_body.com)
-        for ld in self._loads:
-            w = np.clip((js - ld.j_on) * tick / LOAD_RAMP, 0.0, 1.0)
-            if ld.j_off is not None:
-                w = w * (1.0 - np.clip((js - ld.j_off) * tick / LOAD_RAMP, 0.0, 1.0))
-            f = -ld.mass * G * w
-            arm = pos + R @ np.array([ld.x, ld.y, 0.0]) - com
-            out[:, self._plat_body, 2] += f
-            out[:, self._plat_body, 3] += arm[1] * f
-            out[:, self._plat_body, 4] += -arm[0] * f
-        return out.reshape(len(js), -1)
-
     def _trim(self) -> None:
         """Keep what a rewind or the latency line can still need."""
         s = self._samples
@@ -642,17 +451,4 @@ class HexapodPlant:
             self._samples = s.take(slice(i0, None))
 
 
-_LEG_FIELDS = ("theta", "R", "anchors", "arms", "tips", "rods")
-
-
-def _quat_to_rotvec(q: FloatArray) -> FloatArray:
-    """MuJoCo quaternions (n, 4) w, x, y, z -> rotation vectors (n, 3)."""
-    w = np.clip(q[:, 0], -1.0, 1.0)
-    v = q[:, 1:]
-    s = np.linalg.norm(v, axis=1)
-    ang = 2.0 * np.arctan2(s, w)
-    f = np.where(s < 1e-12, 2.0, ang / np.where(s < 1e-12, 1.0, s))
-    return np.asarray(v * f[:, None])
-
-
-__all__ = ["HexapodParams", "HexapodPlant"]
+__all__ = ["HexapodPlant"]

@@ -233,7 +233,8 @@ def test_contact_end_is_not_stretched_by_the_robot_s_force_noise() -> None:
     samples the simulator's contact force covers. The ball is dropped on the still
     platform and every detected contact is compared with the true one."""
     from app.tflex.wrench import ActuatorWrenchSensing
-    from sim.hexapod import HexapodParams, HexapodPlant
+    from sim.hexapod import HexapodPlant
+    from sim.hexapod_params import HexapodParams
 
     plant = HexapodPlant(HexapodParams(), lookahead=True)
     plant.drop_ball(0.3)

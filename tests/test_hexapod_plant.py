@@ -14,8 +14,9 @@ from app.bounce.ballistics import fall
 from app.constants import G
 from app.plant import Plant, SampleBatch, SetpointHorizon
 from app.tflex.wrench import ActuatorWrenchSensing
-from sim.hexapod import HexapodParams, HexapodPlant
+from sim.hexapod import HexapodPlant
 from sim.hexapod_model import AIR_DENSITY, BALL_MASS, BALL_RADIUS
+from sim.hexapod_params import HexapodParams
 
 QUIET = {"torque_noise": 0.0, "torque_resolution": 0.0, "encoder_resolution": 0.0}
 

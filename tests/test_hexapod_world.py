@@ -18,8 +18,9 @@ from scipy.integrate import solve_ivp
 
 from app.constants import G
 from app.plants import make_plant, params_model
-from sim.hexapod import HexapodParams, HexapodPlant
+from sim.hexapod import HexapodPlant
 from sim.hexapod_model import AIR_DENSITY, BALL_RADIUS, contact_solref
+from sim.hexapod_params import HexapodParams
 from sim.hexapod_sensors import HexapodSensors, TrueSamples
 from sim.hexapod_world import (
     BALL_CD_RANGE,
@@ -279,8 +280,8 @@ def test_felt_wear_lowers_the_cor_in_steps_and_the_plant_follows() -> None:
     assert all(a > b for a, b in itertools.pairwise(cors))
     assert cors[-1] > ball.cor - ball.wear
     plant = HexapodPlant(HexapodParams(profile="realistic", seed=1))
-    plant._ball = ball  # a ball that wears fast, a wear step of 20 ms: the plant's stepping
-    plant._wear_ticks = 20
+    plant._life.ball = ball  # a ball that wears fast, a wear step of 20 ms: the plant's stepping
+    plant._life.wear_ticks = 20
     plant.read()
     solref0 = plant._m.pair_solref[0].copy()
     cor0 = plant.cor_now

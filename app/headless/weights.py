@@ -92,7 +92,8 @@ def run_weights(params: dict[str, Any] | None = None) -> dict[str, Any]:
     """Run the weights scenario on the MuJoCo T-Flex; ``params`` are ``HexapodParams``
     fields. Returns mass_abs_error_pct {"100g", "200g"} (mean over the steps),
     location_error_mm (mean over the steps), the per-step figures and the speed."""
-    from sim.hexapod import HexapodParams, HexapodPlant
+    from sim.hexapod import HexapodPlant
+    from sim.hexapod_params import HexapodParams
 
     p = HexapodParams(**(params or {}))
     plant = HexapodPlant(p, lookahead=True)
