@@ -34,7 +34,19 @@ from app.station.daylog_feed import DayLogFeed
 from app.station.settings import StationSettings
 
 
-class Startable(Protocol):
+class InputCounts(Protocol):
+    """The scene's input guard: what its clients sent and the guard dropped, by kind."""
+
+    def counts(self) -> dict[str, int]: ...
+
+
+class Scene(Protocol):
+    """What the app needs of the booth's 3D scene (``app.scene.StationScene``): started
+    and stopped with the app, and its input guard's counts for ``/api/info``."""
+
+    @property
+    def input_guard(self) -> InputCounts: ...
+
     def start(self) -> None: ...
     def stop(self) -> None: ...
 
@@ -45,7 +57,7 @@ def create_app(
     *,
     pin: str,
     viser_port: int | None = None,
-    scene: Startable | None = None,
+    scene: Scene | None = None,
 ) -> FastAPI:
     """The app around a built (not yet started) runtime. ``pin`` is the operator PIN
     (:meth:`StationSettings.resolved_pin`); ``viser_port`` is where the kiosk finds the
@@ -88,14 +100,13 @@ def create_app(
         version="0.1.0",
         lifespan=lifespan,
     )
-    guard = getattr(scene, "input_guard", None)
     app.state.station = Station(
         settings,
         runtime,
         sessions,
         viser_port,
         secrets.token_hex(8),
-        scene_input=guard.counts if guard is not None else None,
+        scene_input=scene.input_guard.counts if scene is not None else None,
     )
     app.state.day_log = day_log
     routers = (routes_auth, routes_status, routes_control, routes_day, routes_recordings)
