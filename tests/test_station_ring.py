@@ -13,10 +13,9 @@ import pytest
 
 from app.plant import Fault
 from app.realtime import hold_cpu_wake_latency
-from app.station.process import snapshot_from_wire, snapshot_to_wire
 from app.station.ring import FrameRing
 from app.station.state import OperatorSettings, StationState
-from app.station.telemetry import Snapshot
+from app.station.telemetry import Snapshot, snapshot_from_wire, snapshot_to_wire
 
 
 def test_records_come_out_whole_and_in_order_across_the_wrap() -> None:

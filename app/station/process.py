@@ -54,9 +54,7 @@ from app.station.limits import OperatorLimits
 from app.station.ring import FrameRing
 from app.station.runtime import StationRuntime
 from app.station.state import Action, OperatorSettings, Outcome, Request, StationState
-from app.station.telemetry import Snapshot, Telemetry
-from app.station.telemetry import snapshot_from_wire as snapshot_from_wire
-from app.station.telemetry import snapshot_to_wire as snapshot_to_wire
+from app.station.telemetry import Snapshot, Telemetry, snapshot_from_wire, snapshot_to_wire
 from app.station.timing import PeriodStats
 
 PUBLISH_S = 0.01
