@@ -22,8 +22,8 @@ from rich.table import Table
 from app.headless.soak import Soak, summary
 
 PARTIAL_EVERY_S = 60.0
-"""Wall seconds between writes of the day so far (``complete`` false) to the JSON and
-the plot, at the end of a run: a long day can be read while it runs."""
+"""Wall seconds between writes of the day so far (``complete`` false) to the JSON: a long
+day can be read while it runs."""
 
 
 def _legend(ax: Any) -> None:
@@ -104,8 +104,8 @@ def soak_command(
     plot_path: str | None = None,
 ) -> dict[str, Any]:
     """Build the day (ValueError naming a bad argument, before anything runs), run it
-    with a progress bar, print the figures, write the JSON and the plot (the day so far
-    every ``PARTIAL_EVERY_S``, at a run's end)."""
+    with a progress bar, print the figures, write the JSON and the plot (the JSON of the
+    day so far every ``PARTIAL_EVERY_S`` too)."""
     for what, p in (("--json", json_path), ("--plot", plot_path)):
         if p is not None and not Path(p).resolve().parent.is_dir():
             raise ValueError(f"{what} {p}: its directory does not exist")
@@ -134,7 +134,9 @@ def soak_command(
             )
             if time.perf_counter() - written[0] >= PARTIAL_EVERY_S:
                 s.clocks()
-                _write(s, summary(s), json_path, plot_path)  # the day so far
+                # the day so far; the JSON only: plotting in this process would show
+                # in the memory the soak measures
+                _write(s, summary(s), json_path, None)
                 written[0] = time.perf_counter()
 
         out = soak.run(show)
