@@ -81,6 +81,11 @@ def station(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Any]:
     finally:
         routes_recordings.START_S = start_s
         server.stop()
+        # the app's shutdown closes the replay station; on a loaded machine it may not get
+        # there before the server's thread is given up, and the replay would outlive the test
+        replays = getattr(server.station.app.state, "replay_process", None)
+        if replays is not None:
+            replays.close()
 
 
 @pytest.fixture(scope="module")
