@@ -14,9 +14,9 @@ from typing import Literal
 
 from pydantic import BaseModel, ConfigDict, Field, model_validator
 
-PROFILE_DEFAULT: Literal["realistic", "nominal"] = "nominal"
-"""The profile of a plant whose parameters do not name one (the golden figures' runs do
-not name theirs: they are nominal)."""
+PROFILE_DEFAULT: Literal["realistic", "nominal"] = "realistic"
+"""The profile of a plant whose parameters do not name one: a world the controller does
+not know exactly (the built-in scenarios name theirs; the golden figures' are nominal)."""
 
 
 class HexapodParams(BaseModel):

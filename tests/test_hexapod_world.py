@@ -313,13 +313,14 @@ def test_ball_swap_draws_another_ball_only_between_runs() -> None:
 
 
 def test_the_builtin_scenarios_say_their_world() -> None:
-    """The realistic runs name their profile; the others (the golden figures' runs) are
-    the nominal plant, the default."""
+    """Every built-in hexapod scenario names its profile; a plant that names none is a
+    drawn world."""
     from app.headless.scenarios import BUILTIN_SCENARIOS
 
-    assert HexapodParams().profile == "nominal"
+    assert HexapodParams().profile == "realistic"
+    assert not HexapodPlant().world.robot.ideal
     hexapod = {n: s for n, s in BUILTIN_SCENARIOS.items() if s.plant == "hexapod"}
-    profiles = {n: HexapodParams(**s.plant_params).profile for n, s in hexapod.items()}
+    profiles = {n: s.plant_params["profile"] for n, s in hexapod.items()}
     assert profiles == {
         "hexapod-1d": "nominal",
         "hexapod-2d": "nominal",

@@ -86,7 +86,7 @@ BUILTIN_SCENARIOS: dict[str, Scenario] = {
         name="hexapod-1d",
         plant="hexapod",
         run=RunSettings(duration=60.0, drop_height=0.5, reference_height=0.5),
-        plant_params={"ball": "tube"},
+        plant_params={"ball": "tube", "profile": "nominal"},
         description="tennis ball in the tube on the simulated T-Flex, sensed through the motors",
     ),
     "thesis-2d": Scenario(
@@ -101,7 +101,7 @@ BUILTIN_SCENARIOS: dict[str, Scenario] = {
         name="hexapod-2d",
         plant="hexapod",
         run=RunSettings(duration=60.0, drop_height=0.5, reference_height=0.5, drop_x=0.05),
-        plant_params={"ball": "plate"},
+        plant_params={"ball": "plate", "profile": "nominal"},
         # v_terminal: a tennis ball's free-air terminal speed (physics.md, C_d 0.55)
         controller={"mode": "2d", "landing": "alternate", "x_amplitude": 0.05, "v_terminal": 22.0},
         description="tennis ball on the open plate of the simulated T-Flex, +-50 mm in x",
@@ -126,7 +126,7 @@ BUILTIN_SCENARIOS: dict[str, Scenario] = {
         name="hexapod-3d",
         plant="hexapod",
         run=RunSettings(duration=60.0, drop_height=0.5, reference_height=0.5, drop_x=0.04),
-        plant_params={"ball": "plate"},
+        plant_params={"ball": "plate", "profile": "nominal"},
         controller={
             "mode": "3d",
             "landing": "circle",
@@ -141,6 +141,7 @@ BUILTIN_SCENARIOS: dict[str, Scenario] = {
         kind="weights",
         plant="hexapod",
         run=RunSettings(duration=10.0),
+        plant_params={"profile": "nominal"},
         description="thesis 5.2: 100 g and 200 g weights at the corners and the centre",
     ),
 }

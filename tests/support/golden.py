@@ -105,7 +105,9 @@ def figures(progress: bool = False) -> dict[str, Any]:
         out[f"cases {name}"] = _without_timing(cases)
     for name in RUNS:
         out[f"run {name}"] = _without_timing(_public(run_scenario(load_scenario(name)).summary))
-    out["run weights"] = _without_timing(_public(run_weights()))
+    out["run weights"] = _without_timing(
+        _public(run_weights(load_scenario("weights").plant_params))
+    )
     # JSON as written: what the file holds (floats round-trip exactly through repr)
     parsed: dict[str, Any] = json.loads(json.dumps(out, allow_nan=True))
     return parsed
