@@ -11,7 +11,7 @@ from app.plant import Fault, Plant, PlantSpec, PlatformStates, SampleBatch, Setp
 from app.station.limits import OperatorLimits
 from app.station.state import Outcome, Request
 from app.station.telemetry import ForceTrace, Snapshot
-from app.station.timing import PeriodStats
+from app.station.timing import PeriodStats, PhaseClock
 
 
 class Tick(Protocol):
@@ -62,6 +62,14 @@ class SidewaysLoop(Protocol):
 
     def set_mode(self, mode: str) -> None: ...
     def set_target(self, x: float) -> None: ...
+
+
+@runtime_checkable
+class PhaseTimedLoop(Protocol):
+    """A loop that times its own blocks (sensing, detection, planning, guard, command)
+    in a :class:`~app.station.timing.PhaseClock` the runtime reports with its own."""
+
+    phases: PhaseClock
 
 
 @runtime_checkable

@@ -36,6 +36,7 @@ from app.recording.live import LiveRecorder, RecordingPlan
 from app.station.attract import AttractMode, AttractPlan
 from app.station.contracts import (
     PhaseReportingLoop,
+    PhaseTimedLoop,
     PlantLoop,
     ResettableLoop,
     SidewaysLoop,
@@ -55,7 +56,7 @@ from app.station.state import (
     StationState,
 )
 from app.station.telemetry import Snapshot, Telemetry, event_record, jsonable, numbers
-from app.station.timing import PUBLISH, REQUESTS, PeriodStats, PhaseClock, TickRecord
+from app.station.timing import PUBLISH, REQUESTS, PeriodStats, TickRecord
 
 RESET_ANSWER_S = 0.5
 """A reset is answered once the plant's next samples show no error; none this long after
@@ -137,9 +138,8 @@ class StationRuntime:
         self.force_trace = self.telemetry.force_trace
 
         self._times = TickRecord()
-        clock = getattr(loop, "phases", None)
-        if isinstance(clock, PhaseClock):  # the control loop's blocks and the runtime's
-            self._times.phases = clock
+        if isinstance(loop, PhaseTimedLoop):  # the control loop's blocks and the runtime's
+            self._times.phases = loop.phases
         self._work_ns = 0  # this tick's requests and control loop
         self._collections: ChosenCollections | None = None
         self.memory = "as the OS sets it"
