@@ -74,6 +74,7 @@ def create_app(
 
     day_log = DayLog(settings.data_dir / "day.sqlite") if settings.data_dir else None
     feed = DayLogFeed(day_log, runtime) if day_log is not None else None
+    replay_process = routes_recordings.ReplayProcess()  # a black box opened in replay
 
     @asynccontextmanager
     async def lifespan(app: FastAPI) -> AsyncIterator[None]:
@@ -88,8 +89,7 @@ def create_app(
             if scene is not None:
                 scene.stop()
             runtime.close()
-            if (replay := getattr(app.state, "replay_process", None)) is not None:
-                replay.close()
+            replay_process.close()
             if feed is not None:
                 feed.stop()
                 feed.log.close()
@@ -109,6 +109,7 @@ def create_app(
         scene_input=scene.input_guard.counts if scene is not None else None,
     )
     app.state.day_log = day_log
+    app.state.replay_process = replay_process
     routers = (routes_auth, routes_status, routes_control, routes_day, routes_recordings)
     for r in (*routers, telemetry, pages):
         app.include_router(r.router)

@@ -73,7 +73,7 @@ def login(body: LoginIn, request: Request, response: Response, station: StationD
         samesite="strict",
         secure=request.url.scheme == "https",
     )
-    if (log := getattr(request.app.state, "day_log", None)) is not None:
+    if (log := request.app.state.day_log) is not None:
         log.action("login", client)
     report = sessions.report()
     return LoginOut(

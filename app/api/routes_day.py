@@ -17,7 +17,7 @@ NO_LOG = "this station keeps no day log: set its data folder (TFLEX_DATA_DIR)"
 
 
 def _log(request: Request) -> DayLog:
-    log: DayLog | None = getattr(request.app.state, "day_log", None)
+    log: DayLog | None = request.app.state.day_log  # None: no data folder (create_app)
     if log is None:
         raise HTTPException(status.HTTP_404_NOT_FOUND, NO_LOG)
     return log

@@ -99,10 +99,8 @@ class ReplayProcess:
 
 
 def replays(request: Request) -> ReplayProcess:
-    app_state = request.app.state
-    if getattr(app_state, "replay_process", None) is None:
-        app_state.replay_process = ReplayProcess()
-    rp: ReplayProcess = app_state.replay_process
+    """The app's one replay process (``create_app`` makes it)."""
+    rp: ReplayProcess = request.app.state.replay_process
     return rp
 
 
