@@ -313,13 +313,7 @@ def _check_output_folders(args: argparse.Namespace) -> None:
             raise CliError(f"--{flag} {path}: the folder {Path(path).parent} does not exist")
 
 
-def build_parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(
-        prog="tflex", description="T-Flex ball-bouncing demo station and its headless tools"
-    )
-    p.add_argument("--version", action="version", version=f"%(prog)s {_version()}")
-    sub = p.add_subparsers(dest="command", required=True)
-
+def _serve_parser(sub: Any) -> None:
     s = sub.add_parser(
         "serve",
         help="the demo station: API, kiosk and operator pages, 3D scene",
@@ -351,6 +345,8 @@ def build_parser() -> argparse.ArgumentParser:
     )
     s.set_defaults(func=cmd_serve)
 
+
+def _replay_parser(sub: Any) -> None:
     rp = sub.add_parser(
         "replay", help="play a recording (.mcap) back in the kiosk, operator page and scene"
     )
@@ -371,6 +367,8 @@ def build_parser() -> argparse.ArgumentParser:
     )
     rp.set_defaults(func=cmd_replay)
 
+
+def _cert_parser(sub: Any) -> None:
     c = sub.add_parser("cert", help="the booth's HTTPS certificate (and its own CA)")
     c.add_argument("--dir", default="tls", help="where to write them (default: ./tls)")
     c.add_argument(
@@ -382,6 +380,8 @@ def build_parser() -> argparse.ArgumentParser:
     )
     c.set_defaults(func=cmd_cert)
 
+
+def _run_parser(sub: Any) -> None:
     r = sub.add_parser("run", help="one scenario headless: summary, JSON, plot")
     r.add_argument("scenario", help=f"built-in name ({', '.join(SCENARIOS)}) or a .toml file")
     r.add_argument("--json", metavar="FILE", help="write the summary as JSON")
@@ -400,6 +400,8 @@ def build_parser() -> argparse.ArgumentParser:
     )
     r.set_defaults(func=cmd_run)
 
+
+def _sweep_parser(sub: Any) -> None:
     w = sub.add_parser(
         "sweep", help="a grid or random design of scenarios on all cores or a Dask cluster"
     )
@@ -425,6 +427,8 @@ def build_parser() -> argparse.ArgumentParser:
     )
     w.set_defaults(func=cmd_sweep)
 
+
+def _soak_parser(sub: Any) -> None:
     k = sub.add_parser("soak", help="an operator's booth day, accelerated, through the station")
     k.add_argument("--hours", type=float, default=9.0, help="simulated hours (default 9)")
     k.add_argument("--plant", default="lumped", choices=["lumped", "hexapod"])
@@ -433,6 +437,8 @@ def build_parser() -> argparse.ArgumentParser:
     k.add_argument("--plot", metavar="FILE.png")
     k.set_defaults(func=cmd_soak)
 
+
+def _target_parser(sub: Any) -> None:
     t = sub.add_parser("target", help="a virtual T-Flex real-time target over UDP (simulator)")
     t.add_argument(
         "--plant", default="hexapod", choices=["hexapod", "lumped", "lumped-2d", "kinematic"]
@@ -443,6 +449,21 @@ def build_parser() -> argparse.ArgumentParser:
         "--realtime-priority", type=int, default=None, help="SCHED_FIFO priority (as root)"
     )
     t.set_defaults(func=cmd_target)
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(
+        prog="tflex", description="T-Flex ball-bouncing demo station and its headless tools"
+    )
+    p.add_argument("--version", action="version", version=f"%(prog)s {_version()}")
+    sub = p.add_subparsers(dest="command", required=True)
+    _serve_parser(sub)
+    _replay_parser(sub)
+    _cert_parser(sub)
+    _run_parser(sub)
+    _sweep_parser(sub)
+    _soak_parser(sub)
+    _target_parser(sub)
     return p
 
 
