@@ -55,7 +55,7 @@ from app.station.state import (
     Request,
     StationState,
 )
-from app.station.telemetry import Snapshot, Telemetry, event_record, jsonable, numbers
+from app.station.telemetry import LatestTick, Snapshot, Telemetry, event_record, jsonable, numbers
 from app.station.timing import PUBLISH, REQUESTS, PeriodStats, TickRecord
 
 RESET_ANSWER_S = 0.5
@@ -128,12 +128,8 @@ class StationRuntime:
         self._awaiting_pin = False
         self._ticks = 0
         self._idle_since = 0
-        self._plant_time = 0.0
-        self._pose: tuple[float, ...] = (0.0,) * 6
-        self._ball: tuple[float, float, float] | None = None
-        self._joints: tuple[float, ...] | None = None
+        self._latest = LatestTick()
         self._flight: tuple[float, float, float] | None = None
-        self._force = 0.0
         self.telemetry = Telemetry(max(16, int(force_trace_s / period_s)))
         self.force_trace = self.telemetry.force_trace
 
@@ -257,7 +253,7 @@ class StationRuntime:
             pacer.begin()
             self.tick_once()
             mid = pacer.start + self._work_ns  # its requests and control loop done
-            behind = pacer.end(mid, self._plant_time, self._state, self._startup.active)
+            behind = pacer.end(mid, self._latest.plant_time, self._state, self._startup.active)
             if behind:
                 self._note(late_fault(behind, self._plant_paces, self.period_s))
             if self._collections is not None and self._state is StationState.IDLE:
@@ -475,7 +471,7 @@ class StationRuntime:
                 self._event("fault", {"code": code, "message": str(exc), "severity": "error"})
 
     def _event(self, kind: str, data: dict[str, Any]) -> None:
-        rec = {"kind": kind, "plant_time": self._plant_time, **data}
+        rec = {"kind": kind, "plant_time": self._latest.plant_time, **data}
         self._push(rec)
 
     def _push(self, rec: dict[str, Any]) -> None:
@@ -486,28 +482,15 @@ class StationRuntime:
         if self.recorder is not None and len(tick.batch):
             self.recorder.offer(tick)
         states = tick.states
-        if len(states):
-            self._plant_time = float(states.t[-1])
-            self._pose = tuple(float(x) for x in states.pose[-1])
-            # The ball pushes the platform down: the normal contact force is -F_z of the
-            # wrench the ball exerts on the platform (app/plant.py), positive in contact.
-            fn = -states.wrench[:, 2]
-            self._force = float(fn[-1])
-            self.force_trace.extend(states.t, fn)
-        if self.spec.sensing == "joint" and len(tick.batch):
-            self._joints = tuple(float(x) for x in tick.batch.q[-1])
-        truth = tick.batch.truth
-        if truth is not None and len(truth.ball_pos):
-            b = truth.ball_pos[-1]
-            self._ball = (float(b[0]), float(b[1]), float(b[2]))
+        self._latest.take(states, tick.batch, self.spec.sensing == "joint", self.force_trace)
         for ev in tick.events:
             rec = event_record(ev)
-            rec.setdefault("plant_time", self._plant_time)
+            rec.setdefault("plant_time", self._latest.plant_time)
             self._push(rec)
             self._take_event(ev)
         if self._startup.active:
             error = any(f.severity in ("error", "estop") for f in tick.faults)
-            self._startup.observe(self._plant_time if len(states) else None, error)
+            self._startup.observe(self._latest.plant_time if len(states) else None, error)
         self._plant_faults(tick.faults)
 
     def _take_event(self, ev: BouncerEvent) -> None:
@@ -615,16 +598,16 @@ class StationRuntime:
         return Snapshot(
             seq=self._ticks,
             wall_time=time.time(),
-            plant_time=self._plant_time,
+            plant_time=self._latest.plant_time,
             state=self._state,
             settings=self._settings,
             bounces=self._bounces,
             last_apexes=self.telemetry.last_apexes(10),
-            platform_pose=self._pose,
-            ball_position=self._ball,
-            joints=self._joints,
+            platform_pose=self._latest.pose,
+            ball_position=self._latest.ball,
+            joints=self._latest.joints,
             ball_flight=self._flight,
-            contact_force=self._force,
+            contact_force=self._latest.force,
             faults=self._faults.shown(self._ticks),
             attract=self._attract_mode.active,
             next_demo_s=self._next_demo_s(),

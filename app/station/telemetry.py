@@ -20,7 +20,7 @@ from typing import Any, get_args, get_origin, get_type_hints
 import numpy as np
 
 from app.bounce.events import Apex, BounceEstimate, BouncerEvent, Impact, ImpactStart, Lost
-from app.plant import Fault
+from app.plant import Fault, PlatformStates, SampleBatch
 from app.station.state import OperatorSettings, StationState
 
 EVENTS_KEPT = 512
@@ -148,6 +148,37 @@ class ForceTrace:
             start = max(cursor, n - self._cap, 0)
             idx = np.arange(start, n) % self._cap
             return self._t[idx].copy(), self._f[idx].copy(), n
+
+
+@dataclass(slots=True)
+class LatestTick:
+    """The newest of what the loop saw, as the snapshot shows it: the plant's time, the
+    platform's pose, the contact force, the joints (a joint-sensing plant) and, in
+    simulation, the ball; the force trace gets every sample's force."""
+
+    plant_time: float = 0.0
+    pose: tuple[float, ...] = (0.0,) * 6
+    ball: tuple[float, float, float] | None = None
+    joints: tuple[float, ...] | None = None
+    force: float = 0.0
+
+    def take(
+        self, states: PlatformStates, batch: SampleBatch, joints: bool, trace: ForceTrace
+    ) -> None:
+        if len(states):
+            self.plant_time = float(states.t[-1])
+            self.pose = tuple(float(x) for x in states.pose[-1])
+            # The ball pushes the platform down: the normal contact force is -F_z of the
+            # wrench the ball exerts on the platform (app/plant.py), positive in contact.
+            fn = -states.wrench[:, 2]
+            self.force = float(fn[-1])
+            trace.extend(states.t, fn)
+        if joints and len(batch):
+            self.joints = tuple(float(x) for x in batch.q[-1])
+        truth = batch.truth
+        if truth is not None and len(truth.ball_pos):
+            b = truth.ball_pos[-1]
+            self.ball = (float(b[0]), float(b[1]), float(b[2]))
 
 
 class Telemetry:
