@@ -104,6 +104,9 @@ def test_a_lost_ball_leaves_a_black_box_of_the_seconds_around_it(tmp_path: Path)
             break
     assert rt.snapshot().state is StationState.LOST
     t_lost = clock.t
+    rt.recorder.drain()  # the writer's next pass: the file is there, its post_s to come
+    assert len(list(tmp_path.glob("blackbox-*-lost.mcap"))) == 1
+    assert rt.recorder.black_boxes == []
     ticking(rt, clock, 1000)
     rt.recorder.drain()
     (box,) = rt.recorder.black_boxes

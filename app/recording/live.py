@@ -12,7 +12,8 @@ that its last sample is the moment the tick was offered.
 - **Black box:** on a trigger (the controller's :class:`~app.bounce.events.Lost`, a fault
   of severity error or estop, the station entering ``estop``) the ``pre_s`` before it
   and the ``post_s`` after it go to ``blackbox-<time>-<reason>.mcap``, kept apart from
-  the ring (never deleted by it).
+  the ring (never deleted by it). The file is opened at the trigger, in the writer's next
+  pass (50 ms), with the ``pre_s`` in it, and closed once the ``post_s`` is over.
 """
 
 from __future__ import annotations
@@ -53,6 +54,13 @@ class _Item:
     action: dict[str, Any] | None = None
 
 
+@dataclass(slots=True)
+class _BlackBox:
+    path: Path
+    recorder: Recorder
+    until: float  # the station's time its post_s ends
+
+
 def _stamp(wall: float) -> str:
     return datetime.fromtimestamp(wall).strftime("%Y%m%d-%H%M%S")
 
@@ -81,7 +89,7 @@ class LiveRecorder:
         self._recent: collections.deque[_Item] = collections.deque()
         self._segment: Recorder | None = None
         self._segment_start = 0.0
-        self._pending: list[tuple[float, str]] = []  # (trigger time, reason)
+        self._open: list[_BlackBox] = []  # being written: until their post_s is over
         self.black_boxes: list[Path] = []
         self.dropped = 0
         self.messages = 0
@@ -110,17 +118,18 @@ class LiveRecorder:
             self._write_ring(item)
             time.sleep(0)  # hand the GIL to the loop thread between items, not every 5 ms
             self._recent.append(item)
+            for box in self._open:
+                if item.wall <= box.until:
+                    _write_item(box.recorder, item)
             reason = trigger_of(item)
             if reason is not None:
-                self._pending.append((item.wall, reason))
+                self._open_black_box(item.wall, reason)
         now = self._clock()
-        due = [p for p in self._pending if p[0] + self.plan.post_s <= now]
-        for p in due:
-            self._pending.remove(p)
-            self._write_black_box(*p)
-        # keep the pre_s before the oldest trigger still waiting for its post_s, or before now
-        horizon = min([now, *(t for t, _ in self._pending)]) - self.plan.pre_s
-        while self._recent and self._recent[0].wall < horizon:
+        for box in [b for b in self._open if b.until <= now]:
+            self._open.remove(box)
+            box.recorder.close()
+            self.black_boxes.append(box.path)
+        while self._recent and self._recent[0].wall < now - self.plan.pre_s:
             self._recent.popleft()
 
     def _write_ring(self, item: _Item) -> None:
@@ -149,15 +158,18 @@ class LiveRecorder:
             with contextlib.suppress(FileNotFoundError):
                 old.unlink()
 
-    def _write_black_box(self, t: float, reason: str) -> None:
+    def _open_black_box(self, t: float, reason: str) -> None:
+        """A black box opened at its trigger, at once (the file exists within the writer's
+        next pass): the pre_s before it now, the post_s after it as they come."""
         path = self.plan.folder / f"blackbox-{_stamp(t)}-{reason}.mcap"
-        lo, hi = t - self.plan.pre_s, t + self.plan.post_s
+        if any(b.path == path for b in self._open):
+            path = path.with_name(f"{path.stem}-{int(t * 1000) % 1000:03d}.mcap")
         meta = {"kind": "blackbox", "reason": reason, "plant": self.plan.plant}
-        with Recorder(path, metadata=meta) as rec:
-            for item in self._recent:
-                if lo <= item.wall <= hi:
-                    _write_item(rec, item)
-        self.black_boxes.append(path)
+        box = _BlackBox(path, Recorder(path, metadata=meta), t + self.plan.post_s)
+        for item in self._recent:
+            if item.wall >= t - self.plan.pre_s:
+                _write_item(box.recorder, item)
+        self._open.append(box)
 
     def _run(self) -> None:
         while not self._stop.wait(0.05):
@@ -173,9 +185,10 @@ class LiveRecorder:
         if self._thread is not None:
             self._thread.join(timeout=5.0)
         self.drain()
-        for p in self._pending:
-            self._write_black_box(*p)
-        self._pending.clear()
+        for box in self._open:
+            box.recorder.close()
+            self.black_boxes.append(box.path)
+        self._open.clear()
         if self._segment is not None:
             self._segment.close()
             self._segment = None
