@@ -74,9 +74,14 @@ def test_the_replay_gives_back_every_sample_and_event(recording, spec) -> None: 
     t_rec = np.concatenate([t.batch.t for t in recorded])
     t_rep = np.concatenate([t.batch.t for t in replayed])
     np.testing.assert_array_equal(t_rep, t_rec)
-    z_rec = np.concatenate([t.batch.truth.ball_pos[:, 2] for t in recorded])  # type: ignore[union-attr]
-    z_rep = np.concatenate([t.batch.truth.ball_pos[:, 2] for t in replayed if t.batch.truth])
-    np.testing.assert_array_equal(z_rep, z_rec)
+    for field in ("ball_pos", "ball_vel", "platform_pose", "contact_force"):  # exactly
+        rec = np.concatenate([getattr(t.batch.truth, field) for t in recorded])
+        rep = np.concatenate([getattr(t.batch.truth, field) for t in replayed if t.batch.truth])
+        np.testing.assert_array_equal(rep, rec, err_msg=field)
+    for field in ("pose", "twist"):  # the sensed platform
+        rec = np.concatenate([getattr(t.states, field) for t in recorded])
+        rep = np.concatenate([getattr(t.states, field) for t in replayed])
+        np.testing.assert_array_equal(rep, rec, err_msg=field)
     f_rec = np.concatenate([t.states.wrench[:, 2] for t in recorded])
     f_rep = np.concatenate([t.states.wrench[:, 2] for t in replayed])
     np.testing.assert_array_equal(f_rep, f_rec)
