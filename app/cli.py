@@ -438,6 +438,13 @@ def _soak_parser(sub: Any) -> None:
     k.set_defaults(func=cmd_soak)
 
 
+def _report_parser(sub: Any) -> None:
+    d = sub.add_parser("report", help="a booth day from its day log: figures and a plot")
+    d.add_argument("day", metavar="DAY.sqlite", help="the day log (TFLEX_DATA_DIR/day.sqlite)")
+    d.add_argument("--plot", metavar="FILE.png", help="bounces per hour, streaks, faults")
+    d.set_defaults(func=cmd_report)
+
+
 def _target_parser(sub: Any) -> None:
     t = sub.add_parser("target", help="a virtual T-Flex real-time target over UDP (simulator)")
     t.add_argument(
@@ -463,8 +470,29 @@ def build_parser() -> argparse.ArgumentParser:
     _run_parser(sub)
     _sweep_parser(sub)
     _soak_parser(sub)
+    _report_parser(sub)
     _target_parser(sub)
     return p
+
+
+def cmd_report(args: argparse.Namespace) -> int:
+    from app.headless.day_report import plot_day, read_day, summary
+
+    path = Path(args.day)
+    if not path.is_file():
+        raise CliError(f"no day log at {args.day}")
+    if args.plot and not Path(args.plot).resolve().parent.is_dir():
+        raise CliError(f"--plot {args.plot}: its folder does not exist")
+    try:
+        day = read_day(path)
+    except ValueError as exc:
+        raise CliError(str(exc)) from None
+    figures = summary(day)
+    _print_run({"scenario": f"day {path.name}", **figures})
+    if args.plot:
+        plot_day(day, Path(args.plot), f"booth day: {path.name}")
+        print(f"plot: {args.plot}")
+    return 0
 
 
 def cmd_soak(args: argparse.Namespace) -> int:

@@ -153,3 +153,32 @@ def test_without_a_data_folder_the_day_log_says_so() -> None:
     with TestClient(create_app(settings, rt, pin=PIN)) as c:
         got = c.get("/api/day")
         assert got.status_code == 404 and "TFLEX_DATA_DIR" in got.json()["detail"]
+
+
+def test_tflex_report_draws_a_scripted_day_without_writing_to_it(tmp_path: Path) -> None:
+    from app.cli import main
+
+    clock = Clock(noon() - 3 * 3600)
+    log = DayLog(tmp_path / "day.sqlite", clock=clock)
+    for _hour in range(3):
+        for bounces, how in ((40, "stopped"), (7, "lost")):
+            log.run_started({"mode": "1d"})
+            for _ in range(bounces):
+                log.bounce()
+            clock.t += 600
+            log.run_ended(how)
+        log.fault("bridge.watchdog", "no sample", "error")
+        clock.t += 2400
+    log.close()
+    before = (tmp_path / "day.sqlite").read_bytes()
+    png = tmp_path / "day.png"
+    assert main(["report", str(tmp_path / "day.sqlite"), "--plot", str(png)]) == 0
+    assert png.stat().st_size > 10_000
+    from app.headless.day_report import read_day, summary
+
+    got = summary(read_day(tmp_path / "day.sqlite"))
+    assert got["runs"] == 6 and got["bounces"] == 141 and got["longest_streak"] == 40
+    assert got["ended"] == {"stopped": 3, "lost": 3} and got["faults"] == {"bridge.watchdog": 3}
+    assert sum(got["bounces_per_hour"].values()) == 141
+    assert (tmp_path / "day.sqlite").read_bytes() == before  # read only
+    assert main(["report", str(tmp_path / "nope.sqlite")]) == 2
