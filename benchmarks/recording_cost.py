@@ -53,6 +53,45 @@ def _block(plant: str, seconds: float, folder: Path | None) -> dict[str, float]:
     return out
 
 
+def size_and_replay(plant: str, folder: Path, seconds: float = 20.0) -> dict[str, float]:
+    """A headless run recorded with and without compression: MB per hour of 1 kHz samples;
+    then the replay of it stepped as fast as it goes: how many times real time."""
+    from app.headless.run import run_scenario
+    from app.headless.scenarios import load_scenario
+    from app.plants import canonical, make_plant
+    from app.recording.recorder import Recorder
+    from app.station.loop import LoopTick
+    from app.station.replay import ReplayLoop
+
+    name = "thesis-1d" if plant == "lumped" else "hexapod-1d"
+    scenario = load_scenario(name, {"duration": seconds})
+    packed, plain = folder / "lz4.mcap", folder / "none.mcap"
+    with Recorder(packed) as a, Recorder(plain, compressed=False) as b:
+
+        def both(tick: LoopTick) -> None:
+            a.tick(tick)
+            b.tick(tick)
+
+        run_scenario(scenario, on_tick=both)
+    per_h = 3600.0 / seconds / 1e6
+    spec_plant = make_plant(canonical(scenario.plant))
+    spec = spec_plant.spec
+    spec_plant.close()
+    loop = ReplayLoop(packed, spec)
+    t0 = time.perf_counter()
+    ticks = 0
+    while not loop.ended:
+        loop.step()
+        ticks += 1
+    wall = time.perf_counter() - t0
+    return {
+        "mb_per_hour_lz4": packed.stat().st_size * per_h,
+        "mb_per_hour_uncompressed": plain.stat().st_size * per_h,
+        "replay_times_real_time": ticks * spec.tick / wall,
+        "replay_us_per_tick": wall / ticks * 1e6,
+    }
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--plant", default="lumped")
@@ -77,6 +116,9 @@ def main(argv: list[str] | None = None) -> int:
             f"{kind:8s} {pooled['p50_ms']:8.3f} {pooled['p99_ms']:8.3f} {pooled['max_ms']:8.2f}"
             f" {pooled['compute_p99_ms']:12.3f}"
         )
+    with tempfile.TemporaryDirectory() as tmp:
+        figures["size_and_replay"] = size_and_replay(args.plant, Path(tmp))
+    print(figures["size_and_replay"])
     w, wo = figures["with"], figures["without"]
     assert isinstance(w, dict) and isinstance(wo, dict)
     print(f"recording: p99 {w['p99_ms'] - wo['p99_ms']:+.3f} ms against the floor without it;")

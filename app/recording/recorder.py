@@ -58,14 +58,20 @@ class Recorder:
     metadata record. Use as a context manager, or call :meth:`close`.
     """
 
-    def __init__(self, out: str | Path | IO[bytes], metadata: dict[str, str] | None = None):
+    def __init__(
+        self,
+        out: str | Path | IO[bytes],
+        metadata: dict[str, str] | None = None,
+        compressed: bool = True,
+    ):
         self._file: IO[bytes] | None = None
         if isinstance(out, str | Path):
             self._file = open(out, "wb")  # noqa: SIM115 (closed in close())
             stream: IO[bytes] = self._file
         else:
             stream = out
-        self._writer = Writer(stream, compression=CompressionType.LZ4)
+        compression = CompressionType.LZ4 if compressed else CompressionType.NONE
+        self._writer = Writer(stream, compression=compression)
         self._writer.start(profile=PROFILE, library="tflex-bounce")
         if metadata:
             self._writer.add_metadata("run", dict(metadata))
