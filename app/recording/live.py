@@ -40,7 +40,7 @@ class RecordingPlan:
     folder: Path
     plant: str = ""
     """The plant recorded (its registry name, for the replay)."""
-    cap_bytes: int = 2_000_000_000
+    cap_bytes: int = 4_200_000_000  # about 4 h at 1 kHz (settings.record_cap_mb)
     segment_s: float = 600.0
     pre_s: float = 30.0
     post_s: float = 5.0

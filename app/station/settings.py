@@ -159,8 +159,10 @@ class StationSettings(BaseSettings):
     record_dir: Path | None = None
     """Where the flight recorder keeps its ring of recent hours and its black-box files
     (``tflex serve --record-dir``); none, no recording."""
-    record_cap_mb: float = Field(2000.0, gt=1.0, le=1e7)
-    """The ring's size cap; the oldest segments go first (black-box files are kept)."""
+    record_cap_mb: float = Field(4200.0, gt=1.0, le=1e7)
+    """The ring's size cap; the oldest segments go first (black-box files are kept). The
+    default holds about 4 h: a 1 kHz station records about 1040 MB an hour with the
+    ring's LZ4 compression (3030 MB without), ``python -m benchmarks.recording_cost``."""
 
     def recording_plan(self) -> RecordingPlan | None:
         """The live recorder's plan, or None when the station does not record."""
