@@ -9,26 +9,23 @@ Screenshots of both pages as the test leaves them go to ``out/browser/`` (or
 
 from __future__ import annotations
 
-import os
 import time
 from collections.abc import Iterator
-from pathlib import Path
 from typing import Any
 
 import pytest
 
-from benchmarks.station_loop import CHROMIUM as CHROMIUM_PATH
-from benchmarks.station_loop import CHROMIUM_ARGS  # one launch setup for the test and the benchmark
+from tests.support.browser import (
+    CHROMIUM,
+    CHROMIUM_ARGS,
+    LIVE_MS,
+    SCENE_MS,
+    SHOTS,
+    STEP_MS,
+    canvas_is_drawn,
+)
 
-CHROMIUM = Path(CHROMIUM_PATH)
 PIN = "640218"
-
-# Waits, not timings: each ends as soon as the page gets there. They are generous because a
-# loaded 2-core CI machine software-renders the WebGL scene beside the simulated station.
-STEP_MS = 20_000  # an operator action reaching the page
-LIVE_MS = 60_000  # the telemetry connecting, the scene frame reloading
-SCENE_MS = 120_000  # viser's client loading and drawing its first frame
-SHOTS = Path(os.environ.get("TFLEX_SCREENSHOT_DIR", Path(__file__).parents[1] / "out/browser"))
 
 pytestmark = [
     pytest.mark.browser,
@@ -59,17 +56,6 @@ def station_url() -> Iterator[str]:
         yield server.url
     finally:
         server.stop()
-
-
-def canvas_is_drawn(png: bytes) -> bool:
-    """A rendered scene has many colours; a blank canvas has one or two."""
-    import io
-
-    from PIL import Image
-
-    img = Image.open(io.BytesIO(png)).convert("RGB").resize((160, 90))
-    colours = img.getcolors(maxcolors=160 * 90)
-    return colours is not None and len(colours) > 50
 
 
 def test_operator_drops_and_kiosk_counts_bounces(station_url: str) -> None:

@@ -25,7 +25,7 @@ import pytest
 
 from app.plant import PlantSpec, PlatformLimits
 from app.station.attract import AttractPlan
-from tests.test_browser import CHROMIUM, CHROMIUM_ARGS, LIVE_MS, SCENE_MS, SHOTS, STEP_MS
+from tests.support.browser import CHROMIUM, LIVE_MS, SCENE_MS, SHOTS, STEP_MS, chromium
 
 pytestmark = [
     pytest.mark.browser,
@@ -64,15 +64,8 @@ def settings(**overrides: Any) -> Any:
 
 @pytest.fixture(scope="module")
 def browser() -> Iterator[Any]:
-    from playwright.sync_api import sync_playwright
-
-    SHOTS.mkdir(parents=True, exist_ok=True)
-    with sync_playwright() as pw:
-        b = pw.chromium.launch(executable_path=str(CHROMIUM), args=CHROMIUM_ARGS)
-        try:
-            yield b
-        finally:
-            b.close()
+    with chromium() as b:
+        yield b
 
 
 def shot(page: Any, name: str) -> None:
@@ -98,7 +91,7 @@ def scene_shot(browser: Any, url: str, name: str) -> None:
     """The kiosk with its scene drawn, as the booth screen shows it now."""
     from playwright.sync_api import expect
 
-    from tests.test_browser import canvas_is_drawn
+    from tests.support.browser import canvas_is_drawn
 
     kiosk = open_page(browser, f"{url}/kiosk", SCENE_SHOT, scene=True)
     try:

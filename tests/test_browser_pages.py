@@ -12,8 +12,8 @@ from pathlib import Path
 import pytest
 
 from benchmarks.station_loop import CHROMIUM, CHROMIUM_ARGS
+from tests.support.browser import LIVE_MS, SCENE_MS, STEP_MS, canvas_is_drawn
 from tests.support.served import PIN, served
-from tests.test_browser import LIVE_MS, SCENE_MS, STEP_MS, canvas_is_drawn
 
 pytestmark = [
     pytest.mark.browser,

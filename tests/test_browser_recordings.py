@@ -22,7 +22,7 @@ from typing import Any
 
 import pytest
 
-from tests.test_browser import CHROMIUM, CHROMIUM_ARGS, LIVE_MS, SHOTS, STEP_MS
+from tests.support.browser import CHROMIUM, LIVE_MS, SHOTS, STEP_MS, chromium
 
 pytestmark = [
     pytest.mark.browser,
@@ -90,15 +90,8 @@ def station(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Any]:
 
 @pytest.fixture(scope="module")
 def browser() -> Iterator[Any]:
-    from playwright.sync_api import sync_playwright
-
-    SHOTS.mkdir(parents=True, exist_ok=True)
-    with sync_playwright() as pw:
-        b = pw.chromium.launch(executable_path=str(CHROMIUM), args=CHROMIUM_ARGS)
-        try:
-            yield b
-        finally:
-            b.close()
+    with chromium() as b:
+        yield b
 
 
 def _no_scene(page: Any) -> None:

@@ -4,8 +4,10 @@ viser server: nodes created once, then only moved."""
 from __future__ import annotations
 
 import dataclasses
+from collections.abc import Iterator
 
 import numpy as np
+import pytest
 import viser
 from hypothesis import given, settings
 from hypothesis import strategies as st
@@ -111,47 +113,48 @@ def test_estimated_flight_rises_to_its_apex_and_rests_on_the_surface() -> None:
     assert flight_position((1.0, 0.02, v_o), 0.5)[2] == 0.02  # before launch: at z_o
 
 
-def test_scene_shows_the_estimated_ball_without_simulator_truth() -> None:
+@pytest.fixture
+def hexapod_scene() -> Iterator[tuple[StationScene, StationRuntime]]:
+    """A hexapod scene on a real viser server around a scripted runtime, ticked once."""
     loop = ScriptedLoop(lumped_like_spec())
     rt = StationRuntime(loop, loop.spec)
     server = viser.ViserServer(host="127.0.0.1", port=0, verbose=False)
     try:
         scene = StationScene(server, rt, HexapodShape())
         rt.tick_once()
-        snap = dataclasses.replace(
-            rt.snapshot(), ball_position=None, ball_flight=(0.0, 0.0, 2.0), plant_time=0.1
-        )
-        scene.update(snap)
-        expected = TFLEX.neutral_height + BALL_RADIUS + 2.0 * 0.1 - 0.5 * 9.81 * 0.01
-        assert scene._ball.visible and abs(float(scene._ball.position[2]) - expected) < 1e-6
-        scene.update(dataclasses.replace(snap, ball_flight=None))
-        assert not scene._ball.visible
+        yield scene, rt
     finally:
         server.stop()
 
 
-def test_a_replay_shows_the_estimated_flight_beside_the_true_ball() -> None:
-    loop = ScriptedLoop(lumped_like_spec())
-    rt = StationRuntime(loop, loop.spec)
-    server = viser.ViserServer(host="127.0.0.1", port=0, verbose=False)
-    try:
-        scene = StationScene(server, rt, HexapodShape())
-        rt.tick_once()
-        snap = dataclasses.replace(
-            rt.snapshot(),
-            ball_position=(0.0, 0.0, 0.30),
-            ball_flight=(0.0, 0.0, 2.0),
-            plant_time=0.1,
-        )
-        scene.update(snap)
-        assert scene._ball.visible and not scene._estimate.visible  # the booth: truth only
-        scene.show_estimate = True
-        scene.update(snap)
-        h = TFLEX.neutral_height + BALL_RADIUS
-        assert abs(float(scene._ball.position[2]) - (h + 0.30)) < 1e-6
-        est = h + 2.0 * 0.1 - 0.5 * 9.81 * 0.01
-        assert scene._estimate.visible and abs(float(scene._estimate.position[2]) - est) < 1e-6
-        scene.update(dataclasses.replace(snap, ball_flight=None))
-        assert not scene._estimate.visible
-    finally:
-        server.stop()
+def test_scene_shows_the_estimated_ball_without_simulator_truth(
+    hexapod_scene: tuple[StationScene, StationRuntime],
+) -> None:
+    scene, rt = hexapod_scene
+    snap = dataclasses.replace(
+        rt.snapshot(), ball_position=None, ball_flight=(0.0, 0.0, 2.0), plant_time=0.1
+    )
+    scene.update(snap)
+    expected = TFLEX.neutral_height + BALL_RADIUS + 2.0 * 0.1 - 0.5 * 9.81 * 0.01
+    assert scene._ball.visible and abs(float(scene._ball.position[2]) - expected) < 1e-6
+    scene.update(dataclasses.replace(snap, ball_flight=None))
+    assert not scene._ball.visible
+
+
+def test_a_replay_shows_the_estimated_flight_beside_the_true_ball(
+    hexapod_scene: tuple[StationScene, StationRuntime],
+) -> None:
+    scene, rt = hexapod_scene
+    snap = dataclasses.replace(
+        rt.snapshot(), ball_position=(0.0, 0.0, 0.30), ball_flight=(0.0, 0.0, 2.0), plant_time=0.1
+    )
+    scene.update(snap)
+    assert scene._ball.visible and not scene._estimate.visible  # the booth: truth only
+    scene.show_estimate = True
+    scene.update(snap)
+    h = TFLEX.neutral_height + BALL_RADIUS
+    assert abs(float(scene._ball.position[2]) - (h + 0.30)) < 1e-6
+    est = h + 2.0 * 0.1 - 0.5 * 9.81 * 0.01
+    assert scene._estimate.visible and abs(float(scene._estimate.position[2]) - est) < 1e-6
+    scene.update(dataclasses.replace(snap, ball_flight=None))
+    assert not scene._estimate.visible
