@@ -12,26 +12,16 @@ import pytest
 
 from app.bounce.events import Apex, BounceEstimate, ImpactStart
 from app.cli import main
-from app.headless.run import run_scenario
-from app.headless.scenarios import load_scenario
 from app.recording.channels import SCHEMAS, plain
 from app.recording.reader import messages, metadata, topic_counts
-from app.recording.recorder import Recorder
 from app.station.loop import LoopTick
+from tests.support.recorded import record_run
 
 
 @pytest.fixture(scope="module")
 def recorded(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, object, list[LoopTick]]:
     path = tmp_path_factory.mktemp("rec") / "run.mcap"
-    ticks: list[LoopTick] = []
-    scenario = load_scenario("thesis-1d", {"duration": 3.0})
-    with Recorder(path, metadata={"scenario": scenario.name, "plant": scenario.plant}) as rec:
-
-        def both(tick: LoopTick) -> None:
-            ticks.append(tick)
-            rec.tick(tick)
-
-        result = run_scenario(scenario, on_tick=both)
+    result, ticks = record_run(path)
     return path, result, ticks
 
 

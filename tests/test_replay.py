@@ -11,29 +11,19 @@ import numpy as np
 import pytest
 
 from app.bounce.events import Apex, BounceEstimate, Impact, ImpactStart
-from app.headless.run import run_scenario
-from app.headless.scenarios import load_scenario
 from app.plants import make_plant
-from app.recording.recorder import Recorder
 from app.replay import recorded_plant
 from app.station.loop import LoopTick
 from app.station.replay import CONTROLS_OFF, ReplayControls, ReplayLoop, start_playback
 from app.station.runtime import StationRuntime
 from app.station.state import Action, Request, StationState
+from tests.support.recorded import record_run
 
 
 @pytest.fixture(scope="module")
 def recording(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, list[LoopTick]]:
     path = tmp_path_factory.mktemp("replay") / "run.mcap"
-    ticks: list[LoopTick] = []
-    scenario = load_scenario("thesis-1d", {"duration": 3.0})
-    with Recorder(path, metadata={"scenario": scenario.name, "plant": scenario.plant}) as rec:
-
-        def both(tick: LoopTick) -> None:
-            ticks.append(tick)
-            rec.tick(tick)
-
-        run_scenario(scenario, on_tick=both)
+    _, ticks = record_run(path)
     return path, ticks
 
 
